@@ -1,0 +1,73 @@
+"""lapform: formation control design for multi-robot teams with the complex Laplacian.
+
+The pipeline follows the method one concept per module: :mod:`lapform.graph`
+(two-rootedness), :mod:`lapform.formation` (shapes and similarity), :mod:`lapform.weights`
+(complex weight design), :mod:`lapform.scenario` (scenario files).
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .exceptions import (
+    DegenerateDesignError,
+    GraphConditionError,
+    InfeasibleError,
+    InputError,
+    InvalidFormationError,
+    InvalidGraphError,
+    LapformError,
+    LapformWarning,
+    NotTwoRootedError,
+    NumericalError,
+    ScenarioError,
+)
+from .formation import Formation, SimilarityFit, as_formation
+from .graph import EdgeList, TwoRootedResult, Witness, as_edge_list, check_two_rooted, find_roots
+from .scenario import Scenario, builtin_scenarios, load_scenario
+from .solver import SolverStats
+from .weights import (
+    ComplexLaplacian,
+    LaplacianCheck,
+    design_weights,
+    laplacian_from_matrix,
+    laplacian_from_weights,
+    velocity_laplacian,
+)
+
+try:
+    __version__ = version("lapform")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree
+    __version__ = "0.0.0"
+
+__all__ = [
+    "ComplexLaplacian",
+    "DegenerateDesignError",
+    "EdgeList",
+    "Formation",
+    "GraphConditionError",
+    "InfeasibleError",
+    "InputError",
+    "InvalidFormationError",
+    "InvalidGraphError",
+    "LaplacianCheck",
+    "LapformError",
+    "LapformWarning",
+    "NotTwoRootedError",
+    "NumericalError",
+    "Scenario",
+    "ScenarioError",
+    "SimilarityFit",
+    "SolverStats",
+    "TwoRootedResult",
+    "Witness",
+    "__version__",
+    "as_edge_list",
+    "as_formation",
+    "builtin_scenarios",
+    "check_two_rooted",
+    "design_weights",
+    "find_roots",
+    "laplacian_from_matrix",
+    "laplacian_from_weights",
+    "load_scenario",
+    "velocity_laplacian",
+]

@@ -1,0 +1,478 @@
+"""Scenario files: one TOML file describes a team, its graphs, its shape and its motion.
+
+Schema (every key outside this list is an error)::
+
+    name = "my-team"                 # required
+    description = "..."              # optional
+    leaders = [0, 1]                 # optional, default [0, 1]
+
+    [formation]
+    points = [[0, 0], [4, 0], "-1-5j", ...]      # required: [x, y] pairs or "x+yj"
+
+    [graph]
+    position = [[j, i], ...]         # edges: i receives from j (or give a Laplacian)
+    velocity = [[j, i], ...]         # default: the position graph
+    position_laplacian = [[...], ...]  # optional explicit complex L (rows)
+    position_weights = [[j, i, w], ...]  # optional explicit complex weights
+    velocity_laplacian = [[...], ...]  # optional explicit real H (rows)
+    velocity_weights = [[j, i, h], ...]  # optional explicit positive weights
+
+    [weights]                        # optional design options for the weights
+    method = "least-norm"            # or "socp"
+    bound = 5.0                      # socp: |w_ij| <= bound
+    sparsity = 0.0                   # socp: l1 penalty
+
+    [gains]
+    d = ["1", "1", "-4j", ...]       # explicit gains, or design options:
+    method = "auto"
+    bound = 10.0
+    seed = 0
+
+    [initial]
+    positions = [...]                # one point per agent
+    velocities = [...]               # followers' initial velocity estimates
+
+    [motion]
+    leader_velocity = "0.5+0.5j"
+    duration = 20.0
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ._validation import _parse_complex, as_leaders
+from .exceptions import InputError, ScenarioError
+from .formation import Formation
+from .graph import EdgeList, as_edge_list
+
+__all__ = ["Scenario", "builtin_scenarios", "load_scenario"]
+
+_SCHEMA: dict[str, dict[str, str] | str] = {
+    "name": "str",
+    "description": "str",
+    "leaders": "list",
+    "formation": {"points": "list"},
+    "graph": {
+        "position": "list",
+        "velocity": "list",
+        "position_laplacian": "list",
+        "position_weights": "list",
+        "velocity_laplacian": "list",
+        "velocity_weights": "list",
+    },
+    "weights": {"method": "str", "bound": "number", "sparsity": "number"},
+    "gains": {"d": "list", "method": "str", "bound": "number", "seed": "int"},
+    "initial": {"positions": "list", "velocities": "list"},
+    "motion": {"leader_velocity": "point", "duration": "number"},
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated scenario: everything needed to design, certify and simulate a team.
+
+    Attributes
+    ----------
+    name, description : str
+    leaders : tuple of int
+    formation : Formation
+    position_graph, velocity_graph : EdgeList
+    position_laplacian : ndarray of complex or None
+        An explicit L (e.g. the paper's), used instead of designed weights.
+    velocity_laplacian : ndarray of float or None
+        An explicit H; by default H has unit weights on the velocity graph.
+    weight_options, gain_options : dict
+        Design options from ``[weights]`` and ``[gains]``.
+    gains : ndarray of complex or None
+        Explicit gains d (one per agent).
+    initial_positions, initial_velocities : ndarray of complex or None
+    leader_velocity : complex
+    duration : float
+    source : str
+        The file path or built-in name it was read from.
+    """
+
+    name: str
+    leaders: tuple[int, int]
+    formation: Formation
+    position_graph: EdgeList = field(repr=False)
+    velocity_graph: EdgeList = field(repr=False)
+    description: str = ""
+    position_laplacian: np.ndarray | None = field(default=None, repr=False)
+    velocity_laplacian: np.ndarray | None = field(default=None, repr=False)
+    weight_options: dict = field(default_factory=dict, repr=False)
+    gain_options: dict = field(default_factory=dict, repr=False)
+    gains: np.ndarray | None = field(default=None, repr=False)
+    initial_positions: np.ndarray | None = field(default=None, repr=False)
+    initial_velocities: np.ndarray | None = field(default=None, repr=False)
+    leader_velocity: complex = 0j
+    duration: float = 20.0
+    source: str = ""
+
+    @property
+    def n(self) -> int:
+        """Number of agents."""
+        return self.formation.n
+
+    def to_dict(self) -> dict:
+        """JSON-safe form (points as ``[x, y]`` pairs)."""
+
+        def pairs(z):
+            return None if z is None else [[float(v.real), float(v.imag)] for v in np.ravel(z)]
+
+        def rows(mat):
+            if mat is None:
+                return None
+            return [pairs(r) for r in np.asarray(mat, dtype=complex)]
+
+        return {
+            "name": self.name,
+            "description": self.description,
+            "source": self.source,
+            "leaders": list(self.leaders),
+            "formation": self.formation.to_pairs(),
+            "position_graph": [list(e) for e in self.position_graph.pairs()],
+            "velocity_graph": [list(e) for e in self.velocity_graph.pairs()],
+            "position_laplacian": rows(self.position_laplacian),
+            "velocity_laplacian": rows(self.velocity_laplacian),
+            "weight_options": dict(self.weight_options),
+            "gain_options": dict(self.gain_options),
+            "gains": pairs(self.gains),
+            "initial_positions": pairs(self.initial_positions),
+            "initial_velocities": pairs(self.initial_velocities),
+            "leader_velocity": [self.leader_velocity.real, self.leader_velocity.imag],
+            "duration": self.duration,
+        }
+
+
+def builtin_scenarios() -> dict[str, str]:
+    """The built-in scenarios: ``{name: description}``."""
+    out = {}
+    for entry in sorted(resources.files("lapform").joinpath("data").iterdir(), key=lambda p: p.name):
+        if entry.name.endswith(".toml"):
+            with entry.open("rb") as fh:
+                out[entry.name[:-5]] = tomllib.load(fh).get("description", "")
+    return out
+
+
+def load_scenario(path) -> Scenario:
+    """Read and validate a scenario file, or a built-in scenario by name.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A TOML file, or a built-in name (``"paper-five"``, ``"paper-six"``).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Missing file, TOML syntax error (with its line), unknown key, wrong type, or
+        content that fails validation (e.g. coinciding formation points); the message
+        names the file and the key.
+
+    Examples
+    --------
+    >>> from lapform import load_scenario
+    >>> s = load_scenario("paper-six")
+    >>> s.n, s.leaders
+    (6, (0, 1))
+    """
+    text, source = _read(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"not valid TOML: {err}", source=source) from None
+    return _build(data, source)
+
+
+def _read(path) -> tuple[str, str]:
+    p = Path(path)
+    if p.suffix != ".toml" and not p.exists():
+        name = str(path)
+        res = resources.files("lapform").joinpath("data", f"{name}.toml")
+        if res.is_file():
+            return res.read_text(encoding="utf-8"), name
+        names = ", ".join(builtin_scenarios())
+        raise ScenarioError(
+            f"no such file or built-in scenario; built-in scenarios are: {names}", source=name
+        )
+    try:
+        return p.read_text(encoding="utf-8"), str(path)
+    except FileNotFoundError:
+        raise ScenarioError("file not found", source=str(path)) from None
+    except IsADirectoryError:
+        raise ScenarioError("is a directory, not a scenario file", source=str(path)) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ScenarioError(f"cannot read the file: {err}", source=str(path)) from None
+
+
+def _check_type(value, kind: str) -> bool:
+    if kind == "str":
+        return isinstance(value, str)
+    if kind == "list":
+        return isinstance(value, list)
+    if kind == "int":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == "number":
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind == "point":
+        return isinstance(value, (str, list, int, float)) and not isinstance(value, bool)
+    raise AssertionError(kind)
+
+
+_KIND_WORDS = {
+    "str": "a string",
+    "list": "an array",
+    "int": "an integer",
+    "number": "a number",
+    "point": "a complex number ('1-2j') or an [x, y] pair",
+}
+
+
+def _check_schema(data: dict, source: str) -> None:
+    for key, value in data.items():
+        spec = _SCHEMA.get(key)
+        if spec is None:
+            allowed = ", ".join(_SCHEMA)
+            raise ScenarioError(f"unknown key; allowed top-level keys: {allowed}", source=source, key=key)
+        if isinstance(spec, dict):
+            if not isinstance(value, dict):
+                raise ScenarioError(f"must be a table [{key}]", source=source, key=key)
+            for sub, subval in value.items():
+                kind = spec.get(sub)
+                if kind is None:
+                    allowed = ", ".join(spec)
+                    raise ScenarioError(
+                        f"unknown key; allowed in [{key}]: {allowed}", source=source, key=f"{key}.{sub}"
+                    )
+                if not _check_type(subval, kind):
+                    raise ScenarioError(
+                        f"must be {_KIND_WORDS[kind]}, got {type(subval).__name__}",
+                        source=source,
+                        key=f"{key}.{sub}",
+                    )
+        elif not _check_type(value, spec):
+            raise ScenarioError(
+                f"must be {_KIND_WORDS[spec]}, got {type(value).__name__}", source=source, key=key
+            )
+
+
+def _points(value, source, key, *, length=None) -> np.ndarray:
+    from ._validation import as_complex_vector
+
+    try:
+        return as_complex_vector(value, key, length=length)
+    except InputError as err:
+        raise ScenarioError(str(err).removeprefix(f"{key}: "), source=source, key=key) from None
+
+
+def _matrix(value, source, key, n, *, real=False) -> np.ndarray:
+    if len(value) != n or not all(isinstance(r, list) and len(r) == n for r in value):
+        raise ScenarioError(f"must be {n} rows of {n} entries (one per agent)", source=source, key=key)
+    mat = np.empty((n, n), dtype=complex)
+    for i, row in enumerate(value):
+        for j, entry in enumerate(row):
+            try:
+                mat[i, j] = _parse_complex(entry, f"{key}[{i}][{j}]")
+            except InputError as err:
+                raise ScenarioError(str(err), source=source, key=key) from None
+    if not np.all(np.isfinite(mat)):
+        raise ScenarioError("has non-finite entries", source=source, key=key)
+    if real:
+        if np.any(mat.imag != 0):
+            i, j = np.argwhere(mat.imag != 0)[0]
+            raise ScenarioError(f"entry [{i}][{j}] is complex; H is real", source=source, key=key)
+        return mat.real.copy()
+    return mat
+
+
+def _weights_matrix(value, source, key, n, *, real=False) -> np.ndarray:
+    mat = np.zeros((n, n), dtype=complex)
+    for k, item in enumerate(value):
+        if not (isinstance(item, list) and len(item) == 3):
+            raise ScenarioError(f"entry {k} must be [j, i, w]", source=source, key=key)
+        j, i, w = item
+        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < n for v in (j, i)):
+            raise ScenarioError(f"entry {k}: j and i must be agent indices 0..{n - 1}", source=source, key=key)
+        if j == i:
+            raise ScenarioError(f"entry {k}: ({j}, {i}) is a self-loop", source=source, key=key)
+        try:
+            wv = _parse_complex(w, f"{key}[{k}]")
+        except InputError as err:
+            raise ScenarioError(str(err), source=source, key=key) from None
+        if mat[i, j] != 0:
+            raise ScenarioError(f"edge ({j}, {i}) has two weights", source=source, key=key)
+        mat[i, j] = -wv
+        mat[i, i] += wv
+    if real:
+        if np.any(mat.imag != 0):
+            raise ScenarioError("velocity weights must be real", source=source, key=key)
+        return mat.real.copy()
+    return mat
+
+
+def _edges(value, source, key, n) -> EdgeList:
+    try:
+        return as_edge_list(value if value else np.zeros((0, 2), dtype=np.int64), n=n)
+    except InputError as err:
+        raise ScenarioError(str(err), source=source, key=key) from None
+
+
+def _pattern(mat: np.ndarray, n: int) -> EdgeList:
+    off = mat != 0
+    np.fill_diagonal(off, False)
+    rows, cols = np.nonzero(off)
+    return EdgeList(n, cols.astype(np.int64), rows.astype(np.int64))
+
+
+def _same_edges(a: EdgeList, b: EdgeList) -> tuple[int, int] | None:
+    sa, sb = set(a.pairs()), set(b.pairs())
+    diff = sorted(sa ^ sb)
+    return diff[0] if diff else None
+
+
+def _build(data: dict, source: str) -> Scenario:
+    _check_schema(data, source)
+    if "name" not in data:
+        raise ScenarioError("missing required key 'name'", source=source, key="name")
+    form = data.get("formation", {})
+    if "points" not in form:
+        raise ScenarioError("missing required key", source=source, key="formation.points")
+    try:
+        formation = Formation(_points(form["points"], source, "formation.points"))
+    except InputError as err:
+        raise ScenarioError(str(err), source=source, key="formation.points") from None
+    n = formation.n
+    try:
+        leaders = as_leaders(data.get("leaders", [0, 1]), n)
+    except InputError as err:
+        raise ScenarioError(str(err), source=source, key="leaders") from None
+
+    graph = data.get("graph", {})
+    lap = None
+    if "position_laplacian" in graph and "position_weights" in graph:
+        raise ScenarioError(
+            "give position_laplacian or position_weights, not both", source=source, key="graph"
+        )
+    if "position_laplacian" in graph:
+        lap = _matrix(graph["position_laplacian"], source, "graph.position_laplacian", n)
+    elif "position_weights" in graph:
+        lap = _weights_matrix(graph["position_weights"], source, "graph.position_weights", n)
+    if "position" in graph:
+        pos = _edges(graph["position"], source, "graph.position", n)
+        if lap is not None:
+            diff = _same_edges(pos, _pattern(lap, n))
+            if diff is not None:
+                raise ScenarioError(
+                    f"the explicit Laplacian and the edge list disagree on edge {diff}; make "
+                    f"them match or drop one",
+                    source=source,
+                    key="graph.position",
+                )
+    elif lap is not None:
+        pos = _pattern(lap, n)
+    else:
+        raise ScenarioError(
+            "missing the position graph: give graph.position (edges) or an explicit "
+            "graph.position_laplacian",
+            source=source,
+            key="graph.position",
+        )
+
+    hmat = None
+    if "velocity_laplacian" in graph and "velocity_weights" in graph:
+        raise ScenarioError(
+            "give velocity_laplacian or velocity_weights, not both", source=source, key="graph"
+        )
+    if "velocity_laplacian" in graph:
+        hmat = _matrix(graph["velocity_laplacian"], source, "graph.velocity_laplacian", n, real=True)
+    elif "velocity_weights" in graph:
+        hmat = _weights_matrix(graph["velocity_weights"], source, "graph.velocity_weights", n, real=True)
+    if "velocity" in graph:
+        vel = _edges(graph["velocity"], source, "graph.velocity", n)
+        if hmat is not None:
+            diff = _same_edges(vel, _pattern(hmat, n))
+            if diff is not None:
+                raise ScenarioError(
+                    f"the explicit velocity Laplacian and the edge list disagree on edge {diff}",
+                    source=source,
+                    key="graph.velocity",
+                )
+    elif hmat is not None:
+        vel = _pattern(hmat, n)
+    else:
+        vel = pos
+
+    wopts = dict(data.get("weights", {}))
+    if wopts.get("method", "least-norm") not in ("least-norm", "socp"):
+        raise ScenarioError(
+            f"must be 'least-norm' or 'socp', got {wopts['method']!r}", source=source, key="weights.method"
+        )
+    gains_tab = dict(data.get("gains", {}))
+    gains = None
+    if "d" in gains_tab:
+        gains = _points(gains_tab.pop("d"), source, "gains.d", length=n)
+        for r in leaders:
+            if gains[r] != 1:
+                raise ScenarioError(
+                    f"the gain of leader {r} is {gains[r]}; leaders' gains are 1", source=source, key="gains.d"
+                )
+    for key in ("bound",):
+        if key in gains_tab and not gains_tab[key] > 0:
+            raise ScenarioError("must be positive", source=source, key=f"gains.{key}")
+    for key in ("bound", "sparsity"):
+        if key in wopts and (wopts[key] < 0 or (key == "bound" and wopts[key] == 0)):
+            raise ScenarioError("must be positive" if key == "bound" else "must be >= 0",
+                                source=source, key=f"weights.{key}")
+
+    init = data.get("initial", {})
+    p0 = _points(init["positions"], source, "initial.positions", length=n) if "positions" in init else None
+    v0 = _points(init["velocities"], source, "initial.velocities", length=n) if "velocities" in init else None
+    if p0 is not None and p0[leaders[0]] == p0[leaders[1]]:
+        raise ScenarioError(
+            f"leaders {leaders[0]} and {leaders[1]} start at the same point; the similar "
+            f"formation they define is undefined, move one",
+            source=source,
+            key="initial.positions",
+        )
+    motion = data.get("motion", {})
+    vel0 = 0j
+    if "leader_velocity" in motion:
+        try:
+            vel0 = _parse_complex(motion["leader_velocity"], "motion.leader_velocity")
+        except InputError as err:
+            raise ScenarioError(str(err), source=source, key="motion.leader_velocity") from None
+        if not np.isfinite(vel0):
+            raise ScenarioError("must be finite", source=source, key="motion.leader_velocity")
+    duration = float(motion.get("duration", 20.0))
+    if not (np.isfinite(duration) and duration > 0):
+        raise ScenarioError(f"must be a positive number of seconds, got {duration}", source=source,
+                            key="motion.duration")
+    return Scenario(
+        name=data["name"],
+        description=data.get("description", ""),
+        leaders=leaders,
+        formation=formation,
+        position_graph=pos,
+        velocity_graph=vel,
+        position_laplacian=lap,
+        velocity_laplacian=hmat,
+        weight_options=wopts,
+        gain_options=gains_tab,
+        gains=gains,
+        initial_positions=p0,
+        initial_velocities=v0,
+        leader_velocity=vel0,
+        duration=duration,
+        source=source,
+    )
