@@ -50,7 +50,9 @@ def _analyse(scenario):
     for v in (f for f in range(scenario.n) if f not in scenario.leaders):
         p1, p2 = tr.paths(v)
         certs[v] = [p1, p2]
-        lines.append(f"  follower {v}: {' -> '.join(map(str, p1))}   |   {' -> '.join(map(str, p2))}")
+        lines.append(
+            f"  follower {v}: {' -> '.join(map(str, p1))}   |   {' -> '.join(map(str, p2))}"
+        )
     report["two_rooted"]["paths"] = {str(k): v for k, v in certs.items()}
     report["two_rooted"]["seconds"] = time.perf_counter() - t0
 
@@ -69,7 +71,9 @@ def _analyse(scenario):
         num = lap.verify()
         exact = lap.verify(exact=True)
         ok = ok and num.ok and exact.ok
-        title = "given Laplacian (scenario)" if label == "given" else f"designed weights ({lap.method})"
+        title = (
+            "given Laplacian (scenario)" if label == "given" else f"designed weights ({lap.method})"
+        )
         lines += ["", title]
         g = lap.edge_list
         order = np.lexsort((g.sources, g.targets))
@@ -85,7 +89,9 @@ def _analyse(scenario):
             "exact": exact.to_dict(),
         }
     h = velocity_laplacian(
-        scenario.velocity_graph if scenario.velocity_laplacian is None else scenario.velocity_laplacian,
+        scenario.velocity_graph
+        if scenario.velocity_laplacian is None
+        else scenario.velocity_laplacian,
         n=scenario.n,
         leaders=scenario.leaders,
     )
@@ -123,7 +129,7 @@ def _cmd_demo(args) -> int:
 
     t0 = time.perf_counter()
     scenario = load_scenario("paper-six")
-    report, lines, ok = _analyse(scenario)
+    _report, lines, ok = _analyse(scenario)
     print("\n".join(lines))
     print(f"\nverdict: {'VERIFIED' if ok else 'FAILED'} ({time.perf_counter() - t0:.2f} s)")
     return EXIT_OK if ok else EXIT_FAILED
@@ -147,18 +153,27 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"lapform {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    d = sub.add_parser("demo", help="run the built-in six-robot paper scenario",
-                       description="Check and design the built-in six-robot paper scenario.")
+    d = sub.add_parser(
+        "demo",
+        help="run the built-in six-robot paper scenario",
+        description="Check and design the built-in six-robot paper scenario.",
+    )
     d.set_defaults(func=_cmd_demo)
 
-    c = sub.add_parser("check", help="check a scenario's graph and weights",
-                       description="Two-rootedness, weight design and verification of a scenario.")
-    c.add_argument("scenario", help="a scenario TOML file or a built-in name (see 'lapform scenarios')")
+    c = sub.add_parser(
+        "check",
+        help="check a scenario's graph and weights",
+        description="Two-rootedness, weight design and verification of a scenario.",
+    )
+    c.add_argument(
+        "scenario", help="a scenario TOML file or a built-in name (see 'lapform scenarios')"
+    )
     c.add_argument("--json", action="store_true", help="print the full result as JSON")
     c.set_defaults(func=_cmd_check)
 
-    s = sub.add_parser("scenarios", help="list the built-in scenarios",
-                       description="List the built-in scenarios.")
+    s = sub.add_parser(
+        "scenarios", help="list the built-in scenarios", description="List the built-in scenarios."
+    )
     s.set_defaults(func=_cmd_scenarios)
     return p
 

@@ -81,7 +81,7 @@ class Formation:
     >>> from lapform import Formation
     >>> f = Formation([[0, 0], [1, 0], [0.5, 1]])
     >>> f.similar(2, 1j)
-    array([2. +0.j , 2. +1.j , 1. +0.5j])
+    array([2.+0.j , 2.+1.j , 1.+0.5j])
     >>> fit = f.fit(f.similar(1 + 1j, 2))
     >>> round(fit.residual, 12), fit.scale
     (0.0, 2.0)
@@ -199,7 +199,9 @@ def _check_distinct(pts: np.ndarray) -> None:
     else:
         from scipy.spatial import cKDTree
 
-        pairs = cKDTree(np.column_stack([pts.real, pts.imag])).query_pairs(tol, output_type="ndarray")
+        pairs = cKDTree(np.column_stack([pts.real, pts.imag])).query_pairs(
+            tol, output_type="ndarray"
+        )
         close = pairs.shape[0] > 0
         if close:
             i, j = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))[0]]

@@ -378,7 +378,9 @@ class TwoRootedResult:
             )
         more = len(self.failing) - 1
         extra = f" ({more} more follower{'s' if more != 1 else ''} fail too)" if more else ""
-        return f"two-rooted: NO from leaders {r1} and {r2}: {self.witness.explain(self.roots)}{extra}"
+        return (
+            f"two-rooted: NO from leaders {r1} and {r2}: {self.witness.explain(self.roots)}{extra}"
+        )
 
     def to_dict(self) -> dict:
         """JSON-safe form (the failing followers and their cut nodes included)."""

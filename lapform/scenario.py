@@ -154,7 +154,9 @@ class Scenario:
 def builtin_scenarios() -> dict[str, str]:
     """The built-in scenarios: ``{name: description}``."""
     out = {}
-    for entry in sorted(resources.files("lapform").joinpath("data").iterdir(), key=lambda p: p.name):
+    for entry in sorted(
+        resources.files("lapform").joinpath("data").iterdir(), key=lambda p: p.name
+    ):
         if entry.name.endswith(".toml"):
             with entry.open("rb") as fh:
                 out[entry.name[:-5]] = tomllib.load(fh).get("description", "")
@@ -244,7 +246,9 @@ def _check_schema(data: dict, source: str) -> None:
         spec = _SCHEMA.get(key)
         if spec is None:
             allowed = ", ".join(_SCHEMA)
-            raise ScenarioError(f"unknown key; allowed top-level keys: {allowed}", source=source, key=key)
+            raise ScenarioError(
+                f"unknown key; allowed top-level keys: {allowed}", source=source, key=key
+            )
         if isinstance(spec, dict):
             if not isinstance(value, dict):
                 raise ScenarioError(f"must be a table [{key}]", source=source, key=key)
@@ -253,7 +257,9 @@ def _check_schema(data: dict, source: str) -> None:
                 if kind is None:
                     allowed = ", ".join(spec)
                     raise ScenarioError(
-                        f"unknown key; allowed in [{key}]: {allowed}", source=source, key=f"{key}.{sub}"
+                        f"unknown key; allowed in [{key}]: {allowed}",
+                        source=source,
+                        key=f"{key}.{sub}",
                     )
                 if not _check_type(subval, kind):
                     raise ScenarioError(
@@ -278,7 +284,9 @@ def _points(value, source, key, *, length=None) -> np.ndarray:
 
 def _matrix(value, source, key, n, *, real=False) -> np.ndarray:
     if len(value) != n or not all(isinstance(r, list) and len(r) == n for r in value):
-        raise ScenarioError(f"must be {n} rows of {n} entries (one per agent)", source=source, key=key)
+        raise ScenarioError(
+            f"must be {n} rows of {n} entries (one per agent)", source=source, key=key
+        )
     mat = np.empty((n, n), dtype=complex)
     for i, row in enumerate(value):
         for j, entry in enumerate(row):
@@ -303,7 +311,9 @@ def _weights_matrix(value, source, key, n, *, real=False) -> np.ndarray:
             raise ScenarioError(f"entry {k} must be [j, i, w]", source=source, key=key)
         j, i, w = item
         if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < n for v in (j, i)):
-            raise ScenarioError(f"entry {k}: j and i must be agent indices 0..{n - 1}", source=source, key=key)
+            raise ScenarioError(
+                f"entry {k}: j and i must be agent indices 0..{n - 1}", source=source, key=key
+            )
         if j == i:
             raise ScenarioError(f"entry {k}: ({j}, {i}) is a self-loop", source=source, key=key)
         try:
@@ -395,9 +405,13 @@ def _build(data: dict, source: str) -> Scenario:
             "give velocity_laplacian or velocity_weights, not both", source=source, key="graph"
         )
     if "velocity_laplacian" in graph:
-        hmat = _matrix(graph["velocity_laplacian"], source, "graph.velocity_laplacian", n, real=True)
+        hmat = _matrix(
+            graph["velocity_laplacian"], source, "graph.velocity_laplacian", n, real=True
+        )
     elif "velocity_weights" in graph:
-        hmat = _weights_matrix(graph["velocity_weights"], source, "graph.velocity_weights", n, real=True)
+        hmat = _weights_matrix(
+            graph["velocity_weights"], source, "graph.velocity_weights", n, real=True
+        )
     if "velocity" in graph:
         vel = _edges(graph["velocity"], source, "graph.velocity", n)
         if hmat is not None:
@@ -416,7 +430,9 @@ def _build(data: dict, source: str) -> Scenario:
     wopts = dict(data.get("weights", {}))
     if wopts.get("method", "least-norm") not in ("least-norm", "socp"):
         raise ScenarioError(
-            f"must be 'least-norm' or 'socp', got {wopts['method']!r}", source=source, key="weights.method"
+            f"must be 'least-norm' or 'socp', got {wopts['method']!r}",
+            source=source,
+            key="weights.method",
         )
     gains_tab = dict(data.get("gains", {}))
     gains = None
@@ -425,19 +441,32 @@ def _build(data: dict, source: str) -> Scenario:
         for r in leaders:
             if gains[r] != 1:
                 raise ScenarioError(
-                    f"the gain of leader {r} is {gains[r]}; leaders' gains are 1", source=source, key="gains.d"
+                    f"the gain of leader {r} is {gains[r]}; leaders' gains are 1",
+                    source=source,
+                    key="gains.d",
                 )
     for key in ("bound",):
         if key in gains_tab and not gains_tab[key] > 0:
             raise ScenarioError("must be positive", source=source, key=f"gains.{key}")
     for key in ("bound", "sparsity"):
         if key in wopts and (wopts[key] < 0 or (key == "bound" and wopts[key] == 0)):
-            raise ScenarioError("must be positive" if key == "bound" else "must be >= 0",
-                                source=source, key=f"weights.{key}")
+            raise ScenarioError(
+                "must be positive" if key == "bound" else "must be >= 0",
+                source=source,
+                key=f"weights.{key}",
+            )
 
     init = data.get("initial", {})
-    p0 = _points(init["positions"], source, "initial.positions", length=n) if "positions" in init else None
-    v0 = _points(init["velocities"], source, "initial.velocities", length=n) if "velocities" in init else None
+    p0 = (
+        _points(init["positions"], source, "initial.positions", length=n)
+        if "positions" in init
+        else None
+    )
+    v0 = (
+        _points(init["velocities"], source, "initial.velocities", length=n)
+        if "velocities" in init
+        else None
+    )
     if p0 is not None and p0[leaders[0]] == p0[leaders[1]]:
         raise ScenarioError(
             f"leaders {leaders[0]} and {leaders[1]} start at the same point; the similar "
@@ -456,8 +485,11 @@ def _build(data: dict, source: str) -> Scenario:
             raise ScenarioError("must be finite", source=source, key="motion.leader_velocity")
     duration = float(motion.get("duration", 20.0))
     if not (np.isfinite(duration) and duration > 0):
-        raise ScenarioError(f"must be a positive number of seconds, got {duration}", source=source,
-                            key="motion.duration")
+        raise ScenarioError(
+            f"must be a positive number of seconds, got {duration}",
+            source=source,
+            key="motion.duration",
+        )
     return Scenario(
         name=data["name"],
         description=data.get("description", ""),

@@ -269,7 +269,9 @@ class ComplexLaplacian:
         order = np.lexsort((g.sources, g.targets))
         for k in order[:40]:
             w = complex(self.values[k])
-            lines.append(f"  w[{int(g.targets[k])},{int(g.sources[k])}] = {w.real:+.6f} {w.imag:+.6f}j")
+            lines.append(
+                f"  w[{int(g.targets[k])},{int(g.sources[k])}] = {w.real:+.6f} {w.imag:+.6f}j"
+            )
         if g.m > 40:
             lines.append(f"  ... {g.m - 40} more")
         return "\n".join(lines)
@@ -386,7 +388,9 @@ def _socp(xi, g, followers, *, bound, sparsity):
     if status not in (OPTIMAL, INACCURATE) or w.value is None:
         raise NumericalError(f"the weight SOCP ended with status {status!r}; no design returned")
     if status == INACCURATE:
-        warnings.warn("Clarabel reports the weight SOCP solved inaccurately", LapformWarning, stacklevel=3)
+        warnings.warn(
+            "Clarabel reports the weight SOCP solved inaccurately", LapformWarning, stacklevel=3
+        )
     values = np.asarray(w.value, dtype=complex)
     scale = max(1.0, float(np.max(np.abs(values))))
     res_shape = float(np.max(np.abs(shape_op @ values))) / (scale * max(np.abs(a).max(), 1e-300))
@@ -492,9 +496,7 @@ def design_weights(
     formation = as_formation(formation)
     g = as_edge_list(graph, n=formation.n)
     if g.n != formation.n:
-        raise InputError(
-            f"the graph has {g.n} agents but the formation has {formation.n} points"
-        )
+        raise InputError(f"the graph has {g.n} agents but the formation has {formation.n} points")
     leaders = as_leaders(leaders, g.n)
     if method not in ("least-norm", "socp"):
         raise InputError(f"method must be 'least-norm' or 'socp', got {method!r}")
@@ -518,9 +520,7 @@ def design_weights(
         values = _least_norm(xi, g)
         stats = SolverStats("closed-form", OPTIMAL, time.perf_counter() - t0, None, 1)
     else:
-        values, stats = _socp(
-            xi, g, followers_of(g.n, leaders), bound=bound, sparsity=sparsity
-        )
+        values, stats = _socp(xi, g, followers_of(g.n, leaders), bound=bound, sparsity=sparsity)
     lap = ComplexLaplacian(g, values, leaders, formation, method, stats)
     if check:
         _raise_if_degenerate(lap)
@@ -590,8 +590,9 @@ def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
         method = "lu"
         try:
             lu = spla.splu(sp.csc_array(ff))
-            inv = spla.LinearOperator(ff.shape, matvec=lu.solve, rmatvec=lambda x: lu.solve(x, "H"),
-                                      dtype=complex)
+            inv = spla.LinearOperator(
+                ff.shape, matvec=lu.solve, rmatvec=lambda x: lu.solve(x, "H"), dtype=complex
+            )
             cond = float(spla.onenormest(sp.csc_array(ff)) * spla.onenormest(inv))
             ratio = 1.0 / cond if np.isfinite(cond) and cond > 0 else 0.0
         except RuntimeError:
@@ -682,7 +683,9 @@ def _verify_exact(lap: ComplexLaplacian) -> LaplacianCheck:
         n=n,
         rank=rank,
         max_row_sum=0.0 if not bad1 else float("nan"),
-        max_shape_residual=0.0 if not badx else max(abs(_exact.to_complex(rows_xi[i])) for i in badx),
+        max_shape_residual=0.0
+        if not badx
+        else max(abs(_exact.to_complex(rows_xi[i])) for i in badx),
         tolerance=0.0,
         rank_method="exact",
         sigma_ratio=None,
@@ -815,7 +818,9 @@ def laplacian_from_weights(weights, formation=None, *, n=None, leaders=(0, 1)) -
         dst = np.array([int(t[1]) for t in items], dtype=np.int64)
         vals = np.array([complex(t[2]) for t in items], dtype=complex)
     except (TypeError, ValueError, IndexError):
-        raise InputError("weights must be (j, i, w_ij) triples or a {(j, i): w_ij} mapping") from None
+        raise InputError(
+            "weights must be (j, i, w_ij) triples or a {(j, i): w_ij} mapping"
+        ) from None
     if n is None and formation is not None:
         n = as_formation(formation).n
     g = as_edge_list(np.column_stack([src, dst]), n=n)
@@ -866,7 +871,9 @@ def velocity_laplacian(graph, *, n: int | None = None, leaders=(0, 1), weights=N
     else:
         h = np.asarray(weights, dtype=float)
         if h.shape != (g.m,):
-            raise InputError(f"velocity weights: expected {g.m} values (one per edge), got {h.shape}")
+            raise InputError(
+                f"velocity weights: expected {g.m} values (one per edge), got {h.shape}"
+            )
     if not np.all(np.isfinite(h)) or np.any(h <= 0):
         k = int(np.flatnonzero(~(np.isfinite(h) & (h > 0)))[0])
         raise InputError(
