@@ -2,7 +2,8 @@
 
 The pipeline follows the method one concept per module: :mod:`lapform.graph`
 (two-rootedness), :mod:`lapform.formation` (shapes and similarity), :mod:`lapform.weights`
-(complex weight design), :mod:`lapform.scenario` (scenario files).
+(complex weight design), :mod:`lapform.gains` (stabilising gains),
+:mod:`lapform.scenario` (scenario files).
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -21,6 +22,13 @@ from .exceptions import (
     ScenarioError,
 )
 from .formation import Formation, SimilarityFit, as_formation
+from .gains import (
+    GainDesign,
+    design_gains,
+    follower_block,
+    formation_margin,
+    gain_spectrum,
+)
 from .graph import EdgeList, TwoRootedResult, Witness, as_edge_list, check_two_rooted, find_roots
 from .scenario import Scenario, builtin_scenarios, load_scenario
 from .solver import SolverStats
@@ -43,6 +51,7 @@ __all__ = [
     "DegenerateDesignError",
     "EdgeList",
     "Formation",
+    "GainDesign",
     "GraphConditionError",
     "InfeasibleError",
     "InputError",
@@ -64,8 +73,12 @@ __all__ = [
     "as_formation",
     "builtin_scenarios",
     "check_two_rooted",
+    "design_gains",
     "design_weights",
     "find_roots",
+    "follower_block",
+    "formation_margin",
+    "gain_spectrum",
     "laplacian_from_matrix",
     "laplacian_from_weights",
     "load_scenario",
