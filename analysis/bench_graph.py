@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python analysis/bench_graph.py            # full run (a few minutes on 2 slow cores)
+    python analysis/bench_graph.py            # full run (about 1 minute on 2 slow cores)
     python analysis/bench_graph.py --quick    # smaller sizes, sampled naive check
     python analysis/bench_graph.py --seed 7   # other random graphs
 
@@ -48,6 +48,7 @@ single run otherwise. Ratios are contender time / lapform time. No network is ne
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -67,6 +68,9 @@ except ImportError:  # pragma: no cover - optional contender
 ROOTS = (0, 1)
 REPEAT_BELOW = 1.0  # seconds: repeat (best of 3) only what runs faster than this
 TOL = 1e-6
+NAIVE_MAX = 10**4  # largest n for the naive check
+NAIVE_SAMPLE = 1000  # deletions sampled when the naive check is not run in full
+NX_MAX = 10**5  # largest n for networkx
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -86,8 +90,17 @@ def timed(fn, *, repeats: int = 3):
 
 
 def fmt_n(n: int) -> str:
-    e = int(round(np.log10(n)))
+    e = round(np.log10(n))
     return f"1e{e}" if 10**e == n else str(n)
+
+
+def fmt_sci(x: int) -> str:
+    """``2999996`` -> ``3e6``."""
+    e = len(str(x)) - 1
+    mant = x / 10**e
+    if round(mant) == 10:
+        mant, e = 1.0, e + 1
+    return f"{mant:.0f}e{e}"
 
 
 def fmt_t(t: float | None, approx: bool = False) -> str:
@@ -104,13 +117,13 @@ def fmt_r(r: float | None, approx: bool = False) -> str:
     return ("~" if approx else "") + s
 
 
-def table(header: list[str], rows: list[list[str]], left: int = 1) -> str:
-    """Fixed-width text table; the first ``left`` columns are left-aligned."""
+def table(header: list[str], rows: list[list[str]], left: tuple[int, ...] = ()) -> str:
+    """Fixed-width text table; columns in ``left`` are left-aligned, the rest right."""
     widths = [max(len(h), *(len(r[k]) for r in rows)) for k, h in enumerate(header)]
 
     def line(cells):
         return "  ".join(
-            c.ljust(w) if k < left else c.rjust(w)
+            c.ljust(w) if k in left else c.rjust(w)
             for k, (c, w) in enumerate(zip(cells, widths, strict=True))
         ).rstrip()
 
@@ -282,11 +295,91 @@ def ig_failing(dom, n: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- part 1
 
 
+def _diff(name: str, mine: np.ndarray, theirs: np.ndarray) -> str:
+    return (
+        f"only-{name} {np.setdiff1d(mine, theirs)[:10].tolist()}, "
+        f"only-lapform {np.setdiff1d(theirs, mine)[:10].tolist()}"
+    )
+
+
+def bench_graph(args, fam: str, n: int, problems: list[str], notes: list[str], *,
+                naive_full: bool):
+    """Time every contender on one graph: ``(table rows, m, lapform time)``."""
+    title, make = FAMILIES[fam]
+    edges = make(graph_rng(args.seed, fam, n), n)
+    m = edges.shape[0]
+    where = f"family {title}, n={n}, m={m}, seed={args.seed}"
+
+    t_lap, res = timed(lambda: lapform.check_two_rooted(edges, ROOTS, n=n))
+    fail = np.array(res.failing, dtype=np.int64)
+    unreach = np.array([v for v in fail.tolist() if res.cut_of(v) is None], dtype=np.int64)
+    if fam == "a" and not res.ok:
+        problems.append(f"lapform says NOT two-rooted on {where}: {res.summary()}")
+
+    head = [fmt_n(n), f"{m:,}", "yes" if res.ok else "no", f"{fail.size:,}", f"{unreach.size:,}"]
+    rows = [[*head, "lapform", "-", fmt_t(t_lap), fmt_t(t_lap), "1.00", "1.00", "-"]]
+    outdeg = np.bincount(edges[:, 0], minlength=n)
+    for r in ROOTS:
+        if outdeg[r] == 0:
+            other = ROOTS[1] if r == ROOTS[0] else ROOTS[0]
+            notes.append(
+                f"n={fmt_n(n)}: root {r} has no out-edges in this graph, so every follower "
+                f"reached at all is cut off by losing root {other}"
+            )
+
+    def row(name, t_build, t_call, agree, approx=False):
+        total = t_build + t_call
+        return [
+            *head, name, fmt_t(t_build), fmt_t(t_call, approx), fmt_t(total, approx),
+            fmt_r(t_call / t_lap, approx), fmt_r(total / t_lap, approx),
+            "yes" if agree else "NO",
+        ]
+
+    if n <= NAIVE_MAX:
+        t_b, adj = timed(lambda: naive_build(edges, n))
+        if naive_full:
+            deleted = np.arange(n)
+        else:
+            rng = np.random.default_rng([args.seed, 99, n])
+            deleted = np.sort(rng.choice(n, NAIVE_SAMPLE, replace=False))
+        t_c, (cut, lost) = timed(lambda: naive_check(adj, n, deleted))
+        want = fail if naive_full else predicted_cut(res, deleted)
+        agree = np.array_equal(cut, want) and np.array_equal(lost, unreach)
+        label = "naive BFS x n" if naive_full else f"naive BFS x {deleted.size}"
+        rows.append(row(label, t_b, t_c * n / deleted.size, agree, approx=not naive_full))
+        if not agree:
+            problems.append(
+                f"naive check disagrees with lapform on {where}: naive cut {cut.size} "
+                f"followers ({lost.size} unreachable), lapform predicts {want.size} "
+                f"({unreach.size}); {_diff('naive', cut, want)}"
+            )
+        del adj
+    if n <= NX_MAX:
+        t_b, g = timed(lambda: nx_build(edges, n))
+        t_c, bad = timed(lambda: nx_check(g, n))
+        agree = np.array_equal(bad, fail)
+        rows.append(row("networkx idom", t_b, t_c, agree))
+        if not agree:
+            problems.append(f"networkx disagrees with lapform on {where}: {_diff('nx', bad, fail)}")
+        del g
+    if igraph is not None:
+        t_b, g = timed(lambda: ig_build(edges, n))
+        t_c, dom = timed(lambda: g.dominator(n, mode="out"))
+        bad = ig_failing(dom, n)
+        agree = np.array_equal(bad, fail)
+        rows.append(row("igraph dominator", t_b, t_c, agree))
+        if not agree:
+            problems.append(
+                f"igraph disagrees with lapform on {where}: {_diff('igraph', bad, fail)}"
+            )
+        del g, dom
+    return rows, m, t_lap
+
+
 def bench_two_rooted(args, problems: list[str]) -> dict:
+    """Part 1; returns ``{family: (n, m, lapform time)}`` at the largest size."""
     sizes = [10**3, 10**4] if args.quick else [10**3, 10**4, 10**5, 10**6]
-    naive_max, nx_max = 10**4, 10**5
     naive_full_max = 10**3 if args.quick else 10**4
-    naive_sample = 1000
 
     tiny = np.array([[0, 2], [1, 2], [0, 3], [2, 3]], dtype=np.int64)
     t0 = time.perf_counter()
@@ -301,88 +394,26 @@ def bench_two_rooted(args, problems: list[str]) -> dict:
     print()
 
     big = {}
-    for fam, (title, make) in FAMILIES.items():
-        rows = []
+    for fam, (title, _) in FAMILIES.items():
+        rows, notes = [], []
         for n in sizes:
-            edges = make(graph_rng(args.seed, fam, n), n)
-            m = edges.shape[0]
-            t_lap, res = timed(lambda e=edges, n=n: lapform.check_two_rooted(e, ROOTS, n=n))
-            fail = np.array(res.failing, dtype=np.int64)
-            unreach = np.array([v for v in fail.tolist() if res.cut_of(v) is None], np.int64)
-            if n == sizes[-1]:
-                big[fam] = (n, m, t_lap)
-            verdict = "yes" if res.ok else "no"
-            head = [fmt_n(n), f"{m:,}", verdict, f"{fail.size:,}"]
-            rows.append([*head, "lapform", "-", fmt_t(t_lap), fmt_t(t_lap), "1.00", "1.00", "-"])
-            where = f"family {title}, n={n}, m={m}, seed={args.seed}"
-            if fam == "a" and not res.ok:
-                problems.append(f"lapform says NOT two-rooted on {where}: {res.summary()}")
-
-            def add(name, t_build, t_call, agree, approx=False):
-                total = (t_build or 0.0) + t_call
-                rows.append([
-                    *head, name, fmt_t(t_build), fmt_t(t_call, approx), fmt_t(total, approx),
-                    fmt_r(t_call / t_lap, approx), fmt_r(total / t_lap, approx),
-                    "yes" if agree else "NO",
-                ])
-
-            if n <= naive_max:
-                t_b, adj = timed(lambda e=edges, n=n: naive_build(e, n))
-                full = n <= naive_full_max
-                if full:
-                    deleted = np.arange(n)
-                else:
-                    rng = np.random.default_rng([args.seed, 99, n])
-                    deleted = np.sort(rng.choice(n, naive_sample, replace=False))
-                t_c, (cut, lost) = timed(lambda a=adj, n=n, d=deleted: naive_check(a, n, d))
-                want = fail if full else predicted_cut(res, deleted)
-                agree = np.array_equal(cut, want) and np.array_equal(lost, unreach)
-                if full:
-                    agree = agree and (cut.size == 0) == res.ok
-                label = "naive BFS x n" if full else f"naive BFS x {deleted.size}"
-                add(label, t_b, t_c * n / deleted.size, agree, approx=not full)
-                if not agree:
-                    problems.append(
-                        f"naive check disagrees with lapform on {where}: naive cut "
-                        f"{cut.size} followers ({lost.size} unreachable), lapform predicts "
-                        f"{want.size} ({unreach.size}); only-naive "
-                        f"{np.setdiff1d(cut, want)[:10].tolist()}, only-lapform "
-                        f"{np.setdiff1d(want, cut)[:10].tolist()}"
-                    )
-            if n <= nx_max:
-                t_b, g = timed(lambda e=edges, n=n: nx_build(e, n))
-                t_c, bad = timed(lambda g=g, n=n: nx_check(g, n))
-                agree = np.array_equal(bad, fail)
-                add("networkx idom", t_b, t_c, agree)
-                if not agree:
-                    problems.append(
-                        f"networkx disagrees with lapform on {where}: only-networkx "
-                        f"{np.setdiff1d(bad, fail)[:10].tolist()}, only-lapform "
-                        f"{np.setdiff1d(fail, bad)[:10].tolist()}"
-                    )
-                del g
-            if igraph is not None:
-                t_b, g = timed(lambda e=edges, n=n: ig_build(e, n))
-                t_c, dom = timed(lambda g=g, n=n: g.dominator(n, mode="out"))
-                bad = ig_failing(dom, n)
-                agree = np.array_equal(bad, fail)
-                add("igraph dominator", t_b, t_c, agree)
-                if not agree:
-                    problems.append(
-                        f"igraph disagrees with lapform on {where}: only-igraph "
-                        f"{np.setdiff1d(bad, fail)[:10].tolist()}, only-lapform "
-                        f"{np.setdiff1d(fail, bad)[:10].tolist()}"
-                    )
-                del g, dom
+            r, m, t_lap = bench_graph(
+                args, fam, n, problems, notes, naive_full=n <= naive_full_max
+            )
+            rows.extend(r)
+            big[fam] = (n, m, t_lap)
         print(f"Two-rooted check, family {title}, roots {ROOTS}, seed {args.seed}")
         print(table(
-            ["n", "m", "two-rooted", "failing", "contender", "build s", "call s", "total s",
-             "call/lap", "total/lap", "agrees"],
-            rows, left=0,
+            ["n", "m", "two-rooted", "failing", "unreached", "contender", "build s", "call s",
+             "total s", "call/lap", "total/lap", "agrees"],
+            rows, left=(2, 5),
         ))
+        for note in notes:
+            print("note:", note)
         print()
-    print("'~': extrapolated from a random sample of deletions. build = converting the")
-    print("(m, 2) array into the contender's graph structure; lapform's call includes that.")
+    print("unreached = followers no root reaches at all (counted in failing). '~' = extrapolated")
+    print("from a random sample of deletions. build = converting the (m, 2) array into the")
+    print("contender's graph structure; lapform's call includes that conversion.")
     print()
     return big
 
@@ -424,7 +455,7 @@ def bench_weights(args, problems: list[str]) -> None:
           f"{time.perf_counter() - t0:.3f} s; not counted below")
     print()
 
-    rows = []
+    rows, notes = [], []
     for n in sizes:
         rng = np.random.default_rng([args.seed, ord("w"), n])
         edges = two_rooted_graph(rng, n)
@@ -437,11 +468,13 @@ def bench_weights(args, problems: list[str]) -> None:
         t_nock, lap_nc = timed(
             lambda e=edges, x=xi: lapform.design_weights(e, x, leaders=ROOTS, check=False)
         )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", lapform.LapformWarning)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             t_socp, lap_s = timed(
                 lambda e=edges, x=xi: lapform.design_weights(e, x, leaders=ROOTS, method="socp")
             )
+        for msg in dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught):
+            notes.append(f"n={n}: design_weights(method='socp') warned: {msg}")
         run = followers if followers.size <= sample or n <= 200 else followers[:sample]
         approx = run.size < followers.size
         t_pf, w_pf = timed(lambda e=edges, x=xi, r=run: per_follower_cvxpy(e, x, r))
@@ -474,12 +507,14 @@ def bench_weights(args, problems: list[str]) -> None:
     print(f"Weight design on family (a) graphs, random complex-normal shape, seed {args.seed}")
     print(table(
         ["n", "m", "contender", "time s", "/lapform", "/lap nocheck", "max|dw|", "max|w|"],
-        rows, left=0,
+        rows, left=(2,),
     ))
     print("lapform least-norm = design_weights(edges, xi) as a user calls it (two-root check,")
     print("closed form, rank verification); check=False skips only the verification; socp is")
     print("verified too. max|dw| = largest |w - w_lapform| over the edges each contender weighed.")
     print("'~': per-follower time extrapolated from the first followers solved.")
+    for note in notes:
+        print("note:", note)
     print()
 
 
@@ -488,7 +523,7 @@ def bench_weights(args, problems: list[str]) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="smaller sizes (about 30 s)")
+    parser.add_argument("--quick", action="store_true", help="smaller sizes (about 15 s)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     args = parser.parse_args(argv)
 
@@ -498,6 +533,8 @@ def main(argv=None) -> int:
         f"igraph {getattr(igraph, '__version__', 'absent')}; seed {args.seed}"
         f"{', quick' if args.quick else ''}"
     )
+    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
+          f"(other busy processes distort these timings)")
     print()
     t_start = time.perf_counter()
     problems: list[str] = []
@@ -506,10 +543,12 @@ def main(argv=None) -> int:
 
     for fam, (n, m, t) in big.items():
         print(
-            f"two-root check, n={fmt_n(n)}, m={m / 10 ** round(np.log10(m)):.0f}e"
-            f"{round(np.log10(m))} ({FAMILIES[fam][0]}): {t:.2f} s (target < 2 s)"
+            f"two-root check, n={fmt_sci(n)}, m={fmt_sci(m)}: {t:.{2 if t >= 0.1 else 4}f} s"
+            f" (target < 2 s)"
+            f"  [family {FAMILIES[fam][0]}, m = {m:,}]"
         )
-    print(f"benchmark wall time: {time.perf_counter() - t_start:.1f} s")
+    print(f"benchmark wall time: {time.perf_counter() - t_start:.1f} s; load average at end "
+          f"{os.getloadavg()[0]:.2f}")
     if problems:
         print("\nDISAGREEMENTS:")
         for p in problems:

@@ -8,6 +8,7 @@ The pipeline follows the method one concept per module: :mod:`lapform.graph`
 
 from importlib.metadata import PackageNotFoundError, version
 
+from .certify import Certificate, RecheckResult, certify, recheck
 from .exceptions import (
     DegenerateDesignError,
     GraphConditionError,
@@ -32,6 +33,7 @@ from .gains import (
 from .graph import EdgeList, TwoRootedResult, Witness, as_edge_list, check_two_rooted, find_roots
 from .scenario import Scenario, builtin_scenarios, load_scenario
 from .solver import SolverStats
+from .system import FormationSystem, design, realify
 from .weights import (
     ComplexLaplacian,
     LaplacianCheck,
@@ -47,10 +49,12 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0"
 
 __all__ = [
+    "Certificate",
     "ComplexLaplacian",
     "DegenerateDesignError",
     "EdgeList",
     "Formation",
+    "FormationSystem",
     "GainDesign",
     "GraphConditionError",
     "InfeasibleError",
@@ -62,6 +66,7 @@ __all__ = [
     "LaplacianCheck",
     "NotTwoRootedError",
     "NumericalError",
+    "RecheckResult",
     "Scenario",
     "ScenarioError",
     "SimilarityFit",
@@ -72,7 +77,9 @@ __all__ = [
     "as_edge_list",
     "as_formation",
     "builtin_scenarios",
+    "certify",
     "check_two_rooted",
+    "design",
     "design_gains",
     "design_weights",
     "find_roots",
@@ -82,5 +89,7 @@ __all__ = [
     "laplacian_from_matrix",
     "laplacian_from_weights",
     "load_scenario",
+    "realify",
+    "recheck",
     "velocity_laplacian",
 ]

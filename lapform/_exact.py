@@ -126,3 +126,61 @@ def solve_shape(n: int, leaders, followers, sources, targets, w) -> list | None:
     for v, k in pos.items():
         xi[v] = (sol[k, 0], sol[nf + k, 0])
     return xi
+
+
+def embed(entries) -> flint.fmpq_mat:
+    """Real embedding ``[[A, −B], [B, A]]`` of a k×k Gaussian-rational matrix A + jB."""
+    k = len(entries)
+    size = 2 * k
+    flat = [ZERO] * (size * size)
+    for r, row in enumerate(entries):
+        for c, (re, im) in enumerate(row):
+            flat[r * size + c] = re
+            flat[r * size + k + c] = -im
+            flat[(k + r) * size + c] = im
+            flat[(k + r) * size + k + c] = re
+    return flint.fmpq_mat(size, size, flat)
+
+
+def unembed(mat: flint.fmpq_mat) -> list:
+    """The k×k Gaussian-rational matrix whose real embedding is ``mat``."""
+    k = mat.nrows() // 2
+    return [[(mat[r, c], mat[k + r, c]) for c in range(k)] for r in range(k)]
+
+
+def positive_definite(mat: flint.fmpq_mat) -> tuple[bool, int | None]:
+    """Exact test that a symmetric rational matrix is positive definite.
+
+    Sylvester's criterion: every leading principal minor is positive. The matrix is
+    scaled to integers and factored fraction-free (Bareiss, ``fmpz_mat.fflu``); without
+    row exchanges the diagonal of U holds exactly those minors. A row exchange means a
+    leading minor vanished. Returns ``(ok, index)`` with the first failing minor's index.
+    """
+    if mat != mat.transpose():
+        return False, None
+    n = mat.nrows()
+    num, _ = mat.numer_denom()  # mat = num / den with den > 0: same definiteness
+    perm, _, _, upper = num.fflu()
+    for i in range(n):
+        if perm[i, i] != 1:
+            return False, i
+        if upper[i, i] <= 0:
+            return False, i
+    return True, None
+
+
+def dyadic(x: float, exponent: int) -> flint.fmpq:
+    """``x`` rounded to the nearest multiple of 2**-exponent, exactly."""
+    return flint.fmpq(round(x * 2.0**exponent), 2**exponent)
+
+
+def parse(text: str) -> flint.fmpq:
+    """An exact rational from ``'p/q'`` or an integer string."""
+    f = Fraction(text)
+    return flint.fmpq(f.numerator, f.denominator)
+
+
+def exact_float(x: float) -> flint.fmpq:
+    """The exact binary value of a float (no decimal rounding)."""
+    f = Fraction(float(x))
+    return flint.fmpq(f.numerator, f.denominator)

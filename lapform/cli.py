@@ -107,7 +107,80 @@ def _analyse(scenario):
     ]
     ok = ok and hmin > 0
     report["velocity"] = {"min_re_eig_hff": hmin}
+
+    lap = laps.get("given", laps["designed"])
+    gain_report, gain_lines, gains_ok = _gains_section(scenario, lap)
+    report["gains"] = gain_report
+    lines += gain_lines
+    ok = ok and gains_ok
+
+    cert = _certificate_section(scenario, lap, h)
+    report["certificate"] = cert.to_dict()
+    lines += [
+        "",
+        "certificate (the scenario's own design)"
+        if scenario.gains is not None
+        else "certificate (designed gains)",
+    ]
+    lines += ["  " + line for line in cert.summary().splitlines()]
+    ok = ok and bool(cert)
     report["ok"] = ok
+    return report, lines, ok
+
+
+def _certificate_section(scenario, lap, h):
+    """Numeric and exact certificate of the scenario's system."""
+    from .certify import certify
+    from .system import FormationSystem, design
+
+    if scenario.gains is not None:
+        system = FormationSystem(
+            lap, scenario.gains, np.asarray(h.toarray() if hasattr(h, "toarray") else h)
+        )
+    else:
+        system = design(scenario)
+    return certify(system, exact=True)
+
+
+def _gains_section(scenario, lap):
+    """Designed gains beside the scenario's own (e.g. the paper's D2)."""
+    from .gains import design_gains, formation_margin
+
+    opts = dict(scenario.gain_options)
+    title = "given Laplacian" if lap.method == "matrix" else "designed weights"
+    lines = ["", f"gains D (for the {title})"]
+    report: dict = {}
+    if scenario.gains is not None:
+        given = formation_margin(lap, scenario.gains)
+        bound = float(opts.pop("bound", np.abs(scenario.gains).max()))
+        lines.append(
+            f"  scenario's D: min Re λ(D_f L_ff) = {given:.4f}"
+            + (" (stable)" if given > 0 else " (NOT stable)")
+            + f", max|d| = {np.abs(scenario.gains).max():g}"
+        )
+        report["given"] = {"margin": given, "d": [[z.real, z.imag] for z in scenario.gains]}
+    else:
+        bound = float(opts.pop("bound", 10.0))
+        given = None
+    design = design_gains(lap, bound=bound, **opts)
+    lines.append(
+        f"  designed D ({design.method}, |d| <= {bound:g}): min Re λ(D_f L_ff) = "
+        f"{design.margin:.4f}" + (f", {design.margin / given:.2f}x the scenario's" if given else "")
+    )
+    for i in range(scenario.n):
+        if i in scenario.leaders:
+            continue
+        mine = _fmt(design.d[i])
+        theirs = f"   (scenario {_fmt(scenario.gains[i])})" if scenario.gains is not None else ""
+        lines.append(f"    d[{i}] = {mine}{theirs}")
+    lines.append(
+        "  candidates: "
+        + ", ".join(f"{k} {v:.4f}" for k, v in design.candidates.items())
+        + f"  ({design.stats.solve_time:.1f} s)"
+    )
+    lines.extend(f"  note: {n}" for n in design.notes)
+    report["designed"] = design.to_dict()
+    ok = design.margin > 0 and (given is None or given > 0)
     return report, lines, ok
 
 

@@ -23,10 +23,12 @@ Schema (every key outside this list is an error)::
     sparsity = 0.0                   # socp: l1 penalty
 
     [gains]
-    d = ["1", "1", "-4j", ...]       # explicit gains, or design options:
-    method = "auto"
-    bound = 10.0
+    d = ["1", "1", "-4j", ...]       # explicit gains, and/or design options:
+    method = "auto"                  # auto, ballantine, sdp, nlp
+    bound = 10.0                     # |d_i| <= bound (default: max |d| of the given gains)
     seed = 0
+    time_budget = 8.0                # seconds for the optimisation
+    starts = 4                       # random NLP starts (default: as many as fit)
 
     [initial]
     positions = [...]                # one point per agent
@@ -67,7 +69,14 @@ _SCHEMA: dict[str, dict[str, str] | str] = {
         "velocity_weights": "list",
     },
     "weights": {"method": "str", "bound": "number", "sparsity": "number"},
-    "gains": {"d": "list", "method": "str", "bound": "number", "seed": "int"},
+    "gains": {
+        "d": "list",
+        "method": "str",
+        "bound": "number",
+        "seed": "int",
+        "time_budget": "number",
+        "starts": "int",
+    },
     "initial": {"positions": "list", "velocities": "list"},
     "motion": {"leader_velocity": "point", "duration": "number"},
 }
@@ -445,9 +454,15 @@ def _build(data: dict, source: str) -> Scenario:
                     source=source,
                     key="gains.d",
                 )
-    for key in ("bound",):
+    for key in ("bound", "time_budget"):
         if key in gains_tab and not gains_tab[key] > 0:
             raise ScenarioError("must be positive", source=source, key=f"gains.{key}")
+    if gains_tab.get("method", "auto") not in ("auto", "ballantine", "sdp", "nlp"):
+        raise ScenarioError(
+            f"must be one of auto, ballantine, sdp, nlp; got {gains_tab['method']!r}",
+            source=source,
+            key="gains.method",
+        )
     for key in ("bound", "sparsity"):
         if key in wopts and (wopts[key] < 0 or (key == "bound" and wopts[key] == 0)):
             raise ScenarioError(

@@ -109,7 +109,7 @@ class LaplacianCheck:
 
     def summary(self) -> str:
         """A short human-readable verdict."""
-        how = "proven exactly" if self.exact else f"numerically ({self.rank_method})"
+        how = "(proven exactly)" if self.exact else f"(numerically, {self.rank_method})"
         head = "verified" if self.ok else "FAILED"
         lines = [
             f"Laplacian {head} {how}: rank {self.rank} (need {self.required_rank}), "
@@ -367,9 +367,10 @@ def _socp(xi, g, followers, *, bound, sparsity):
     shape_op = sp.csr_array((a, (rows, cols)), shape=(followers.size, m))
     sum_op = sp.csr_array((np.ones(m), (rows, cols)), shape=(followers.size, m))
     w = cp.Variable(m, complex=True)
-    objective = cp.sum_squares(w)
+    # a real stacking keeps cvxpy's canonicalisation vectorised (complex sum_squares is not)
+    objective = cp.sum_squares(cp.hstack([cp.real(w), cp.imag(w)]))
     if sparsity:
-        objective = objective + sparsity * cp.norm1(w)
+        objective = objective + sparsity * cp.sum(cp.abs(w))
     cons = [shape_op @ w == 0, sum_op @ w == 1]
     if bound is not None:
         cons.append(cp.abs(w) <= bound)
@@ -617,27 +618,41 @@ def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
     )
 
 
+def exact_data(lap: ComplexLaplacian):
+    """Exact weights and shape of a Laplacian: ``(w, xi, proven)``.
+
+    Least-norm designs are rebuilt exactly from the rational shape; other Laplacians
+    have their weights read as the decimals they print as. Without a given shape, ξ is
+    solved exactly from the kernel. ``xi`` is ``None`` when L_ff is exactly singular.
+    """
+    from . import _exact
+
+    g = lap.edge_list
+    proven = []
+    if lap.method == "least-norm":
+        xi = [_exact.gaussian(z) for z in lap.formation.points]
+        w = _exact.least_norm_weights(xi, g.sources, g.targets)
+        proven.append("weights rebuilt exactly from the rational shape by the least-norm formula")
+        return w, xi, proven
+    w = [_exact.gaussian(complex(z)) for z in lap.values]
+    proven.append("weights read exactly as the decimals they print as")
+    if lap.formation_from_kernel:
+        xi = _exact.solve_shape(lap.n, lap.leaders, lap.followers, g.sources, g.targets, w)
+        if xi is not None:
+            proven.append("ξ solved exactly from L_ff ξ_f = −L_fl ξ_l with ξ_r1 = 0, ξ_r2 = 1")
+        return w, xi, proven
+    return w, [_exact.gaussian(z) for z in lap.formation.points], proven
+
+
 def _verify_exact(lap: ComplexLaplacian) -> LaplacianCheck:
     from . import _exact
 
     g = lap.edge_list
     n = lap.n
     f = lap.followers
-    proven = []
-    if lap.method == "least-norm":
-        xi = [_exact.gaussian(z) for z in lap.formation.points]
-        w = _exact.least_norm_weights(xi, g.sources, g.targets)
-        proven.append("weights rebuilt exactly from the rational shape by the least-norm formula")
-    else:
-        w = [_exact.gaussian(complex(z)) for z in lap.values]
-        proven.append("weights read exactly as the decimals they print as")
-        if lap.formation_from_kernel:
-            xi = _exact.solve_shape(n, lap.leaders, f, g.sources, g.targets, w)
-            if xi is None:
-                return _exact_failure(lap, "L_ff is exactly singular: rank L < n − 2")
-            proven.append("ξ solved exactly from L_ff ξ_f = −L_fl ξ_l with ξ_r1 = 0, ξ_r2 = 1")
-        else:
-            xi = [_exact.gaussian(z) for z in lap.formation.points]
+    w, xi, proven = exact_data(lap)
+    if xi is None:
+        return _exact_failure(lap, "L_ff is exactly singular: rank L < n − 2")
     dev = max(
         (abs(_exact.to_complex(q) - complex(v)) for q, v in zip(w, lap.values, strict=True)),
         default=0.0,
