@@ -713,7 +713,7 @@ def design_gains(
     >>> import lapform
     >>> L2 = lapform.load_scenario("paper-six").position_laplacian
     >>> g = lapform.design_gains(L2, method="ballantine", bound=4)
-    >>> g.margin > 0 and max(abs(g.d)) <= 4 + 1e-9
+    >>> bool(g.margin > 0 and max(abs(g.d)) <= 4 + 1e-9)
     True
     """
     if method not in METHODS:
