@@ -35,31 +35,42 @@ ratio = margin / Ballantine's margin, check = the margin recomputed independentl
 1e-9 relative, is positive, and max |d_f| <= bound; notes = the design's notes,
 abbreviated, plus the winner of ``auto`` and non-optimal solver statuses.
 
-Each method is called once on a small problem before timing (imports of cvxpy, CasADi
-and IPOPT are reported on their own line). ``nlp``/``auto`` fill their budget with random
-starts, so their results depend somewhat on the machine's speed and load. The script
-ends with PASS/FAIL lines for the targets: ``nlp`` and ``auto`` finish within 10 s at
-n = 60, and reach at least 3x Ballantine's margin at n = 30 and 60. The exit status is 1
+BLAS and OpenMP run single-threaded (OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=1) unless
+those variables are set: with OpenBLAS's own threads on a loaded 2-core machine a single
+118 x 118 eigenvalue solve was seen to take 0.4-1 s instead of ~10 ms. Each method is
+called once on a small problem before timing (the imports of cvxpy, CasADi and IPOPT
+are reported on their own line). ``nlp``/``auto`` fill their budget with random starts,
+so their results depend somewhat on the machine's speed and load. The script ends with
+PASS/FAIL lines for the targets: ``nlp`` and ``auto`` finish within 10 s at n = 60 and
+reach at least 3x Ballantine's margin at n = 30 and 60. The exit status is 1
 when a check fails or lapform raises, else 0 (targets are informational).
 """
 
 from __future__ import annotations
 
-import argparse
-import inspect
 import os
-import platform
-import re
-import sys
-import time
-from dataclasses import dataclass
 
-import numpy as np
-import scipy
-from scipy.optimize import minimize
+# Single-threaded BLAS/OpenMP unless the caller set these: on a small shared machine
+# OpenBLAS's worker threads turn the many small eigen-solves here into stalls of up to a
+# second each (seen on 2 cores with another job running), which swamps what is measured.
+THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+for _var in THREAD_VARS:
+    os.environ.setdefault(_var, "1")
 
-import lapform
-from lapform.gains import SDP_AUTO_MAX
+import argparse  # noqa: E402
+import inspect  # noqa: E402
+import platform  # noqa: E402
+import re  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+from scipy.optimize import minimize  # noqa: E402
+
+import lapform  # noqa: E402
+from lapform.gains import SDP_AUTO_MAX  # noqa: E402
 
 ROOTS = (0, 1)
 BOUND = 10.0
@@ -333,6 +344,8 @@ def main(argv=None) -> int:
         f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
         f"seed {args.seed}, bound {BOUND:g}, time_budget {budget_text}, nlp/auto seed {NLP_SEED}"
     )
+    threads = ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARS)
+    print(f"threads: {threads} (the script's default is 1; set them to override)")
     print(f"warm-up (one call per method on n=8: imports, solver set-up): {warm_up():.2f} s")
     print(flush=True)
 
