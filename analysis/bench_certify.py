@@ -111,7 +111,10 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--sympy-max", type=int, default=12, help="largest n for the sympy baseline (n = 24 takes over 10 minutes)"
+        "--sympy-max",
+        type=int,
+        default=12,
+        help="largest n for the sympy baseline (n = 24 takes over 10 minutes)",
     )
     args = parser.parse_args(argv)
     sizes = (6, 12, 24) if args.quick else (6, 12, 24, 48)

@@ -32,6 +32,7 @@ from .gains import (
 )
 from .graph import EdgeList, TwoRootedResult, Witness, as_edge_list, check_two_rooted, find_roots
 from .scenario import Scenario, builtin_scenarios, load_scenario
+from .simulate import Trajectory, simulate
 from .solver import SolverStats
 from .system import FormationSystem, design, realify
 from .weights import (
@@ -71,6 +72,7 @@ __all__ = [
     "ScenarioError",
     "SimilarityFit",
     "SolverStats",
+    "Trajectory",
     "TwoRootedResult",
     "Witness",
     "__version__",
@@ -91,5 +93,6 @@ __all__ = [
     "load_scenario",
     "realify",
     "recheck",
+    "simulate",
     "velocity_laplacian",
 ]

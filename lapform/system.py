@@ -194,6 +194,44 @@ class FormationSystem:
         """min Re λ(H_ff)."""
         return float(np.linalg.eigvals(self.blocks()["H_ff"]).real.min())
 
+    def margins(self, max_dense: int = 500) -> tuple[float, float] | None:
+        """``(formation margin, velocity margin)``, cached.
+
+        Dense eigenvalues up to ``max_dense`` followers; above, a bounded ARPACK search
+        for the eigenvalue of smallest real part, ``None`` when it does not converge.
+        """
+        cache = self.__dict__.setdefault("_margins", {})
+        if max_dense in cache:
+            return cache[max_dense]
+        b = self.blocks()
+        m = b["D_f"][:, None] * b["L_ff"]
+        if self.followers.size <= max_dense:
+            out = (
+                float(np.linalg.eigvals(m).real.min()),
+                float(np.linalg.eigvals(b["H_ff"]).real.min()),
+            )
+        else:
+            from scipy.sparse.linalg import ArpackNoConvergence, eigs
+
+            try:
+                out = tuple(
+                    float(
+                        eigs(
+                            sp.csr_array(x),
+                            k=1,
+                            which="SR",
+                            maxiter=300,
+                            tol=1e-8,
+                            return_eigenvectors=False,
+                        )[0].real
+                    )
+                    for x in (m, b["H_ff"])
+                )
+            except ArpackNoConvergence:
+                out = None
+        cache[max_dense] = out
+        return out
+
     def steady_state_map(self) -> np.ndarray:
         """``−L_ff⁻¹ L_fl``: where followers settle for given leader positions (eq. 12-13)."""
         b = self.blocks()
