@@ -659,7 +659,7 @@ def design_gains(
     bound: float = 10.0,
     seed: int | None = None,
     time_budget: float = 8.0,
-    starts: int | None = None,
+    starts: int | None = 6,
     sdp_iterations: int = 5,
     solver: str = "CLARABEL",
 ) -> GainDesign:
@@ -679,10 +679,10 @@ def design_gains(
         Seed of the random starting points of ``"nlp"``/``"auto"``; same seed, same result.
     time_budget : float
         Seconds ``"nlp"``, ``"sdp"`` and ``"auto"`` may spend (Ballantine always runs).
-    starts : int, optional
+    starts : int or None
         Random starting points of ``"nlp"`` in addition to the Ballantine (and SDP)
-        points; by default as many as fit in a third of the time budget (at most 24).
-        Pass a number for results that do not depend on the machine's speed.
+        points. ``None``: as many as fit in a third of the time budget (at most 24),
+        which makes the result depend on the machine's speed.
     sdp_iterations : int
         Lyapunov iterations of ``"sdp"``.
     solver : str
@@ -757,13 +757,24 @@ def design_gains(
         if d_n is not None:
             candidates["nlp"] = m_n
             results["nlp"] = (d_n, m_n, None)
+        if not statuses:
+            spent = time.perf_counter() - t0
+            notes.append(
+                f"IPOPT did not run: the earlier steps used the whole time budget "
+                f"({spent:.1f} s of {time_budget:g} s); raise time_budget"
+            )
         if method == "nlp":
-            status = statuses[-1] if statuses else "time_budget"
+            counts = {st: statuses.count(st) for st in dict.fromkeys(statuses)}
+            status = (
+                "IPOPT " + ", ".join(f"{k} x{v}" for k, v in counts.items())
+                if statuses
+                else ("time_budget")
+            )
 
     pick = method if method != "auto" else max(results, key=lambda key: results[key][1])
     if pick not in results:
         pick = "ballantine"
-        notes.append(f"{method} found no feasible point within the time budget; Ballantine kept")
+        notes.append(f"{method} returned no point; Ballantine's design is kept")
     d_f, margin, lower = results[pick]
     over = float(np.abs(d_f).max()) / bound
     if over > 1 + 1e-9:
