@@ -31,21 +31,9 @@ import lapform
 from lapform import _exact
 
 
-def two_rooted_edges(rng, n, extra):
-    edges = set()
-    for i in range(2, n):
-        a, b = rng.choice(i, size=2, replace=False)
-        edges.update({(int(a), i), (int(b), i)})
-    for _ in range(extra):
-        j, i = (int(v) for v in rng.integers(0, n, size=2))
-        if i != j and i >= 2:
-            edges.add((j, i))
-    return sorted(edges)
-
-
 def system_for(n, seed):
     rng = np.random.default_rng(seed + n)
-    edges = two_rooted_edges(rng, n, extra=n)
+    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
     while True:
         shape = rng.integers(-20, 21, n) + 1j * rng.integers(-20, 21, n)
         if len(set(shape.tolist())) == n:

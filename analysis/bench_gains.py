@@ -10,7 +10,7 @@ Run from the repository root::
 Problems. For each n (default 10, 30, 60, 120) a seeded random two-rooted sensing graph
 from the roots (0, 1) with cycles among the followers (every node i >= 2 receives from
 two distinct earlier nodes, plus n random extra edges, the construction of
-``two_rooted_edges`` in tests/conftest.py), a random generic shape (complex standard
+``lapform.random_two_rooted``), a random generic shape (complex standard
 normal points) and the least-norm complex Laplacian L from ``lapform.design_weights``.
 The formation margin of gains d is min Re λ(diag(d_f) L_ff) over the k = n − 2
 followers f; every design maximises it subject to |d_i| <= 10.
@@ -104,25 +104,6 @@ NOTE_MAX = 40
 # ------------------------------------------------------------------------------ problems
 
 
-def two_rooted_edges(rng: np.random.Generator, n: int, extra: int) -> list[tuple[int, int]]:
-    """A two-rooted graph from roots 0 and 1 with cycles among the followers.
-
-    Every node i >= 2 receives from two distinct earlier nodes (two-rooted by induction);
-    ``extra`` further random edges, many pointing backwards, add cycles. (A copy of the
-    test suite's generator in tests/conftest.py.)
-    """
-    edges = set()
-    for i in range(2, n):
-        a, b = rng.choice(i, size=2, replace=False)
-        edges.add((int(a), i))
-        edges.add((int(b), i))
-    for _ in range(extra):
-        j, i = (int(v) for v in rng.integers(0, n, size=2))
-        if i != j and i >= 2:
-            edges.add((j, i))
-    return sorted(edges)
-
-
 @dataclass
 class Problem:
     n: int
@@ -134,7 +115,7 @@ class Problem:
 
 def make_problem(n: int, seed: int) -> Problem:
     rng = np.random.default_rng([seed, n])
-    edges = two_rooted_edges(rng, n, extra=n)
+    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
     xi = rng.standard_normal(n) + 1j * rng.standard_normal(n)
     lap = lapform.design_weights(edges, xi, leaders=ROOTS)
     f = np.setdiff1d(np.arange(n), ROOTS)

@@ -39,17 +39,8 @@ from lapform.simulate import _linear_model
 
 def team(n: int, seed: int):
     rng = np.random.default_rng(seed + n)
-    edges = set()
-    for i in range(2, n):
-        a, b = rng.choice(i, size=2, replace=False)
-        edges.update({(int(a), i), (int(b), i)})
     acyclic = n > 200
-    if not acyclic:
-        for _ in range(n // 10):
-            j, i = (int(v) for v in rng.integers(2, n, size=2))
-            if i != j:
-                edges.add((j, i))
-    edges = sorted(edges)
+    edges = lapform.random_two_rooted(n, extra=0 if acyclic else n // 10, seed=rng)
     shape = rng.normal(size=n) + 1j * rng.normal(size=n)
     lap = lapform.design_weights(edges, shape)
     if acyclic:

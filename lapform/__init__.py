@@ -30,7 +30,15 @@ from .gains import (
     formation_margin,
     gain_spectrum,
 )
-from .graph import EdgeList, TwoRootedResult, Witness, as_edge_list, check_two_rooted, find_roots
+from .graph import (
+    EdgeList,
+    TwoRootedResult,
+    Witness,
+    as_edge_list,
+    check_two_rooted,
+    find_roots,
+    random_two_rooted,
+)
 from .scenario import Scenario, builtin_scenarios, load_scenario
 from .simulate import Trajectory, simulate
 from .solver import SolverStats
@@ -91,6 +99,7 @@ __all__ = [
     "laplacian_from_matrix",
     "laplacian_from_weights",
     "load_scenario",
+    "random_two_rooted",
     "realify",
     "recheck",
     "simulate",

@@ -16,8 +16,11 @@ IDX = np.int32
 
 
 @njit(cache=True)
-def csr(n, keys, values):  # pragma: no cover - compiled
-    """Counting sort of edges by ``keys``: ``(indptr, neighbours)`` in O(n + m)."""
+def csr_core(n, keys, values, with_ids):  # pragma: no cover - compiled
+    """Counting sort of edges by ``keys``: ``(indptr, neighbours, edge_ids)`` in O(n + m).
+
+    ``edge_ids`` (the edge behind every CSR slot) is filled only when ``with_ids``.
+    """
     m = keys.shape[0]
     indptr = np.zeros(n + 1, np.int64)
     for e in range(m):
@@ -26,33 +29,26 @@ def csr(n, keys, values):  # pragma: no cover - compiled
         indptr[v + 1] += indptr[v]
     pos = indptr[:-1].copy()
     neighbours = np.empty(m, IDX)
+    edge_ids = np.empty(m if with_ids else 0, np.int64)
     for e in range(m):
         k = keys[e]
         p = pos[k]
         neighbours[p] = values[e]
+        if with_ids:
+            edge_ids[p] = e
         pos[k] = p + 1
+    return indptr, neighbours, edge_ids
+
+
+def csr(n, keys, values):
+    """``(indptr, neighbours)`` of the edges sorted by ``keys``."""
+    indptr, neighbours, _ = csr_core(n, keys, values, False)
     return indptr, neighbours
 
 
-@njit(cache=True)
-def csr_ids(n, keys, values):  # pragma: no cover - compiled
-    """As :func:`csr`, also returning the edge id of every CSR slot."""
-    m = keys.shape[0]
-    indptr = np.zeros(n + 1, np.int64)
-    for e in range(m):
-        indptr[keys[e] + 1] += 1
-    for v in range(n):
-        indptr[v + 1] += indptr[v]
-    pos = indptr[:-1].copy()
-    neighbours = np.empty(m, IDX)
-    edge_ids = np.empty(m, np.int64)
-    for e in range(m):
-        k = keys[e]
-        p = pos[k]
-        neighbours[p] = values[e]
-        edge_ids[p] = e
-        pos[k] = p + 1
-    return indptr, neighbours, edge_ids
+def csr_ids(n, keys, values):
+    """``(indptr, neighbours, edge_ids)`` of the edges sorted by ``keys``."""
+    return csr_core(n, keys, values, True)
 
 
 @njit(cache=True)

@@ -30,6 +30,7 @@ __all__ = [
     "as_edge_list",
     "check_two_rooted",
     "find_roots",
+    "random_two_rooted",
 ]
 
 
@@ -645,3 +646,50 @@ def _disjoint_paths(g: EdgeList, roots: tuple[int, int], target: int):
             path.append(v)
         paths.append(path)
     return paths[0], paths[1]
+
+
+def random_two_rooted(n: int, *, extra: int = 0, seed=None) -> np.ndarray:
+    """A random graph that is two-rooted from the roots 0 and 1, as an (m, 2) edge array.
+
+    Every node i >= 2 receives from two distinct random nodes among 0..i-1, which makes
+    the graph two-rooted by induction; ``extra`` further random edges into followers
+    (from any node, so many point backwards) close cycles among the followers. Edges are
+    unique and sorted; self-loops are never produced.
+
+    Parameters
+    ----------
+    n : int
+        Number of nodes, at least 3.
+    extra : int
+        Number of extra random edges drawn (duplicates of existing edges are dropped).
+    seed : int, numpy.random.Generator or None
+
+    Examples
+    --------
+    >>> from lapform import random_two_rooted, check_two_rooted
+    >>> edges = random_two_rooted(50, extra=50, seed=1)
+    >>> bool(check_two_rooted(edges, (0, 1)))
+    True
+
+    Notes
+    -----
+    Vectorised: O(n + extra) work plus a sort to remove duplicates.
+    """
+    if n < 3:
+        raise InvalidGraphError(f"a two-rooted graph with followers needs n >= 3, got {n}")
+    rng = np.random.default_rng(seed)
+    i = np.arange(2, n, dtype=np.int64)
+    a = np.floor(rng.random(i.size) * i).astype(np.int64)
+    b = np.floor(rng.random(i.size) * (i - 1)).astype(np.int64)
+    b = b + (b >= a)
+    src = [a, b]
+    dst = [i, i]
+    if extra:
+        j = rng.integers(0, n, size=extra)
+        t = rng.integers(2, n, size=extra)
+        keep = j != t
+        src.append(j[keep])
+        dst.append(t[keep])
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    key = np.unique(src * np.int64(n) + dst)
+    return np.column_stack([key // n, key % n])

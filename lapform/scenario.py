@@ -360,6 +360,45 @@ def _same_edges(a: EdgeList, b: EdgeList) -> tuple[int, int] | None:
     return diff[0] if diff else None
 
 
+def _graph_and_matrix(graph: dict, kind: str, source: str, n: int, *, default):
+    """The ``kind`` ("position" or "velocity") edges and explicit Laplacian, if any.
+
+    The Laplacian comes from ``{kind}_laplacian`` rows or ``{kind}_weights`` triples; the
+    edges from ``{kind}``, which must then match the Laplacian's pattern, or from the
+    pattern alone. Without either, ``default`` (an error when it is ``None``).
+    """
+    real = kind == "velocity"
+    lap_key, w_key = f"{kind}_laplacian", f"{kind}_weights"
+    if lap_key in graph and w_key in graph:
+        raise ScenarioError(f"give {lap_key} or {w_key}, not both", source=source, key="graph")
+    mat = None
+    if lap_key in graph:
+        mat = _matrix(graph[lap_key], source, f"graph.{lap_key}", n, real=real)
+    elif w_key in graph:
+        mat = _weights_matrix(graph[w_key], source, f"graph.{w_key}", n, real=real)
+    if kind in graph:
+        edges = _edges(graph[kind], source, f"graph.{kind}", n)
+        if mat is not None:
+            diff = _same_edges(edges, _pattern(mat, n))
+            if diff is not None:
+                raise ScenarioError(
+                    f"the explicit {kind} Laplacian and the edge list disagree on edge {diff}; "
+                    f"make them match or drop one",
+                    source=source,
+                    key=f"graph.{kind}",
+                )
+        return edges, mat
+    if mat is not None:
+        return _pattern(mat, n), mat
+    if default is None:
+        raise ScenarioError(
+            f"missing the {kind} graph: give graph.{kind} (edges) or an explicit graph.{lap_key}",
+            source=source,
+            key=f"graph.{kind}",
+        )
+    return default, None
+
+
 def _build(data: dict, source: str) -> Scenario:
     _check_schema(data, source)
     if "name" not in data:
@@ -378,63 +417,8 @@ def _build(data: dict, source: str) -> Scenario:
         raise ScenarioError(str(err), source=source, key="leaders") from None
 
     graph = data.get("graph", {})
-    lap = None
-    if "position_laplacian" in graph and "position_weights" in graph:
-        raise ScenarioError(
-            "give position_laplacian or position_weights, not both", source=source, key="graph"
-        )
-    if "position_laplacian" in graph:
-        lap = _matrix(graph["position_laplacian"], source, "graph.position_laplacian", n)
-    elif "position_weights" in graph:
-        lap = _weights_matrix(graph["position_weights"], source, "graph.position_weights", n)
-    if "position" in graph:
-        pos = _edges(graph["position"], source, "graph.position", n)
-        if lap is not None:
-            diff = _same_edges(pos, _pattern(lap, n))
-            if diff is not None:
-                raise ScenarioError(
-                    f"the explicit Laplacian and the edge list disagree on edge {diff}; make "
-                    f"them match or drop one",
-                    source=source,
-                    key="graph.position",
-                )
-    elif lap is not None:
-        pos = _pattern(lap, n)
-    else:
-        raise ScenarioError(
-            "missing the position graph: give graph.position (edges) or an explicit "
-            "graph.position_laplacian",
-            source=source,
-            key="graph.position",
-        )
-
-    hmat = None
-    if "velocity_laplacian" in graph and "velocity_weights" in graph:
-        raise ScenarioError(
-            "give velocity_laplacian or velocity_weights, not both", source=source, key="graph"
-        )
-    if "velocity_laplacian" in graph:
-        hmat = _matrix(
-            graph["velocity_laplacian"], source, "graph.velocity_laplacian", n, real=True
-        )
-    elif "velocity_weights" in graph:
-        hmat = _weights_matrix(
-            graph["velocity_weights"], source, "graph.velocity_weights", n, real=True
-        )
-    if "velocity" in graph:
-        vel = _edges(graph["velocity"], source, "graph.velocity", n)
-        if hmat is not None:
-            diff = _same_edges(vel, _pattern(hmat, n))
-            if diff is not None:
-                raise ScenarioError(
-                    f"the explicit velocity Laplacian and the edge list disagree on edge {diff}",
-                    source=source,
-                    key="graph.velocity",
-                )
-    elif hmat is not None:
-        vel = _pattern(hmat, n)
-    else:
-        vel = pos
+    pos, lap = _graph_and_matrix(graph, "position", source, n, default=None)
+    vel, hmat = _graph_and_matrix(graph, "velocity", source, n, default=pos)
 
     wopts = dict(data.get("weights", {}))
     if wopts.get("method", "least-norm") not in ("least-norm", "socp"):

@@ -20,21 +20,10 @@ settings.load_profile("lapform")
 
 
 def two_rooted_edges(rng: np.random.Generator, n: int, extra: int) -> list[tuple[int, int]]:
-    """A two-rooted graph from roots 0 and 1 with cycles among the followers.
+    """``lapform.random_two_rooted`` as a list of tuples (hashable, for set checks)."""
+    from lapform import random_two_rooted
 
-    Every node i >= 2 receives from two distinct earlier nodes (two-rooted by induction);
-    ``extra`` further random edges, many pointing backwards, add cycles.
-    """
-    edges = set()
-    for i in range(2, n):
-        a, b = rng.choice(i, size=2, replace=False)
-        edges.add((int(a), i))
-        edges.add((int(b), i))
-    for _ in range(extra):
-        j, i = (int(v) for v in rng.integers(0, n, size=2))
-        if i != j and i >= 2:
-            edges.add((j, i))
-    return sorted(edges)
+    return [tuple(e) for e in random_two_rooted(n, extra=extra, seed=rng).tolist()]
 
 
 def relabel(edges, perm):
