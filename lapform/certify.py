@@ -290,7 +290,7 @@ def _exact_certificate(system, num: dict, gain_digits: int) -> dict:
     steps: list[dict] = []
 
     def step(claim: str, ok: bool, why: str = ""):
-        steps.append({"claim": claim, "ok": bool(ok), "why": why})
+        steps.append({"claim": claim, "ok": bool(ok), "why": "" if ok else why})
         return ok
 
     lap = system.laplacian
@@ -369,7 +369,7 @@ def _check_claims(data: dict) -> dict:
     steps: list[dict] = []
 
     def step(claim, ok, why=""):
-        steps.append({"claim": claim, "ok": bool(ok), "why": why})
+        steps.append({"claim": claim, "ok": bool(ok), "why": "" if ok else why})
         return ok
 
     def gq(pair):

@@ -1,8 +1,9 @@
 """The ``lapform`` command.
 
 Exit codes: 0 the design is verified; 1 it fails verification (not two-rooted,
-degenerate, unstable), with the reason; 2 bad input (missing file, TOML error, schema
-error). User errors are printed without a traceback.
+degenerate, unstable, a collision), with the reason; 2 bad input (missing file, TOML
+error, schema error). User errors are printed without a traceback, and nothing is
+written when a command fails.
 """
 
 from __future__ import annotations
@@ -12,200 +13,220 @@ import json
 import sys
 import time
 import warnings
+from pathlib import Path
 
-import numpy as np
-
-from .exceptions import GraphConditionError, InputError, LapformError, LapformWarning
+from .exceptions import InputError, LapformError, LapformWarning
 
 __all__ = ["main"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
-def _fmt(z: complex) -> str:
+def _fmt(z) -> str:
     z = complex(z)
     re = 0.0 if abs(z.real) < 5e-13 else z.real
     im = 0.0 if abs(z.imag) < 5e-13 else z.imag
     return f"{re:+.4f}{im:+.4f}j"
 
 
-def _analyse(scenario):
-    """Graph check and weights for a scenario: (report dict, human lines, ok)."""
-    from .graph import check_two_rooted
-    from .weights import design_weights, laplacian_from_matrix, velocity_laplacian
+class _Progress:
+    """Status lines on stderr for the pipeline's steps (quiet for instant ones)."""
 
-    lines = [f"scenario {scenario.name}: {scenario.n} agents, leaders {scenario.leaders}"]
-    if scenario.description:
-        lines.append(f"  {scenario.description}")
-    report: dict = {"scenario": scenario.name, "n": scenario.n, "leaders": list(scenario.leaders)}
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled
 
-    t0 = time.perf_counter()
-    tr = check_two_rooted(scenario.position_graph, scenario.leaders)
-    report["two_rooted"] = tr.to_dict()
+    def __call__(self, step: str, done: bool, seconds: float) -> None:
+        if not self.enabled:
+            return
+        if not done:
+            print(f"lapform: {step} ...", file=sys.stderr, flush=True)
+        elif seconds >= 0.05:
+            print(f"lapform: {step} done in {seconds:.2f} s", file=sys.stderr, flush=True)
+
+
+def _summary(analysis) -> list[str]:
+    """The human-readable account of an analysis."""
+    s = analysis.scenario
+    lines = [f"scenario {s.name}: {s.n} agents, leaders {s.leaders[0]} and {s.leaders[1]}"]
+    if s.description:
+        lines.append(f"  {s.description}")
+    tr = analysis.two_rooted
     lines += ["", "position graph", "  " + tr.summary()]
-    if not tr:
-        report["ok"] = False
-        return report, lines, False
-    certs = {}
-    for v in (f for f in range(scenario.n) if f not in scenario.leaders):
-        p1, p2 = tr.paths(v)
-        certs[v] = [p1, p2]
+    for v, (p1, p2) in analysis.paths.items():
         lines.append(
             f"  follower {v}: {' -> '.join(map(str, p1))}   |   {' -> '.join(map(str, p2))}"
         )
-    report["two_rooted"]["paths"] = {str(k): v for k, v in certs.items()}
-    report["two_rooted"]["seconds"] = time.perf_counter() - t0
+    if analysis.laplacian is not None:
+        for label, lap in (
+            ("given Laplacian (scenario)", analysis.laplacian),
+            ("designed weights (least-norm)", analysis.designed),
+        ):
+            if label.startswith("given") and lap.method != "matrix":
+                continue
+            lines += ["", label]
+            g = lap.edge_list
+            pairs = sorted(zip(g.targets.tolist(), g.sources.tolist(), lap.values, strict=True))
+            for i, j, w in pairs[:30]:
+                lines.append(f"  w[{i},{j}] = {_fmt(w)}")
+            if g.m > 30:
+                lines.append(f"  ... {g.m - 30} more")
+            key = "given" if label.startswith("given") else "designed"
+            for suffix, name in (("", "numeric"), (" exact", "exact  ")):
+                chk = analysis.checks.get(key + suffix)
+                if chk is not None:
+                    lines.append(f"  {name}: " + chk.summary().replace("\n", "\n  "))
+    sysm = analysis.system
+    if sysm is not None:
+        lines += [
+            "",
+            "velocity graph",
+            f"  every follower reached from a leader; min Re λ(H_ff) = "
+            f"{sysm.velocity_margin():.4f}",
+        ]
+        gd = analysis.gains
+        lines += ["", "gains D"]
+        if analysis.given_margin is not None:
+            lines.append(
+                f"  scenario's D: min Re λ(D_f L_ff) = {analysis.given_margin:.4f}"
+                + (" (stable)" if analysis.given_margin > 0 else " (NOT stable)")
+            )
+        if gd is not None:
+            ratio = (
+                f", {gd.margin / analysis.given_margin:.2f}x the scenario's"
+                if analysis.given_margin and analysis.given_margin > 0
+                else ""
+            )
+            lines.append(
+                f"  designed D ({gd.method}, |d| <= {gd.bound:g}): min Re λ(D_f L_ff) "
+                f"= {gd.margin:.4f}{ratio}"
+            )
+            for i in range(s.n):
+                if i in s.leaders:
+                    continue
+                theirs = f"   (scenario {_fmt(s.gains[i])})" if s.gains is not None else ""
+                lines.append(f"    d[{i}] = {_fmt(gd.d[i])}{theirs}")
+            lines.append(
+                "  candidates: "
+                + ", ".join(f"{k} {v:.4f}" for k, v in gd.candidates.items())
+                + f"  ({gd.stats.solve_time:.1f} s)"
+            )
+            lines.extend(f"  note: {n}" for n in gd.notes)
+    cert = analysis.certificate
+    if cert is not None:
+        which = "the scenario's gains" if s.gains is not None else "the designed gains"
+        lines += ["", f"certificate ({which})"]
+        lines += ["  " + line for line in cert.summary().splitlines()]
+    tr = analysis.trajectory
+    if tr is not None:
+        err = tr.formation_error()
+        lines += [
+            "",
+            "simulation",
+            f"  {tr.timepts[-1]:g} s ({tr.method}): formation error {err[0]:.3g} -> {err[-1]:.3e}",
+        ]
+    nav = analysis.navigation
+    if nav is not None and hasattr(nav, "summary"):
+        lines += ["", "navigation"] + ["  " + ln for ln in nav.summary().splitlines()]
+    return lines
 
-    ok = True
-    laps = {}
-    if scenario.position_laplacian is not None:
-        laps["given"] = laplacian_from_matrix(
-            scenario.position_laplacian, scenario.formation, leaders=scenario.leaders
-        )
-    opts = dict(scenario.weight_options)
-    laps["designed"] = design_weights(
-        scenario.position_graph, scenario.formation, leaders=scenario.leaders, **opts
-    )
-    report["weights"] = {}
-    for label, lap in laps.items():
-        num = lap.verify()
-        exact = lap.verify(exact=True)
-        ok = ok and num.ok and exact.ok
-        title = (
-            "given Laplacian (scenario)" if label == "given" else f"designed weights ({lap.method})"
-        )
-        lines += ["", title]
-        g = lap.edge_list
-        order = np.lexsort((g.sources, g.targets))
-        for k in order[:30]:
-            lines.append(f"  w[{int(g.targets[k])},{int(g.sources[k])}] = {_fmt(lap.values[k])}")
-        if g.m > 30:
-            lines.append(f"  ... {g.m - 30} more")
-        lines.append("  numeric: " + num.summary().replace("\n", "\n  "))
-        lines.append("  exact:   " + exact.summary().replace("\n", "\n  "))
-        report["weights"][label] = {
-            "laplacian": lap.to_dict(),
-            "numeric": num.to_dict(),
-            "exact": exact.to_dict(),
-        }
-    h = velocity_laplacian(
-        scenario.velocity_graph
-        if scenario.velocity_laplacian is None
-        else scenario.velocity_laplacian,
-        n=scenario.n,
-        leaders=scenario.leaders,
-    )
-    f = laps["designed"].followers
-    hff = np.asarray(h)[np.ix_(f, f)] if not hasattr(h, "tocsr") else h[f][:, f].toarray()
-    eig_h = np.linalg.eigvals(hff)
-    hmin = float(eig_h.real.min())
-    lines += [
-        "",
-        "velocity graph",
-        f"  every follower reached from a leader; min Re λ(H_ff) = {hmin:.4f}"
-        + (" (stable)" if hmin > 0 else " (NOT stable)"),
-    ]
-    ok = ok and hmin > 0
-    report["velocity"] = {"min_re_eig_hff": hmin}
 
-    lap = laps.get("given", laps["designed"])
-    gain_report, gain_lines, gains_ok = _gains_section(scenario, lap)
-    report["gains"] = gain_report
-    lines += gain_lines
-    ok = ok and gains_ok
-
-    cert = _certificate_section(scenario, lap, h)
-    report["certificate"] = cert.to_dict()
-    lines += [
-        "",
-        "certificate (the scenario's own design)"
-        if scenario.gains is not None
-        else "certificate (designed gains)",
-    ]
-    lines += ["  " + line for line in cert.summary().splitlines()]
-    ok = ok and bool(cert)
-    report["ok"] = ok
-    return report, lines, ok
-
-
-def _certificate_section(scenario, lap, h):
-    """Numeric and exact certificate of the scenario's system."""
-    from .certify import certify
-    from .system import FormationSystem, design
-
-    if scenario.gains is not None:
-        system = FormationSystem(
-            lap, scenario.gains, np.asarray(h.toarray() if hasattr(h, "toarray") else h)
-        )
+def _finish(analysis, args, extra: list[str] = ()) -> int:
+    if getattr(args, "json", False):
+        print(json.dumps(analysis.to_dict(), indent=1))
     else:
-        system = design(scenario)
-    return certify(system, exact=True)
+        print("\n".join(_summary(analysis) + list(extra)))
+        for note in analysis.notes:
+            print(f"note: {note}")
+        verdict = "VERIFIED" if analysis.ok else "FAILS VERIFICATION"
+        print(f"\nverdict: {verdict}")
+        for reason in analysis.failures:
+            print(f"  - {reason}")
+    return EXIT_OK if analysis.ok else EXIT_FAILED
 
 
-def _gains_section(scenario, lap):
-    """Designed gains beside the scenario's own (e.g. the paper's D2)."""
-    from .gains import design_gains, formation_margin
-
-    opts = dict(scenario.gain_options)
-    title = "given Laplacian" if lap.method == "matrix" else "designed weights"
-    lines = ["", f"gains D (for the {title})"]
-    report: dict = {}
-    if scenario.gains is not None:
-        given = formation_margin(lap, scenario.gains)
-        bound = float(opts.pop("bound", np.abs(scenario.gains).max()))
-        lines.append(
-            f"  scenario's D: min Re λ(D_f L_ff) = {given:.4f}"
-            + (" (stable)" if given > 0 else " (NOT stable)")
-            + f", max|d| = {np.abs(scenario.gains).max():g}"
-        )
-        report["given"] = {"margin": given, "d": [[z.real, z.imag] for z in scenario.gains]}
-    else:
-        bound = float(opts.pop("bound", 10.0))
-        given = None
-    design = design_gains(lap, bound=bound, **opts)
-    lines.append(
-        f"  designed D ({design.method}, |d| <= {bound:g}): min Re λ(D_f L_ff) = "
-        f"{design.margin:.4f}" + (f", {design.margin / given:.2f}x the scenario's" if given else "")
-    )
-    for i in range(scenario.n):
-        if i in scenario.leaders:
-            continue
-        mine = _fmt(design.d[i])
-        theirs = f"   (scenario {_fmt(scenario.gains[i])})" if scenario.gains is not None else ""
-        lines.append(f"    d[{i}] = {mine}{theirs}")
-    lines.append(
-        "  candidates: "
-        + ", ".join(f"{k} {v:.4f}" for k, v in design.candidates.items())
-        + f"  ({design.stats.solve_time:.1f} s)"
-    )
-    lines.extend(f"  note: {n}" for n in design.notes)
-    report["designed"] = design.to_dict()
-    ok = design.margin > 0 and (given is None or given > 0)
-    return report, lines, ok
-
-
-def _cmd_check(args) -> int:
+def _analyse(args, **kw):
+    from .pipeline import analyse
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    report, lines, ok = _analyse(scenario)
-    if args.json:
-        print(json.dumps(report, indent=2))
-    else:
-        print("\n".join(lines))
-        print("\nverdict: " + ("VERIFIED" if ok else "FAILED"))
-    return EXIT_OK if ok else EXIT_FAILED
+    return analyse(scenario, progress=_Progress(not getattr(args, "json", False)), **kw)
 
 
-def _cmd_demo(args) -> int:
+def _cmd_check(args) -> int:
+    analysis = _analyse(args, simulate=False, exact=None if not args.no_exact else False)
+    return _finish(analysis, args)
+
+
+def _cmd_design(args) -> int:
+    from .scenario import scenario_to_toml
+
+    out = Path(args.output)
+    if out.suffix != ".toml":
+        raise InputError(f"-o {args.output}: the output must be a .toml file")
+    analysis = _analyse(args, simulate=False, exact=False, design_gains=True)
+    if not analysis.ok or analysis.gains is None:
+        return _finish(analysis, args)
+    text = scenario_to_toml(analysis.scenario, weights=analysis.designed, gains=analysis.gains.d)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(out)
+    return _finish(analysis, args, [f"\nwrote the designed scenario to {out}"])
+
+
+def _cmd_certify(args) -> int:
+    analysis = _analyse(args, simulate=False, exact=args.exact, design_gains=False)
+    extra = []
+    if args.output and analysis.certificate is not None:
+        out = Path(args.output)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps(analysis.certificate.to_dict(), indent=1), encoding="utf-8")
+        tmp.replace(out)
+        extra.append(f"\nwrote the certificate to {out}")
+    return _finish(analysis, args, extra)
+
+
+def _cmd_simulate(args) -> int:
+    analysis = _analyse(args, simulate=True, exact=False, design_gains=False)
+    extra = []
+    if args.output and analysis.trajectory is not None:
+        from . import plotting
+
+        out = Path(args.output)
+        out.mkdir(parents=True, exist_ok=True)
+        tr = analysis.trajectory
+        (out / "trajectory.json").write_text(
+            json.dumps(tr.to_dict(every=max(1, tr.timepts.size // 500)))
+        )
+        plotting.save_figure(plotting.plot_trajectories(tr).figure, out / "trajectories.png")
+        plotting.save_figure(plotting.plot_formation_error(tr).figure, out / "formation_error.png")
+        extra.append(f"\nwrote trajectory.json and figures to {out}")
+    elif analysis.scenario.initial_positions is None:
+        raise InputError(f"{analysis.scenario.source}: [initial] positions are needed to simulate")
+    return _finish(analysis, args, extra)
+
+
+def _report(args, scenario_name: str, out_default: str | None = None) -> int:
+    from .pipeline import analyse
+    from .report import build_report
     from .scenario import load_scenario
 
     t0 = time.perf_counter()
-    scenario = load_scenario("paper-six")
-    _report, lines, ok = _analyse(scenario)
-    print("\n".join(lines))
-    print(f"\nverdict: {'VERIFIED' if ok else 'FAILED'} ({time.perf_counter() - t0:.2f} s)")
-    return EXIT_OK if ok else EXIT_FAILED
+    scenario = load_scenario(scenario_name)
+    analysis = analyse(scenario, progress=_Progress(True))
+    out = Path(args.output or out_default)
+    path = build_report(analysis, out)
+    code = _finish(analysis, args, [f"\nreport: {path}  ({time.perf_counter() - t0:.1f} s)"])
+    return code
+
+
+def _cmd_report(args) -> int:
+    return _report(args, args.scenario)
+
+
+def _cmd_demo(args) -> int:
+    return _report(args, "paper-six", out_default=str(Path("reports") / "demo"))
 
 
 def _cmd_scenarios(args) -> int:
@@ -220,34 +241,75 @@ def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
     p = argparse.ArgumentParser(
-        prog="lapform",
-        description="Formation control design with the complex Laplacian.",
+        prog="lapform", description="Formation control design with the complex Laplacian."
     )
     p.add_argument("--version", action="version", version=f"lapform {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    scen_help = "a scenario TOML file or a built-in name (see 'lapform scenarios')"
 
-    d = sub.add_parser(
+    def add(name, func, summary, description):
+        c = sub.add_parser(name, help=summary, description=description)
+        c.set_defaults(func=func)
+        return c
+
+    d = add(
         "demo",
-        help="run the built-in six-robot paper scenario",
-        description="Check and design the built-in six-robot paper scenario.",
+        _cmd_demo,
+        "the six-robot paper system, end to end, into a report",
+        "Design, certify and simulate the built-in six-robot paper scenario and write "
+        "its stability report (default folder reports/demo).",
     )
-    d.set_defaults(func=_cmd_demo)
+    d.add_argument("-o", "--output", help="report folder (default reports/demo)")
 
-    c = sub.add_parser(
+    c = add(
         "check",
-        help="check a scenario's graph and weights",
-        description="Two-rootedness, weight design and verification of a scenario.",
+        _cmd_check,
+        "graph, weights, gains and certificate verdicts",
+        "Two-rootedness, weight design and verification, gains and the certificate.",
     )
-    c.add_argument(
-        "scenario", help="a scenario TOML file or a built-in name (see 'lapform scenarios')"
-    )
-    c.add_argument("--json", action="store_true", help="print the full result as JSON")
-    c.set_defaults(func=_cmd_check)
+    c.add_argument("scenario", help=scen_help)
+    c.add_argument("--json", action="store_true", help="print every result as JSON")
+    c.add_argument("--no-exact", action="store_true", help="skip the exact proofs")
 
-    s = sub.add_parser(
-        "scenarios", help="list the built-in scenarios", description="List the built-in scenarios."
+    g = add(
+        "design",
+        _cmd_design,
+        "write the scenario with designed weights and gains",
+        "Design the weights and gains and write the scenario with them filled in.",
     )
-    s.set_defaults(func=_cmd_scenarios)
+    g.add_argument("scenario", help=scen_help)
+    g.add_argument("-o", "--output", required=True, help="the .toml file to write")
+
+    f = add(
+        "certify",
+        _cmd_certify,
+        "certify the scenario's closed loop",
+        "Numeric (python-control) and optionally exact certificate of the closed loop.",
+    )
+    f.add_argument("scenario", help=scen_help)
+    f.add_argument("--exact", action="store_true", help="prove it in rational arithmetic")
+    f.add_argument("-o", "--output", help="write the certificate as JSON")
+
+    m = add(
+        "simulate",
+        _cmd_simulate,
+        "simulate the scenario's motion",
+        "Simulate the closed loop from the scenario's initial positions.",
+    )
+    m.add_argument("scenario", help=scen_help)
+    m.add_argument("-o", "--output", help="folder for trajectory.json and figures")
+
+    r = add(
+        "report",
+        _cmd_report,
+        "the whole pipeline into a stability report",
+        "Design, certify and simulate a scenario and write report.html, report.json "
+        "and the figures.",
+    )
+    r.add_argument("scenario", help=scen_help)
+    r.add_argument("-o", "--output", required=True, help="report folder")
+
+    add("scenarios", _cmd_scenarios, "list the built-in scenarios", "List the built-in scenarios.")
     return p
 
 
@@ -263,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         print(f"lapform: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (GraphConditionError, LapformError) as err:
+    except LapformError as err:
         print(f"lapform: design fails verification: {err}", file=sys.stderr)
         return EXIT_FAILED
 

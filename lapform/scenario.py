@@ -53,7 +53,7 @@ from .exceptions import InputError, ScenarioError
 from .formation import Formation
 from .graph import EdgeList, as_edge_list
 
-__all__ = ["Scenario", "builtin_scenarios", "load_scenario"]
+__all__ = ["Scenario", "builtin_scenarios", "load_scenario", "scenario_to_toml"]
 
 _SCHEMA: dict[str, dict[str, str] | str] = {
     "name": "str",
@@ -507,3 +507,94 @@ def _build(data: dict, source: str) -> Scenario:
         duration=duration,
         source=source,
     )
+
+
+def _toml_str(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+
+
+def _toml_complex(z) -> str:
+    z = complex(z)
+    if not z.imag:
+        return _toml_str(repr(z.real))
+    sign = "-" if z.imag < 0 else "+"
+    return _toml_str(f"{z.real!r}{sign}{abs(z.imag)!r}j")
+
+
+def _toml_points(values) -> str:
+    return "[" + ", ".join(_toml_complex(z) for z in np.ravel(values)) + "]"
+
+
+def _toml_edges(graph: EdgeList) -> str:
+    return "[" + ", ".join(f"[{j}, {i}]" for j, i in graph.pairs()) + "]"
+
+
+def scenario_to_toml(scenario: Scenario, *, weights=None, gains=None) -> str:
+    """The scenario as TOML text, optionally with designed weights and gains filled in.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    weights : ComplexLaplacian, optional
+        Written as ``[graph] position_weights`` triples (replacing an explicit Laplacian).
+    gains : array_like of complex, optional
+        Written as ``[gains] d``.
+
+    Returns
+    -------
+    str
+        Text that :func:`load_scenario` reads back into an equal scenario. Numbers are
+        written with full precision (``repr``), so nothing is rounded.
+    """
+    lines = [f"name = {_toml_str(scenario.name)}"]
+    if scenario.description:
+        lines.append(f"description = {_toml_str(scenario.description)}")
+    lines.append(f"leaders = [{scenario.leaders[0]}, {scenario.leaders[1]}]")
+    lines += ["", "[formation]", f"points = {_toml_points(scenario.formation.points)}"]
+    lines += ["", "[graph]", f"position = {_toml_edges(scenario.position_graph)}"]
+    lines.append(f"velocity = {_toml_edges(scenario.velocity_graph)}")
+    if weights is not None:
+        g = weights.edge_list
+        triples = ", ".join(
+            f"[{j}, {i}, {_toml_complex(w)}]"
+            for j, i, w in zip(g.sources.tolist(), g.targets.tolist(), weights.values, strict=True)
+        )
+        lines.append(f"position_weights = [{triples}]")
+    elif scenario.position_laplacian is not None:
+        rows = ",\n    ".join(_toml_points(r) for r in scenario.position_laplacian)
+        lines.append(f"position_laplacian = [\n    {rows},\n]")
+    if scenario.velocity_laplacian is not None:
+        rows = ",\n    ".join(
+            "[" + ", ".join(repr(float(v)) for v in r) + "]" for r in scenario.velocity_laplacian
+        )
+        lines.append(f"velocity_laplacian = [\n    {rows},\n]")
+    if scenario.weight_options and weights is None:
+        lines += ["", "[weights]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in scenario.weight_options.items()]
+    d = gains if gains is not None else scenario.gains
+    if d is not None or scenario.gain_options:
+        lines += ["", "[gains]"]
+        if d is not None:
+            lines.append(f"d = {_toml_points(d)}")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in scenario.gain_options.items()]
+    if scenario.initial_positions is not None or scenario.initial_velocities is not None:
+        lines += ["", "[initial]"]
+        if scenario.initial_positions is not None:
+            lines.append(f"positions = {_toml_points(scenario.initial_positions)}")
+        if scenario.initial_velocities is not None:
+            lines.append(f"velocities = {_toml_points(scenario.initial_velocities)}")
+    lines += [
+        "",
+        "[motion]",
+        f"leader_velocity = {_toml_complex(scenario.leader_velocity)}",
+        f"duration = {scenario.duration!r}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return _toml_str(v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(v)

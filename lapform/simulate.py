@@ -424,7 +424,7 @@ def _ode(system, x0, v_of, v_breaks, r_of, r_breaks, k_scale, timepts, rtol, ato
     y = np.concatenate([x0.real, x0.imag])
     breaks = list(v_breaks if v_breaks is not None else [])
     breaks += list(r_breaks if r_breaks is not None else [])
-    cuts = np.asarray(sorted(breaks), dtype=float)
+    cuts = np.unique(np.asarray(breaks, dtype=float))  # a change of both schedules at once
     cuts = cuts[(cuts > timepts[0]) & (cuts < timepts[-1])]
     edges = np.concatenate([[timepts[0]], cuts, [timepts[-1]]])
     out = np.empty((timepts.size, size), dtype=complex)

@@ -1,42 +1,87 @@
-"""The lapform command, run as a user would (subprocess): output and exit codes."""
+"""The lapform command, run as a user would (subprocess): output, files and exit codes."""
 
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
+import lapform
 
-def run(*args, cwd=None):
+
+def run(*args, cwd=None, timeout=300):
     return subprocess.run(
         [sys.executable, "-m", "lapform", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
-        timeout=300,
+        timeout=timeout,
     )
 
 
 SQUARE = """
-name = "square"
+name = "square <b>&"
 [formation]
 points = [[0, 0], [1, 0], [1, 1], [0, 1]]
 [graph]
 position = [[0, 2], [1, 2], [0, 3], [2, 3]]
+[gains]
+method = "ballantine"
+bound = 2.0
+[initial]
+positions = ["0", "1.5", "2+1j", "-1j"]
+[motion]
+leader_velocity = "0.2+0.1j"
+duration = 30
 """
 
 
-def test_demo_prints_check_and_weights():
-    r = run("demo")
+@pytest.fixture
+def square(tmp_path):
+    p = tmp_path / "square.toml"
+    p.write_text(SQUARE)
+    return p
+
+
+@pytest.fixture(scope="module")
+def demo_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "report"
+    r = run("demo", "-o", str(out))
+    return r, out
+
+
+def test_demo_writes_the_report(demo_report):
+    r, out = demo_report
     assert r.returncode == 0, r.stderr
-    out = r.stdout
-    assert "two-rooted: yes, from leaders 0 and 1" in out
-    assert "follower 4: 0 -> 4   |   1 -> 5 -> 4" in out
-    assert "given Laplacian (scenario)" in out and "designed weights (least-norm)" in out
-    assert out.count("proven exactly") == 2
-    assert "verdict: VERIFIED" in out
+    text = r.stdout
+    assert "two-rooted: yes, from leaders 0 and 1" in text
+    assert "follower 4: 0 -> 4   |   1 -> 5 -> 4" in text
+    assert "given Laplacian (scenario)" in text and "designed weights (least-norm)" in text
+    assert "scenario's D: min Re λ(D_f L_ff) = 1.0571" in text
+    assert "PROVEN EXACTLY" in text and "verdict: VERIFIED" in text
+    assert f"report: {out / 'report.html'}" in text
+    data = json.loads((out / "report.json").read_text())
+    assert data["ok"] is True and data["certificate"]["exact_ok"] is True
+    assert lapform.recheck(data["certificate"]["exact"]).ok
+    assert {p.name for p in (out / "figures").iterdir()} >= {
+        "team.png",
+        "eigenvalues.png",
+        "trajectories.png",
+        "formation_error.png",
+    }
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") >= 4 and "http" not in html.split("<body>")[1]
+
+
+def test_report_escapes_scenario_strings(square, tmp_path):
+    r = run("report", str(square), "-o", str(tmp_path / "rep"))
+    assert r.returncode == 0, r.stderr
+    html = (tmp_path / "rep" / "report.html").read_text()
+    assert "square &lt;b&gt;&amp;" in html and "square <b>&" not in html
 
 
 def test_scenarios_lists_builtins():
@@ -44,14 +89,40 @@ def test_scenarios_lists_builtins():
     assert r.returncode == 0 and "paper-five" in r.stdout and "paper-six" in r.stdout
 
 
-def test_check_json(tmp_path):
-    p = tmp_path / "square.toml"
-    p.write_text(SQUARE)
-    r = run("check", str(p), "--json")
+def test_check_json(square):
+    r = run("check", str(square), "--json")
     assert r.returncode == 0, r.stderr
     data = json.loads(r.stdout)
     assert data["ok"] is True and data["two_rooted"]["ok"] is True
-    assert data["weights"]["designed"]["exact"]["ok"] is True
+    assert data["checks"]["designed exact"]["ok"] is True
+    assert data["gains"]["method"] == "ballantine"
+
+
+def test_design_round_trips(square, tmp_path):
+    out = tmp_path / "designed.toml"
+    r = run("design", str(square), "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    s = lapform.load_scenario(out)
+    assert s.gains is not None and s.position_laplacian is not None
+    lap = lapform.design_weights(lapform.load_scenario(square).position_graph, s.formation)
+    np.testing.assert_allclose(s.position_laplacian, lap.dense(), atol=1e-15)
+    assert lapform.formation_margin(s.position_laplacian, s.gains) > 0
+    assert run("check", str(out)).returncode == 0
+
+
+def test_certify_writes_a_rechecked_certificate(tmp_path):
+    out = tmp_path / "cert.json"
+    r = run("certify", "paper-five", "--exact", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    assert lapform.recheck(out.read_text()).ok
+
+
+def test_simulate_writes_trajectory(square, tmp_path):
+    r = run("simulate", str(square), "-o", str(tmp_path / "sim"))
+    assert r.returncode == 0, r.stderr
+    traj = json.loads((tmp_path / "sim" / "trajectory.json").read_text())
+    assert traj["formation_error"][-1] < 1e-3
+    assert (tmp_path / "sim" / "trajectories.png").stat().st_size > 1000
 
 
 @pytest.mark.parametrize(
@@ -60,7 +131,8 @@ def test_check_json(tmp_path):
         (None, "file not found"),
         (SQUARE.replace("name =", "name = ="), "not valid TOML"),
         (SQUARE + "\nspeed = 2\n", "unknown key"),
-        (SQUARE.replace('"square"', "3"), "must be a string"),
+        (SQUARE.replace('"square <b>&"', "3"), "must be a string"),
+        (SQUARE.replace("duration = 30", 'duration = "long"'), "must be a number"),
         (SQUARE.replace("[0, 1]]", "[1, 0]]"), "coincide"),
     ],
 )
@@ -68,22 +140,94 @@ def test_bad_input_exits_2_without_traceback(tmp_path, text, match):
     p = tmp_path / "bad.toml"
     if text is not None:
         p.write_text(text)
-    r = run("check", str(p))
-    assert r.returncode == 2
-    assert match in r.stderr and "Traceback" not in r.stderr
-    assert r.stdout == ""
+    for cmd in (["check", str(p)], ["report", str(p), "-o", str(tmp_path / "out")]):
+        r = run(*cmd)
+        assert r.returncode == 2, (cmd, r.stdout, r.stderr)
+        assert match in r.stderr and "Traceback" not in r.stderr
+        assert r.stdout == ""
+    assert not (tmp_path / "out").exists()  # nothing written half-way
 
 
-def test_not_two_rooted_exits_1(tmp_path):
-    p = tmp_path / "cut.toml"
-    p.write_text(SQUARE.replace("[0, 3], [2, 3]", "[2, 3]"))
-    r = run("check", str(p))
+def test_not_two_rooted_exits_1(square):
+    square.write_text(SQUARE.replace("[0, 3], [2, 3]", "[2, 3]"))
+    r = run("check", str(square))
     assert r.returncode == 1
     assert "agent 3 is cut off when agent 2 is lost" in r.stdout
-    assert "verdict: FAILED" in r.stdout and "Traceback" not in r.stderr
+    assert "verdict: FAILS VERIFICATION" in r.stdout and "Traceback" not in r.stderr
+
+
+def test_unstable_gains_exit_1(square):
+    square.write_text(SQUARE.replace('method = "ballantine"', 'd = ["1", "1", "-1", "-1"]'))
+    r = run("check", str(square), "--no-exact")
+    assert r.returncode == 1
+    assert "not stable" in r.stdout
 
 
 def test_help_for_every_command():
-    for cmd in ([], ["demo"], ["check"], ["scenarios"]):
+    for cmd in (
+        [],
+        ["demo"],
+        ["check"],
+        ["design"],
+        ["certify"],
+        ["simulate"],
+        ["report"],
+        ["scenarios"],
+    ):
         r = run(*cmd, "--help")
         assert r.returncode == 0 and "usage: lapform" in r.stdout
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium is not installed")
+def test_report_renders_in_chromium(demo_report, tmp_path):
+    """The page loads from disk with no console errors and shows every figure."""
+    _, out = demo_report
+    flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={tmp_path / 'profile'}",
+        "--enable-logging=stderr",
+        "--v=0",
+    ]
+    page = (out / "report.html").as_uri()
+    # the DOM after load: every <img> decoded (naturalWidth > 0) is marked by a script
+    probe = tmp_path / "probe.html"
+    probe.write_text(
+        (out / "report.html")
+        .read_text()
+        .replace(
+            "</body>",
+            "<script>window.addEventListener('load',()=>{const imgs=[...document.images];"
+            "document.title='IMAGES '+imgs.length+' OK '+imgs.filter(i=>i.naturalWidth>0)"
+            ".length;});</script></body>",
+        )
+    )
+    dom = subprocess.run(
+        [CHROMIUM, *flags, "--dump-dom", probe.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    title = dom.stdout.split("<title>")[1].split("</title>")[0]
+    n_img = int(title.split()[1])
+    assert n_img >= 4 and title == f"IMAGES {n_img} OK {n_img}"
+    console_errors = [ln for ln in dom.stderr.splitlines() if "CONSOLE" in ln and "ERROR" in ln]
+    assert not console_errors
+    shot = tmp_path / "shot.png"
+    r = subprocess.run(
+        [CHROMIUM, *flags, "--window-size=1200,3000", f"--screenshot={shot}", page],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0 and shot.stat().st_size > 50_000

@@ -116,6 +116,20 @@ class TestScaling:
         assert tr.formation_error()[-1] < 1e-5
         np.testing.assert_allclose(tr.leader_distance[np.searchsorted(t, 30)], big / 2)
 
+    def test_both_schedules_changing_at_once(self, paper):
+        s, system = paper
+        xi = s.formation.points
+        big = 2 * abs(xi[0] - xi[1])
+        tr = run(
+            s,
+            system,
+            timepts=np.linspace(0, 40, 801),
+            leader_velocity=([0.0, 10.0], [s.leader_velocity, 0.1 + 0.3j]),
+            leader_distance=([0.0, 10.0], [big, big / 2]),
+            scaling_gain=1.0,
+        )
+        assert tr.leader_gap()[-1] == pytest.approx(big / 2, rel=1e-3)
+
 
 class TestErrors:
     def test_bad_inputs(self, paper):

@@ -1,0 +1,305 @@
+"""The whole design pipeline for one scenario, as plain results.
+
+scenario → two-rootedness → weights → gains → certificate → simulation (→ navigation).
+:func:`analyse` runs the steps a scenario asks for and records every verdict; the command
+line and the report only read the :class:`Analysis` it returns. A step that fails
+verification (a graph that is not two-rooted, a degenerate shape, an unstable design)
+ends the pipeline with the reason recorded instead of an exception, so the caller can
+report it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .exceptions import DegenerateDesignError, GraphConditionError, InfeasibleError
+
+__all__ = ["Analysis", "analyse"]
+
+#: Followers for which certificate paths are listed in full.
+PATHS_MAX = 60
+
+#: Largest team proven exactly by default (the exact proof grows like n³ with big rationals).
+EXACT_MAX = 60
+
+
+@dataclass(frozen=True, eq=False)
+class Analysis:
+    """Every result of one pipeline run. ``bool(analysis)`` is ``analysis.ok``.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    two_rooted : TwoRootedResult
+    paths : dict
+        ``{follower: (path from leader 1, path from leader 2)}`` for up to PATHS_MAX
+        followers.
+    laplacian : ComplexLaplacian or None
+        The Laplacian the system uses (the scenario's own, else the designed one).
+    designed : ComplexLaplacian or None
+        The least-norm design on the scenario's graph and shape.
+    checks : dict
+        ``{label: LaplacianCheck}`` for ``"given"``/``"designed"``, numeric and exact.
+    gains : GainDesign or None
+        The designed gains.
+    given_margin : float or None
+        The margin of the scenario's own gains, when it gives some.
+    system : FormationSystem or None
+    certificate : Certificate or None
+    trajectory : Trajectory or None
+    navigation : object or None
+    failures : tuple of str
+        Why the design fails verification (empty when ok).
+    timings : dict
+        Seconds per step.
+    """
+
+    scenario: object
+    two_rooted: object = None
+    paths: dict = field(default_factory=dict)
+    laplacian: object = None
+    designed: object = None
+    checks: dict = field(default_factory=dict)
+    gains: object = None
+    given_margin: float | None = None
+    system: object = None
+    certificate: object = None
+    trajectory: object = None
+    navigation: object = None
+    failures: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """Every verification passed."""
+        return not self.failures
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    def to_dict(self) -> dict:
+        """JSON-safe form of every verdict and number (the report's ``report.json``)."""
+        s = self.scenario
+        out: dict = {
+            "scenario": s.to_dict(),
+            "ok": self.ok,
+            "failures": list(self.failures),
+            "notes": list(self.notes),
+            "timings": dict(self.timings),
+        }
+        if self.two_rooted is not None:
+            out["two_rooted"] = self.two_rooted.to_dict()
+            out["two_rooted"]["paths"] = {str(k): list(v) for k, v in self.paths.items()}
+        if self.laplacian is not None:
+            out["laplacian"] = self.laplacian.to_dict()
+        if self.designed is not None:
+            out["designed_laplacian"] = self.designed.to_dict()
+        out["checks"] = {k: v.to_dict() for k, v in self.checks.items()}
+        if self.gains is not None:
+            out["gains"] = self.gains.to_dict()
+        out["given_margin"] = self.given_margin
+        if self.system is not None:
+            out["system"] = {
+                "formation_margin": self.system.formation_margin(),
+                "velocity_margin": self.system.velocity_margin(),
+                "d": [[float(z.real), float(z.imag)] for z in self.system.d],
+            }
+        if self.certificate is not None:
+            out["certificate"] = self.certificate.to_dict()
+        if self.trajectory is not None:
+            tr = self.trajectory
+            err = tr.formation_error()
+            out["simulation"] = {
+                "duration": float(tr.timepts[-1] - tr.timepts[0]),
+                "samples": int(tr.timepts.size),
+                "method": tr.method,
+                "final_formation_error": float(err[-1]),
+                "max_formation_error": float(err.max()),
+                "final_scale": float(tr.scale()[-1]),
+            }
+        if self.navigation is not None and hasattr(self.navigation, "to_dict"):
+            out["navigation"] = self.navigation.to_dict()
+        return out
+
+
+def _progress_noop(step: str, done: bool, seconds: float) -> None:
+    return None
+
+
+def analyse(
+    scenario,
+    *,
+    exact: bool | None = None,
+    simulate: bool = True,
+    design_gains: bool = True,
+    samples: int = 2001,
+    progress: Callable[[str, bool, float], None] | None = None,
+) -> Analysis:
+    """Run the pipeline on a scenario and collect every result.
+
+    Parameters
+    ----------
+    scenario : Scenario or str
+        A scenario or a file path / built-in name.
+    exact : bool, optional
+        Prove the certificate exactly; default: for teams of at most EXACT_MAX agents.
+    simulate : bool
+        Simulate the scenario's motion (needs ``[initial] positions``).
+    design_gains : bool
+        Design gains even when the scenario gives its own (to compare with them).
+    samples : int
+        Simulation samples over the scenario's duration.
+    progress : callable, optional
+        ``progress(step, done, seconds)`` is called when a step starts and ends.
+
+    Returns
+    -------
+    Analysis
+    """
+    from . import gains as gains_mod
+    from .certify import certify
+    from .graph import check_two_rooted
+    from .scenario import Scenario, load_scenario
+    from .simulate import simulate as run_simulation
+    from .system import FormationSystem
+    from .weights import design_weights, laplacian_from_matrix, velocity_laplacian
+
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    report = progress or _progress_noop
+    timings: dict[str, float] = {}
+    failures: list[str] = []
+    notes: list[str] = []
+    res: dict = {"scenario": scenario}
+    exact = scenario.n <= EXACT_MAX if exact is None else exact
+
+    def step(name):
+        class _Step:
+            def __enter__(self):
+                self.t0 = time.perf_counter()
+                report(name, False, 0.0)
+                return self
+
+            def __exit__(self, *exc):
+                timings[name] = time.perf_counter() - self.t0
+                report(name, True, timings[name])
+                return False
+
+        return _Step()
+
+    def finish():
+        return Analysis(**res, failures=tuple(failures), notes=tuple(notes), timings=timings)
+
+    with step("two-rootedness"):
+        tr = check_two_rooted(scenario.position_graph, scenario.leaders)
+        res["two_rooted"] = tr
+        if tr:
+            followers = [v for v in range(scenario.n) if v not in scenario.leaders]
+            res["paths"] = {v: tr.paths(v) for v in followers[:PATHS_MAX]}
+    if not tr:
+        failures.append(f"the position graph is not two-rooted: {tr.witness.explain(tr.roots)}")
+        return finish()
+
+    checks = {}
+    with step("weights"):
+        try:
+            designed = design_weights(
+                scenario.position_graph,
+                scenario.formation,
+                leaders=scenario.leaders,
+                **scenario.weight_options,
+            )
+        except (DegenerateDesignError, GraphConditionError, InfeasibleError) as err:
+            failures.append(f"weight design: {err}")
+            return finish()
+        res["designed"] = designed
+        lap = designed
+        if scenario.position_laplacian is not None:
+            given = laplacian_from_matrix(
+                scenario.position_laplacian, scenario.formation, leaders=scenario.leaders
+            )
+            dev = float(np.abs(given.dense() - designed.dense()).max())
+            if dev <= 1e-12 * max(1.0, float(np.abs(designed.values).max())):
+                # a file written by `lapform design`: its floats are the least-norm weights
+                notes.append(
+                    f"the scenario's weights are the least-norm design to {dev:.1e}; the "
+                    f"exact least-norm weights are used for the proofs"
+                )
+            else:
+                lap = given
+                checks["given"] = lap.verify()
+        checks["designed"] = designed.verify()
+        res["laplacian"] = lap
+    with step("weights (exact)" if exact else "weights (numeric only)"):
+        if exact:
+            if "given" in checks:
+                checks["given exact"] = lap.verify(exact=True)
+            checks["designed exact"] = designed.verify(exact=True)
+    res["checks"] = checks
+    for label, chk in checks.items():
+        if not chk.ok:
+            failures.append(f"the {label} Laplacian fails verification: {'; '.join(chk.problems)}")
+
+    h = scenario.velocity_laplacian
+    if h is None:
+        try:
+            h = velocity_laplacian(scenario.velocity_graph, n=scenario.n, leaders=scenario.leaders)
+        except GraphConditionError as err:
+            failures.append(f"velocity graph: {err}")
+            return finish()
+        h = h.toarray() if hasattr(h, "toarray") else np.asarray(h)
+
+    gain_design = None
+    if scenario.gains is None or design_gains:
+        with step("gains"):
+            opts = dict(scenario.gain_options)
+            if scenario.gains is not None and "bound" not in opts:
+                opts["bound"] = float(np.abs(scenario.gains).max())
+            try:
+                gain_design = gains_mod.design_gains(lap, **opts)
+            except (DegenerateDesignError, InfeasibleError) as err:
+                failures.append(f"gain design: {err}")
+                if scenario.gains is None:
+                    return finish()
+        res["gains"] = gain_design
+    if scenario.gains is not None:
+        res["given_margin"] = gains_mod.formation_margin(lap, scenario.gains)
+        d = scenario.gains
+    else:
+        d = gain_design.d
+    system = FormationSystem(lap, d, h)
+    res["system"] = system
+
+    with step("certificate (exact)" if exact else "certificate"):
+        cert = certify(system, exact=exact)
+    res["certificate"] = cert
+    if not cert.stable:
+        worst = cert.offending[0] if cert.offending else None
+        where = ""
+        if worst is not None:
+            z = complex(*worst["eigenvalue"])
+            where = f": eigenvalue {z:.4g} of {worst['block']}"
+        failures.append(f"the closed loop is not stable{where}")
+    elif cert.exact_ok is False:
+        bad = [
+            s["claim"] + (f" ({s['why']})" if s["why"] else "")
+            for s in cert.exact["steps"]
+            if not s["ok"]
+        ]
+        failures.append("the exact proof is incomplete: " + "; ".join(bad))
+
+    if simulate and scenario.initial_positions is not None and cert.stable:
+        with step("simulation"):
+            res["trajectory"] = run_simulation(
+                system,
+                scenario.initial_positions,
+                timepts=np.linspace(0.0, scenario.duration, samples),
+                leader_velocity=scenario.leader_velocity,
+                velocities=scenario.initial_velocities,
+            )
+    return finish()

@@ -1,0 +1,409 @@
+"""Stability reports: one self-contained HTML page, ``report.json`` and the figures.
+
+The report is built only from an :class:`~lapform.pipeline.Analysis` (and its
+``to_dict()``): the team and its graphs, the two-rootedness verdict with its certificate
+paths or witness, the weights and their residuals, the gains and the eigenvalue map, the
+numeric and exact certificate, the simulation, and the versions of lapform and its
+solvers. Every string that comes from a scenario file is HTML-escaped; figures are
+embedded as base64 PNG so the page needs no network. Files are written to a temporary
+folder first and moved into place at the end, so a failed run leaves nothing half-way.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import os
+import shutil
+import tempfile
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["build_report", "versions"]
+
+_PACKAGES = (
+    "lapform",
+    "numpy",
+    "scipy",
+    "networkx",
+    "numba",
+    "control",
+    "cvxpy",
+    "clarabel",
+    "casadi",
+    "python-flint",
+    "sympy",
+    "matplotlib",
+)
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2rem auto;
+max-width:70rem;padding:0 1rem;color:#222;line-height:1.45}
+h1{margin-bottom:.2rem}h2{border-bottom:1px solid #ccc;padding-bottom:.2rem;margin-top:2rem}
+table{border-collapse:collapse;margin:.5rem 0}td,th{border:1px solid #ddd;padding:.2rem .5rem;
+text-align:right;font-variant-numeric:tabular-nums}th{background:#f4f4f4}
+td.l,th.l{text-align:left}.ok{color:#11772d;font-weight:600}.bad{color:#b00020;font-weight:600}
+figure{margin:1rem 0}figure img{max-width:100%;border:1px solid #eee}
+figcaption{font-size:.9rem;color:#555}code{background:#f6f6f6;padding:0 .2rem}
+.verdict{font-size:1.3rem;padding:.6rem 1rem;border-radius:.3rem;display:inline-block}
+.verdict.ok{background:#e6f4ea}.verdict.bad{background:#fde7e9}
+"""
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of lapform and the libraries it relies on."""
+    out = {}
+    for name in _PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _e(text) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _c(z) -> str:
+    z = complex(z)
+    return f"{z.real:+.4f} {z.imag:+.4f}j"
+
+
+def _mark(ok: bool, yes: str = "yes", no: str = "no") -> str:
+    return f'<span class="ok">{_e(yes)}</span>' if ok else f'<span class="bad">{_e(no)}</span>'
+
+
+def _figure_html(path: Path, caption: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return (
+        f'<figure><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
+        f"<figcaption>{_e(caption)}</figcaption></figure>"
+    )
+
+
+def _table(head, rows, left=()) -> str:
+    cls = ['class="l"' if i in left else "" for i in range(len(head))]
+    out = [
+        "<table><tr>"
+        + "".join(f"<th {c}>{_e(h)}</th>" for c, h in zip(cls, head, strict=True))
+        + "</tr>"
+    ]
+    for row in rows:
+        out.append(
+            "<tr>" + "".join(f"<td {c}>{v}</td>" for c, v in zip(cls, row, strict=True)) + "</tr>"
+        )
+    out.append("</table>")
+    return "".join(out)
+
+
+def _plot_team(analysis, path: Path) -> None:
+    """The shape with the position graph (left) and the velocity graph (right)."""
+    from matplotlib.figure import Figure
+
+    s = analysis.scenario
+    pts = s.formation.points
+    fig = Figure(figsize=(10, 4.5), layout="constrained")
+    for ax, graph, title in zip(
+        fig.subplots(1, 2),
+        (s.position_graph, s.velocity_graph),
+        ("position graph (complex weights)", "velocity graph"),
+        strict=True,
+    ):
+        for j, i in graph.pairs():
+            ax.annotate(
+                "",
+                xy=(pts[i].real, pts[i].imag),
+                xytext=(pts[j].real, pts[j].imag),
+                arrowprops={
+                    "arrowstyle": "-|>",
+                    "color": "#666",
+                    "shrinkA": 9,
+                    "shrinkB": 9,
+                    "lw": 1.0,
+                    "connectionstyle": "arc3,rad=0.15",
+                },
+            )
+        lead = list(s.leaders)
+        foll = [v for v in range(s.n) if v not in lead]
+        ax.scatter(pts[foll].real, pts[foll].imag, s=260, c="#4c72b0", zorder=3, label="followers")
+        ax.scatter(
+            pts[lead].real,
+            pts[lead].imag,
+            s=300,
+            c="#dd8452",
+            marker="s",
+            zorder=3,
+            label="leaders",
+        )
+        if s.n <= 60:
+            for v in range(s.n):
+                ax.text(
+                    pts[v].real,
+                    pts[v].imag,
+                    str(v),
+                    ha="center",
+                    va="center",
+                    color="white",
+                    fontsize=8,
+                    zorder=4,
+                )
+        ax.set_title(title)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (shape units)")
+        ax.set_ylabel("y")
+        ax.margins(0.15)
+        ax.legend(loc="best", fontsize=8)
+    fig.savefig(path, dpi=110)
+
+
+def _figures(analysis, folder: Path) -> list[tuple[Path, str]]:
+    from . import plotting
+
+    made: list[tuple[Path, str]] = []
+    team = folder / "team.png"
+    _plot_team(analysis, team)
+    made.append(
+        (
+            team,
+            "The formation shape ξ with the sensing graphs (edge j → i: i listens "
+            "to j); leaders are squares.",
+        )
+    )
+    if analysis.system is not None:
+        ax = plotting.plot_eigenvalues(analysis.system)
+        p = plotting.save_figure(ax.figure, folder / "eigenvalues.png")
+        made.append((p, "Eigenvalues of D_f L_ff (and H_ff) with the formation margin marked."))
+    tr = analysis.trajectory
+    if tr is not None:
+        edges = analysis.scenario.position_graph.pairs()
+        ax = plotting.plot_trajectories(tr, graph=edges)
+        made.append(
+            (
+                plotting.save_figure(ax.figure, folder / "trajectories.png"),
+                "Robot trajectories with the formation at the start, middle and end.",
+            )
+        )
+        ax = plotting.plot_formation_error(tr)
+        made.append(
+            (
+                plotting.save_figure(ax.figure, folder / "formation_error.png"),
+                "Formation error: distance from the similar formations of ξ.",
+            )
+        )
+    nav = analysis.navigation
+    if nav is not None and hasattr(nav, "figures"):
+        made.extend(nav.figures(folder))
+    return made
+
+
+def _sections(analysis, data: dict, figs: dict[str, str]) -> list[str]:
+    s = analysis.scenario
+    out = []
+    # team
+    out.append("<h2>The team</h2>")
+    out.append(
+        f"<p>{s.n} robots, leaders {s.leaders[0]} and {s.leaders[1]}; "
+        f"{s.position_graph.m} position edges, {s.velocity_graph.m} velocity edges. "
+        f"Source: <code>{_e(s.source)}</code>.</p>"
+    )
+    if s.description:
+        out.append(f"<p>{_e(s.description)}</p>")
+    out.append(figs.get("team", ""))
+    # two-rootedness
+    tr = analysis.two_rooted
+    out.append("<h2>Two-rootedness</h2>")
+    if tr is not None:
+        out.append(f"<p>{_mark(tr.ok, 'verified', 'FAILED')}: {_e(tr.summary())}</p>")
+        if analysis.paths:
+            rows = [
+                [str(v), _e(" → ".join(map(str, p1))), _e(" → ".join(map(str, p2)))]
+                for v, (p1, p2) in analysis.paths.items()
+            ]
+            out.append(
+                "<p>Certificate: two internally disjoint paths from the leaders to every "
+                "follower (Menger).</p>"
+            )
+            out.append(_table(["follower", "from leader 1", "from leader 2"], rows, left=(1, 2)))
+        if not tr.ok:
+            rows = [
+                [str(f["node"]), "unreachable" if f["cut"] is None else str(f["cut"])]
+                for f in tr.to_dict()["failing"][:40]
+            ]
+            out.append(_table(["follower", "cut off by losing"], rows))
+    # weights
+    if analysis.laplacian is not None:
+        lap = analysis.laplacian
+        out.append("<h2>Complex weights</h2>")
+        out.append(
+            f"<p>Laplacian used: <b>{_e(lap.method)}</b> "
+            f"({'the scenario' + chr(39) + 's own' if lap.method == 'matrix' else 'designed'}"
+            f"); {lap.edge_list.m} weighted edges.</p>"
+        )
+        g = lap.edge_list
+        order = np.lexsort((g.sources, g.targets))[:60]
+        design_w = analysis.designed.weights if analysis.designed is not None else {}
+        rows = []
+        for k in order:
+            j, i = int(g.sources[k]), int(g.targets[k])
+            rows.append(
+                [
+                    str(i),
+                    str(j),
+                    _c(lap.values[k]),
+                    _c(design_w[(j, i)]) if (j, i) in design_w else "–",
+                ]
+            )
+        out.append(_table(["i", "j", "w_ij (used)", "w_ij (least-norm)"], rows))
+        rows = []
+        for label, chk in analysis.checks.items():
+            rows.append(
+                [
+                    _e(label),
+                    _mark(chk.ok),
+                    str(chk.rank),
+                    str(chk.required_rank),
+                    f"{chk.max_row_sum:.2e}",
+                    f"{chk.max_shape_residual:.2e}",
+                    _e(chk.rank_method),
+                ]
+            )
+        out.append(
+            _table(["check", "ok", "rank", "need", "max|L·1|", "max|L·ξ|", "how"], rows, left=(0,))
+        )
+    # gains
+    if analysis.system is not None:
+        out.append("<h2>Gains and margin</h2>")
+        sysm = analysis.system
+        gd = analysis.gains
+        rows = []
+        for v in range(s.n):
+            lead = v in s.leaders
+            rows.append(
+                [
+                    str(v) + (" (leader)" if lead else ""),
+                    _c(sysm.d[v]),
+                    _c(gd.d[v]) if gd is not None else "–",
+                ]
+            )
+        out.append(_table(["agent", "d (system)", "d (designed)"], rows, left=(0,)))
+        line = f"Formation margin of the system: <b>{sysm.formation_margin():.6g}</b>"
+        if gd is not None:
+            line += (
+                f"; designed gains ({_e(gd.method)}, |d| ≤ {gd.bound:g}): "
+                f"<b>{gd.margin:.6g}</b>; candidates "
+                + ", ".join(f"{_e(k)} {v:.4g}" for k, v in gd.candidates.items())
+            )
+        out.append(f"<p>{line}.</p>")
+        if gd is not None and gd.notes:
+            out.append("<ul>" + "".join(f"<li>{_e(n)}</li>" for n in gd.notes) + "</ul>")
+        out.append(figs.get("eigenvalues", ""))
+    # certificate
+    cert = analysis.certificate
+    if cert is not None:
+        out.append("<h2>Certificate</h2>")
+        out.append(
+            f"<p>Numerically (python-control): {_mark(cert.stable, 'stable', 'NOT stable')}"
+            f"; formation margin {cert.formation_margin:.6g}, velocity margin "
+            f"{cert.velocity_margin:.6g}, decay rate {cert.decay_rate:.4g}.</p>"
+        )
+        if cert.lyapunov.get("min_eig_P") is not None:
+            ly = cert.lyapunov
+            out.append(
+                f"<p>Lyapunov matrix from <code>control.lyap</code>: min eig P = "
+                f"{ly['min_eig_P']:.3g} &gt; 0, max eig(AᵀP + PA) = "
+                f"{ly['max_eig_AtP_PA']:.3g} &lt; 0, residual {ly['residual']:.1e}; DC "
+                f"gain equals −L_ff⁻¹L_fl to {cert.dcgain_error:.1e}.</p>"
+            )
+        if cert.exact is not None:
+            rows = [
+                [_mark(st["ok"], "proven", "failed"), _e(st["claim"]), _e(st.get("why", ""))]
+                for st in cert.exact["steps"]
+            ]
+            out.append(
+                "<p>Exact rational proof (python-flint), re-checkable from "
+                "<code>report.json</code> with <code>lapform.recheck</code>:</p>"
+            )
+            out.append(_table(["", "claim", "why not"], rows, left=(1, 2)))
+    # simulation
+    if analysis.trajectory is not None:
+        sim = data["simulation"]
+        out.append("<h2>Simulation</h2>")
+        out.append(
+            f"<p>{sim['duration']:g} s, {sim['samples']} samples ({_e(sim['method'])}); "
+            f"final formation error {sim['final_formation_error']:.3e}.</p>"
+        )
+        out.append(figs.get("trajectories", ""))
+        out.append(figs.get("formation_error", ""))
+    nav = data.get("navigation")
+    if nav is not None:
+        out.append("<h2>Navigation</h2>")
+        out.append(
+            "<table>"
+            + "".join(
+                f"<tr><th class='l'>{_e(k)}</th><td>{_e(v)}</td></tr>"
+                for k, v in nav.items()
+                if not isinstance(v, (list, dict))
+            )
+            + "</table>"
+        )
+        for key in ("navigation_path", "navigation_run", "navigation_radius"):
+            out.append(figs.get(key, ""))
+    # versions
+    out.append("<h2>Versions</h2>")
+    out.append(
+        _table(["package", "version"], [[_e(k), _e(v)] for k, v in versions().items()], left=(0, 1))
+    )
+    return out
+
+
+def build_report(analysis, out_dir) -> Path:
+    """Write ``report.html``, ``report.json`` and ``figures/`` for an analysis.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    out_dir : str or Path
+        The folder to write to (created; existing report files are replaced).
+
+    Returns
+    -------
+    Path
+        The path of ``report.html``.
+    """
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        (tmp / "figures").mkdir()
+        made = _figures(analysis, tmp / "figures")
+        figs = {p.stem: _figure_html(p, cap) for p, cap in made}
+        data = analysis.to_dict()
+        data["versions"] = versions()
+        (tmp / "report.json").write_text(json.dumps(data, indent=1), encoding="utf-8")
+        s = analysis.scenario
+        verdict = "VERIFIED" if analysis.ok else "FAILS VERIFICATION"
+        reasons = "".join(f"<li>{_e(r)}</li>" for r in analysis.failures)
+        page = [
+            "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+            f"<title>lapform report: {_e(s.name)}</title><style>{_CSS}</style></head><body>",
+            f"<h1>Stability report: {_e(s.name)}</h1>",
+            f"<p class='verdict {'ok' if analysis.ok else 'bad'}'>{verdict}</p>",
+            f"<ul>{reasons}</ul>" if reasons else "",
+            "".join(f"<p><i>Note: {_e(n)}</i></p>" for n in analysis.notes),
+            *_sections(analysis, data, figs),
+            "</body></html>",
+        ]
+        (tmp / "report.html").write_text("\n".join(page), encoding="utf-8")
+        out.mkdir(exist_ok=True)
+        if (out / "figures").exists():
+            shutil.rmtree(out / "figures")
+        os.replace(tmp / "figures", out / "figures")
+        for name in ("report.json", "report.html"):
+            os.replace(tmp / name, out / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return out / "report.html"
