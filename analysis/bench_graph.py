@@ -192,9 +192,7 @@ def super_source_edges(edges: np.ndarray, n: int) -> np.ndarray:
 def naive_build(edges: np.ndarray, n: int):
     """CSR on n + 2 nodes: the super-source s = n and a dead-end sink n + 1."""
     ee = super_source_edges(edges, n)
-    adj = sp.csr_array(
-        (np.ones(ee.shape[0]), (ee[:, 0], ee[:, 1])), shape=(n + 2, n + 2)
-    )
+    adj = sp.csr_array((np.ones(ee.shape[0]), (ee[:, 0], ee[:, 1])), shape=(n + 2, n + 2))
     adj.sum_duplicates()
     return adj
 
@@ -302,8 +300,7 @@ def _diff(name: str, mine: np.ndarray, theirs: np.ndarray) -> str:
     )
 
 
-def bench_graph(args, fam: str, n: int, problems: list[str], notes: list[str], *,
-                naive_full: bool):
+def bench_graph(args, fam: str, n: int, problems: list[str], notes: list[str], *, naive_full: bool):
     """Time every contender on one graph: ``(table rows, m, lapform time)``."""
     title, make = FAMILIES[fam]
     edges = make(graph_rng(args.seed, fam, n), n)
@@ -330,8 +327,13 @@ def bench_graph(args, fam: str, n: int, problems: list[str], notes: list[str], *
     def row(name, t_build, t_call, agree, approx=False):
         total = t_build + t_call
         return [
-            *head, name, fmt_t(t_build), fmt_t(t_call, approx), fmt_t(total, approx),
-            fmt_r(t_call / t_lap, approx), fmt_r(total / t_lap, approx),
+            *head,
+            name,
+            fmt_t(t_build),
+            fmt_t(t_call, approx),
+            fmt_t(total, approx),
+            fmt_r(t_call / t_lap, approx),
+            fmt_r(total / t_lap, approx),
             "yes" if agree else "NO",
         ]
 
@@ -397,17 +399,30 @@ def bench_two_rooted(args, problems: list[str]) -> dict:
     for fam, (title, _) in FAMILIES.items():
         rows, notes = [], []
         for n in sizes:
-            r, m, t_lap = bench_graph(
-                args, fam, n, problems, notes, naive_full=n <= naive_full_max
-            )
+            r, m, t_lap = bench_graph(args, fam, n, problems, notes, naive_full=n <= naive_full_max)
             rows.extend(r)
             big[fam] = (n, m, t_lap)
         print(f"Two-rooted check, family {title}, roots {ROOTS}, seed {args.seed}")
-        print(table(
-            ["n", "m", "two-rooted", "failing", "unreached", "contender", "build s", "call s",
-             "total s", "call/lap", "total/lap", "agrees"],
-            rows, left=(2, 5),
-        ))
+        print(
+            table(
+                [
+                    "n",
+                    "m",
+                    "two-rooted",
+                    "failing",
+                    "unreached",
+                    "contender",
+                    "build s",
+                    "call s",
+                    "total s",
+                    "call/lap",
+                    "total/lap",
+                    "agrees",
+                ],
+                rows,
+                left=(2, 5),
+            )
+        )
         for note in notes:
             print("note:", note)
         print()
@@ -430,7 +445,7 @@ def per_follower_cvxpy(edges: np.ndarray, xi: np.ndarray, followers: np.ndarray)
     ptr = np.searchsorted(dst[order], np.arange(xi.size + 1))
     w_all = np.full(edges.shape[0], np.nan, dtype=complex)
     for v in followers.tolist():
-        sel = order[ptr[v]:ptr[v + 1]]
+        sel = order[ptr[v] : ptr[v + 1]]
         a = xi[src[sel]] - xi[v]
         w = cp.Variable(sel.size, complex=True)
         prob = cp.Problem(cp.Minimize(cp.sum_squares(w)), [a @ w == 0, cp.sum(w) == 1])
@@ -451,8 +466,10 @@ def bench_weights(args, problems: list[str]) -> None:
     w = cp.Variable(2, complex=True)
     cp.Problem(cp.Minimize(cp.sum_squares(w)), [cp.sum(w) == 1]).solve(solver=cp.CLARABEL)
     lapform.design_weights([(0, 2), (1, 2)], [0, 1, 1j])
-    print(f"weight-design warm-up (first cvxpy/Clarabel solve, first design_weights): "
-          f"{time.perf_counter() - t0:.3f} s; not counted below")
+    print(
+        f"weight-design warm-up (first cvxpy/Clarabel solve, first design_weights): "
+        f"{time.perf_counter() - t0:.3f} s; not counted below"
+    )
     print()
 
     rows, notes = [], []
@@ -495,20 +512,30 @@ def bench_weights(args, problems: list[str]) -> None:
             ),
         ]
         for name, t, diff, ap in entries:
-            rows.append([
-                *head, name, fmt_t(t, ap), fmt_r(t / t_lap, ap), fmt_r(t / t_nock, ap),
-                f"{diff:.1e}", f"{wmax:.3g}",
-            ])
+            rows.append(
+                [
+                    *head,
+                    name,
+                    fmt_t(t, ap),
+                    fmt_r(t / t_lap, ap),
+                    fmt_r(t / t_nock, ap),
+                    f"{diff:.1e}",
+                    f"{wmax:.3g}",
+                ]
+            )
             if diff > TOL:
                 problems.append(
                     f"weights of '{name}' differ from lapform's least-norm by {diff:.2e} at "
                     f"n={n}, seed={args.seed} (max |w| = {wmax:.3g})"
                 )
     print(f"Weight design on family (a) graphs, random complex-normal shape, seed {args.seed}")
-    print(table(
-        ["n", "m", "contender", "time s", "/lapform", "/lap nocheck", "max|dw|", "max|w|"],
-        rows, left=(2,),
-    ))
+    print(
+        table(
+            ["n", "m", "contender", "time s", "/lapform", "/lap nocheck", "max|dw|", "max|w|"],
+            rows,
+            left=(2,),
+        )
+    )
     print("lapform least-norm = design_weights(edges, xi) as a user calls it (two-root check,")
     print("closed form, rank verification); check=False skips only the verification; socp is")
     print("verified too. max|dw| = largest |w - w_lapform| over the edges each contender weighed.")
@@ -533,8 +560,10 @@ def main(argv=None) -> int:
         f"igraph {getattr(igraph, '__version__', 'absent')}; seed {args.seed}"
         f"{', quick' if args.quick else ''}"
     )
-    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
-          f"(other busy processes distort these timings)")
+    print(
+        f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
+        f"(other busy processes distort these timings)"
+    )
     print()
     t_start = time.perf_counter()
     problems: list[str] = []
@@ -547,8 +576,10 @@ def main(argv=None) -> int:
             f" (target < 2 s)"
             f"  [family {FAMILIES[fam][0]}, m = {m:,}]"
         )
-    print(f"benchmark wall time: {time.perf_counter() - t_start:.1f} s; load average at end "
-          f"{os.getloadavg()[0]:.2f}")
+    print(
+        f"benchmark wall time: {time.perf_counter() - t_start:.1f} s; load average at end "
+        f"{os.getloadavg()[0]:.2f}"
+    )
     if problems:
         print("\nDISAGREEMENTS:")
         for p in problems:

@@ -207,6 +207,34 @@ def _cmd_simulate(args) -> int:
     return _finish(analysis, args, extra)
 
 
+def _cmd_navigate(args) -> int:
+    from .planning import GridMap
+
+    scenario_map = None
+    if args.map:
+        path = Path(args.map)
+        if not path.is_file():
+            raise InputError(f"{args.map}: map file not found")
+        scenario_map = GridMap.from_ascii(path, resolution=args.resolution)
+    analysis = _analyse(
+        args, simulate=False, exact=False, design_gains=False, grid_map=scenario_map
+    )
+    if analysis.scenario.navigation is None:
+        raise InputError(
+            f"{analysis.scenario.source}: the scenario has no [navigation] table (start, goal, "
+            f"radius, min_radius, speed, robot_radius)"
+        )
+    extra = []
+    run = analysis.navigation
+    if args.output and run is not None:
+        out = Path(args.output)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "navigation.json").write_text(json.dumps(run.to_dict(), indent=1))
+        names = [p.name for p, _ in run.figures(out)]
+        extra.append(f"\nwrote navigation.json and {', '.join(names)} to {out}")
+    return _finish(analysis, args, extra)
+
+
 def _report(args, scenario_name: str, out_default: str | None = None) -> int:
     from .pipeline import analyse
     from .report import build_report
@@ -298,6 +326,22 @@ def _parser() -> argparse.ArgumentParser:
     )
     m.add_argument("scenario", help=scen_help)
     m.add_argument("-o", "--output", help="folder for trajectory.json and figures")
+
+    n = add(
+        "navigate",
+        _cmd_navigate,
+        "drive the formation through a map",
+        "Plan with A* for the formation's smallest radius, shrink in narrow passages and "
+        "restore after them (Algorithm 2), and check every robot's clearance.",
+    )
+    n.add_argument("scenario", help=scen_help)
+    n.add_argument(
+        "--map", help="an ASCII map ('#' obstacle, '.' free) replacing the scenario's own"
+    )
+    n.add_argument(
+        "--resolution", type=float, default=1.0, help="metres per cell of --map (default 1)"
+    )
+    n.add_argument("-o", "--output", help="folder for navigation.json and figures")
 
     r = add(
         "report",

@@ -17,6 +17,7 @@ __all__ = [
     "InvalidGraphError",
     "LapformError",
     "LapformWarning",
+    "NoPathError",
     "NotTwoRootedError",
     "NumericalError",
     "ScenarioError",
@@ -85,6 +86,25 @@ class DegenerateDesignError(LapformError, ValueError):
 
 class InfeasibleError(LapformError, RuntimeError):
     """An optimisation problem has no solution under the requested constraints."""
+
+
+class NoPathError(LapformError, RuntimeError):
+    """A path planner found no route for the formation's radius.
+
+    Attributes
+    ----------
+    radius : float
+        The formation radius (metres) that was planned for.
+    max_radius : float or None
+        The largest radius for which a route between the same start and goal exists (the
+        clearance of the widest route's narrowest point), or ``None`` when start and goal
+        are not connected through free space at all.
+    """
+
+    def __init__(self, message: str, *, radius: float, max_radius: float | None):
+        self.radius = radius
+        self.max_radius = max_radius
+        super().__init__(message)
 
 
 class NumericalError(LapformError, ArithmeticError):

@@ -138,6 +138,8 @@ def analyse(
     simulate: bool = True,
     design_gains: bool = True,
     samples: int = 2001,
+    navigate: bool = True,
+    grid_map=None,
     progress: Callable[[str, bool, float], None] | None = None,
 ) -> Analysis:
     """Run the pipeline on a scenario and collect every result.
@@ -154,6 +156,10 @@ def analyse(
         Design gains even when the scenario gives its own (to compare with them).
     samples : int
         Simulation samples over the scenario's duration.
+    navigate : bool
+        Drive the formation through the scenario's ``[navigation]`` map, if it has one.
+    grid_map : GridMap, optional
+        A map that replaces the scenario's own.
     progress : callable, optional
         ``progress(step, done, seconds)`` is called when a step starts and ends.
 
@@ -302,4 +308,21 @@ def analyse(
                 leader_velocity=scenario.leader_velocity,
                 velocities=scenario.initial_velocities,
             )
+    if navigate and scenario.navigation is not None and cert.stable:
+        from .exceptions import NoPathError
+        from .navigation import navigate_scenario
+
+        with step("navigation"):
+            try:
+                run = navigate_scenario(system, scenario.navigation, grid_map)
+            except NoPathError as err:
+                failures.append(f"navigation: {err}")
+                return finish()
+        res["navigation"] = run
+        if not run.reached:
+            failures.append("navigation: the formation did not reach the goal")
+        for robot, t in run.collisions[:3]:
+            failures.append(f"navigation: robot {robot} touches an obstacle at t = {t:.2f} s")
+        for a, b, t in run.contacts[:3]:
+            failures.append(f"navigation: robots {a} and {b} touch at t = {t:.2f} s")
     return finish()

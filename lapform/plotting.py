@@ -41,8 +41,10 @@ from matplotlib.lines import Line2D
 from .exceptions import InputError
 
 __all__ = [
+    "navigation_figures",
     "plot_eigenvalues",
     "plot_formation_error",
+    "plot_map",
     "plot_scale_rotation",
     "plot_trajectories",
     "save_figure",
@@ -619,4 +621,104 @@ def save_figure(fig: Figure, path) -> Path:
         raise InputError(f"save_figure writes PNG files; {out.name} should end in .png")
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120, format="png")
+    return out
+
+
+def plot_map(grid_map, *, ax: Axes | None = None, inflate=(), explored=None) -> Axes:
+    """The occupancy grid in world coordinates, with inflated obstacles shaded.
+
+    Parameters
+    ----------
+    grid_map : GridMap
+    ax : Axes, optional
+    inflate : sequence of float
+        Radii whose inflated obstacles are drawn as lighter bands (e.g. the formation's
+        full and smallest radius).
+    explored : ndarray of bool, optional
+        Cells an A* search expanded, drawn in pale blue.
+    """
+    ax = _new_axes(ax, (7.0, 6.0))
+    x0, x1, y0, y1 = grid_map.extent
+    img = np.ones((*grid_map.shape, 3))
+    if explored is not None:
+        img[np.asarray(explored, dtype=bool)] = (0.85, 0.92, 1.0)
+    for r, shade in zip(sorted(inflate, reverse=True), (0.9, 0.8, 0.7), strict=False):
+        band = grid_map.inflated(r) & ~grid_map.occupied
+        img[band] = np.minimum(img[band], shade)
+    img[grid_map.occupied] = (0.15, 0.15, 0.15)
+    ax.imshow(img, origin="lower", extent=(x0, x1, y0, y1), interpolation="nearest")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    return ax
+
+
+def navigation_figures(run) -> list[tuple[str, Figure, str]]:
+    """The figures of a :class:`~lapform.navigation.NavigationRun`.
+
+    Returns ``[(name, figure, caption), ...]``: the planned path over the explored cells
+    and inflated obstacles, the robots' trajectories with formation snapshots, and the
+    radius schedule with every robot's clearance.
+    """
+    gm = run.grid_map
+    out = []
+    ax = plot_map(gm, inflate=(run.radius, run.min_radius), explored=run.path.explored)
+    wp = run.path.waypoints
+    ax.plot(wp.real, wp.imag, "-", color="#d62728", lw=2, label=f"path ({run.path.length:.1f} m)")
+    ax.plot(wp[0].real, wp[0].imag, "o", color="#2ca02c", ms=8, label="start")
+    ax.plot(wp[-1].real, wp[-1].imag, "*", color="#d62728", ms=12, label="goal")
+    ax.set_title("A* path of the formation's centre (obstacles inflated by R and R_min)")
+    ax.legend(loc="best", fontsize=8)
+    out.append(
+        (
+            "navigation_path",
+            ax.figure,
+            "Planned path over the explored cells; grey bands: obstacles inflated by the "
+            "full and the smallest formation radius.",
+        )
+    )
+
+    ax = plot_map(gm, inflate=(run.min_radius,))
+    tr = run.trajectory
+    pos = tr.positions
+    colors = _agent_colors(pos.shape[1])
+    for i in range(pos.shape[1]):
+        ax.plot(pos[:, i].real, pos[:, i].imag, color=colors[i], lw=1.0)
+    t = tr.timepts
+    for frac in np.linspace(0, 1, 7):
+        k = round(frac * (t.size - 1))
+        ring = np.append(pos[k], pos[k, 0])
+        ax.plot(ring.real, ring.imag, "-", color="black", lw=0.7, alpha=0.7)
+        ax.scatter(pos[k].real, pos[k].imag, s=12, c=colors, zorder=3)
+    ax.set_title(
+        f"robots' trajectories, formations at 7 times; min clearance "
+        f"{run.min_clearance.min():.2f} m, collisions {len(run.collisions)}"
+    )
+    out.append(
+        (
+            "navigation_run",
+            ax.figure,
+            "Robot trajectories with the formation every sixth of the run; no robot may "
+            "touch an obstacle.",
+        )
+    )
+
+    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+    a1, a2 = fig.subplots(2, 1, sharex=True)
+    ts, rad = run.schedule
+    a1.plot(ts, rad, color="#1f77b4", label="commanded formation radius")
+    a1.axhline(run.radius, color="grey", ls=":", lw=1, label="R")
+    a1.axhline(run.min_radius, color="grey", ls="--", lw=1, label="R_min")
+    a1.set_ylabel("radius (m)")
+    a1.legend(loc="best", fontsize=8)
+    clear = gm.clearance_at(pos) - run.robot_radius
+    a2.plot(t, clear.min(axis=1), color="#d62728", label="min clearance over robots")
+    a2.axhline(0, color="black", lw=0.8)
+    a2.set_xlabel("t (s)")
+    a2.set_ylabel("clearance (m)")
+    a2.legend(loc="best", fontsize=8)
+    a1.set_title("shrink in narrow passages, restore after them")
+    out.append(
+        ("navigation_radius", fig, "Radius schedule and the smallest robot clearance over time.")
+    )
     return out

@@ -37,6 +37,20 @@ Schema (every key outside this list is an error)::
     [motion]
     leader_velocity = "0.5+0.5j"
     duration = 20.0
+
+    [navigation]                     # optional: drive the formation through a map
+    map = "room.txt"                 # ASCII map ('#' obstacle, '.' free), relative to
+                                     # the scenario file; or width/height/rectangles:
+    width = 80.0
+    height = 50.0
+    rectangles = [[38, 0, 42, 22]]   # obstacles (x0, y0, x1, y1) in metres
+    resolution = 0.25                # metres per cell
+    start = [8, 25]
+    goal = [72, 25]
+    radius = 5.0                     # the formation's full radius (robots included)
+    min_radius = 2.6                 # the smallest radius it may shrink to
+    speed = 1.0                      # cruise speed of the formation's centre
+    robot_radius = 0.2
 """
 
 from __future__ import annotations
@@ -79,6 +93,19 @@ _SCHEMA: dict[str, dict[str, str] | str] = {
     },
     "initial": {"positions": "list", "velocities": "list"},
     "motion": {"leader_velocity": "point", "duration": "number"},
+    "navigation": {
+        "map": "str",
+        "width": "number",
+        "height": "number",
+        "resolution": "number",
+        "rectangles": "list",
+        "start": "point",
+        "goal": "point",
+        "radius": "number",
+        "min_radius": "number",
+        "speed": "number",
+        "robot_radius": "number",
+    },
 }
 
 
@@ -122,6 +149,7 @@ class Scenario:
     initial_velocities: np.ndarray | None = field(default=None, repr=False)
     leader_velocity: complex = 0j
     duration: float = 20.0
+    navigation: dict | None = field(default=None, repr=False)
     source: str = ""
 
     @property
@@ -505,8 +533,57 @@ def _build(data: dict, source: str) -> Scenario:
         initial_velocities=v0,
         leader_velocity=vel0,
         duration=duration,
+        navigation=_navigation(data.get("navigation"), source),
         source=source,
     )
+
+
+_NAV_REQUIRED = ("start", "goal", "radius", "min_radius", "speed", "robot_radius")
+
+
+def _navigation(table, source: str) -> dict | None:
+    """Validated ``[navigation]`` options; the map is resolved to a file path or shapes."""
+    if table is None:
+        return None
+    missing = [k for k in _NAV_REQUIRED if k not in table]
+    if missing:
+        raise ScenarioError(
+            f"missing required key (needs {', '.join(_NAV_REQUIRED)})",
+            source=source,
+            key=f"navigation.{missing[0]}",
+        )
+    nav = dict(table)
+    for key in ("start", "goal"):
+        try:
+            nav[key] = _parse_complex(nav[key], f"navigation.{key}")
+        except InputError as err:
+            raise ScenarioError(str(err), source=source, key=f"navigation.{key}") from None
+    for key in ("radius", "min_radius", "speed", "resolution", "width", "height"):
+        if key in nav and not (np.isfinite(nav[key]) and nav[key] > 0):
+            raise ScenarioError("must be positive", source=source, key=f"navigation.{key}")
+    if not nav["robot_radius"] >= 0:
+        raise ScenarioError("must be >= 0", source=source, key="navigation.robot_radius")
+    if "map" in nav:
+        if "rectangles" in nav or "width" in nav:
+            raise ScenarioError(
+                "give map or width/height/rectangles, not both", source=source, key="navigation.map"
+            )
+        base = Path(source).parent if Path(source).exists() else Path(".")
+        nav["map"] = str(base / nav["map"])
+    else:
+        if "width" not in nav or "height" not in nav:
+            raise ScenarioError(
+                "give map (an ASCII file) or width and height",
+                source=source,
+                key="navigation.width",
+            )
+        rects = nav.get("rectangles", [])
+        if not all(isinstance(r, list) and len(r) == 4 for r in rects):
+            raise ScenarioError(
+                "every rectangle is [x0, y0, x1, y1]", source=source, key="navigation.rectangles"
+            )
+        nav["rectangles"] = [tuple(float(v) for v in r) for r in rects]
+    return nav
 
 
 def _toml_str(text: str) -> str:
@@ -589,6 +666,16 @@ def scenario_to_toml(scenario: Scenario, *, weights=None, gains=None) -> str:
         f"leader_velocity = {_toml_complex(scenario.leader_velocity)}",
         f"duration = {scenario.duration!r}",
     ]
+    if scenario.navigation is not None:
+        lines += ["", "[navigation]"]
+        for key, value in scenario.navigation.items():
+            if key in ("start", "goal"):
+                lines.append(f"{key} = {_toml_complex(value)}")
+            elif key == "rectangles":
+                rects = ", ".join("[" + ", ".join(repr(v) for v in r) + "]" for r in value)
+                lines.append(f"rectangles = [{rects}]")
+            else:
+                lines.append(f"{key} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"
 
 

@@ -117,6 +117,21 @@ def test_certify_writes_a_rechecked_certificate(tmp_path):
     assert lapform.recheck(out.read_text()).ok
 
 
+def test_navigate_with_an_ascii_map(tmp_path):
+    room = tmp_path / "room.txt"
+    # 80 x 50 m at 1 m per cell; a wall at x = 38..42 with a 6 m corridor at y = 22..28
+    rows = ["." * 80 for _ in range(50)]
+    rows = [r[:38] + "####" + r[42:] if not 22 <= y < 28 else r for y, r in enumerate(rows)]
+    room.write_text("\n".join(rows) + "\n")
+    r = run("navigate", "paper-six", "--map", str(room), "-o", str(tmp_path / "nav"))
+    assert r.returncode == 0, r.stderr
+    nav = json.loads((tmp_path / "nav" / "navigation.json").read_text())
+    assert nav["reached"] and nav["safe"] and not nav["collisions"]
+    assert nav["smallest_radius_used"] <= 3.0
+    bad = run("navigate", "paper-six", "--map", str(tmp_path / "missing.txt"))
+    assert bad.returncode == 2 and "map file not found" in bad.stderr
+
+
 def test_simulate_writes_trajectory(square, tmp_path):
     r = run("simulate", str(square), "-o", str(tmp_path / "sim"))
     assert r.returncode == 0, r.stderr

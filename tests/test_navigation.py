@@ -1,0 +1,131 @@
+"""Navigation (Algorithm 2): shrink through a corridor, restore, never touch an obstacle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import lapform
+from lapform import InputError
+from lapform.exceptions import NoPathError
+from lapform.navigation import enclosing_circle, navigate
+from lapform.planning import GridMap
+
+
+@pytest.fixture(scope="module")
+def six():
+    return lapform.design("paper-six")
+
+
+def corridor_map(gap: float) -> GridMap:
+    """A 60 x 40 m room split by a wall with one corridor ``gap`` metres wide."""
+    lo, hi = 20 - gap / 2, 20 + gap / 2
+    return GridMap.from_shapes(
+        60, 40, rectangles=[(28, 0, 32, lo), (28, hi, 32, 40)], resolution=0.25
+    )
+
+
+@pytest.fixture(scope="module")
+def corridor_run(six):
+    # radius 5 does not fit the 6 m corridor (clearance 3 at its middle); 2.6 does
+    return navigate(
+        six,
+        corridor_map(6.0),
+        8 + 20j,
+        52 + 20j,
+        radius=5.0,
+        min_radius=2.6,
+        speed=1.0,
+        robot_radius=0.2,
+    )
+
+
+def test_enclosing_circle_holds_every_point():
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=40) + 1j * rng.normal(size=40)
+    c, r = enclosing_circle(pts)
+    assert np.all(np.abs(pts - c) <= r + 1e-12)
+    # within 1 % of the optimum for three points on a circle
+    c, r = enclosing_circle([1, -1, 1j])
+    assert abs(c) < 0.01 and r == pytest.approx(1.0, rel=0.01)
+
+
+def test_corridor_is_passed_by_shrinking(corridor_run):
+    run = corridor_run
+    assert run.reached and run.safe and not run.collisions
+    assert run.min_clearance.min() >= 0
+    t, rad = run.schedule
+    assert rad.max() == pytest.approx(5.0) and rad.min() <= 3.0 + 1e-9
+    # shrunk in the corridor, restored after it
+    centre_x = np.interp(t, run.profile.timepts, run.profile.positions.real)
+    inside = (centre_x > 28) & (centre_x < 32)
+    assert rad[inside].max() <= 3.0 + 1e-9
+    assert rad[-1] == pytest.approx(5.0)
+    assert run.final_error < 1e-3
+    assert run.trajectory.scale()[-1] == pytest.approx(
+        (5.0 - 0.2) / enclosing_circle(run.trajectory.formation.points)[1], rel=1e-3
+    )
+
+
+def test_clearance_holds_for_every_robot_at_every_sample(corridor_run):
+    run = corridor_run
+    pos = run.trajectory.positions
+    clear = run.grid_map.clearance_at(pos) - run.robot_radius
+    assert clear.min() > 0
+    assert run.min_inter_robot_distance > 2 * run.robot_radius
+
+
+def test_too_narrow_corridor_is_refused_with_the_needed_radius(six):
+    with pytest.raises(NoPathError) as err:
+        navigate(
+            six,
+            corridor_map(4.0),
+            8 + 20j,
+            52 + 20j,
+            radius=5.0,
+            min_radius=2.6,
+            speed=1.0,
+            robot_radius=0.2,
+        )
+    assert err.value.max_radius == pytest.approx(2.0, abs=0.3)
+    assert "2.6" in str(err.value) or "radius" in str(err.value)
+
+
+def test_formation_that_cannot_shrink_enough(six):
+    with pytest.raises(InputError, match="closer than the minimum spacing"):
+        navigate(
+            six,
+            corridor_map(6.0),
+            8 + 20j,
+            52 + 20j,
+            radius=5.0,
+            min_radius=1.0,
+            speed=1.0,
+            robot_radius=0.2,
+        )
+
+
+@pytest.mark.parametrize(
+    "start,goal,match", [(30 + 5j, 52 + 20j, "start"), (8 + 20j, 80 + 20j, "goal")]
+)
+def test_bad_endpoints(six, start, goal, match):
+    with pytest.raises(InputError, match=match):
+        navigate(
+            six,
+            corridor_map(6.0),
+            start,
+            goal,
+            radius=5.0,
+            min_radius=2.6,
+            speed=1.0,
+            robot_radius=0.2,
+        )
+
+
+def test_summary_and_dict(corridor_run):
+    import json
+
+    text = corridor_run.summary()
+    assert "reached the goal" in text and "collisions: 0" in text
+    d = json.loads(json.dumps(corridor_run.to_dict()))
+    assert d["reached"] and d["safe"] and d["smallest_radius_used"] <= 3.0 + 1e-9
