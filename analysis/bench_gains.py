@@ -65,6 +65,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
+import _common  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
@@ -252,18 +253,7 @@ def fmt_ratio(r: float | None) -> str:
     return f"{r:.2f}" if r < 1e4 else f"{r:.3g}"
 
 
-def table(header: list[str], rows: list[list[str]], left: tuple[int, ...] = ()) -> str:
-    """Fixed-width text table; columns in ``left`` are left-aligned, the rest right."""
-    widths = [max(len(h), *(len(r[k]) for r in rows)) for k, h in enumerate(header)]
-
-    def line(cells):
-        return "  ".join(
-            c.ljust(w) if k in left else c.rjust(w)
-            for k, (c, w) in enumerate(zip(cells, widths, strict=True))
-        ).rstrip()
-
-    rule = "  ".join("-" * w for w in widths)
-    return "\n".join([line(header), rule, *(line(r) for r in rows)])
+table = _common.table
 
 
 def target_lines(results: dict[tuple[int, str], Row]) -> list[str]:

@@ -50,6 +50,7 @@ import sys
 import time
 from functools import partial
 
+import _common
 import numpy as np
 
 REPEAT_BELOW = 1.0  # seconds: repeat (best of 3) only what runs faster than this
@@ -73,31 +74,14 @@ def timed(fn, *, repeats: int = 3):
 
 
 def fmt_t(t: float | None, approx: bool = False) -> str:
-    if t is None:
-        return "-"
-    s = f"{t:.4f}" if t < 10 else f"{t:.1f}"
-    return ("~" if approx else "") + s
+    return _common.fmt_t(t, approx, digits_above_10=1)
 
 
 def fmt_r(r: float | None, approx: bool = False) -> str:
-    if r is None:
-        return "-"
-    s = f"{r:.1f}" if r < 100 else f"{r:.0f}"
-    return ("~" if approx else "") + s
+    return _common.fmt_r(r, approx, digits=1)
 
 
-def table(header: list[str], rows: list[list[str]], left: tuple[int, ...] = ()) -> str:
-    """Fixed-width text table; columns in ``left`` are left-aligned, the rest right."""
-    widths = [max(len(h), *(len(r[k]) for r in rows)) for k, h in enumerate(header)]
-
-    def line(cells):
-        return "  ".join(
-            c.ljust(w) if k in left else c.rjust(w)
-            for k, (c, w) in enumerate(zip(cells, widths, strict=True))
-        ).rstrip()
-
-    rule = "  ".join("-" * w for w in widths)
-    return "\n".join([line(header), rule, *(line(r) for r in rows)])
+table = _common.table
 
 
 # ----------------------------------------------------------------------------- maps

@@ -1,0 +1,33 @@
+"""Helpers shared by the benchmark scripts (text tables, number formats)."""
+
+from __future__ import annotations
+
+
+def fmt_t(t: float | None, approx: bool = False, *, digits_above_10: int = 2) -> str:
+    """Seconds: 4 decimals below 10 s; '~' marks an extrapolated value, '-' a missing one."""
+    if t is None:
+        return "-"
+    s = f"{t:.4f}" if t < 10 else f"{t:.{digits_above_10}f}"
+    return ("~" if approx else "") + s
+
+
+def fmt_r(r: float | None, approx: bool = False, *, digits: int = 2) -> str:
+    """A ratio: ``digits`` decimals below 100, whole numbers above."""
+    if r is None:
+        return "-"
+    s = f"{r:.{digits}f}" if r < 100 else f"{r:.0f}"
+    return ("~" if approx else "") + s
+
+
+def table(header: list[str], rows: list[list[str]], left: tuple[int, ...] = ()) -> str:
+    """Fixed-width text table; columns in ``left`` are left-aligned, the rest right."""
+    widths = [max(len(h), *(len(r[k]) for r in rows)) for k, h in enumerate(header)]
+
+    def line(cells):
+        return "  ".join(
+            c.ljust(w) if k in left else c.rjust(w)
+            for k, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
+
+    rule = "  ".join("-" * w for w in widths)
+    return "\n".join([line(header), rule, *(line(r) for r in rows)])
