@@ -119,15 +119,25 @@ def test_certify_writes_a_rechecked_certificate(tmp_path):
 
 def test_navigate_with_an_ascii_map(tmp_path):
     room = tmp_path / "room.txt"
-    # 80 x 50 m at 1 m per cell; a wall at x = 38..42 with a 6 m corridor at y = 22..28
-    rows = ["." * 80 for _ in range(50)]
-    rows = [r[:38] + "####" + r[42:] if not 22 <= y < 28 else r for y, r in enumerate(rows)]
+    # 80 x 50 m at 0.5 m per cell; a wall at x = 38..42 with an 8 m corridor at y = 21..29,
+    # too narrow for the 5 m formation (with the grid's own error held back)
+    rows = ["." * 160 for _ in range(100)]
+    rows = [r[:76] + "#" * 8 + r[84:] if not 42 <= y < 58 else r for y, r in enumerate(rows)]
     room.write_text("\n".join(rows) + "\n")
-    r = run("navigate", "paper-six", "--map", str(room), "-o", str(tmp_path / "nav"))
-    assert r.returncode == 0, r.stderr
+    r = run(
+        "navigate",
+        "paper-six",
+        "--map",
+        str(room),
+        "--resolution",
+        "0.5",
+        "-o",
+        str(tmp_path / "nav"),
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
     nav = json.loads((tmp_path / "nav" / "navigation.json").read_text())
     assert nav["reached"] and nav["safe"] and not nav["collisions"]
-    assert nav["smallest_radius_used"] <= 3.0
+    assert nav["smallest_radius_used"] < 5.0
     bad = run("navigate", "paper-six", "--map", str(tmp_path / "missing.txt"))
     assert bad.returncode == 2 and "map file not found" in bad.stderr
 
