@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 
 def fmt_t(t: float | None, approx: bool = False, *, digits_above_10: int = 2) -> str:
     """Seconds: 4 decimals below 10 s; '~' marks an extrapolated value, '-' a missing one."""
@@ -31,3 +33,16 @@ def table(header: list[str], rows: list[list[str]], left: tuple[int, ...] = ()) 
 
     rule = "  ".join("-" * w for w in widths)
     return "\n".join([line(header), rule, *(line(r) for r in rows)])
+
+
+def timed(fn, *, repeats: int = 3, repeat_below: float = 1.0):
+    """``(best wall time, result of the last run)``; one run only when the first is slow."""
+    t0 = time.perf_counter()
+    out = fn()
+    best = time.perf_counter() - t0
+    if best < repeat_below:
+        for _ in range(repeats - 1):
+            t0 = time.perf_counter()
+            out = fn()
+            best = min(best, time.perf_counter() - t0)
+    return best, out

@@ -79,15 +79,7 @@ NX_MAX = 10**5  # largest n for networkx
 
 def timed(fn, *, repeats: int = 3):
     """``(best wall time, result of the last run)``; one run only when the first is slow."""
-    t0 = time.perf_counter()
-    out = fn()
-    best = time.perf_counter() - t0
-    if best < REPEAT_BELOW:
-        for _ in range(repeats - 1):
-            t0 = time.perf_counter()
-            out = fn()
-            best = min(best, time.perf_counter() - t0)
-    return best, out
+    return _common.timed(fn, repeats=repeats, repeat_below=REPEAT_BELOW)
 
 
 def fmt_n(n: int) -> str:

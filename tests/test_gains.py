@@ -122,16 +122,23 @@ class TestErrors:
             formation_margin(l2, [1, 2, 3])
 
 
+def random_design(case, seed):
+    """Least-norm weights for a random generic shape, or None for a degenerate pair."""
+    n, edges, roots = case
+    rng = np.random.default_rng(seed)
+    shape = rng.normal(size=n) + 1j * rng.normal(size=n)
+    try:
+        return design_weights(edges, shape, leaders=roots)
+    except DegenerateDesignError:
+        return None
+
+
 class TestProperties:
     @settings(max_examples=200)
     @given(two_rooted_graphs(max_n=20), st.integers(0, 2**32 - 1))
     def test_ballantine_always_stabilises(self, case, seed):
-        n, edges, roots = case
-        rng = np.random.default_rng(seed)
-        shape = rng.normal(size=n) + 1j * rng.normal(size=n)
-        try:
-            lap = design_weights(edges, shape, leaders=roots)
-        except DegenerateDesignError:
+        lap = random_design(case, seed)
+        if lap is None:
             return
         g = design_gains(lap, method="ballantine", bound=3.0)
         assert_verified(g, lap, 3.0)
@@ -139,12 +146,8 @@ class TestProperties:
     @settings(max_examples=15)
     @given(two_rooted_graphs(max_n=12), st.integers(0, 2**32 - 1))
     def test_nlp_never_worse_than_ballantine_and_reproducible(self, case, seed):
-        n, edges, roots = case
-        rng = np.random.default_rng(seed)
-        shape = rng.normal(size=n) + 1j * rng.normal(size=n)
-        try:
-            lap = design_weights(edges, shape, leaders=roots)
-        except DegenerateDesignError:
+        lap = random_design(case, seed)
+        if lap is None:
             return
         b = design_gains(lap, method="ballantine", bound=5.0)
         g1 = design_gains(lap, method="nlp", bound=5.0, seed=seed % 1000, starts=1, time_budget=60)

@@ -25,19 +25,24 @@ def corridor_map(gap: float) -> GridMap:
     )
 
 
-@pytest.fixture(scope="module")
-def corridor_run(six):
-    # radius 5 does not fit the 6 m corridor (clearance 3 at its middle); 2.6 does
+def through_corridor(system, gap, *, start=8 + 20j, goal=52 + 20j, min_radius=2.6):
+    """Drive a 5 m formation across the room through a corridor ``gap`` metres wide."""
     return navigate(
-        six,
-        corridor_map(6.0),
-        8 + 20j,
-        52 + 20j,
+        system,
+        corridor_map(gap),
+        start,
+        goal,
         radius=5.0,
-        min_radius=2.6,
+        min_radius=min_radius,
         speed=1.0,
         robot_radius=0.2,
     )
+
+
+@pytest.fixture(scope="module")
+def corridor_run(six):
+    # radius 5 does not fit the 6 m corridor (clearance 3 at its middle); 2.6 does
+    return through_corridor(six, 6.0)
 
 
 def test_enclosing_circle_holds_every_point():
@@ -77,32 +82,14 @@ def test_clearance_holds_for_every_robot_at_every_sample(corridor_run):
 
 def test_too_narrow_corridor_is_refused_with_the_needed_radius(six):
     with pytest.raises(NoPathError) as err:
-        navigate(
-            six,
-            corridor_map(4.0),
-            8 + 20j,
-            52 + 20j,
-            radius=5.0,
-            min_radius=2.6,
-            speed=1.0,
-            robot_radius=0.2,
-        )
+        through_corridor(six, 4.0)
     assert err.value.max_radius == pytest.approx(2.0, abs=0.3)
     assert "2.6" in str(err.value) or "radius" in str(err.value)
 
 
 def test_formation_that_cannot_shrink_enough(six):
     with pytest.raises(InputError, match="closer than the minimum spacing"):
-        navigate(
-            six,
-            corridor_map(6.0),
-            8 + 20j,
-            52 + 20j,
-            radius=5.0,
-            min_radius=1.0,
-            speed=1.0,
-            robot_radius=0.2,
-        )
+        through_corridor(six, 6.0, min_radius=1.0)
 
 
 @pytest.mark.parametrize(
@@ -110,16 +97,7 @@ def test_formation_that_cannot_shrink_enough(six):
 )
 def test_bad_endpoints(six, start, goal, match):
     with pytest.raises(InputError, match=match):
-        navigate(
-            six,
-            corridor_map(6.0),
-            start,
-            goal,
-            radius=5.0,
-            min_radius=2.6,
-            speed=1.0,
-            robot_radius=0.2,
-        )
+        through_corridor(six, 6.0, start=start, goal=goal)
 
 
 def test_summary_and_dict(corridor_run):
