@@ -193,7 +193,7 @@ class NavigationRun:
         return made
 
 
-def _radius_schedule(profile, grid_map, radius, min_radius, *, ahead, behind, rate, safety):
+def _radius_schedule(profile, grid_map, radius, min_radius, *, ahead, behind, rate):
     """Allowed radius along the timed path: clearance, windowed minimum, rate-limited.
 
     The window ``[t − behind, t + ahead]`` makes the formation small before a passage
@@ -203,7 +203,7 @@ def _radius_schedule(profile, grid_map, radius, min_radius, *, ahead, behind, ra
     """
     t = profile.timepts
     dt = float(t[1] - t[0]) if t.size > 1 else 1.0
-    allow = np.clip(clearance_bound(grid_map, profile.positions) - safety, min_radius, radius)
+    allow = np.clip(clearance_bound(grid_map, profile.positions), min_radius, radius)
     n_ahead = int(np.ceil(ahead / dt))
     n_behind = int(np.ceil(behind / dt))
     padded = np.pad(allow, (n_behind, n_ahead), mode="edge")
@@ -401,7 +401,6 @@ def _drive(
         ahead=settle + radius / speed,
         behind=radius / speed,
         rate=speed,
-        safety=0.0,
     )
     rad = np.concatenate([rad, np.full(tail, rad[-1])])
     kappa = (rad - robot_radius) / rho

@@ -376,13 +376,12 @@ def _taylor(a, b, x0, u_of, timepts, breaks, *, order: int = 24, tol: float = 1e
 # --------------------------------------------------------------------------- ODE cases
 
 
-def _ode(system, x0, v_of, v_breaks, r_of, r_breaks, k_scale, timepts, rtol, atol):
+def _ode(system, a, b, x0, v_of, v_breaks, r_of, r_breaks, k_scale, timepts, rtol, atol):
     """solve_ivp (DOP853) on the real/imaginary split, with the leaders' distance term.
 
     The integration restarts at every change of a piecewise-constant schedule, so each
     piece is smooth. Small teams use a dense system matrix (cheaper per call).
     """
-    a, b = _linear_model(system)
     r1, r2 = system.leaders
     size = a.shape[0]
     ar = sp.bmat([[a.real, -a.imag], [a.imag, a.real]]).tocsr()
@@ -558,7 +557,7 @@ def simulate(
         states = runner(a, b, x0, v_of, t, v_breaks)
     else:
         use = "solve_ivp"
-        states = _ode(system, x0, v_of, v_breaks, r_of, r_breaks, scaling_gain, t, rtol, atol)
+        states = _ode(system, a, b, x0, v_of, v_breaks, r_of, r_breaks, scaling_gain, t, rtol, atol)
 
     vv = np.array([v_of(tt) for tt in t]) if v_breaks is None or len(v_breaks) else None
     if vv is None:
