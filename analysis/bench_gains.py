@@ -1,49 +1,39 @@
-"""Benchmark lapform's stabilising-gain design methods against each other and a baseline.
+"""Benchmark lapform's stabilising-gain design methods against each other and baselines.
 
 Run from the repository root::
 
-    python analysis/bench_gains.py                 # full run (about 2 minutes on 2 cores)
-    python analysis/bench_gains.py --quick         # n = 10, 30 with a 2 s time budget
+    python analysis/bench_gains.py                 # full run (a few minutes on 2 cores)
+    python analysis/bench_gains.py --quick         # n = 10, 30, no long-run reference
     python analysis/bench_gains.py --seed 7        # other random graphs and shapes
     python analysis/bench_gains.py --sizes 10 20   # other team sizes
 
 Problems. For each n (default 10, 30, 60, 120) a seeded random two-rooted sensing graph
-from the roots (0, 1) with cycles among the followers (every node i >= 2 receives from
-two distinct earlier nodes, plus n random extra edges, the construction of
-``lapform.random_two_rooted``), a random generic shape (complex standard
-normal points) and the least-norm complex Laplacian L from ``lapform.design_weights``.
-The formation margin of gains d is min Re λ(diag(d_f) L_ff) over the k = n − 2
-followers f; every design maximises it subject to |d_i| <= 10.
+from the roots (0, 1) with cycles among the followers (``lapform.random_two_rooted(n,
+extra=n)``), a random generic shape (complex standard normal points) and the least-norm
+complex Laplacian. Every design maximises min Re λ(diag(d_f) L_ff) subject to
+|d_i| <= 10.
 
-Contenders:
+Contenders (all with lapform's default counts, seed 0):
 
-  ballantine, sdp, nlp, auto   ``lapform.design_gains(lap, method=..., bound=10, seed=0)``
-                               with the default time budget (8 s); ``method="sdp"`` only
-                               for n <= --sdp-max (default 30): its interior-point LMIs of
-                               size 2k grow ~k^6 and cannot be stopped at the budget, so
-                               larger n are skipped and their time is extrapolated;
-  nelder-mead                  ``scipy.optimize.minimize(method="Nelder-Mead")`` on the
-                               negative margin over (Re d_f, Im d_f), from the Ballantine
-                               point, the bound enforced by radial projection inside the
-                               objective; maxfev is set so that it runs about as long as
-                               ``nlp`` did at the same n (from a timed batch of objective
-                               evaluations), other options at scipy's defaults.
+  ballantine        ``method="ballantine"``: the better of the plain and pivoted inductions
+  plain ballantine  the textbook construction (natural order, e = 1 halved), from auto's
+                    candidate list
+  uniform           D = 10·I, from auto's candidate list
+  sdp               ``method="sdp"`` (n <= --sdp-max only: its LMIs grow ~k^6)
+  nlp (bfgs)        ``method="nlp"``: BFGS on the soft-min continuation, default effort
+  nlp (ipopt)       ``method="nlp", nlp_solver="ipopt"``: CasADi/IPOPT on the soft-min
+  auto              ``method="auto"``
+  nelder-mead       ``scipy.optimize.minimize(method="Nelder-Mead")`` on the negative
+                    margin from the Ballantine point, radial projection onto the bound,
+                    maxfev set to take about as long as nlp (bfgs)
+  reference         ``method="nlp"`` with 10x the effort and 10x the random starts
 
-Columns: margin (as the method reports it), wall time of the call (time.perf_counter),
-ratio = margin / Ballantine's margin, check = the margin recomputed independently with
-``numpy.linalg.eigvals(d_f[:, None] * L_ff)`` (L_ff sliced from the dense L) agrees to
-1e-9 relative, is positive, and max |d_f| <= bound; notes = the design's notes,
-abbreviated, plus the winner of ``auto`` and non-optimal solver statuses.
-
-BLAS and OpenMP run single-threaded (OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=1) unless
-those variables are set: with OpenBLAS's own threads on a loaded 2-core machine a single
-118 x 118 eigenvalue solve was seen to take 0.4-1 s instead of ~10 ms. Each method is
-called once on a small problem before timing (the imports of cvxpy, CasADi and IPOPT
-are reported on their own line). ``nlp``/``auto`` fill their budget with random starts,
-so their results depend somewhat on the machine's speed and load. The script ends with
-PASS/FAIL lines for the targets: ``nlp`` and ``auto`` finish within 10 s at n = 60 and
-reach at least 3x Ballantine's margin at n = 30 and 60. The exit status is 1
-when a check fails or lapform raises, else 0 (targets are informational).
+B = the better of plain Ballantine and the uniform D (the baseline a user has without
+optimisation); ratio = margin / B. check = the margin recomputed with
+numpy.linalg.eigvals matches, is > 0 and the bound holds. BLAS runs on one thread inside
+design_gains (threadpoolctl); the script also sets OPENBLAS_NUM_THREADS=1 for the
+baselines. Targets (issue "gains a user can trust"): n = 60: auto >= 2.5x B within 10 s;
+n = 120: auto >= 2x B within 30 s; auto within 3 % of the reference.
 """
 
 from __future__ import annotations
@@ -58,7 +48,6 @@ for _var in THREAD_VARS:
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import inspect  # noqa: E402
 import platform  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
@@ -71,24 +60,20 @@ import scipy  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
 import lapform  # noqa: E402
-from lapform.gains import SDP_AUTO_MAX  # noqa: E402
 
 ROOTS = (0, 1)
 BOUND = 10.0
 SIZES = (10, 30, 60, 120)
 QUICK_SIZES = (10, 30)
-QUICK_BUDGET = 2.0  # s, time_budget of nlp/auto/sdp with --quick (full run: lapform's 8 s)
-METHODS = ("ballantine", "sdp", "nlp", "auto")
+METHODS = ("ballantine", "sdp", "nlp", "nlp-ipopt", "auto")
+REFERENCE_FACTOR = 10
 SDP_MAX_N = 30  # largest n for method="sdp" unless --sdp-max says otherwise
-SDP_EXPONENT = 6  # the SDP's cost growth in k, as lapform.gains states, for extrapolation
 NLP_SEED = 0
 MARGIN_RTOL = 1e-9
 BOUND_RTOL = 1e-9
 NM_MIN_FEV = 200  # Nelder-Mead evaluations at least, however slow an evaluation is
-TARGET_TIME = 10.0  # s, nlp/auto at n = 60
-TARGET_TIME_N = 60
-TARGET_RATIO = 3.0  # nlp/auto margin over Ballantine's at n = 30 and 60
-TARGET_RATIO_N = (30, 60)
+TARGETS = {60: (2.5, 10.0), 120: (2.0, 30.0)}  # n: (auto margin / B, seconds)
+TARGET_REFERENCE = 0.97  # auto / reference
 
 # note prefixes lapform emits -> short forms (anything else is truncated)
 NOTE_ABBREVIATIONS = (
@@ -152,25 +137,47 @@ def abbreviate(note: str) -> str:
     return note if len(note) <= NOTE_MAX else note[: NOTE_MAX - 3] + "..."
 
 
-def run_lapform(prob: Problem, method: str, budget: float | None) -> Row:
+def run_lapform(prob: Problem, method: str, **kwargs) -> tuple[Row, object]:
     row = Row(prob.n, method)
-    kwargs = {} if budget is None else {"time_budget": budget}
+    opts = {"method": method, "bound": BOUND, "seed": NLP_SEED, **kwargs}
+    if method == "nlp-ipopt":
+        opts.update(method="nlp", nlp_solver="ipopt")
+    if method == "reference":
+        k = prob.n - 2
+        opts.update(
+            method="nlp",
+            effort=REFERENCE_FACTOR * lapform.gains.default_effort(k),
+            starts=REFERENCE_FACTOR * lapform.gains._design.DEFAULT_STARTS,
+        )
     t0 = time.perf_counter()
     try:
-        g = lapform.design_gains(prob.lap, method=method, bound=BOUND, seed=NLP_SEED, **kwargs)
+        g = lapform.design_gains(prob.lap, **opts)
     except lapform.LapformError as err:
         row.time = time.perf_counter() - t0
         row.error = f"{type(err).__name__}: {err}"
-        return row
+        return row, None
     row.time = time.perf_counter() - t0
     row.margin = g.margin
     row.d_f = g.d[prob.followers]
     notes = [abbreviate(s) for s in g.notes]
     if method == "auto":
-        notes.insert(0, f"won {g.method} of {'/'.join(g.candidates)}")
-    if g.stats.status != "optimal":
-        notes.append(f"status {g.stats.status}")
+        notes.insert(0, f"won {g.method}")
+    if g.stats.evaluations:
+        notes.append(f"{g.stats.evaluations} evals")
+    if g.stats.time_capped:
+        notes.append("TIME CAP")
     row.notes = "; ".join(notes)
+    return row, g
+
+
+def candidate_row(prob: Problem, design, name: str, label: str) -> Row:
+    row = Row(prob.n, label)
+    if design is None or name not in design.candidates:
+        row.skipped = "n/a"
+        return row
+    row.margin = design.candidates[name]
+    row.time = 0.0
+    row.notes = "candidate inside auto"
     return row
 
 
@@ -222,11 +229,11 @@ def check(prob: Problem, row: Row) -> str:
 
 
 def warm_up() -> float:
-    """Call every method once on a small problem (imports, JIT, solver set-up)."""
+    """Call every method once on a small problem (imports, solver set-up)."""
     prob = make_problem(8, 12345)
     t0 = time.perf_counter()
     for method in METHODS:
-        lapform.design_gains(prob.lap, method=method, bound=BOUND, seed=NLP_SEED, time_budget=1.0)
+        run_lapform(prob, method, effort=50, starts=1)
     return time.perf_counter() - t0
 
 
@@ -243,10 +250,6 @@ def fmt_time(t: float | None) -> str:
     return f"{t:.3f}" if t < 10 else f"{t:.2f}"
 
 
-def fmt_estimate(t: float) -> str:
-    return f"{t:.0f}" if t < 1e4 else f"{t:.1e}"
-
-
 def fmt_ratio(r: float | None) -> str:
     if r is None:
         return "-"
@@ -256,24 +259,35 @@ def fmt_ratio(r: float | None) -> str:
 table = _common.table
 
 
-def target_lines(results: dict[tuple[int, str], Row]) -> list[str]:
+def target_lines(results: dict[tuple[int, str], Row], base: dict[int, float]) -> list[str]:
     out = []
 
     def verdict(label: str, value: str, ok: bool | None) -> None:
         word = "not run" if ok is None else ("PASS" if ok else "FAIL")
-        out.append(f"  {label:<46} {value:>10}  {word}")
+        out.append(f"  {label:<52} {value:>16}  {word}")
 
-    for method in ("nlp", "auto"):
-        row = results.get((TARGET_TIME_N, method))
-        ok = None if row is None else (not row.error and row.time <= TARGET_TIME)
-        value = "-" if row is None else f"{row.time:.2f} s"
-        verdict(f"{method} finishes within {TARGET_TIME:g} s at n={TARGET_TIME_N}", value, ok)
-    for method in ("nlp", "auto"):
-        for n in TARGET_RATIO_N:
-            row = results.get((n, method))
-            ok = None if row is None else (row.ratio is not None and row.ratio >= TARGET_RATIO)
-            value = "-" if row is None or row.ratio is None else f"{row.ratio:.2f}x"
-            verdict(f"{method} margin >= {TARGET_RATIO:g}x Ballantine at n={n}", value, ok)
+    for n, (ratio, seconds) in TARGETS.items():
+        row = results.get((n, "auto"))
+        if row is None or row.margin is None or not base.get(n):
+            verdict(f"auto >= {ratio:g}x B within {seconds:g} s at n={n}", "-", None)
+            continue
+        r = row.margin / base[n]
+        ok = r >= ratio and row.time <= seconds
+        verdict(
+            f"auto >= {ratio:g}x B within {seconds:g} s at n={n}", f"{r:.2f}x, {row.time:.1f} s", ok
+        )
+    for (n, method), row in sorted(results.items()):
+        if method != "reference" or row.margin is None:
+            continue
+        auto = results.get((n, "auto"))
+        if auto is None or auto.margin is None:
+            continue
+        r = auto.margin / row.margin
+        verdict(
+            f"auto within {100 * (1 - TARGET_REFERENCE):.0f} % of the reference at n={n}",
+            f"{100 * r:.1f} %",
+            r >= TARGET_REFERENCE,
+        )
     return out
 
 
@@ -282,9 +296,7 @@ def target_lines(results: dict[tuple[int, str], Row]) -> list[str]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--quick", action="store_true", help=f"n = 10, 30 and a {QUICK_BUDGET:g} s time budget"
-    )
+    parser.add_argument("--quick", action="store_true", help="n = 10, 30 and no long-run reference")
     parser.add_argument("--seed", type=int, default=0, help="graph and shape seed (default 0)")
     parser.add_argument("--sizes", type=int, nargs="+", help="team sizes n (default 10 30 60 120)")
     parser.add_argument(
@@ -297,10 +309,6 @@ def main(argv=None) -> int:
     sizes = sorted(set(args.sizes or (QUICK_SIZES if args.quick else SIZES)))
     if sizes[0] < 4:
         parser.error("sizes must be at least 4 (two leaders and two followers)")
-    budget = QUICK_BUDGET if args.quick else None  # None: design_gains's default
-    default_budget = inspect.signature(lapform.design_gains).parameters["time_budget"].default
-    budget_s = budget or default_budget
-    budget_text = f"{budget_s:g} s" + (" (--quick)" if args.quick else " (default)")
 
     import casadi
     import cvxpy
@@ -313,7 +321,7 @@ def main(argv=None) -> int:
     )
     print(
         f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
-        f"seed {args.seed}, bound {BOUND:g}, time_budget {budget_text}, nlp/auto seed {NLP_SEED}"
+        f"seed {args.seed}, bound {BOUND:g}, default counts, nlp/auto seed {NLP_SEED}"
     )
     threads = ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARS)
     print(f"threads: {threads} (the script's default is 1; set them to override)")
@@ -321,53 +329,54 @@ def main(argv=None) -> int:
     print(flush=True)
 
     results: dict[tuple[int, str], Row] = {}
+    base: dict[int, float] = {}
     lines = []
     errors = []
-    sdp_measured: tuple[int, float] | None = None  # (k, seconds) at the largest measured n
     t_start = time.perf_counter()
     for n in sizes:
         prob = make_problem(n, args.seed)
         k = n - 2
         rows = []
+        auto_design = None
         for method in METHODS:
             if method == "sdp" and n > args.sdp_max:
-                row = Row(n, method, skipped="skipped")
-                row.notes = f"n > {args.sdp_max}: expected over budget"
-                if sdp_measured is not None:
-                    k0, t0 = sdp_measured
-                    est = t0 * (k / k0) ** SDP_EXPONENT
-                    row.notes += f" (k^{SDP_EXPONENT} est. ~{fmt_estimate(est)} s)"
+                row = Row(n, method, skipped="skipped", notes=f"n > {args.sdp_max}")
             else:
-                row = run_lapform(prob, method, budget)
-                if method == "sdp" and not row.error:
-                    sdp_measured = (k, row.time)
-                if method != "ballantine" and row.time > 1.05 * budget_s:
-                    row.notes = "; ".join(filter(None, ["over time budget", row.notes]))
+                row, design = run_lapform(prob, method)
+                if method == "auto":
+                    auto_design = design
             rows.append(row)
+        rows.insert(1, candidate_row(prob, auto_design, "ballantine-plain", "plain ballantine"))
+        rows.insert(2, candidate_row(prob, auto_design, "uniform", "uniform 10·I"))
         nlp = next(r for r in rows if r.method == "nlp")
         ball = rows[0]
         if ball.d_f is not None:
-            rows.append(nelder_mead(prob, ball.d_f, nlp.time))
-        base = ball.margin
+            rows.append(nelder_mead(prob, ball.d_f, nlp.time or 1.0))
+        if not args.quick:
+            rows.append(run_lapform(prob, "reference")[0])
+        base[n] = max(
+            (r.margin for r in rows[1:3] if r.margin is not None and r.margin > 0), default=0
+        )
         for row in rows:
-            row.check = check(prob, row)
-            if row.margin is not None and base:
-                row.ratio = row.margin / base
+            row.check = check(prob, row) if row.d_f is not None else (row.check or "-")
+            if row.margin is not None and base[n]:
+                row.ratio = row.margin / base[n]
             results[(n, row.method)] = row
             if row.error:
                 errors.append((n, row))
-            cells = [
-                str(n),
-                str(k),
-                str(prob.edges),
-                row.method,
-                fmt_margin(row.margin),
-                row.skipped or fmt_time(row.time),
-                fmt_ratio(row.ratio),
-                row.check or "-",
-                ("ERROR " + row.error[:60]) if row.error else row.notes,
-            ]
-            lines.append(cells)
+            lines.append(
+                [
+                    str(n),
+                    str(k),
+                    str(prob.edges),
+                    row.method,
+                    fmt_margin(row.margin),
+                    row.skipped or fmt_time(row.time),
+                    fmt_ratio(row.ratio),
+                    row.check or "-",
+                    ("ERROR " + row.error[:60]) if row.error else row.notes,
+                ]
+            )
         print(f"  n={n} done ({time.perf_counter() - t_start:.1f} s)", file=sys.stderr, flush=True)
     total = time.perf_counter() - t_start
 
@@ -376,17 +385,9 @@ def main(argv=None) -> int:
     print()
     footnotes = [
         "margin  = min Re eig(diag(d_f) L_ff) as the method reports it, bound |d_i| <= 10;",
-        "ratio   = margin / Ballantine's margin at the same n;",
-        "check   = margin recomputed with numpy.linalg.eigvals(d_f[:, None] * L_ff) matches",
-        "          (rel. 1e-9), is > 0, and max |d_f| <= bound;",
-        f"sdp     = method='sdp' run for n <= {args.sdp_max} only (--sdp-max): its LMI solves",
-        "          are not stopped at the time budget. For larger n, 'est.' = its time at the",
-        f"          largest measured n x (k / k_measured)^{SDP_EXPONENT}, the growth lapform's",
-        "          docs state: a rough extrapolation (small-n times are mostly cvxpy set-up);",
-        f"auto    = includes the SDP only for k <= SDP_AUTO_MAX = {SDP_AUTO_MAX};",
-        "nelder-mead = scipy.optimize.minimize(method='Nelder-Mead') from the Ballantine point,",
-        "          radial projection onto |d_i| <= bound inside the objective, maxfev set from",
-        "          a timed batch of evaluations to take about as long as nlp at the same n.",
+        "ratio   = margin / B, B = the better of plain Ballantine and D = 10·I at the same n;",
+        "check   = margin recomputed with numpy.linalg.eigvals matches (rel. 1e-9), > 0, bound",
+        f"reference = method='nlp' with {REFERENCE_FACTOR}x the default effort and starts.",
     ]
     print("\n".join(footnotes))
     print(
@@ -403,7 +404,7 @@ def main(argv=None) -> int:
             )
     print()
     print("targets" + (" (--quick: reduced time budget, informational)" if args.quick else ""))
-    for line in target_lines(results):
+    for line in target_lines(results, base):
         print(line)
     failed = any(r.check == "FAIL" for r in results.values())
     return 1 if failed or errors else 0

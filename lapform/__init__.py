@@ -25,7 +25,10 @@ from .exceptions import (
 )
 from .formation import Formation, SimilarityFit, as_formation
 from .gains import (
+    DeploymentLimits,
     GainDesign,
+    Region,
+    deployment_limits,
     design_gains,
     follower_block,
     formation_margin,
@@ -71,6 +74,7 @@ __all__ = [
     "Certificate",
     "ComplexLaplacian",
     "DegenerateDesignError",
+    "DeploymentLimits",
     "EdgeList",
     "Formation",
     "FormationSystem",
@@ -89,6 +93,7 @@ __all__ = [
     "NumericalError",
     "Path",
     "RecheckResult",
+    "Region",
     "Scenario",
     "ScenarioError",
     "SimilarityFit",
@@ -103,6 +108,7 @@ __all__ = [
     "builtin_scenarios",
     "certify",
     "check_two_rooted",
+    "deployment_limits",
     "design",
     "design_gains",
     "design_weights",

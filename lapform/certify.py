@@ -62,6 +62,15 @@ class Certificate:
         Whether every exact claim was proven.
     seconds : dict
         Time of the numeric and exact parts.
+    delay_margin : float
+        The largest uniform feedback delay (s) both loops tolerate,
+        min over λ of (π/2 − |arg λ|)/|λ| (0 when unstable).
+    max_sample_period : float
+        The largest forward-Euler / zero-order-hold period (s) for both loops,
+        min over λ of 2 Re λ/|λ|² (0 when unstable).
+    limits : dict
+        ``{"formation": {...}, "velocity": {...}}``: delay margin, max sample period,
+        damping and max modulus of each loop (see :func:`~lapform.deployment_limits`).
     """
 
     stable: bool
@@ -76,6 +85,9 @@ class Certificate:
     exact: dict | None = field(default=None, repr=False)
     exact_ok: bool | None = None
     seconds: dict = field(default_factory=dict, repr=False)
+    delay_margin: float = 0.0
+    max_sample_period: float = 0.0
+    limits: dict = field(default_factory=dict, repr=False)
 
     def __bool__(self) -> bool:
         return self.stable and self.exact_ok is not False
@@ -88,6 +100,15 @@ class Certificate:
             f"  formation margin min Re λ(D_f L_ff) = {self.formation_margin:.6g}",
             f"  velocity margin  min Re λ(H_ff)     = {self.velocity_margin:.6g}",
         ]
+        if self.stable:
+            lines.append(
+                f"  deployment: delay margin {self.delay_margin:.4g} s, max sample period "
+                f"{self.max_sample_period:.4g} s (both loops; formation "
+                f"{self.limits['formation']['delay_margin']:.4g} s / "
+                f"{self.limits['formation']['max_sample_period']:.4g} s, velocity "
+                f"{self.limits['velocity']['delay_margin']:.4g} s / "
+                f"{self.limits['velocity']['max_sample_period']:.4g} s)"
+            )
         for o in self.offending:
             lam = complex(*o["eigenvalue"])
             lines.append(f"  unstable: λ = {lam:.4g} of {o['block']}")
@@ -128,6 +149,9 @@ class Certificate:
             "offending": list(self.offending),
             "lyapunov": self.lyapunov,
             "dcgain_error": self.dcgain_error,
+            "delay_margin": self.delay_margin,
+            "max_sample_period": self.max_sample_period,
+            "limits": self.limits,
             "decay_rate": self.decay_rate,
             "transient_bound": None if self.transient_bound is None else list(self.transient_bound),
             "exact": self.exact,
@@ -164,6 +188,12 @@ def _numeric(system) -> dict:
         "dcgain_error": None,
         "transient_bound": None,
     }
+    from .gains._region import spectrum_limits
+
+    lim_f, lim_v = spectrum_limits(lam_f), spectrum_limits(lam_v)
+    out["limits"] = {"formation": lim_f, "velocity": lim_v}
+    out["delay_margin"] = min(lim_f["delay_margin"], lim_v["delay_margin"])
+    out["max_sample_period"] = min(lim_f["max_sample_period"], lim_v["max_sample_period"])
     if not stable:
         return out
     a = np.asarray(sys_ss.A)
@@ -239,6 +269,9 @@ def certify(system, *, exact: bool = False, gain_digits: int = 6) -> Certificate
         exact=exact_cert,
         exact_ok=exact_ok,
         seconds={"numeric": t1 - t0, "exact": t2 - t1 if exact else 0.0},
+        delay_margin=num["delay_margin"],
+        max_sample_period=num["max_sample_period"],
+        limits=num["limits"],
     )
 
 

@@ -149,7 +149,34 @@ def _analyse(args, **kw):
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    region = {
+        key: getattr(args, key)
+        for key in ("delay", "sample_period", "damping", "max_modulus")
+        if getattr(args, key, None) is not None
+    }
+    if region:
+        import dataclasses
+
+        for key, value in region.items():
+            if not value > 0:
+                raise InputError(f"--{key.replace('_', '-')} must be positive, got {value}")
+        scenario = dataclasses.replace(scenario, gain_options={**scenario.gain_options, **region})
     return analyse(scenario, progress=_Progress(not getattr(args, "json", False)), **kw)
+
+
+def _region_options(parser) -> None:
+    """The deployment-region options shared by design and certify."""
+    group = parser.add_argument_group(
+        "deployment region", "conditions on the eigenvalues of D_f L_ff (override [gains])"
+    )
+    group.add_argument("--delay", type=float, help="uniform feedback delay τ in seconds")
+    group.add_argument(
+        "--sample-period", dest="sample_period", type=float, help="loop period h in seconds"
+    )
+    group.add_argument("--damping", type=float, help="sector |Im λ| <= DAMPING · Re λ")
+    group.add_argument(
+        "--max-modulus", dest="max_modulus", type=float, help="speed limit |λ| <= MAX_MODULUS"
+    )
 
 
 def _cmd_check(args) -> int:
@@ -307,6 +334,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     g.add_argument("scenario", help=scen_help)
     g.add_argument("-o", "--output", required=True, help="the .toml file to write")
+    _region_options(g)
 
     f = add(
         "certify",
@@ -317,6 +345,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("scenario", help=scen_help)
     f.add_argument("--exact", action="store_true", help="prove it in rational arithmetic")
     f.add_argument("-o", "--output", help="write the certificate as JSON")
+    _region_options(f)
 
     m = add(
         "simulate",

@@ -131,6 +131,9 @@ def _progress_noop(step: str, done: bool, seconds: float) -> None:
     return None
 
 
+_REGION_KEYS = ("delay", "sample_period", "damping", "max_modulus", "slack")
+
+
 def analyse(
     scenario,
     *,
@@ -278,6 +281,25 @@ def analyse(
         d = scenario.gains
     else:
         d = gain_design.d
+    region = gains_mod.Region(
+        **{k: v for k, v in scenario.gain_options.items() if k in _REGION_KEYS}
+    )
+    if region.active:
+        lam = gains_mod.gain_spectrum(lap, d)
+        bad = region.violations(lam)
+        if bad:
+            which = "the scenario's gains" if scenario.gains is not None else "the gains"
+            failures.append(
+                f"{which} leave the deployment region ({region.describe()}): " + "; ".join(bad)
+            )
+        hbad = region.violations(
+            gains_mod.gain_spectrum(h.astype(complex), np.ones(scenario.n), leaders=lap.leaders)
+        )
+        if hbad:
+            failures.append(
+                "the velocity loop H_ff (not changed by D) leaves the deployment region: "
+                + "; ".join(hbad)
+            )
     system = FormationSystem(lap, d, h)
     res["system"] = system
 

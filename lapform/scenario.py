@@ -27,8 +27,14 @@ Schema (every key outside this list is an error)::
     method = "auto"                  # auto, ballantine, sdp, nlp
     bound = 10.0                     # |d_i| <= bound (default: max |d| of the given gains)
     seed = 0
-    time_budget = 8.0                # seconds for the optimisation
-    starts = 4                       # random NLP starts (default: as many as fit)
+    effort = 4000                    # eigen-decompositions of the NLP (default by size)
+    starts = 6                       # random NLP starts besides the constructive ones
+    time_budget = 300.0              # wall-time safety cap (s); results never depend on it
+    delay = 0.05                     # deployment region: uniform feedback delay (s)
+    sample_period = 0.033            # forward-Euler / ZOH loop period (s)
+    damping = 2.0                    # |Im λ| <= damping · Re λ
+    max_modulus = 20.0               # |λ| <= max_modulus
+    slack = 0.1                      # stable up to (1 + slack) x delay and sample period
 
     [initial]
     positions = [...]                # one point per agent
@@ -90,6 +96,12 @@ _SCHEMA: dict[str, dict[str, str] | str] = {
         "seed": "int",
         "time_budget": "number",
         "starts": "int",
+        "effort": "int",
+        "delay": "number",
+        "sample_period": "number",
+        "damping": "number",
+        "max_modulus": "number",
+        "slack": "number",
     },
     "initial": {"positions": "list", "velocities": "list"},
     "motion": {"leader_velocity": "point", "duration": "number"},
@@ -466,9 +478,20 @@ def _build(data: dict, source: str) -> Scenario:
                     source=source,
                     key="gains.d",
                 )
-    for key in ("bound", "time_budget"):
+    for key in (
+        "bound",
+        "time_budget",
+        "delay",
+        "sample_period",
+        "damping",
+        "max_modulus",
+        "effort",
+    ):
         if key in gains_tab and not gains_tab[key] > 0:
             raise ScenarioError("must be positive", source=source, key=f"gains.{key}")
+    for key in ("slack", "seed", "starts"):
+        if key in gains_tab and not gains_tab[key] >= 0:
+            raise ScenarioError("must be >= 0", source=source, key=f"gains.{key}")
     if gains_tab.get("method", "auto") not in ("auto", "ballantine", "sdp", "nlp"):
         raise ScenarioError(
             f"must be one of auto, ballantine, sdp, nlp; got {gains_tab['method']!r}",

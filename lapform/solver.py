@@ -27,6 +27,11 @@ class SolverStats:
         Iterations, where the solver reports them.
     problems : int
         Number of problems solved.
+    evaluations : int or None
+        Function evaluations (e.g. eigen-decompositions), where counted.
+    time_capped : bool
+        Whether a wall-time safety cap stopped the solver before its counts ran out (the
+        result then depends on the machine's speed).
     """
 
     solver: str
@@ -34,6 +39,8 @@ class SolverStats:
     solve_time: float
     iterations: int | None = None
     problems: int = 1
+    evaluations: int | None = None
+    time_capped: bool = False
 
     def to_dict(self) -> dict:
         """JSON-safe form."""

@@ -127,3 +127,12 @@ def test_numeric_and_exact_verdicts_agree(case, seed, flip):
         assert c.exact_ok == c.stable
         if c.exact_ok:
             assert recheck(c.exact).ok
+
+
+def test_certificate_states_deployment_limits():
+    cert = lapform.certify(lapform.design("paper-six"))
+    # paper D2: the formation loop binds both (0.0115 s delay, 0.023 s Euler)
+    assert cert.delay_margin == pytest.approx(0.0115, abs=5e-5)
+    assert cert.max_sample_period == pytest.approx(0.0230, abs=5e-5)
+    assert cert.limits["velocity"]["delay_margin"] > cert.delay_margin
+    assert cert.to_dict()["max_sample_period"] == cert.max_sample_period

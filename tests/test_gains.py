@@ -12,6 +12,7 @@ import lapform
 from lapform import (
     DegenerateDesignError,
     GainDesign,
+    InfeasibleError,
     InputError,
     design_gains,
     design_weights,
@@ -54,13 +55,13 @@ class TestPaper:
 
     @pytest.mark.parametrize("method", ["ballantine", "sdp", "nlp", "auto"])
     def test_every_method_respects_bound(self, l2, method):
-        g = design_gains(l2, method=method, bound=4, seed=1, starts=2, time_budget=20)
+        g = design_gains(l2, method=method, bound=4, seed=1, starts=2)
         assert_verified(g, l2, 4)
-        assert g.method == (method if method != "auto" else g.method)
+        assert method == "auto" or g.method.startswith(method)
         assert set(g.candidates) >= {"ballantine"}
 
     def test_auto_beats_the_paper(self, l2):
-        g = design_gains(l2, bound=4, seed=0, starts=2, time_budget=20)
+        g = design_gains(l2, bound=4, seed=0, starts=2)
         assert g.margin > 1.0571
         assert g.margin >= max(g.candidates.values()) * (1 - 1e-12)
         assert_verified(g, l2, 4)
@@ -85,7 +86,8 @@ class TestPaper:
         g = design_gains(l2, method="ballantine", bound=4)
         assert "formation margin" in g.summary()
         d = json.loads(json.dumps(g.to_dict()))
-        assert d["method"] == "ballantine" and len(d["d"]) == 6
+        assert d["method"].startswith("ballantine") and len(d["d"]) == 6
+        assert d["delay_margin"] == pytest.approx(g.delay_margin)
 
 
 class TestErrors:
@@ -117,6 +119,31 @@ class TestErrors:
         with pytest.raises(InputError, match="designed for leaders"):
             design_gains(lap, leaders=(2, 3))
 
+    @pytest.mark.parametrize(
+        "kwargs, match",
+        [
+            ({"bound": "4"}, "bound must be a number"),
+            ({"seed": -1}, "seed must be >= 0"),
+            ({"seed": 1.5}, "seed must be an integer"),
+            ({"starts": -3}, "starts must be >= 0"),
+            ({"effort": 0}, "effort must be >= 1"),
+            ({"delay": -0.1}, "delay must be a positive"),
+            ({"sample_period": 0}, "sample_period must be a positive"),
+            ({"damping": 0}, "damping must be a positive"),
+            ({"damping": True}, "damping must be a positive number"),
+            ({"slack": -1}, "slack must be a finite number >= 0"),
+            ({"nlp_solver": "magic"}, "nlp_solver must be one of"),
+            ({"region": {"delay": 0.1, "lag": 1}}, "unknown key"),
+        ],
+    )
+    def test_bad_arguments(self, l2, kwargs, match):
+        with pytest.raises(InputError, match=match):
+            design_gains(l2, **kwargs)
+
+    def test_unreachable_sector_names_damping(self, l2):
+        with pytest.raises(InfeasibleError, match="damping sector"):
+            design_gains(l2, bound=4, damping=1e-3, effort=300)
+
     def test_wrong_gain_length(self, l2):
         with pytest.raises(InputError, match="expected 6 values"):
             formation_margin(l2, [1, 2, 3])
@@ -143,15 +170,123 @@ class TestProperties:
         g = design_gains(lap, method="ballantine", bound=3.0)
         assert_verified(g, lap, 3.0)
 
-    @settings(max_examples=15)
+    @settings(max_examples=12, deadline=None)
     @given(two_rooted_graphs(max_n=12), st.integers(0, 2**32 - 1))
-    def test_nlp_never_worse_than_ballantine_and_reproducible(self, case, seed):
+    def test_auto_never_beaten_and_reproducible(self, case, seed):
         lap = random_design(case, seed)
         if lap is None:
             return
-        b = design_gains(lap, method="ballantine", bound=5.0)
-        g1 = design_gains(lap, method="nlp", bound=5.0, seed=seed % 1000, starts=1, time_budget=60)
-        g2 = design_gains(lap, method="nlp", bound=5.0, seed=seed % 1000, starts=1, time_budget=60)
-        assert_verified(g1, lap, 5.0)
-        assert g1.margin >= b.margin * (1 - 1e-9)
-        np.testing.assert_array_equal(g1.d, g2.d)
+        opts = {"bound": 5.0, "seed": seed % 1000, "starts": 2, "effort": 400}
+        auto = design_gains(lap, **opts)
+        again = design_gains(lap, **opts)
+        np.testing.assert_array_equal(auto.d, again.d)
+        assert_verified(auto, lap, 5.0)
+        for method in ("ballantine", "nlp"):
+            single = design_gains(lap, method=method, **opts)
+            assert auto.margin >= single.margin * (1 - 1e-12)
+        for name in ("ballantine-plain", "uniform"):
+            if name in auto.candidates:
+                assert auto.margin >= auto.candidates[name]
+
+    @settings(max_examples=12, deadline=None)
+    @given(
+        two_rooted_graphs(max_n=10),
+        st.integers(0, 2**32 - 1),
+        st.sampled_from(["delay", "sample_period", "damping", "max_modulus", "all"]),
+    )
+    def test_region_designs_lie_in_their_region(self, case, seed, which):
+        lap = random_design(case, seed)
+        if lap is None:
+            return
+        region = {"delay": 0.05, "sample_period": 0.033, "damping": 1.5, "max_modulus": 8.0}
+        kw = region if which == "all" else {which: region[which]}
+        try:
+            g = design_gains(lap, bound=5.0, starts=1, effort=300, **kw)
+        except InfeasibleError as err:
+            assert "damping" in str(err)  # only the sector cannot be met by scaling
+            return
+        assert_verified(g, lap, 5.0)
+        a, f, _ = lapform.follower_block(lap)
+        lam = np.linalg.eigvals(g.d[f][:, None] * a)
+        if "delay" in kw:
+            tau = 0.05 * 1.1
+            assert np.all(np.abs(np.angle(lam)) + tau * np.abs(lam) <= np.pi / 2 + 1e-9)
+        if "sample_period" in kw:
+            assert np.all(np.abs(1 - 0.033 * 1.1 * lam) <= 1 + 1e-9)
+        if "damping" in kw:
+            assert np.all(np.abs(lam.imag) <= 1.5 * lam.real * (1 + 1e-9))
+        if "max_modulus" in kw:
+            assert np.all(np.abs(lam) <= 8.0 * (1 + 1e-9))
+
+
+class TestDeployment:
+    def test_paper_d2_limits(self, l2):
+        lim = lapform.deployment_limits(l2, D2)
+        assert lim.delay_margin == pytest.approx(0.0115, abs=5e-5)
+        assert lim.max_sample_period == pytest.approx(0.0230, abs=5e-5)
+        assert lim.margin == pytest.approx(1.0571, abs=1e-4)
+        assert lim.transient_peak >= 1.0 and lim.transient_path > 0
+
+    def test_limits_match_the_region_formulas(self, l2):
+        lam = gain_spectrum(l2, D2)
+        lim = lapform.deployment_limits(l2, D2)
+        # just below the bounds the conditions hold, just above they fail
+        h = lim.max_sample_period
+        assert np.all(np.abs(1 - 0.999 * h * lam) < 1)
+        assert np.any(np.abs(1 - 1.001 * h * lam) > 1)
+        tau = lim.delay_margin
+        assert np.all(np.abs(np.angle(lam)) + 0.999 * tau * np.abs(lam) < np.pi / 2)
+
+    def test_transient_path_is_scale_free(self, l2):
+        # scaling D changes the speed along the transient, not the path
+        a = lapform.deployment_limits(l2, D2)
+        b = lapform.deployment_limits(l2, [1, 1] + [3 * z for z in D2[2:]])
+        assert b.transient_path == pytest.approx(a.transient_path, rel=1e-3)
+        assert b.transient_peak == pytest.approx(a.transient_peak, rel=1e-3)
+
+    def test_design_for_a_30hz_loop_with_delay(self, l2):
+        g = design_gains(l2, bound=4, sample_period=1 / 30, delay=0.05)
+        assert g.max_sample_period >= 1.1 / 30 * (1 - 1e-9)
+        assert g.delay_margin >= 0.055 * (1 - 1e-9)
+        assert g.margin > 0
+        lim = lapform.deployment_limits(l2, g)
+        assert lim.max_sample_period == pytest.approx(g.max_sample_period, rel=1e-9)
+
+    def test_unstable_gains_have_no_limits(self, l2):
+        with pytest.raises(InputError, match="not stable"):
+            lapform.deployment_limits(l2, np.ones(6))
+
+    def test_velocity_loop_reported(self, l2):
+        s = lapform.load_scenario("paper-six")
+        g = design_gains(l2, bound=4, sample_period=0.5, velocity_laplacian=s.velocity_laplacian)
+        assert any("H_ff alone violates" in note for note in g.notes)
+
+
+REPRO = """
+import numpy as np, lapform
+rng = np.random.default_rng(5)
+edges = lapform.random_two_rooted(16, extra=16, seed=rng)
+lap = lapform.design_weights(edges, rng.normal(size=16) + 1j * rng.normal(size=16))
+g = lapform.design_gains(lap, bound=10, seed=3, effort=1500)
+print(g.d.tobytes().hex())
+"""
+
+
+def test_same_seed_same_gains_in_two_processes_one_under_load():
+    import subprocess
+    import sys
+
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        runs = [
+            subprocess.run(
+                [sys.executable, "-c", REPRO], capture_output=True, text=True, check=True
+            ).stdout
+            for _ in range(2)
+        ]
+    finally:
+        busy.kill()
+    quiet = subprocess.run(
+        [sys.executable, "-c", REPRO], capture_output=True, text=True, check=True
+    ).stdout
+    assert runs[0] == runs[1] == quiet and len(quiet) > 100

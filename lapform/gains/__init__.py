@@ -1,0 +1,31 @@
+"""Stabilising diagonal gains D (``docs/method.rst``, "Gains").
+
+The follower loop ṗ_f = −D_f (L_ff p_f + L_fl p_l) is stable exactly when every
+eigenvalue of D_f L_ff has positive real part; the formation margin is
+min Re λ(D_f L_ff). The margin is positively homogeneous in D, so every design is made
+under a bound |d_i| <= bound and, optionally, inside a deployment region (delay, sample
+period, damping, speed).
+
+One dispatcher, :func:`design_gains`, and one private module per method, the way
+``scipy.optimize.minimize`` dispatches: ``_ballantine`` (Ballantine's induction),
+``_bfgs`` (nonsmooth BFGS on a soft-min continuation), ``_ipopt`` (CasADi/IPOPT),
+``_sdp`` (cvxpy + Clarabel LMIs), ``_slp`` (a sequential-LP polish), ``_region``
+(deployment regions and limits).
+"""
+
+from ._design import METHODS, GainDesign, default_effort, design_gains
+from ._region import DeploymentLimits, Region, deployment_limits
+from ._spectrum import follower_block, formation_margin, gain_spectrum
+
+__all__ = [
+    "METHODS",
+    "DeploymentLimits",
+    "GainDesign",
+    "Region",
+    "default_effort",
+    "deployment_limits",
+    "design_gains",
+    "follower_block",
+    "formation_margin",
+    "gain_spectrum",
+]

@@ -1,0 +1,276 @@
+"""Nonsmooth quasi-Newton design of D: BFGS on a soft-min of the spectrum, with a region.
+
+The margin min Re λ(D_f L_ff) is nonsmooth where eigenvalues cross and locally
+non-Lipschitz where they coalesce. Following Burke, Lewis and Overton [1]_ and Lewis and
+Overton [2]_, BFGS with a weak-Wolfe line search copes with such functions; it is run on
+a soft-min of the eigenvalues whose temperature falls towards zero (so that eigenvalues
+about to cross are all pushed), ending on the exact (nonsmooth) objective.
+
+With a deployment region (delay, sample period, speed; see ``_region``) the objective is
+the margin the design keeps once D is scaled down into the region,
+V(D) = min Re λ · min(1, caps(λ)), and a damping sector enters as the factor
+min(1, 1 + β·q(λ)) with q the normalised distance of λ inside the sector. Every quantity
+is a smooth function of one eigenvalue, so its gradient follows from the eigenvalue
+derivatives ∂λ_j/∂d_i = (X⁻¹)_{ji}(A X)_{ij}.
+
+The bound |d_i| <= bound is built into the variables, d_i = bound·sin(u_i)·e^{jφ_i}, so
+the problem is unconstrained and the bound holds exactly.
+
+Every budget is a count of eigen-decompositions, so results do not depend on the clock.
+
+References
+----------
+.. [1] J. V. Burke, A. S. Lewis, M. L. Overton, "A robust gradient sampling algorithm for
+   nonsmooth, nonconvex optimization", SIAM J. Optim. 15(3), 2005.
+.. [2] A. S. Lewis, M. L. Overton, "Nonsmooth optimization via quasi-Newton methods",
+   Math. Programming 141, 2013.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ._region import HALF_PI, Region
+
+__all__: list[str] = []
+
+#: Weight of the damping-sector term: an eigenvalue 1/β outside the sector zeroes V.
+DAMPING_WEIGHT = 10.0
+#: The sector is aimed at c·(1 − DAMPING_TIGHTEN) so the result lies inside c.
+DAMPING_TIGHTEN = 0.01
+
+
+class BudgetExhausted(Exception):
+    """Raised inside the objective when the evaluation count (or the time cap) is spent."""
+
+
+class Objective:
+    """V(D) and its gradient in x = (u, φ); keeps the best true value it has seen."""
+
+    def __init__(
+        self, a: np.ndarray, bound: float, region: Region, *, max_evals: int, deadline: float
+    ):
+        self.a = a
+        self.k = a.shape[0]
+        self.bound = bound
+        self.region = region
+        self.max_evals = max_evals
+        self.deadline = deadline
+        self.evals = 0
+        self.timed_out = False
+        self.tau = 0.0  # soft-min temperature of the margin (absolute)
+        self.rel = 0.0  # soft-min temperature of the scale factor (relative)
+        self.best_value = -math.inf  # over every evaluation
+        self.best_d = None
+        self.run_value = -math.inf  # since the last reset_run()
+        self.run_d = None
+
+    def reset_run(self) -> None:
+        self.run_value, self.run_d = -math.inf, None
+
+    def d_of(self, x: np.ndarray) -> np.ndarray:
+        k = self.k
+        return self.bound * np.sin(x[:k]) * np.exp(1j * x[k:])
+
+    def x_of(self, d: np.ndarray) -> np.ndarray:
+        r = np.clip(np.abs(d) / self.bound, 0.0, 1.0)
+        # keep a tiny distance from u = π/2 so the radial derivative is not exactly zero
+        return np.concatenate([np.arcsin(r) * (1 - 1e-6), np.angle(d)])
+
+    def true_value(self, d: np.ndarray, lam: np.ndarray) -> float:
+        """The margin kept after scaling d into the region; −inf off the sector."""
+        m = float(lam.real.min())
+        if m <= 0 or not self.region.active:
+            return m
+        c = self.region.damping
+        if c is not None and np.any(np.abs(lam.imag) > c * lam.real):
+            return -math.inf
+        caps = self.region.scale_caps(lam)
+        return m * min([1.0, *caps.values()])
+
+    def __call__(self, x: np.ndarray):
+        if self.evals >= self.max_evals:
+            raise BudgetExhausted
+        if time.perf_counter() > self.deadline:
+            self.timed_out = True
+            raise BudgetExhausted
+        self.evals += 1
+        k = self.k
+        e = np.exp(1j * x[k:])
+        rho = self.bound * np.sin(x[:k])
+        d = rho * e
+        try:
+            lam, right = np.linalg.eig(d[:, None] * self.a)
+            left_h = np.linalg.inv(right)
+        except np.linalg.LinAlgError:
+            return math.inf, np.zeros(2 * k)
+        if not np.all(np.isfinite(lam)):
+            return math.inf, np.zeros(2 * k)
+        value = self.true_value(d, lam)
+        if value > self.run_value:
+            self.run_value, self.run_d = value, d
+            if value > self.best_value:
+                self.best_value, self.best_d = value, d
+        grads = left_h.T * (self.a @ right)  # G[i, j] = ∂λ_j/∂d_i
+        re = lam.real
+        m_soft, w = _softmin(re, self.tau)
+        g = grads @ w
+        if self.region.active and re.min() > 0:
+            vals, conj = self._scale_terms(lam)
+            s_soft, ws = _softmin(np.concatenate([[1.0], vals]), self.rel)
+            gs = grads @ (ws[1:] * conj).reshape(-1, k).sum(axis=0)
+            g = s_soft * g + m_soft * gs
+            v = m_soft * s_soft
+        else:
+            v = m_soft
+        gu = self.bound * np.cos(x[:k]) * (g * e).real
+        gp = -(g * d).imag
+        return -v, -np.concatenate([gu, gp])
+
+    # each region term is a smooth function of one eigenvalue: values and their
+    # conjugate gradients c = ∂φ/∂a − j ∂φ/∂b, stacked over the terms
+    def _scale_terms(self, lam):
+        reg = self.region
+        a, b = lam.real, lam.imag
+        r2 = a * a + b * b
+        r = np.sqrt(r2)
+        vals, conj = [], []
+        if reg.delay is not None:
+            tau = reg.delay * (1 + reg.slack)
+            th = np.angle(lam)
+            sg = np.sign(th)
+            num = HALF_PI - np.abs(th)
+            vals.append(num / (tau * r))
+            r3 = tau * r2 * r
+            conj.append((sg * b - num * a) / r3 - 1j * (-sg * a - num * b) / r3)
+        if reg.sample_period is not None:
+            h = reg.sample_period * (1 + reg.slack)
+            vals.append(2 * a / (h * r2))
+            r4 = h * r2 * r2
+            conj.append(2 * (b * b - a * a) / r4 + 1j * 4 * a * b / r4)
+        if reg.max_modulus is not None:
+            rho = reg.max_modulus
+            vals.append(rho / r)
+            conj.append((-rho * a + 1j * rho * b) / (r2 * r))
+        if reg.damping is not None:
+            c = reg.damping * (1 - DAMPING_TIGHTEN)
+            q = (c * a - np.abs(b)) / r
+            qa = c / r - (c * a - np.abs(b)) * a / (r2 * r)
+            qb = -np.sign(b) / r - (c * a - np.abs(b)) * b / (r2 * r)
+            vals.append(1 + DAMPING_WEIGHT * q)
+            conj.append(DAMPING_WEIGHT * (qa - 1j * qb))
+        return np.concatenate(vals), np.concatenate(conj)
+
+
+def _softmin(values: np.ndarray, tau: float) -> tuple[float, np.ndarray]:
+    """τ-soft-min m − τ log Σ exp(−(v − m)/τ) and its weights; the min itself at τ = 0."""
+    m = float(values.min())
+    if tau <= 0:
+        w = np.zeros(values.size)
+        w[int(np.argmin(values))] = 1.0
+        return m, w
+    z = np.exp(-(values - m) / tau)
+    s = z.sum()
+    return m - tau * math.log(s), z / s
+
+
+def bfgs(f: Objective, x: np.ndarray, max_evals: int) -> np.ndarray:
+    """BFGS with the Lewis-Overton weak-Wolfe bisection line search, ``max_evals`` calls.
+
+    Stops at the count, when the line search cannot find a step (a nonsmooth point), or
+    when a step no longer moves x. Returns the last accepted point.
+    """
+    stop_at = f.evals + max_evals
+    fx, gx = f(x)
+    n = x.size
+    hinv = np.eye(n)
+    while f.evals < stop_at and math.isfinite(fx):
+        p = -hinv @ gx
+        slope = float(gx @ p)
+        if not slope < 0:
+            hinv = np.eye(n)
+            p = -gx
+            slope = float(gx @ p)
+            if not slope < 0:
+                break
+        lo, hi, t = 0.0, math.inf, 1.0
+        found = False
+        for _ in range(30):
+            if f.evals >= stop_at:
+                break
+            xn = x + t * p
+            fn, gn = f(xn)
+            if not fn <= fx + 1e-4 * t * slope:
+                hi = t
+            elif float(gn @ p) < 0.9 * slope:
+                lo = t
+            else:
+                found = True
+                break
+            t = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * lo
+        if not found:
+            if lo > 0:  # a point with sufficient decrease exists: take it and restart
+                xn = x + lo * p
+                fn, gn = f(xn) if f.evals < stop_at else (fx, gx)
+                if fn < fx:
+                    x, fx, gx = xn, fn, gn
+                hinv = np.eye(n)
+                continue
+            break
+        s = xn - x
+        y = gn - gx
+        x, fx, gx = xn, fn, gn
+        sy = float(s @ y)
+        if sy > 1e-16 * float(s @ s) ** 0.5 * float(y @ y) ** 0.5:
+            rho = 1.0 / sy
+            hy = hinv @ y
+            hinv += (rho * rho * float(y @ hy) + rho) * np.outer(s, s) - rho * (
+                np.outer(hy, s) + np.outer(s, hy)
+            )
+        if float(np.abs(s).max()) < 1e-12:
+            break
+    return x
+
+
+#: Soft-min temperatures of the screening and the polishing stages, relative to the
+#: spectrum's scale (median |λ|); 0 is the exact nonsmooth objective.
+SCREEN_TEMPERATURES = (0.1, 0.02)
+POLISH_TEMPERATURES = (0.004, 0.001, 0.0)
+
+
+def optimise(a, bound, region, starts, *, evals, survivors=2, deadline):
+    """Screen every start, polish the best ``survivors``; returns (d, value, f).
+
+    ``evals`` is split by count: 40 % for the screening (equally among the starts and
+    its two temperatures), 60 % for the polish of the survivors.
+    """
+    f = Objective(a, bound, region, max_evals=evals, deadline=deadline)
+    screen = max(4, int(0.4 * evals / max(len(starts), 1) / len(SCREEN_TEMPERATURES)))
+    ends = []
+    try:
+        for i, d0 in enumerate(starts):
+            f.reset_run()
+            x = _stages(f, a, f.x_of(d0), SCREEN_TEMPERATURES, screen)
+            ends.append((f.run_value, i, x))
+        # stable sort on the value, ties by start order: deterministic
+        ends.sort(key=lambda e: (-e[0], e[1]))
+        keep = ends[:survivors]
+        polish = max(4, int((evals - f.evals) / max(len(keep), 1) / len(POLISH_TEMPERATURES)))
+        for _, _, x in keep:
+            _stages(f, a, x, POLISH_TEMPERATURES, polish)
+    except BudgetExhausted:
+        pass
+    return f.best_d, f.best_value, f
+
+
+def _stages(f: Objective, a, x, temperatures, evals_each):
+    for rel in temperatures:
+        d = f.d_of(x)
+        scale = float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a)))) or 1.0
+        f.tau = rel * scale
+        f.rel = rel
+        x = bfgs(f, x, evals_each)
+    return x

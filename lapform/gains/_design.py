@@ -1,0 +1,554 @@
+"""The gain-design dispatcher: one public function, one private module per method."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, LapformError
+from ..solver import SolverStats
+from ._region import Region, as_region, spectrum_limits
+from ._spectrum import follower_block
+from ._spectrum import margin as _margin
+
+__all__ = ["METHODS", "GainDesign", "default_effort", "design_gains"]
+
+#: Gain design methods.
+METHODS = ("auto", "ballantine", "nlp", "sdp")
+#: Local solvers of ``"nlp"``.
+NLP_SOLVERS = ("bfgs", "ipopt")
+#: Random starting points of ``"nlp"`` besides the constructive candidates.
+DEFAULT_STARTS = 6
+#: Relative distance kept from the region's boundary when D is scaled into it.
+SCALE_SAFETY = 1e-7
+#: Wall-time safety cap (s); results never depend on it unless it fires.
+DEFAULT_TIME_CAP = 300.0
+
+
+def default_effort(k: int) -> int:
+    """Eigen-decompositions ``"nlp"`` may spend on k followers by default.
+
+    4000 up to k = 64, then 4000·64/k (at least 800), so the default design of a
+    60-robot team takes a few seconds and a 120-robot team about 20 s on one core.
+    """
+    return 4000 if k <= 64 else max(800, int(4000 * 64 / k))
+
+
+@dataclass(frozen=True, eq=False)
+class GainDesign:
+    """A verified stabilising gain design.
+
+    Attributes
+    ----------
+    d : ndarray of complex, shape (n,)
+        The gains, one per agent; the leaders' entries are 1.
+    margin : float
+        min Re λ(D_f L_ff), recomputed from the eigenvalues.
+    method : str
+        The method (for ``"auto"``, the winning candidate: ``"nlp"``, ``"ballantine"``,
+        ``"ballantine-plain"``, ``"uniform"``, ``"conjugate-phase"`` or ``"sdp"``).
+    bound : float
+        The bound |d_i| <= bound the design respects.
+    leaders : tuple of int
+    eigenvalues : ndarray of complex
+        The spectrum of D_f L_ff, sorted by real part.
+    stats : SolverStats
+        Time, iterations, eigen-evaluations, status, and whether the time cap fired.
+    region : Region
+        The deployment region the spectrum was designed into (possibly empty).
+    delay_margin, max_sample_period, damping, max_modulus : float
+        The deployment numbers of the spectrum (see :func:`~lapform.deployment_limits`).
+    lower_bound : float or None
+        A certified lower bound on the margin from an LMI certificate (``"sdp"``).
+    candidates : dict
+        ``{candidate: margin kept in the region}`` for every candidate evaluated.
+    order : tuple of int or None
+        The pivoted Ballantine follower order (agent indices).
+    notes : tuple of str
+        What the user should know (an infeasible relaxation, a time cap that fired, a
+        velocity loop outside the region).
+    """
+
+    d: np.ndarray = field(repr=False)
+    margin: float
+    method: str
+    bound: float
+    leaders: tuple[int, int]
+    eigenvalues: np.ndarray = field(repr=False)
+    stats: SolverStats = field(repr=False)
+    region: Region = field(default_factory=Region, repr=False)
+    delay_margin: float = math.inf
+    max_sample_period: float = math.inf
+    damping: float = 0.0
+    max_modulus: float = 0.0
+    lower_bound: float | None = None
+    candidates: dict = field(default_factory=dict, repr=False)
+    order: tuple[int, ...] | None = field(default=None, repr=False)
+    notes: tuple[str, ...] = field(default=(), repr=False)
+
+    def __bool__(self) -> bool:
+        return self.margin > 0
+
+    @property
+    def stable(self) -> bool:
+        """Whether the margin is positive."""
+        return self.margin > 0
+
+    def summary(self) -> str:
+        """A short human-readable account."""
+        lines = [
+            f"gains ({self.method}, |d| <= {self.bound:g}): formation margin "
+            f"min Re λ(D_f L_ff) = {self.margin:.6g} "
+            f"({'stable' if self.stable else 'NOT stable'}), {self.stats.solve_time:.2f} s",
+            f"  delay margin {self.delay_margin:.4g} s, max sample period "
+            f"{self.max_sample_period:.4g} s, damping {self.damping:.3g}, max |λ| "
+            f"{self.max_modulus:.4g}",
+        ]
+        if self.region.active:
+            lines.append(f"  region: {self.region.describe()}")
+        for i, z in enumerate(self.d):
+            tag = " (leader)" if i in self.leaders else ""
+            lines.append(f"  d[{i}] = {z.real:+.4f} {z.imag:+.4f}j{tag}")
+        if self.lower_bound is not None:
+            lines.append(f"  certified lower bound (LMI): {self.lower_bound:.6g}")
+        if len(self.candidates) > 1:
+            lines.append(
+                "  candidates: " + ", ".join(f"{k} {v:.4g}" for k, v in self.candidates.items())
+            )
+        lines.extend(f"  note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        """JSON-safe form."""
+
+        def num(v):
+            return None if not math.isfinite(v) else float(v)
+
+        return {
+            "d": [[float(z.real), float(z.imag)] for z in self.d],
+            "margin": self.margin,
+            "method": self.method,
+            "bound": self.bound,
+            "leaders": list(self.leaders),
+            "eigenvalues": [[float(z.real), float(z.imag)] for z in self.eigenvalues],
+            "stats": self.stats.to_dict(),
+            "region": self.region.to_dict(),
+            "delay_margin": num(self.delay_margin),
+            "max_sample_period": num(self.max_sample_period),
+            "damping": num(self.damping),
+            "max_modulus": num(self.max_modulus),
+            "lower_bound": self.lower_bound,
+            "candidates": {k: num(v) for k, v in self.candidates.items()},
+            "order": None if self.order is None else list(self.order),
+            "notes": list(self.notes),
+        }
+
+
+def _in_region(a: np.ndarray, d: np.ndarray, region: Region) -> tuple[np.ndarray, float]:
+    """d scaled down into the region's scaling conditions, and the margin it keeps.
+
+    −inf when d is unstable or breaks the damping sector (which scaling cannot mend).
+    """
+    try:
+        lam = np.linalg.eigvals(d[:, None] * a)
+    except np.linalg.LinAlgError:
+        return d, -math.inf
+    if not np.all(np.isfinite(lam)):
+        return d, -math.inf
+    m = float(lam.real.min())
+    if m <= 0 or not region.active:
+        return d, m
+    if region.damping is not None and np.any(np.abs(lam.imag) > region.damping * lam.real):
+        return d, -math.inf
+    caps = region.scale_caps(lam)
+    if not caps:
+        return d, m
+    # a hair inside the boundary: the rescaled spectrum is recomputed, with rounding
+    s = min(1.0, min(caps.values()) * (1 - SCALE_SAFETY))
+    return d * s, m * s
+
+
+def _check_number(value, name: str, *, integer: bool = False, minimum=None):
+    if isinstance(value, bool) or not isinstance(
+        value, (int, np.integer) if integer else (int, float, np.integer, np.floating)
+    ):
+        kind = "an integer" if integer else "a number"
+        raise InputError(f"{name} must be {kind}, got {value!r}")
+    if not integer and not math.isfinite(float(value)):
+        raise InputError(f"{name} must be finite, got {value}")
+    if minimum is not None and value < minimum:
+        raise InputError(f"{name} must be >= {minimum}, got {value}")
+
+
+def design_gains(
+    laplacian,
+    *,
+    leaders=None,
+    method: str = "auto",
+    bound: float = 10.0,
+    seed: int = 0,
+    effort: int | None = None,
+    starts: int = DEFAULT_STARTS,
+    delay: float | None = None,
+    sample_period: float | None = None,
+    damping: float | None = None,
+    max_modulus: float | None = None,
+    slack: float = 0.1,
+    region: Region | dict | None = None,
+    velocity_laplacian=None,
+    nlp_solver: str = "bfgs",
+    sdp_iterations: int = 5,
+    solver: str = "CLARABEL",
+    time_budget: float | None = DEFAULT_TIME_CAP,
+) -> GainDesign:
+    """Choose diagonal gains D that stabilise the follower loop with the largest margin.
+
+    The margin min Re λ(D_f L_ff) is maximised under |d_i| <= bound and, when given, a
+    deployment region for every eigenvalue λ of D_f L_ff: a uniform feedback delay τ
+    (|arg λ| + τ|λ| <= π/2), a sample period h (|1 − hλ| <= 1), a damping sector
+    (|Im λ| <= c·Re λ) and a speed limit (|λ| <= ρ). See ``docs/method.rst``.
+
+    Parameters
+    ----------
+    laplacian : ComplexLaplacian or (n, n) array_like
+        The complex Laplacian L (leader rows zero).
+    leaders : pair of int, optional
+        Default: the Laplacian's own leaders, or (0, 1) for a plain matrix.
+    method : {"auto", "ballantine", "nlp", "sdp"}
+        ``"ballantine"``: the better of the plain and the pivoted construction;
+        ``"nlp"``: multi-start nonsmooth optimisation (``nlp_solver``) from the
+        constructive candidates and ``starts`` random points; ``"sdp"``: the convex
+        relaxation and Lyapunov iterations (small teams); ``"auto"``: every constructive
+        candidate and ``"nlp"``, the best verified one.
+    bound : float
+        |d_i| <= bound for every follower.
+    seed : int
+        Seed of the random starting points; the same inputs and seed give the same D.
+    effort : int, optional
+        Eigen-decompositions ``"nlp"`` may spend (default :func:`default_effort`).
+    starts : int
+        Random starting points of ``"nlp"`` besides the constructive candidates.
+    delay, sample_period, damping, max_modulus : float, optional
+        The deployment region (see :class:`~lapform.gains.Region`).
+    slack : float
+        Relative robustness for delay and sample period: the design stays stable up to
+        (1 + slack) times them. Default 0.1.
+    region : Region or dict, optional
+        The region as one object instead of the four keywords.
+    velocity_laplacian : (n, n) array_like, optional
+        H; when given, the notes say whether H_ff alone (which D does not change) meets
+        the region.
+    nlp_solver : {"bfgs", "ipopt"}
+        BFGS with weak-Wolfe line search on a soft-min continuation (default), or
+        CasADi/IPOPT on the soft-min (ignores the region until the final scaling).
+    sdp_iterations : int
+        Lyapunov iterations of ``"sdp"``.
+    solver : str
+        cvxpy solver for the SDP steps (Clarabel by default).
+    time_budget : float or None
+        A wall-time safety cap in seconds (default 300). Results depend only on the
+        counts above; if the cap fires, ``notes`` and ``stats.time_capped`` say so.
+
+    Returns
+    -------
+    GainDesign
+
+    Raises
+    ------
+    DegenerateDesignError
+        No follower order gives nonzero leading principal minors and nothing else
+        stabilises.
+    InfeasibleError
+        No D found with its spectrum in the region (the message names the binding
+        condition and the best value reached), or no stabilising D at all.
+    InputError
+        Unknown method, bad bound, region or counts, malformed Laplacian.
+
+    Notes
+    -----
+    Ballantine: O(k³) elimination plus one eigenvalue problem per follower and halving
+    step. Each ``"nlp"`` evaluation is one O(k³) eigen-decomposition with left and right
+    vectors, so the default effort costs O(k³·effort). BLAS runs on one thread inside
+    the design (threadpoolctl): small eigenproblems gain nothing from threads and a busy
+    machine would slow them many times over.
+
+    References
+    ----------
+    .. [1] C. S. Ballantine, "Stabilization by a diagonal matrix", Proc. AMS 25, 1970.
+    .. [2] J. V. Burke, A. S. Lewis, M. L. Overton, "A robust gradient sampling
+       algorithm for nonsmooth, nonconvex optimization", SIAM J. Optim. 15(3), 2005.
+    .. [3] Z. Lin, L. Wang, Z. Han, M. Fu, "Distributed formation control of multi-agent
+       systems using complex Laplacian", IEEE TAC 59(7), 2014.
+
+    Examples
+    --------
+    >>> import lapform
+    >>> L2 = lapform.load_scenario("paper-six").position_laplacian
+    >>> g = lapform.design_gains(L2, method="ballantine", bound=4)
+    >>> bool(g.margin > 0 and max(abs(g.d)) <= 4 + 1e-9)
+    True
+    >>> g = lapform.design_gains(L2, bound=4, sample_period=0.05, delay=0.03)
+    >>> bool(g.max_sample_period >= 0.055 and g.delay_margin >= 0.033)
+    True
+    """
+    if not isinstance(method, str) or method not in METHODS:
+        raise InputError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    if not isinstance(nlp_solver, str) or nlp_solver not in NLP_SOLVERS:
+        raise InputError(f"nlp_solver must be one of {', '.join(NLP_SOLVERS)}; got {nlp_solver!r}")
+    _check_number(bound, "bound")
+    if not bound > 0:
+        raise InputError(f"bound must be a positive number, got {bound}")
+    _check_number(seed, "seed", integer=True, minimum=0)
+    _check_number(starts, "starts", integer=True, minimum=0)
+    _check_number(sdp_iterations, "sdp_iterations", integer=True, minimum=0)
+    if effort is not None:
+        _check_number(effort, "effort", integer=True, minimum=1)
+    if time_budget is not None:
+        _check_number(time_budget, "time_budget")
+        if not time_budget > 0:
+            raise InputError(f"time_budget must be positive, got {time_budget}")
+    region = as_region(
+        region,
+        delay=delay,
+        sample_period=sample_period,
+        damping=damping,
+        max_modulus=max_modulus,
+        **({} if slack == 0.1 and region is not None else {"slack": slack}),
+    )
+    a, f, leaders = follower_block(laplacian, leaders)
+    if f.size == 0:
+        raise InputError("the team has no followers: there are no gains to design")
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _design(
+            a,
+            f,
+            leaders,
+            method,
+            float(bound),
+            int(seed),
+            effort,
+            int(starts),
+            region,
+            velocity_laplacian,
+            nlp_solver,
+            int(sdp_iterations),
+            solver,
+            math.inf if time_budget is None else float(time_budget),
+        )
+
+
+def _design(
+    a,
+    f,
+    leaders,
+    method,
+    bound,
+    seed,
+    effort,
+    starts,
+    region,
+    velocity_laplacian,
+    nlp_solver,
+    sdp_iterations,
+    solver,
+    time_cap,
+):
+    from . import _ballantine
+
+    k = f.size
+    n = k + 2
+    t0 = time.perf_counter()
+    deadline = t0 + time_cap
+    notes: list[str] = []
+    points: dict[str, np.ndarray] = {}
+    candidates: dict[str, float] = {}
+    iterations = 0
+    evaluations = 0
+    status = "optimal"
+    timed_out = False
+    lower = None
+    order = None
+    degenerate = None
+
+    def offer(name, d):
+        d_in, value = _in_region(a, d, region)
+        points[name] = d_in
+        candidates[name] = value
+
+    # constructive candidates: cheap, always evaluated (they also start "nlp")
+    try:
+        d_b, order_b, solves = _ballantine.pivoted(a, bound)
+        order = tuple(int(v) for v in f[order_b])
+        iterations += solves
+        offer("ballantine", d_b)
+    except (DegenerateDesignError, InfeasibleError) as err:
+        degenerate = err
+        notes.append(f"pivoted Ballantine: {err}")
+    try:
+        d_p, solves = _ballantine.plain(a, bound)
+        iterations += solves
+        offer("ballantine-plain", d_p)
+    except (DegenerateDesignError, InfeasibleError):
+        pass
+    if method != "ballantine":
+        offer("uniform", np.full(k, bound, dtype=complex))
+        diag = np.diagonal(a)
+        if np.all(np.abs(diag) > 0):
+            offer("conjugate-phase", bound * np.conj(diag) / np.abs(diag))
+
+    if method == "sdp":
+        from . import _sdp
+
+        start = points.get("ballantine", np.full(k, bound, dtype=complex))
+        d_s, _, lb, calls, st, sdp_notes = _sdp.design(
+            a, bound, start, iterations=sdp_iterations, deadline=deadline, solver=solver
+        )
+        notes += sdp_notes
+        iterations += calls
+        status = st
+        offer("sdp", d_s)
+        lower = lb if region.active is False else None
+
+    if method in ("nlp", "auto"):
+        rng = np.random.default_rng(seed)
+        order_names = [c for c in candidates if math.isfinite(candidates[c])]
+        order_names.sort(key=lambda c: -candidates[c])  # best first; ties keep order
+        pts = [points[c] for c in order_names]
+        pts += [0.5 * bound * np.exp(2j * np.pi * rng.random(k)) for _ in range(starts)]
+        budget = default_effort(k) if effort is None else effort
+        if nlp_solver == "bfgs":
+            from . import _bfgs, _slp
+
+            d_n, _, obj = _bfgs.optimise(a, bound, region, pts, evals=budget, deadline=deadline)
+            evaluations += obj.evals
+            timed_out |= obj.timed_out
+            if d_n is not None and not region.active:
+                d_n, _, steps = _slp.slp_polish(a, bound, d_n, deadline=deadline, max_iter=100)
+                iterations += steps
+            status = "BFGS: effort spent" if obj.evals >= budget else "BFGS: converged"
+        else:
+            from . import _ipopt
+
+            d_n, _, iters, statuses, capped = _ipopt.design(
+                a, bound, pts[: 2 + starts], deadline=deadline
+            )
+            iterations += iters
+            timed_out |= capped
+            counts = {s: statuses.count(s) for s in dict.fromkeys(statuses)}
+            status = "IPOPT " + ", ".join(f"{s} x{c}" for s, c in counts.items())
+        if d_n is not None:
+            offer("nlp", d_n)
+        if time.perf_counter() > deadline:
+            timed_out = True
+
+    if timed_out:
+        notes.append(
+            f"the wall-time safety cap ({time_cap:g} s) stopped the design before its "
+            f"counts ran out: this result depends on the machine's speed; raise "
+            f"time_budget or lower effort"
+        )
+    pool = {"ballantine": ("ballantine", "ballantine-plain"), "sdp": ("sdp",), "nlp": ("nlp",)}.get(
+        method, tuple(candidates)
+    )
+    pool = [c for c in pool if c in candidates]
+    if not pool and method == "nlp":
+        pool = [c for c in candidates]
+    best = max(pool, key=lambda c: candidates[c], default=None)
+    if best is None or not candidates[best] > 0:
+        _raise_infeasible(a, points, candidates, region, bound, degenerate)
+    d_f = points[best]
+    over = float(np.abs(d_f).max()) / bound
+    if over > 1:
+        d_f = d_f / over
+    lam = np.linalg.eigvals(d_f[:, None] * a)
+    lam = lam[np.argsort(lam.real)]
+    bad = region.violations(lam)
+    if bad:
+        raise InfeasibleError(
+            f"the design's recomputed spectrum leaves the region ({'; '.join(bad)}); "
+            f"numerical trouble, result discarded"
+        )
+    if velocity_laplacian is not None:
+        notes += _velocity_notes(velocity_laplacian, leaders, region)
+    d = np.ones(n, dtype=complex)
+    d[f] = d_f
+    limits = spectrum_limits(lam)
+    stats = SolverStats(
+        solver={"nlp": "BFGS" if nlp_solver == "bfgs" else "IPOPT", "sdp": solver}.get(
+            best, "constructive"
+        ),
+        status=status,
+        solve_time=time.perf_counter() - t0,
+        iterations=iterations,
+        problems=len(candidates),
+        evaluations=evaluations,
+        time_capped=timed_out,
+    )
+    return GainDesign(
+        d=d,
+        margin=float(lam[0].real),
+        method=best,
+        bound=bound,
+        leaders=leaders,
+        eigenvalues=lam,
+        stats=stats,
+        region=region,
+        lower_bound=lower if best == "sdp" else None,
+        candidates=candidates,
+        order=order,
+        notes=tuple(notes),
+        **limits,
+    )
+
+
+def _raise_infeasible(a, points, candidates, region, bound, degenerate):
+    finite = {c: v for c, v in candidates.items() if math.isfinite(v)}
+    if not region.active or not finite:
+        if degenerate is not None and isinstance(degenerate, DegenerateDesignError):
+            raise degenerate
+        best = max(finite.values(), default=-math.inf)
+        raise InfeasibleError(
+            f"no stabilising gains found with |d| <= {bound:g} (best margin {best:.3g}); "
+            f"the Laplacian may not be diagonally stabilisable, check rank L = n − 2"
+        )
+    # name the binding condition at the best stable point before region scaling
+    raw = {c: _margin(a, points[c]) for c in points}
+    name = max(raw, key=raw.get)
+    lam = np.linalg.eigvals(points[name][:, None] * a)
+    caps = region.scale_caps(lam) if lam.real.min() > 0 else {}
+    if region.damping is not None and lam.real.min() > 0:
+        worst = float(np.max(np.abs(lam.imag) / lam.real))
+        if worst > region.damping:
+            raise InfeasibleError(
+                f"no D with |d| <= {bound:g} puts every eigenvalue in the damping sector "
+                f"|Im λ| <= {region.damping:g} Re λ: the best design reached "
+                f"max |Im λ|/Re λ = {worst:.3g} (margin {raw[name]:.3g}); allow a larger "
+                f"damping slope"
+            )
+    binding = min(caps, key=caps.get) if caps else "stability"
+    raise InfeasibleError(
+        f"no D with |d| <= {bound:g} puts the spectrum in the region ({region.describe()}): "
+        f"binding condition {binding}; best margin reached {max(finite.values()):.3g}"
+    )
+
+
+def _velocity_notes(h, leaders, region: Region) -> list[str]:
+    try:
+        hff, _, _ = follower_block(np.asarray(h, dtype=complex), leaders)
+    except LapformError as err:
+        return [f"velocity Laplacian not checked: {err}"]
+    lam = np.linalg.eigvals(hff)
+    lim = spectrum_limits(lam)
+    out = [
+        f"velocity loop H_ff (not changed by D): margin {lam.real.min():.4g}, delay margin "
+        f"{lim['delay_margin']:.4g} s, max sample period {lim['max_sample_period']:.4g} s"
+    ]
+    bad = region.violations(lam) if region.active else []
+    if bad:
+        out.append("H_ff alone violates the region: " + "; ".join(bad) + " (rescale H)")
+    return out

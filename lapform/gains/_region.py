@@ -1,0 +1,358 @@
+"""Deployment regions for the spectrum of D_f L_ff, and the limits a design can take.
+
+A robot team does not run the continuous law of eq. 11: its network delays the
+feedback, its loop samples it, its actuators saturate. Each of these is a condition on
+the eigenvalues λ of M = D_f L_ff (``docs/method.rst``, "Deploying on robots"):
+
+- uniform delay τ on the feedback term, ṗ_f(t) = γ_f(t) − M p_f(t − τ) − …: each mode
+  obeys s + λ e^{−sτ} = 0, stable for every τ < τ*(λ) = (π/2 − |arg λ|)/|λ| (exact for
+  a diagonalisable M);
+- sample period h, forward Euler or a zero-order hold on the single integrator
+  (p[k+1] = p[k] + h u[k]): the sampled loop is I − hM, stable iff |1 − hλ| < 1, i.e.
+  h < 2 Re λ / |λ|²;
+- damping sector |Im λ| ≤ c·Re λ;
+- speed |λ| ≤ ρ.
+
+The delay, sample-period and modulus conditions scale with D (scaling D by s > 0 scales
+every λ by s); the sector does not.
+
+References
+----------
+.. [1] R. Olfati-Saber and R. M. Murray, "Consensus problems in networks of agents with
+   switching topology and time-delays", IEEE TAC 49(9), 2004.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from ..exceptions import InputError
+from ._spectrum import follower_block, follower_gains
+
+__all__ = ["DeploymentLimits", "Region", "deployment_limits", "spectrum_limits"]
+
+HALF_PI = math.pi / 2
+
+
+def _positive(value, name: str, *, allow_none: bool = True) -> float | None:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputError(f"{name} must be a positive number, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name} must be a positive finite number, got {value}")
+    return value
+
+
+@dataclass(frozen=True)
+class Region:
+    """Where the eigenvalues of D_f L_ff must lie for the robots the design is for.
+
+    Attributes
+    ----------
+    delay : float or None
+        Uniform feedback delay τ (s): |arg λ| + τ'|λ| ≤ π/2 with τ' = (1 + slack)·τ.
+    sample_period : float or None
+        Sample period h (s) of a forward-Euler / zero-order-hold loop:
+        |1 − h'λ| ≤ 1 with h' = (1 + slack)·h.
+    damping : float or None
+        Sector slope c > 0: |Im λ| ≤ c·Re λ.
+    max_modulus : float or None
+        |λ| ≤ ρ (rad/s): bounds the fastest mode, hence the command a unit error asks for.
+    slack : float
+        Relative robustness on the two physical quantities: the design stays stable for
+        delays and sample periods up to (1 + slack) times the given ones. Default 0.1.
+    """
+
+    delay: float | None = None
+    sample_period: float | None = None
+    damping: float | None = None
+    max_modulus: float | None = None
+    slack: float = 0.1
+
+    def __post_init__(self):
+        for name in ("delay", "sample_period", "damping", "max_modulus"):
+            object.__setattr__(self, name, _positive(getattr(self, name), name))
+        slack = self.slack
+        if isinstance(slack, bool) or not isinstance(slack, (int, float, np.integer, np.floating)):
+            raise InputError(f"slack must be a number >= 0, got {slack!r}")
+        if not (math.isfinite(slack) and slack >= 0):
+            raise InputError(f"slack must be a finite number >= 0, got {slack}")
+        object.__setattr__(self, "slack", float(slack))
+
+    @property
+    def active(self) -> bool:
+        """Whether any condition is set."""
+        return any(
+            v is not None for v in (self.delay, self.sample_period, self.damping, self.max_modulus)
+        )
+
+    def scale_caps(self, lam: np.ndarray) -> dict[str, float]:
+        """For each scaling condition, the largest factor s with s·λ inside it.
+
+        Assumes every Re λ > 0. Conditions not set are left out.
+        """
+        r = np.abs(lam)
+        caps = {}
+        if self.delay is not None:
+            tau = self.delay * (1 + self.slack)
+            caps["delay"] = float(np.min((HALF_PI - np.abs(np.angle(lam))) / (tau * r)))
+        if self.sample_period is not None:
+            h = self.sample_period * (1 + self.slack)
+            caps["sample_period"] = float(np.min(2 * lam.real / (h * r**2)))
+        if self.max_modulus is not None:
+            caps["max_modulus"] = float(self.max_modulus / r.max())
+        return caps
+
+    def violations(self, lam: np.ndarray, *, rtol: float = 1e-9) -> list[str]:
+        """Each condition the spectrum ``lam`` breaks, as a sentence; empty when inside."""
+        out = []
+        if lam.real.min() <= 0:
+            out.append(f"unstable: min Re λ = {lam.real.min():.4g} <= 0")
+            return out
+        lim = spectrum_limits(lam)
+        if self.delay is not None:
+            need = self.delay * (1 + self.slack)
+            if lim["delay_margin"] < need * (1 - rtol):
+                out.append(
+                    f"delay: delay margin {lim['delay_margin']:.4g} s < "
+                    f"{need:.4g} s (= {self.delay:g} s x (1 + slack {self.slack:g}))"
+                )
+        if self.sample_period is not None:
+            need = self.sample_period * (1 + self.slack)
+            if lim["max_sample_period"] < need * (1 - rtol):
+                out.append(
+                    f"sample_period: max sample period {lim['max_sample_period']:.4g} s < "
+                    f"{need:.4g} s (= {self.sample_period:g} s x (1 + slack {self.slack:g}))"
+                )
+        if self.damping is not None and lim["damping"] > self.damping * (1 + rtol):
+            out.append(f"damping: max |Im λ|/Re λ = {lim['damping']:.4g} > {self.damping:g}")
+        if self.max_modulus is not None and lim["max_modulus"] > self.max_modulus * (1 + rtol):
+            out.append(f"max_modulus: max |λ| = {lim['max_modulus']:.4g} > {self.max_modulus:g}")
+        return out
+
+    def to_dict(self) -> dict:
+        """JSON-safe form."""
+        return {
+            "delay": self.delay,
+            "sample_period": self.sample_period,
+            "damping": self.damping,
+            "max_modulus": self.max_modulus,
+            "slack": self.slack,
+        }
+
+    def describe(self) -> str:
+        """One line naming the conditions, e.g. ``"delay 0.05 s, sample period 0.033 s"``."""
+        parts = []
+        if self.delay is not None:
+            parts.append(f"delay {self.delay:g} s")
+        if self.sample_period is not None:
+            parts.append(f"sample period {self.sample_period:g} s")
+        if self.damping is not None:
+            parts.append(f"damping |Im λ| <= {self.damping:g} Re λ")
+        if self.max_modulus is not None:
+            parts.append(f"|λ| <= {self.max_modulus:g}")
+        if self.delay is not None or self.sample_period is not None:
+            parts.append(f"slack {self.slack:g}")
+        return ", ".join(parts) if parts else "no region"
+
+
+def as_region(region=None, **conditions) -> Region:
+    """A :class:`Region` from a Region, a dict, or keyword conditions (None: no region)."""
+    if region is None:
+        return Region(**{k: v for k, v in conditions.items() if v is not None})
+    if conditions and any(v is not None for v in conditions.values()):
+        raise InputError("give the region either as region=... or as keywords, not both")
+    if isinstance(region, Region):
+        return region
+    if isinstance(region, dict):
+        unknown = set(region) - {"delay", "sample_period", "damping", "max_modulus", "slack"}
+        if unknown:
+            raise InputError(
+                f"region: unknown key(s) {sorted(unknown)}; use delay, sample_period, "
+                f"damping, max_modulus, slack"
+            )
+        return Region(**region)
+    raise InputError(f"region must be a Region or a dict, got {type(region).__name__}")
+
+
+def spectrum_limits(lam: np.ndarray) -> dict[str, float]:
+    """The four deployment numbers of a spectrum with every Re λ > 0.
+
+    ``delay_margin`` min (π/2 − |arg λ|)/|λ|, ``max_sample_period`` min 2 Re λ/|λ|²,
+    ``damping`` max |Im λ|/Re λ, ``max_modulus`` max |λ|; for an unstable spectrum the
+    first two are 0 and damping is inf.
+    """
+    lam = np.asarray(lam, dtype=complex)
+    r = np.abs(lam)
+    if lam.size == 0:
+        return {
+            "delay_margin": math.inf,
+            "max_sample_period": math.inf,
+            "damping": 0.0,
+            "max_modulus": 0.0,
+        }
+    if lam.real.min() <= 0:
+        return {
+            "delay_margin": 0.0,
+            "max_sample_period": 0.0,
+            "damping": math.inf,
+            "max_modulus": float(r.max()),
+        }
+    return {
+        "delay_margin": float(np.min((HALF_PI - np.abs(np.angle(lam))) / r)),
+        "max_sample_period": float(np.min(2 * lam.real / r**2)),
+        "damping": float(np.max(np.abs(lam.imag) / lam.real)),
+        "max_modulus": float(r.max()),
+    }
+
+
+@dataclass(frozen=True)
+class DeploymentLimits:
+    """What a gain choice allows on real robots (one loop, M = D_f L_ff).
+
+    Attributes
+    ----------
+    margin : float
+        min Re λ(M) (1/s).
+    delay_margin : float
+        The largest uniform feedback delay (s) the loop tolerates.
+    max_sample_period : float
+        The largest forward-Euler / zero-order-hold sample period (s).
+    damping : float
+        max |Im λ| / Re λ.
+    max_modulus : float
+        max |λ| (1/s).
+    transient_peak : float
+        max over t of ‖exp(−M t)‖₂: how far a unit initial error can grow first.
+    transient_path : float
+        ∫₀^∞ ‖M exp(−M t)‖₂ dt: the longest path (m) the followers' error travels for a
+        unit initial error; a speed-limited robot drives this path, whatever the scale of D.
+    transient_norm : str
+        ``"2"`` (spectral norm) or ``"fro"`` (Frobenius, an upper bound, for k > 200).
+    """
+
+    margin: float
+    delay_margin: float
+    max_sample_period: float
+    damping: float
+    max_modulus: float
+    transient_peak: float
+    transient_path: float
+    transient_norm: str = "2"
+
+    def summary(self) -> str:
+        """A short human-readable account."""
+        return (
+            f"margin {self.margin:.4g} 1/s, delay margin {self.delay_margin:.4g} s, "
+            f"max sample period {self.max_sample_period:.4g} s, damping "
+            f"{self.damping:.3g}, max |λ| {self.max_modulus:.4g}; transient peak "
+            f"{self.transient_peak:.3g}, path {self.transient_path:.3g} m per unit error"
+        )
+
+    def to_dict(self) -> dict:
+        """JSON-safe form."""
+        return {
+            "margin": self.margin,
+            "delay_margin": self.delay_margin,
+            "max_sample_period": self.max_sample_period,
+            "damping": self.damping,
+            "max_modulus": self.max_modulus,
+            "transient_peak": self.transient_peak,
+            "transient_path": self.transient_path,
+            "transient_norm": self.transient_norm,
+        }
+
+
+def _transient(m: np.ndarray, margin: float, rho: float) -> tuple[float, float, str]:
+    """Peak of ‖exp(−Mt)‖ and ∫‖M exp(−Mt)‖ dt on a grid of doubling steps.
+
+    Segments of 256 equal steps, each segment's step twice the last (its propagator the
+    square of the last), from dt₀ = 0.02/max|λ| up to 40/margin: every time scale of the
+    loop gets the same resolution. Trapezoidal rule; the tail past 40/margin is below
+    e⁻⁴⁰ of the start.
+    """
+    k = m.shape[0]
+    norm = "2" if k <= 200 else "fro"
+
+    def nrm(x):
+        return np.linalg.norm(x, 2) if norm == "2" else np.linalg.norm(x)
+
+    t_end = 40.0 / margin
+    dt = 0.02 / rho
+    step = scipy.linalg.expm(-m * dt)
+    phi = np.eye(k, dtype=complex)
+    peak = 1.0
+    path = 0.0
+    prev = nrm(m)
+    t = 0.0
+    while t < t_end:
+        for _ in range(256):
+            phi = phi @ step
+            peak = max(peak, nrm(phi))
+            cur = nrm(m @ phi)
+            path += 0.5 * (prev + cur) * dt
+            prev = cur
+            t += dt
+        step = step @ step
+        dt *= 2
+    return float(peak), float(path), norm
+
+
+def deployment_limits(laplacian, gains, *, leaders=None) -> DeploymentLimits:
+    """Delay margin, sample-period bound, damping, speed and transient of a gain choice.
+
+    Parameters
+    ----------
+    laplacian : ComplexLaplacian or (n, n) array_like
+        The complex Laplacian L (or, for the velocity loop, the real H with unit gains).
+    gains : GainDesign or array_like of complex
+        n gains (one per agent) or the k followers' gains.
+    leaders : pair of int, optional
+
+    Returns
+    -------
+    DeploymentLimits
+
+    Raises
+    ------
+    InputError
+        The loop is not stable (its limits are undefined), or malformed input.
+
+    Notes
+    -----
+    The delay model is a uniform delay τ on the whole feedback term; for it the bound is
+    exact for a diagonalisable M. The transient costs O(k³) per step of a grid of a few
+    thousand steps.
+
+    Examples
+    --------
+    >>> import lapform
+    >>> L2 = lapform.load_scenario("paper-six").position_laplacian
+    >>> lim = lapform.deployment_limits(L2, [1, 1, -4j, -2, -2j, 1])
+    >>> round(lim.delay_margin, 4), round(lim.max_sample_period, 3)
+    (0.0115, 0.023)
+    """
+    ff, f, _ = follower_block(laplacian, leaders)
+    d = follower_gains(gains, f.size + 2, f)
+    m = d[:, None] * ff
+    lam = np.linalg.eigvals(m)
+    if not np.all(np.isfinite(lam)) or lam.real.min() <= 0:
+        raise InputError(
+            f"the loop is not stable (min Re λ = {lam.real.min():.4g}); deployment limits "
+            f"are defined for a stable design only"
+        )
+    lim = spectrum_limits(lam)
+    peak, path, norm = _transient(m, float(lam.real.min()), lim["max_modulus"])
+    return DeploymentLimits(
+        margin=float(lam.real.min()),
+        transient_peak=peak,
+        transient_path=path,
+        transient_norm=norm,
+        **lim,
+    )

@@ -1,0 +1,122 @@
+"""Convex designs of D (cvxpy + Clarabel): the Hermitian-part LMI and Lyapunov iterations.
+
+max γ s.t. Herm(D L_ff) ⪰ γI is a certified lower bound on the margin (often
+infeasible); the Lyapunov iteration fixes P from a Lyapunov equation and maximises γ over
+D with Herm(P D L_ff) ⪰ γP. Both are LMIs of size 2k in the real embedding; their cost
+grows about like k⁶, which is why ``"auto"`` does not run them (see ``docs/``).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+import scipy.linalg
+
+from ..exceptions import InfeasibleError
+from ._spectrum import margin as _margin
+
+__all__: list[str] = []
+
+
+def _lmi_max_gamma(basis: np.ndarray, q: np.ndarray, bound: float, solver: str):
+    """max γ s.t. Herm(Σ d_l B_l) ⪰ γ·Q, |d_l| <= bound, via the real embedding.
+
+    ``basis`` has shape (k, k, k): X(d) = Σ_l d_l basis[l]. Returns (d, γ, status, time).
+    """
+    import cvxpy as cp
+
+    k = basis.shape[0]
+    br = basis.real.reshape(k, -1).T
+    bi = basis.imag.reshape(k, -1).T
+    a = cp.Variable(k)
+    b = cp.Variable(k)
+    gamma = cp.Variable()
+    xre = cp.reshape(br @ a - bi @ b, (k, k), order="C")
+    xim = cp.reshape(bi @ a + br @ b, (k, k), order="C")
+    hre = (xre + xre.T) / 2
+    him = (xim - xim.T) / 2
+    emb = cp.bmat([[hre, -him], [him, hre]])
+    qemb = np.block([[q.real, -q.imag], [q.imag, q.real]])
+    cons = [
+        (emb + emb.T) / 2 - gamma * qemb >> 0,
+        cp.SOC(bound * np.ones(k), cp.vstack([a, b]), axis=0),
+    ]
+    prob = cp.Problem(cp.Maximize(gamma), cons)
+    t0 = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            # an inaccurate solve is reported through its status and re-verified anyway
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=solver)
+    except cp.error.SolverError:
+        return None, None, "solver_error", time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0
+    if a.value is None or prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        return None, None, prob.status, elapsed
+    return a.value + 1j * b.value, float(gamma.value), prob.status, elapsed
+
+
+def _hermitian_certificate(x: np.ndarray, q: np.ndarray) -> float:
+    """The largest γ with Herm(X) ⪰ γQ, computed exactly from a generalised eigenproblem."""
+    h = (x + x.conj().T) / 2
+    return float(scipy.linalg.eigh(h, (q + q.conj().T) / 2, eigvals_only=True)[0])
+
+
+def design(a, bound, start, *, iterations, deadline, solver):
+    """Hermitian-part SDP, then Lyapunov iterations from the best stabilising point."""
+    k = a.shape[0]
+    basis = np.zeros((k, k, k), dtype=complex)
+    basis[np.arange(k), np.arange(k), :] = a  # X(d) = D A: row l of A scaled by d_l
+    notes = []
+    calls = 0
+    status = "optimal"
+    d_h, g_h, st_h, _ = _lmi_max_gamma(basis, np.eye(k, dtype=complex), bound, solver)
+    calls += 1
+    best_d, best_m, best_lb = start, _margin(a, start), None
+    if d_h is None:
+        notes.append(f"Hermitian-part SDP failed ({st_h}); Lyapunov iteration from the start point")
+        status = st_h
+    else:
+        if st_h != "optimal":
+            notes.append(
+                f"Hermitian-part SDP ended {st_h}; its point is re-verified from eigenvalues"
+            )
+        cert = _hermitian_certificate(d_h[:, None] * a, np.eye(k))
+        if cert <= 0:
+            notes.append(
+                f"Hermitian-part relaxation infeasible: no D with |d| <= {bound:g} makes "
+                f"Herm(D L_ff) positive definite (best γ = {g_h:.3g})"
+            )
+        else:
+            m_h = _margin(a, d_h)
+            if m_h + 1e-9 * max(1.0, abs(m_h)) < cert:
+                raise InfeasibleError(
+                    f"the SDP certificate γ = {cert:.6g} exceeds the recomputed margin {m_h:.6g}; "
+                    f"numerical trouble in the solver, result discarded"
+                )
+            if m_h > best_m:
+                best_d, best_m, best_lb = d_h, m_h, cert
+    if best_m <= 0:
+        return best_d, best_m, best_lb, calls, status, notes
+    for _ in range(iterations):
+        if time.perf_counter() > deadline:
+            notes.append("Lyapunov iteration stopped at the time budget")
+            break
+        m_mat = best_d[:, None] * a - 0.999 * best_m * np.eye(k)
+        p = scipy.linalg.solve_continuous_lyapunov(m_mat.conj().T, np.eye(k))
+        p = (p + p.conj().T) / 2
+        pb = np.einsum("ij,ljk->lik", p, basis)  # P·D·A = Σ d_l P·B_l
+        d_new, _, st, _ = _lmi_max_gamma(pb, p, bound, solver)
+        calls += 1
+        if d_new is None:
+            notes.append(f"Lyapunov step ended with status {st}")
+            break
+        lb = _hermitian_certificate(p @ (d_new[:, None] * a), p)
+        m_new = _margin(a, d_new)
+        if m_new <= best_m * (1 + 1e-6):
+            break
+        best_d, best_m = d_new, m_new
+        best_lb = lb if lb > 0 and lb <= m_new * (1 + 1e-9) else best_lb
+    return best_d, best_m, best_lb, calls, status, notes

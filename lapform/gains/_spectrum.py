@@ -1,0 +1,121 @@
+"""The follower block L_ff, the spectrum of D_f L_ff and its eigenvalue derivatives."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .._validation import as_complex_vector, as_leaders, followers_of
+from ..exceptions import InputError
+
+__all__ = ["follower_block", "formation_margin", "gain_spectrum"]
+
+
+def follower_block(laplacian, leaders=None) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """``(L_ff, followers, leaders)`` from a ComplexLaplacian or a plain ``(n, n)`` matrix.
+
+    Parameters
+    ----------
+    laplacian : ComplexLaplacian or (n, n) array_like
+        The complex Laplacian L.
+    leaders : pair of int, optional
+        Default: the Laplacian's own leaders, or ``(0, 1)`` for a plain matrix.
+
+    Returns
+    -------
+    l_ff : ndarray of complex, shape (k, k)
+        The dense follower block.
+    followers : ndarray of int, shape (k,)
+    leaders : tuple of int
+    """
+    if hasattr(laplacian, "blocks") and hasattr(laplacian, "leaders"):
+        if leaders is not None and tuple(as_leaders(leaders, laplacian.n)) != laplacian.leaders:
+            raise InputError(
+                f"leaders={tuple(leaders)} but the Laplacian was designed for leaders "
+                f"{laplacian.leaders}"
+            )
+        ff, _ = laplacian.blocks()
+        ff = ff.toarray() if sp.issparse(ff) else np.asarray(ff)
+        return ff.astype(complex), laplacian.followers, laplacian.leaders
+    mat = laplacian.toarray() if sp.issparse(laplacian) else np.asarray(laplacian)
+    try:
+        mat = mat.astype(complex)
+    except (TypeError, ValueError):
+        raise InputError("the Laplacian must be a numeric (complex) matrix") from None
+    if mat.ndim != 2 or mat.shape[0] != mat.shape[1] or mat.shape[0] < 3:
+        raise InputError(
+            f"the Laplacian must be a square (n, n) matrix with n >= 3, got {mat.shape}"
+        )
+    if not np.all(np.isfinite(mat)):
+        raise InputError("the Laplacian has non-finite entries")
+    leaders = as_leaders((0, 1) if leaders is None else leaders, mat.shape[0])
+    f = followers_of(mat.shape[0], leaders)
+    return mat[np.ix_(f, f)], f, leaders
+
+
+def follower_gains(gains, n: int, f: np.ndarray) -> np.ndarray:
+    """The followers' gains from a GainDesign, n gains, or k follower gains."""
+    d = getattr(gains, "d", None)
+    if d is None:
+        d = as_complex_vector(gains, "gains")
+    if d.shape[0] == n:
+        return d[f]
+    if d.shape[0] == f.size:
+        return d
+    raise InputError(
+        f"gains: expected {n} values (one per agent) or {f.size} (followers), got {d.shape[0]}"
+    )
+
+
+def gain_spectrum(laplacian, gains, *, leaders=None) -> np.ndarray:
+    """Eigenvalues of D_f L_ff, sorted by real part.
+
+    Parameters
+    ----------
+    laplacian : ComplexLaplacian or (n, n) array_like
+    gains : GainDesign or array_like of complex
+        n gains (one per agent) or k follower gains.
+    leaders : pair of int, optional
+    """
+    ff, f, _ = follower_block(laplacian, leaders)
+    d = follower_gains(gains, f.size + 2, f)
+    lam = np.linalg.eigvals(d[:, None] * ff)
+    return lam[np.argsort(lam.real)]
+
+
+def formation_margin(laplacian, gains, *, leaders=None) -> float:
+    """The formation margin min Re λ(D_f L_ff); the follower loop is stable iff > 0.
+
+    Examples
+    --------
+    >>> import lapform
+    >>> L2 = lapform.load_scenario("paper-six").position_laplacian
+    >>> round(lapform.formation_margin(L2, [1, 1, -4j, -2, -2j, 1]), 3)
+    1.057
+    >>> lapform.formation_margin(L2, [1] * 6) < 0
+    True
+    """
+    return float(gain_spectrum(laplacian, gains, leaders=leaders)[0].real)
+
+
+def margin(a: np.ndarray, df: np.ndarray) -> float:
+    """min Re λ(diag(df)·a), or −inf when the eigenvalue solver fails."""
+    try:
+        lam = np.linalg.eigvals(df[:, None] * a)
+    except np.linalg.LinAlgError:
+        return -np.inf
+    if not np.all(np.isfinite(lam)):
+        return -np.inf
+    return float(lam.real.min())
+
+
+def eig_gradients(a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues of diag(d)·A and G[i, j] = ∂λ_j/∂d_i (holomorphic derivative).
+
+    From the right eigenvectors X and the left ones Y = X⁻ᴴ (so yⱼᴴxⱼ = 1):
+    ∂λ_j/∂d_i = (X⁻¹)_{ji} (A X)_{ij}. Raises ``numpy.linalg.LinAlgError`` when X is
+    singular (a defective matrix).
+    """
+    lam, right = np.linalg.eig(d[:, None] * a)
+    left_h = np.linalg.inv(right)
+    return lam, left_h.T * (a @ right)
