@@ -27,11 +27,15 @@ def run(s, system, **kw):
 class TestLinear:
     def test_exact_methods_agree_with_solve_ivp(self, paper):
         s, system = paper
-        ref = run(s, system, method="solve_ivp", rtol=1e-10, atol=1e-12)
+        # ZOH and Taylor are exact to roundoff; the reference is the inexact side, so it is
+        # run tight (DOP853, rtol 1e-12) and the tolerance is relative to the positions'
+        # size, a hundred times the reference's own tolerance over the 2000 samples
+        ref = run(s, system, method="solve_ivp", rtol=1e-12, atol=1e-14)
+        scale = max(1.0, float(np.abs(ref.positions).max()))
         for m in ("zoh", "taylor"):
             tr = run(s, system, method=m)
             assert tr.method == m
-            assert np.abs(tr.positions - ref.positions).max() < 1e-7
+            assert np.abs(tr.positions - ref.positions).max() < 1e-10 * scale
         zoh, tay = run(s, system, method="zoh"), run(s, system, method="taylor")
         assert np.abs(zoh.positions - tay.positions).max() < 1e-10
 
