@@ -193,7 +193,9 @@ def _cmd_design(args) -> int:
     analysis = _analyse(args, simulate=False, exact=False, design_gains=True)
     if not analysis.ok or analysis.gains is None:
         return _finish(analysis, args)
-    text = scenario_to_toml(analysis.scenario, weights=analysis.designed, gains=analysis.gains.d)
+    # the gains were designed for analysis.laplacian (the given one, or the least-norm
+    # design): write that one, so the file is the team the gains stabilise
+    text = scenario_to_toml(analysis.scenario, weights=analysis.laplacian, gains=analysis.gains.d)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")

@@ -285,10 +285,12 @@ def analyse(
         **{k: v for k, v in scenario.gain_options.items() if k in _REGION_KEYS}
     )
     if region.active:
-        lam = gains_mod.gain_spectrum(lap, d)
-        bad = region.violations(lam)
+        # the gains that will be deployed: the designed ones when a design was asked for
+        checked = gain_design.d if (design_gains and gain_design is not None) else d
+        bad = region.violations(gains_mod.gain_spectrum(lap, checked))
         if bad:
-            which = "the scenario's gains" if scenario.gains is not None else "the gains"
+            given = scenario.gains is not None and checked is scenario.gains
+            which = "the scenario's gains" if given else "the designed gains"
             failures.append(
                 f"{which} leave the deployment region ({region.describe()}): " + "; ".join(bad)
             )

@@ -256,3 +256,22 @@ def test_report_renders_in_chromium(demo_report, tmp_path):
         timeout=120,
     )
     assert r.returncode == 0 and shot.stat().st_size > 50_000
+
+
+def test_region_options_on_design_and_certify(tmp_path):
+    # the paper's D2 cannot run a 30 Hz loop (Euler bound 0.023 s): exit 1, reason named
+    r = run("certify", "paper-six", "--sample-period", "0.033")
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "sample_period: max sample period 0.02295 s" in r.stdout
+    # a design for it lands inside the region and loads back
+    out = tmp_path / "team.toml"
+    r = run("design", "paper-six", "-o", str(out), "--sample-period", "0.033", "--delay", "0.05")
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = lapform.load_scenario(out)
+    lim = lapform.deployment_limits(s.position_laplacian, s.gains)
+    assert lim.max_sample_period >= 0.033 and lim.delay_margin >= 0.05
+    r = run("certify", str(out), "--sample-period", "0.033", "--delay", "0.05")
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = run("design", "paper-six", "-o", str(out), "--damping", "-1")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "--damping must be positive" in r.stderr
