@@ -85,11 +85,8 @@ class Objective:
         m = float(lam.real.min())
         if m <= 0 or not self.region.active:
             return m
-        c = self.region.damping
-        if c is not None and np.any(np.abs(lam.imag) > c * lam.real):
-            return -math.inf
-        caps = self.region.scale_caps(lam)
-        return m * min([1.0, *caps.values()])
+        s = self.region.scale_factor(lam)
+        return -math.inf if s is None else m * s
 
     def __call__(self, x: np.ndarray):
         if self.evals >= self.max_evals:

@@ -161,13 +161,10 @@ def _in_region(a: np.ndarray, d: np.ndarray, region: Region) -> tuple[np.ndarray
     m = float(lam.real.min())
     if m <= 0 or not region.active:
         return d, m
-    if region.damping is not None and np.any(np.abs(lam.imag) > region.damping * lam.real):
-        return d, -math.inf
-    caps = region.scale_caps(lam)
-    if not caps:
-        return d, m
     # a hair inside the boundary: the rescaled spectrum is recomputed, with rounding
-    s = min(1.0, min(caps.values()) * (1 - SCALE_SAFETY))
+    s = region.scale_factor(lam, safety=SCALE_SAFETY)
+    if s is None:
+        return d, -math.inf
     return d * s, m * s
 
 

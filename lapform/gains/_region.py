@@ -109,6 +109,17 @@ class Region:
             caps["max_modulus"] = float(self.max_modulus / r.max())
         return caps
 
+    def scale_factor(self, lam: np.ndarray, *, safety: float = 0.0) -> float | None:
+        """The factor s <= 1 that scales a stable spectrum ``lam`` into the region.
+
+        ``None`` when ``lam`` breaks the damping sector, which no scaling mends. With
+        ``safety`` the factor keeps that relative distance inside the boundary.
+        """
+        if self.damping is not None and np.any(np.abs(lam.imag) > self.damping * lam.real):
+            return None
+        caps = self.scale_caps(lam)
+        return min(1.0, min(caps.values()) * (1 - safety)) if caps else 1.0
+
     def violations(self, lam: np.ndarray, *, rtol: float = 1e-9) -> list[str]:
         """Each condition the spectrum ``lam`` breaks, as a sentence; empty when inside."""
         out = []
