@@ -15,7 +15,7 @@ __all__: list[str] = []
 IDX = np.int32
 SQRT2 = np.sqrt(2.0)
 
-HEURISTICS = {"octile": 0, "manhattan": 1, "euclidean": 2}
+HEURISTICS = {"octile": 0, "manhattan": 1, "euclidean": 2}  # as planning._HEURISTICS
 
 # Moves: the 4 axial ones first, then the 4 diagonals (used when connectivity == 8).
 MOVE_DR = np.array([0, 0, 1, -1, 1, 1, -1, -1], dtype=IDX)

@@ -31,7 +31,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import ndimage
 
-from . import _astar
 from ._validation import _parse_complex, as_complex_vector
 from .exceptions import InputError, NoPathError
 
@@ -46,6 +45,8 @@ __all__ = [
 ]
 
 _CONNECTIVITY = (4, 8)
+#: Heuristic names and the codes the compiled search takes (``_astar.heuristic``).
+_HEURISTICS = {"octile": 0, "manhattan": 1, "euclidean": 2}
 _ASCII_OCCUPIED = "#"
 _ASCII_FREE = "."
 
@@ -727,8 +728,8 @@ def plan_path(
     preferred_weight = _real(preferred_weight, "preferred_weight", strict=False)
     if connectivity not in _CONNECTIVITY:
         raise InputError(f"connectivity must be 4 or 8, got {connectivity!r}")
-    if heuristic not in _astar.HEURISTICS:
-        raise InputError(f"heuristic must be one of {sorted(_astar.HEURISTICS)}, got {heuristic!r}")
+    if heuristic not in _HEURISTICS:
+        raise InputError(f"heuristic must be one of {sorted(_HEURISTICS)}, got {heuristic!r}")
     if heuristic == "manhattan" and connectivity == 8:
         raise InputError(
             "the manhattan heuristic overestimates diagonal moves, so A* would not be "
@@ -752,6 +753,8 @@ def plan_path(
     if rows * cols >= 2**31:
         raise InputError(f"the map has {rows * cols} cells; the planner handles up to 2**31 - 1")
     mult = _weights(clear, preferred_radius, preferred_weight)
+    from . import _astar  # numba: compiled (or loaded from its cache) on first use
+
     found, cost, flat, closed, expanded = _astar.astar(
         passable.astype(np.uint8).ravel(),
         mult.ravel(),
@@ -760,7 +763,7 @@ def plan_path(
         s[0] * cols + s[1],
         g[0] * cols + g[1],
         int(connectivity),
-        _astar.HEURISTICS[heuristic],
+        _HEURISTICS[heuristic],
         gm.resolution,
     )
     if not found:
