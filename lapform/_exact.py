@@ -170,8 +170,11 @@ def positive_definite(mat: flint.fmpq_mat) -> tuple[bool, int | None]:
 
 
 def dyadic(x: float, exponent: int) -> flint.fmpq:
-    """``x`` rounded to the nearest multiple of 2**-exponent, exactly."""
-    return flint.fmpq(round(x * 2.0**exponent), 2**exponent)
+    """``x`` rounded to the nearest multiple of 2**-exponent, exactly (any integer exponent)."""
+    mantissa = round(float(x) * 2.0**exponent)
+    if exponent >= 0:
+        return flint.fmpq(mantissa, 2**exponent)
+    return flint.fmpq(mantissa * 2 ** (-exponent))
 
 
 def parse(text: str) -> flint.fmpq:
@@ -184,3 +187,116 @@ def exact_float(x: float) -> flint.fmpq:
     """The exact binary value of a float (no decimal rounding)."""
     f = Fraction(float(x))
     return flint.fmpq(f.numerator, f.denominator)
+
+
+def to_fmpq(x: flint.arb) -> flint.fmpq:
+    """The exact value of an exact ball (a point, e.g. ``ball.lower()``) as a rational."""
+    if not (x.is_finite() and x.is_exact()):
+        raise ValueError(f"{x} is not an exact finite number")
+    man, exp = x.man_exp()
+    if exp >= 0:
+        return flint.fmpq(man * flint.fmpz(2) ** int(exp))
+    return flint.fmpq(man, flint.fmpz(2) ** int(-exp))
+
+
+def eigen_enclosures(entries, prec: int) -> tuple[list, bool]:
+    """Rigorous enclosures of the eigenvalues of a Gaussian-rational matrix.
+
+    First ``acb_mat.eig`` is asked for isolated enclosures (van der Hoeven–Mourrain) of
+    the exact matrix read into balls at ``prec`` bits (each ball holds its rational
+    entry): success proves every eigenvalue simple, hence the matrix diagonalisable.
+    When they cannot be isolated (a multiple eigenvalue or a Jordan block, which an
+    unweighted velocity Laplacian often has), the roots of the exact characteristic
+    polynomial are isolated instead (``fmpq_poly.complex_roots``: exact factorisation,
+    then certified root isolation), of the matrix itself when it is real and of its real
+    embedding otherwise, whose roots are the eigenvalues and their conjugates.
+
+    Parameters
+    ----------
+    entries : list of list of (fmpq, fmpq)
+        The k×k matrix.
+    prec : int
+        Working precision in bits.
+
+    Returns
+    -------
+    balls : list of flint.acb
+        Finite complex balls whose union holds every eigenvalue (for a complex matrix
+        on the second route, every eigenvalue and its conjugate).
+    isolated : bool
+        ``True`` for ``acb_mat.eig``'s enclosures (k simple eigenvalues), ``False``
+        for the characteristic-polynomial roots (one ball per distinct root).
+
+    Raises
+    ------
+    ValueError
+        When no finite enclosure is found.
+
+    Notes
+    -----
+    ``acb_mat.eig`` costs O(k³) ball operations at ``prec`` bits; the fallback an exact
+    characteristic polynomial (O(k³) rational operations, degree k or 2k) and its root
+    isolation.
+
+    References
+    ----------
+    .. [1] J. van der Hoeven and B. Mourrain, "Efficient certification of numeric
+       solutions to eigenproblems", MACIS 2017.
+    """
+    with flint.ctx.workprec(prec):
+        mat = flint.acb_mat(
+            [[flint.acb(flint.arb(re), flint.arb(im)) for re, im in row] for row in entries]
+        )
+        try:
+            balls, isolated = list(mat.eig(algorithm="vdhoeven_mourrain")), True
+        except ValueError:
+            balls, isolated = _charpoly_roots(entries), False
+    if not balls or not all(b.is_finite() for b in balls):
+        raise ValueError(f"the eigenvalue enclosures are not finite at {prec} bits")
+    return balls, isolated
+
+
+def _charpoly_roots(entries) -> list:
+    """Isolated roots of the exact characteristic polynomial (at the caller's precision)."""
+    k = len(entries)
+    if all(im == 0 for row in entries for _, im in row):
+        exact = flint.fmpq_mat(k, k, [re for row in entries for re, _ in row])
+    else:
+        exact = embed(entries)
+    poly = exact.charpoly()
+    roots = poly.complex_roots()
+    if sum(mult for _, mult in roots) != poly.degree():
+        raise ValueError("the characteristic polynomial's roots were not all isolated")
+    return [ball for ball, _ in roots]
+
+
+def delay_lower_bound(entries, prec: int) -> tuple[flint.fmpq, bool]:
+    """A rigorous lower bound on min over eigenvalues λ of (π/2 − |arg λ|)/|λ|.
+
+    The functional is evaluated in ``arb`` interval arithmetic on every enclosure of
+    :func:`eigen_enclosures`; the smallest lower endpoint is returned exactly. It is
+    negative or zero when an enclosure reaches |arg λ| ≥ π/2.
+
+    Returns
+    -------
+    bound : fmpq
+    isolated : bool
+        As in :func:`eigen_enclosures`.
+
+    Raises
+    ------
+    ValueError
+        No finite enclosures, or an enclosure that contains 0.
+    """
+    balls, isolated = eigen_enclosures(entries, prec)
+    with flint.ctx.workprec(prec):
+        half_pi = flint.arb.pi() / 2
+        lows = []
+        for lam in balls:
+            tau = (half_pi - abs(lam.arg())) / abs(lam)
+            if not tau.is_finite():
+                raise ValueError(f"the enclosure {lam} contains 0")
+            lows.append(to_fmpq(tau.lower()))
+    if not lows:
+        raise ValueError("the matrix is empty: no follower")
+    return min(lows), isolated

@@ -345,7 +345,12 @@ def _parser() -> argparse.ArgumentParser:
         "Numeric (python-control) and optionally exact certificate of the closed loop.",
     )
     f.add_argument("scenario", help=scen_help)
-    f.add_argument("--exact", action="store_true", help="prove it in rational arithmetic")
+    f.add_argument(
+        "--exact",
+        action="store_true",
+        help="prove it in rational arithmetic (with --sample-period / --delay: also the "
+        "sampled and the delayed loop)",
+    )
     f.add_argument("-o", "--output", help="write the certificate as JSON")
     _region_options(f)
 

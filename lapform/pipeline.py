@@ -305,8 +305,14 @@ def analyse(
     system = FormationSystem(lap, d, h)
     res["system"] = system
 
+    # the exact proof also covers the sampled and the delayed loop the region names
+    deployed = {
+        key: scenario.gain_options[key]
+        for key in ("sample_period", "delay")
+        if exact and scenario.gain_options.get(key) is not None
+    }
     with step("certificate (exact)" if exact else "certificate"):
-        cert = certify(system, exact=exact)
+        cert = certify(system, exact=exact, **deployed)
     res["certificate"] = cert
     if not cert.stable:
         worst = cert.offending[0] if cert.offending else None

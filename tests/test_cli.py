@@ -275,3 +275,35 @@ def test_region_options_on_design_and_certify(tmp_path):
     r = run("design", "paper-six", "-o", str(out), "--damping", "-1")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "--damping must be positive" in r.stderr
+
+
+def test_certify_exact_proves_the_sampled_and_delayed_loop(square, tmp_path):
+    # the square's loops: max sample period 1 s, delay margin π/4 s (both Jordan blocks)
+    out = tmp_path / "cert.json"
+    r = run(
+        "certify",
+        str(square),
+        "--exact",
+        "--sample-period",
+        "0.5",
+        "--delay",
+        "0.5",
+        "-o",
+        str(out),
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "sampled at h = 1/2 s proven stable" in r.stdout
+    data = json.loads(out.read_text())
+    assert data["exact"]["sampled"]["period"] == "1/2" and data["exact"]["delay"]["tau"] == "1/2"
+    assert lapform.recheck(out.read_text()).ok
+
+
+def test_certify_exact_fails_beyond_the_sample_period(square):
+    # the gains are designed for h = 1.2 s, but H_ff (unit weights, eigenvalue 2) is not
+    r = run("certify", str(square), "--exact", "--sample-period", "1.2")
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "the exact proof is incomplete: sampled velocity loop at h = 6/5" in r.stdout
+    assert "h < 1 s" in r.stdout
+    r = run("certify", str(square), "--exact", "--delay", "0")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "--delay must be positive" in r.stderr
