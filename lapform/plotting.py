@@ -12,7 +12,8 @@ matplotlib state. This module imports matplotlib, so it is not re-exported by
   total residual over time (Figures 4b-c, 5b-c).
 - :func:`plot_scale_rotation`: the fitted scale κ(t) and rotation θ(t), with the
   commanded leader distance of a scaling run (Figures 6, 7).
-- :func:`plot_eigenvalues`: the spectrum of D_f L_ff (and H_ff) with the formation margin.
+- :func:`plot_eigenvalues`: the spectrum of D_f L_ff (and H_ff) with the formation margin,
+  each loop's delay margin and sample-period bound, and a deployment region's boundary.
 - :func:`save_figure`: write a PNG.
 
 Examples
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -39,6 +41,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from .exceptions import InputError
+
+if TYPE_CHECKING:
+    from .gains import Region
 
 __all__ = [
     "navigation_figures",
@@ -466,6 +471,142 @@ def plot_scale_rotation(traj, *, axes: Sequence[Axes] | None = None) -> tuple[Ax
 
 # --------------------------------------------------------------------------- spectrum
 
+#: Points on each region boundary curve (circles and the delay curve).
+_BOUNDARY_POINTS = 2049
+#: Pixels along the longer side of the admissible-set shading.
+_SHADE_PIXELS = 480
+#: RGBA of the admissible-set shading (tab:cyan, light).
+_ADMISSIBLE = (0.09, 0.75, 0.81, 0.14)
+
+
+def _region_conditions(region) -> list[tuple[str, str, str]]:
+    """``(name, gid, legend label)`` of each condition the region sets, in a fixed order."""
+    slack = f" (+{region.slack:.0%} slack)" if region.slack > 0 else ""
+    out = []
+    if region.delay is not None:
+        out.append(("delay", "region-delay", f"delay τ = {region.delay:g} s{slack}"))
+    if region.sample_period is not None:
+        out.append(
+            (
+                "sample_period",
+                "region-sample-period",
+                f"sample period h = {region.sample_period:g} s{slack}",
+            )
+        )
+    if region.damping is not None:
+        out.append(
+            ("damping", "region-damping", f"damping |Im λ| ≤ c Re λ, c = {region.damping:g}")
+        )
+    if region.max_modulus is not None:
+        out.append(("max_modulus", "region-modulus", f"|λ| ≤ ρ = {region.max_modulus:g}"))
+    return out
+
+
+def _region_boundary(region, name: str, reach: float) -> np.ndarray:
+    """The boundary curve of one condition as complex points (λ-plane).
+
+    The delay and sample-period conditions are those :meth:`Region.violations` checks:
+    τ' = (1 + slack)·τ and h' = (1 + slack)·h. ``reach`` is how far the damping rays run.
+    """
+    if name == "delay":
+        # |φ| + τ' r = π/2, r from 0 to π/(2τ'): the upper half, then its mirror image
+        tau = region.delay * (1 + region.slack)
+        r = np.linspace(0.0, 0.5 * np.pi / tau, _BOUNDARY_POINTS // 2 + 1)
+        upper = r * np.exp(1j * (0.5 * np.pi - tau * r))
+        return np.concatenate([upper, np.conj(upper[-2::-1])])
+    theta = np.linspace(0.0, 2 * np.pi, _BOUNDARY_POINTS)
+    if name == "sample_period":
+        # |1 − h'λ| = 1: the circle through 0 with centre 1/h'
+        h = region.sample_period * (1 + region.slack)
+        return (1.0 + np.exp(1j * theta)) / h
+    if name == "damping":
+        slope = np.exp(1j * np.arctan(region.damping))
+        return np.array([reach * slope, 0.0, reach * np.conj(slope)])
+    return region.max_modulus * np.exp(1j * theta)
+
+
+def _region_mask(region, lam: np.ndarray) -> np.ndarray:
+    """Boolean array: which points ``lam`` satisfy every condition (and Re λ > 0)."""
+    ok = lam.real > 0
+    r = np.abs(lam)
+    if region.delay is not None:
+        ok &= np.abs(np.angle(lam)) + region.delay * (1 + region.slack) * r <= 0.5 * np.pi
+    if region.sample_period is not None:
+        ok &= np.abs(1.0 - region.sample_period * (1 + region.slack) * lam) <= 1.0
+    if region.damping is not None:
+        ok &= np.abs(lam.imag) <= region.damping * lam.real
+    if region.max_modulus is not None:
+        ok &= r <= region.max_modulus
+    return ok
+
+
+def _draw_region(ax: Axes, region, xlim, ylim) -> list:
+    """Shade the admissible set over the view and draw each condition's boundary.
+
+    Returns the legend handles: the boundaries, then a patch for the shading.
+    """
+    from matplotlib.patches import Patch
+
+    # long enough for the damping rays to leave the view
+    reach = 4.0 * float(np.hypot(max(map(abs, xlim)), max(map(abs, ylim))))
+    handles = []
+    # (colour, style, width): near 0 the delay curve is Re λ ≈ τ' Im² and the sampling
+    # circle Re λ ≈ h' Im²/2, one on the other when h = 2τ: the delay curve is wider
+    looks = {
+        "delay": ("C1", "-", 2.6),
+        "sample_period": ("C4", "-.", 1.4),
+        "damping": ("C5", ":", 1.6),
+        "max_modulus": ("C8", "--", 1.4),
+    }
+    for name, gid, label in _region_conditions(region):
+        z = _region_boundary(region, name, reach)
+        color, style, width = looks[name]
+        (line,) = ax.plot(
+            z.real,
+            z.imag,
+            color=color,
+            linestyle=style,
+            linewidth=width,
+            zorder=3,
+            gid=gid,
+            label=label,
+        )
+        handles.append(line)
+    (x0, x1), (y0, y1) = xlim, ylim
+    aspect = (y1 - y0) / (x1 - x0)
+    nx = _SHADE_PIXELS if aspect <= 1 else max(int(_SHADE_PIXELS / aspect), 2)
+    ny = _SHADE_PIXELS if aspect >= 1 else max(int(_SHADE_PIXELS * aspect), 2)
+    # pixel centres, so that pixel (i, j) shows exactly the point it is computed at
+    xs = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
+    ys = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
+    inside = _region_mask(region, xs[None, :] + 1j * ys[:, None])
+    rgba = np.zeros((ny, nx, 4))
+    rgba[..., :3] = _ADMISSIBLE[:3]
+    rgba[..., 3] = np.where(inside, _ADMISSIBLE[3], 0.0)
+    ax.imshow(
+        rgba,
+        origin="lower",
+        extent=(x0, x1, y0, y1),
+        aspect="auto",
+        interpolation="nearest",
+        zorder=0,
+        gid="region-admissible",
+    )
+    handles.append(Patch(facecolor=_ADMISSIBLE, label="admissible region"))
+    return handles
+
+
+def _limits_line(name: str, lam: np.ndarray) -> str:
+    from .gains._region import spectrum_limits
+
+    lim = spectrum_limits(lam)
+    if lam.size and lam.real.min() <= 0:
+        return f"{name}: unstable, no delay or sample-period margin"
+    return (
+        f"{name}: delay margin {lim['delay_margin']:.4g} s, "
+        f"max sample period {lim['max_sample_period']:.4g} s"
+    )
+
 
 def plot_eigenvalues(
     system_or_matrix,
@@ -474,6 +615,7 @@ def plot_eigenvalues(
     ax: Axes | None = None,
     leaders=None,
     velocity: bool | None = None,
+    region: Region | dict | None = None,
 ) -> Axes:
     """Draw the eigenvalues of D_f L_ff in the complex plane with the formation margin.
 
@@ -492,6 +634,9 @@ def plot_eigenvalues(
     velocity : bool, optional
         Also draw the eigenvalues of H_ff (squares). Default: when given a
         FormationSystem. True needs a FormationSystem.
+    region : Region or dict, optional
+        A deployment region (:class:`lapform.gains.Region`, or a dict of its fields).
+        Its conditions apply to every eigenvalue drawn, of D_f L_ff and of H_ff alike.
 
     Returns
     -------
@@ -499,21 +644,49 @@ def plot_eigenvalues(
         The eigenvalues (Re λ on x, Im λ on y), the imaginary axis (gid
         ``"imaginary-axis"``), a dashed vertical line at the margin min Re λ(D_f L_ff)
         (gid ``"margin"``) annotated with its value, and the unstable half-plane shaded.
+        The title gives each loop's delay margin min (π/2 − |arg λ|)/|λ| and largest
+        sample period min 2 Re λ/|λ|² (below any title ``ax`` already had). With a
+        region: one line per condition set, on the boundary of that condition as
+        :meth:`Region.violations` checks it, with τ' = (1 + slack)·τ and
+        h' = (1 + slack)·h — the delay curve |arg λ| + τ'|λ| = π/2 (gid
+        ``"region-delay"``), the sampling circle |1 − h'λ| = 1 of centre and radius
+        1/h' (``"region-sample-period"``), the damping rays at ±arctan c
+        (``"region-damping"``), the circle |λ| = ρ (``"region-modulus"``) — each
+        labelled in the legend, and the admissible set shaded lightly (an image, gid
+        ``"region-admissible"``).
 
     Raises
     ------
     InputError
         A Laplacian without gains, gains or other leaders with a FormationSystem, or
-        ``velocity=True`` without one; bad matrices or gains as in
-        :func:`lapform.gain_spectrum`.
+        ``velocity=True`` without one; a region that is neither a Region nor a dict of
+        its fields; bad matrices or gains as in :func:`lapform.gain_spectrum`.
 
     Notes
     -----
-    One dense eigenvalue problem per matrix: O(k³) for k followers.
+    One dense eigenvalue problem per matrix: O(k³) for k followers. The view is fitted
+    to the eigenvalues, the origin and the margin, never to the region, whose boundary
+    may run beyond it (a sampling circle of radius 1/h' can be far larger than the
+    spectrum); the shading is evaluated on a fixed grid of pixels over that view.
+
+    Examples
+    --------
+    >>> import lapform
+    >>> from lapform import plotting
+    >>> s = lapform.load_scenario("paper-six")
+    >>> ax = plotting.plot_eigenvalues(
+    ...     s.position_laplacian, s.gains, region={"delay": 0.01, "sample_period": 0.02}
+    ... )
+    >>> ax.get_title()
+    'D_f L_ff: delay margin 0.0115 s, max sample period 0.02295 s'
+    >>> [t.get_text() for t in ax.get_legend().get_texts()][-3:]
+    ['delay τ = 0.01 s (+10% slack)', 'sample period h = 0.02 s (+10% slack)', 'admissible region']
     """
     from .gains import gain_spectrum
+    from .gains._region import as_region
     from .system import FormationSystem
 
+    region = as_region(region)
     hff = None
     if isinstance(system_or_matrix, FormationSystem):
         sysm = system_or_matrix
@@ -537,7 +710,9 @@ def plot_eigenvalues(
         if velocity:
             raise InputError("velocity=True needs a FormationSystem: a Laplacian alone has no H_ff")
         lam = gain_spectrum(system_or_matrix, gains, leaders=leaders)
-    ax = _new_axes(ax, (5.5, 4.5))
+    # a new figure with a region gets room on the right for the longer legend
+    outside = ax is None and region.active
+    ax = _new_axes(ax, (8.0, 4.5) if outside else (5.5, 4.5))
     margin = float(lam.real.min())
 
     ax.scatter(lam.real, lam.imag, s=46, color="C0", zorder=5, label="λ(D_f L_ff)")
@@ -560,8 +735,9 @@ def plot_eigenvalues(
     ylo, yhi = float(allpts.imag.min()), float(allpts.imag.max())
     span = max(xhi - xlo, yhi - ylo, 1e-3)
     pad = 0.12 * span
-    ax.set_xlim(xlo - pad, xhi + pad)
-    ax.set_ylim(ylo - pad, yhi + pad)
+    xlim, ylim = (xlo - pad, xhi + pad), (ylo - pad, yhi + pad)
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
     ax.axvspan(xlo - pad, 0.0, color="C3", alpha=0.07, linewidth=0, label="unstable (Re λ ≤ 0)")
     ax.axvline(0.0, color="black", linewidth=0.9, gid="imaginary-axis")
     ax.axhline(0.0, color="0.6", linewidth=0.6)
@@ -573,20 +749,33 @@ def plot_eigenvalues(
         gid="margin",
         label="formation margin min Re λ",
     )
+    # the label lies beside the line on the side with more room, never past the axes
+    right = margin <= 0.5 * (xlim[0] + xlim[1])
     ax.annotate(
         f"margin = {margin:.4g}",
         xy=(margin, 1.0),
         xycoords=("data", "axes fraction"),
-        xytext=(4, -14),
+        xytext=(4 if right else -4, -14),
         textcoords="offset points",
+        ha="left" if right else "right",
         color="C3",
         fontsize=9,
         bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "edgecolor": "none", "alpha": 0.8},
     )
+    extra = _draw_region(ax, region, xlim, ylim) if region.active else []
+    title = [_limits_line("D_f L_ff", lam)]
+    if hff is not None:
+        title.append(_limits_line("H_ff", hff))
+    if ax.get_title():
+        title.insert(0, ax.get_title())
+    ax.set_title("\n".join(title), fontsize=9)
     ax.set_xlabel("Re λ")
     ax.set_ylabel("Im λ")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8, framealpha=0.85)
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [h for h in extra if h not in handles]
+    where = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0)} if outside else {"loc": "best"}
+    ax.legend(handles=handles, fontsize=8, framealpha=0.85, **where)
     return ax
 
 

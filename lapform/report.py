@@ -3,7 +3,9 @@
 The report is built only from an :class:`~lapform.pipeline.Analysis` (and its
 ``to_dict()``): the team and its graphs, the two-rootedness verdict with its certificate
 paths or witness, the weights and their residuals, the gains and the eigenvalue map, the
-numeric and exact certificate, the simulation, and the versions of lapform and its
+deployment limits (delay margin, largest sample period, damping, speed) and, when the
+scenario asks for one, the deployment region and whether the deployed gains keep to it,
+the numeric and exact certificate, the simulation, and the versions of lapform and its
 solvers. Every string that comes from a scenario file is HTML-escaped; figures are
 embedded as base64 PNG so the page needs no network. Files are written to a temporary
 folder first and moved into place at the end, so a failed run leaves nothing half-way.
@@ -14,6 +16,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -100,6 +103,188 @@ def _table(head, rows, left=()) -> str:
     return "".join(out)
 
 
+#: The four numbers of a loop's spectrum (``lapform.gains._region.spectrum_limits``).
+_LIMIT_KEYS = ("delay_margin", "max_sample_period", "damping", "max_modulus")
+
+
+def _num(value) -> float | None:
+    """A float for JSON, ``None`` for inf/nan (an unstable loop's damping, say)."""
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _json_safe(value):
+    """``value`` with every inf/nan float replaced by ``None``, so report.json is strict JSON.
+
+    (An unstable certificate's damping is inf; ``json.dumps`` would write ``Infinity``,
+    which ``JSON.parse`` and most other readers reject.)
+    """
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _g(value, unit: str = "") -> str:
+    """A deployment number as text: 4 significant digits, ``–`` when not finite."""
+    if value is None or not math.isfinite(value):
+        return "–"
+    return f"{value:.4g}{unit}"
+
+
+def _region(analysis):
+    """The deployment region the scenario asks for, built as :func:`~lapform.analyse` does."""
+    from .gains import Region
+    from .pipeline import _REGION_KEYS
+
+    opts = analysis.scenario.gain_options
+    return Region(**{k: v for k, v in opts.items() if k in _REGION_KEYS})
+
+
+def _deployment(analysis, region) -> dict | None:
+    """The deployment numbers of the analysis, JSON-safe (``report.json["deployment"]``).
+
+    ``delay_margin`` and ``max_sample_period`` (both loops), ``formation`` and
+    ``velocity`` (each loop's four numbers, from the certificate), ``designed`` (the
+    designed gains' numbers, when gains were designed) and ``region`` (``None``, or the
+    region with its description, which gains it was checked for, the verdict and the
+    deployed gains' :func:`~lapform.deployment_limits`). The deployed gains are those
+    :func:`~lapform.analyse` checks against the region: the designed ones when gains
+    were designed, else the system's.
+    """
+    from .exceptions import InputError
+    from .gains import deployment_limits, gain_spectrum
+
+    cert, sysm = analysis.certificate, analysis.system
+    if cert is None or sysm is None or not cert.limits:
+        return None
+
+    def loop(lim: dict) -> dict:
+        return {k: _num(lim[k]) for k in _LIMIT_KEYS}
+
+    out: dict = {
+        "stable": bool(cert.stable),
+        "delay_margin": _num(cert.delay_margin),
+        "max_sample_period": _num(cert.max_sample_period),
+        "formation": loop(cert.limits["formation"]),
+        "velocity": loop(cert.limits["velocity"]),
+        "designed": None,
+        "region": None,
+    }
+    gd = analysis.gains
+    lap = analysis.laplacian
+    same = gd is not None and np.array_equal(np.asarray(gd.d), np.asarray(sysm.d))
+    out["formation"]["gains"] = "system = designed" if same else "system"
+    if gd is not None and not same:
+        out["designed"] = loop({k: getattr(gd, k) for k in _LIMIT_KEYS})
+        out["designed"]["gains"] = "designed"
+    if not region.active:
+        return out
+
+    b = sysm.blocks()
+    spectra = {
+        "formation": np.linalg.eigvals(b["D_f"][:, None] * b["L_ff"]),
+        "velocity": np.linalg.eigvals(b["H_ff"]),
+    }
+    if out["designed"] is not None:
+        spectra["designed"] = gain_spectrum(lap, gd.d)
+    for key, lam in spectra.items():
+        bad = region.violations(lam)
+        out[key]["in_region"] = not bad
+        out[key]["violations"] = bad
+    deployed = "designed" if out["designed"] is not None else "formation"
+    try:
+        limits = deployment_limits(lap, gd.d if gd is not None else sysm.d).to_dict()
+    except InputError:  # an unstable loop has no transient to measure
+        limits = None
+    out["region"] = {
+        **region.to_dict(),
+        "description": region.describe(),
+        "deployed_gains": out[deployed]["gains"],
+        "satisfied": out[deployed]["in_region"] and out["velocity"]["in_region"],
+        "deployed_limits": limits,
+    }
+    return out
+
+
+def _deployment_html(dep: dict) -> list[str]:
+    """The deployment paragraph and table of the gains section."""
+    out = ["<h3>Deployment limits</h3>"]
+    if dep["stable"]:
+        out.append(
+            f"<p>Both loops of the certified system tolerate a uniform feedback delay up to "
+            f"<b>{_e(_g(dep['delay_margin'], ' s'))}</b> (delay margin, min (π/2 − |arg λ|)/|λ|)"
+            f" and a forward-Euler / zero-order-hold sample period up to "
+            f"<b>{_e(_g(dep['max_sample_period'], ' s'))}</b> (min 2 Re λ/|λ|²).</p>"
+        )
+    else:
+        out.append(
+            "<p>The system is not stable: it tolerates no feedback delay and no sample "
+            "period (both limits are 0).</p>"
+        )
+    reg = dep["region"]
+    rows = []
+    for key, name in (
+        ("formation", "formation D_f L_ff"),
+        ("designed", "formation D_f L_ff"),
+        ("velocity", "velocity H_ff"),
+    ):
+        lim = dep[key]
+        if lim is None:
+            continue
+        row = [
+            _e(name),
+            _e(lim.get("gains", "–")),
+            _e(_g(lim["delay_margin"])),
+            _e(_g(lim["max_sample_period"])),
+            _e(_g(lim["damping"])),
+            _e(_g(lim["max_modulus"])),
+        ]
+        if reg is not None:
+            row.append(_mark(lim["in_region"]))
+        rows.append(row)
+    head = [
+        "loop",
+        "gains",
+        "delay margin (s)",
+        "max sample period (s)",
+        "damping max|Im λ|/Re λ",
+        "max |λ| (1/s)",
+    ]
+    out.append(_table(head + (["in region"] if reg is not None else []), rows, left=(0, 1)))
+    if reg is None:
+        return out
+    verdict = _mark(reg["satisfied"], "satisfy it", "do NOT satisfy it")
+    out.append(
+        f"<p>Deployment region asked for: <b>{_e(reg['description'])}</b>. The deployed "
+        f"gains ({_e(reg['deployed_gains'])}) and the velocity loop {verdict}.</p>"
+    )
+    bad = [
+        f"<li>{_e(name)}: {_e(v)}</li>"
+        for key, name in (
+            ("formation", "formation loop, system gains"),
+            ("designed", "formation loop, designed gains"),
+            ("velocity", "velocity loop"),
+        )
+        if dep[key] is not None
+        for v in dep[key]["violations"]
+    ]
+    if bad:
+        out.append("<ul>" + "".join(bad) + "</ul>")
+    lim = reg["deployed_limits"]
+    if lim is not None:
+        out.append(
+            f"<p>Transient of the deployed gains: peak max‖exp(−Mt)‖ = "
+            f"<b>{_e(_g(lim['transient_peak']))}</b>, path ∫‖M exp(−Mt)‖dt = "
+            f"<b>{_e(_g(lim['transient_path'], ' m'))}</b> per unit initial error "
+            f"(a speed-limited robot drives this path, whatever the scale of D).</p>"
+        )
+    return out
+
+
 def _plot_team(analysis, path: Path) -> None:
     """The shape with the position graph (left) and the velocity graph (right)."""
     from matplotlib.figure import Figure
@@ -160,7 +345,7 @@ def _plot_team(analysis, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
-def _figures(analysis, folder: Path) -> list[tuple[Path, str]]:
+def _figures(analysis, folder: Path, region) -> list[tuple[Path, str]]:
     from . import plotting
 
     made: list[tuple[Path, str]] = []
@@ -174,9 +359,18 @@ def _figures(analysis, folder: Path) -> list[tuple[Path, str]]:
         )
     )
     if analysis.system is not None:
-        ax = plotting.plot_eigenvalues(analysis.system)
+        ax = plotting.plot_eigenvalues(analysis.system, region=region)
         p = plotting.save_figure(ax.figure, folder / "eigenvalues.png")
-        made.append((p, "Eigenvalues of D_f L_ff (and H_ff) with the formation margin marked."))
+        shaded = f"; shaded: the deployment region ({region.describe()})" if region.active else ""
+        made.append(
+            (p, f"Eigenvalues of D_f L_ff (and H_ff) with the formation margin marked{shaded}.")
+        )
+        gd = analysis.gains
+        if region.active and gd is not None and not np.array_equal(gd.d, analysis.system.d):
+            # the region is checked for the designed gains: show where they put the spectrum
+            ax = plotting.plot_eigenvalues(analysis.laplacian, gd.d, region=region)
+            p = plotting.save_figure(ax.figure, folder / "eigenvalues_designed.png")
+            made.append((p, f"Eigenvalues of D_f L_ff under the designed gains{shaded}."))
     tr = analysis.trajectory
     if tr is not None:
         edges = analysis.scenario.position_graph.pairs()
@@ -300,7 +494,10 @@ def _sections(analysis, data: dict, figs: dict[str, str]) -> list[str]:
         out.append(f"<p>{line}.</p>")
         if gd is not None and gd.notes:
             out.append("<ul>" + "".join(f"<li>{_e(n)}</li>" for n in gd.notes) + "</ul>")
+        if data.get("deployment") is not None:
+            out.extend(_deployment_html(data["deployment"]))
         out.append(figs.get("eigenvalues", ""))
+        out.append(figs.get("eigenvalues_designed", ""))
     # certificate
     cert = analysis.certificate
     if cert is not None:
@@ -373,17 +570,29 @@ def build_report(analysis, out_dir) -> Path:
     -------
     Path
         The path of ``report.html``.
+
+    Notes
+    -----
+    ``report.json`` is ``analysis.to_dict()`` with ``versions`` and ``deployment``: the
+    delay margin and largest sample period of both loops, each loop's four deployment
+    numbers, and the region the scenario's ``[gains]`` ask for with its verdict and the
+    deployed gains' transient (see ``_deployment``); ``None`` without a system. It is
+    strict JSON: an infinite or undefined number (an unstable loop's damping) is ``null``.
     """
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
         (tmp / "figures").mkdir()
-        made = _figures(analysis, tmp / "figures")
+        region = _region(analysis)
+        made = _figures(analysis, tmp / "figures", region)
         figs = {p.stem: _figure_html(p, cap) for p, cap in made}
         data = analysis.to_dict()
+        data["deployment"] = _deployment(analysis, region)
         data["versions"] = versions()
-        (tmp / "report.json").write_text(json.dumps(data, indent=1), encoding="utf-8")
+        (tmp / "report.json").write_text(
+            json.dumps(_json_safe(data), indent=1, allow_nan=False), encoding="utf-8"
+        )
         s = analysis.scenario
         verdict = "VERIFIED" if analysis.ok else "FAILS VERIFICATION"
         reasons = "".join(f"<li>{_e(r)}</li>" for r in analysis.failures)

@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 
 import lapform
 from lapform import InputError
+from lapform.gains import Region
 from lapform.plotting import (
     plot_eigenvalues,
     plot_formation_error,
@@ -267,6 +268,149 @@ def test_eigenvalues_reject_inconsistent_input(five):
         plot_eigenvalues(s.position_laplacian, s.gains, velocity=True)
     ax = plot_eigenvalues(sysm, velocity=False)
     assert sum(isinstance(c, PathCollection) for c in ax.collections) == 1
+
+
+# --------------------------------------------------------------------------- deployment region
+
+#: paper-six's D2 runs a 50 Hz loop and 10 ms of delay (its limits: 0.023 s, 0.0115 s)
+REGION = Region(delay=0.01, sample_period=0.02, damping=2.0, max_modulus=15.0, slack=0.1)
+BASE_LABELS = ["λ(D_f L_ff)", "λ(H_ff)", "unstable (Re λ ≤ 0)", "formation margin min Re λ"]
+
+
+@pytest.fixture(scope="module")
+def six():
+    s = lapform.load_scenario("paper-six")
+    return lapform.FormationSystem(s.position_laplacian, s.gains, s.velocity_laplacian)
+
+
+def _spectra(sysm):
+    b = sysm.blocks()
+    return np.linalg.eigvals(b["D_f"][:, None] * b["L_ff"]), np.linalg.eigvals(b["H_ff"])
+
+
+def _curve(ax: Axes, gid: str) -> np.ndarray:
+    line = _by_gid(ax, gid)
+    return line.get_xdata() + 1j * line.get_ydata()
+
+
+def _legend_labels(ax: Axes) -> list[str]:
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_region_boundaries_are_where_the_region_verdict_flips(six):
+    ax = plot_eigenvalues(six, region=REGION)
+    h = REGION.sample_period * (1 + REGION.slack)
+    tau = REGION.delay * (1 + REGION.slack)
+    circle = _curve(ax, "region-sample-period")
+    centre = 0.5 * (circle.real.max() + circle.real.min())
+    radius = 0.5 * (circle.real.max() - circle.real.min())
+    assert centre == pytest.approx(1 / h, rel=1e-6) and radius == pytest.approx(1 / h, rel=1e-6)
+    np.testing.assert_allclose(np.abs(1 - h * circle), 1.0, atol=1e-12)
+    # on each curve the per-point limit Region.violations compares with is exactly the bound
+    z = circle[np.abs(circle) > 1e-9]
+    np.testing.assert_allclose(2 * z.real / np.abs(z) ** 2, h, rtol=1e-9)
+    delay = _curve(ax, "region-delay")
+    z = delay[np.abs(delay) > 1e-9]
+    np.testing.assert_allclose((np.pi / 2 - np.abs(np.angle(z))) / np.abs(z), tau, rtol=1e-9)
+    assert np.abs(delay).max() == pytest.approx(np.pi / (2 * tau))
+    rays = _curve(ax, "region-damping")
+    z = rays[np.abs(rays) > 0]
+    np.testing.assert_allclose(np.sort(np.angle(z)), [-np.arctan(2.0), np.arctan(2.0)])
+    xlo, xhi = ax.get_xlim()
+    assert np.abs(z).min() > 2 * max(abs(xlo), abs(xhi))  # the rays leave the view
+    np.testing.assert_allclose(np.abs(_curve(ax, "region-modulus")), 15.0)
+    labels = _legend_labels(ax)
+    assert labels[: len(BASE_LABELS)] == BASE_LABELS
+    assert labels[len(BASE_LABELS) :] == [
+        "delay τ = 0.01 s (+10% slack)",
+        "sample period h = 0.02 s (+10% slack)",
+        "damping |Im λ| ≤ c Re λ, c = 2",
+        "|λ| ≤ ρ = 15",
+        "admissible region",
+    ]
+
+
+@pytest.mark.parametrize(
+    "region", [REGION, {"delay": 0.01}, {"sample_period": 0.033}, {"max_modulus": 5.0}]
+)
+def test_region_shading_agrees_with_region_violations(six, region):
+    reg = region if isinstance(region, Region) else Region(**region)
+    ax = plot_eigenvalues(six, region=region)
+    (img,) = ax.images
+    assert img.get_gid() == "region-admissible"
+    alpha = np.asarray(img.get_array())[..., 3]
+    x0, x1, y0, y1 = img.get_extent()
+    assert (x0, x1) == ax.get_xlim() and (y0, y1) == ax.get_ylim()
+    ny, nx = alpha.shape
+    lam, hff = _spectra(six)
+    pts = np.concatenate([lam, hff])
+    # whole rows and columns of pixels cross every boundary in the view; the rows and
+    # columns through the eigenvalues cross it where the verdict is decided
+    pr = ((pts.imag - y0) / (y1 - y0) * ny).astype(int)
+    pc = ((pts.real - x0) / (x1 - x0) * nx).astype(int)
+    rows = np.unique(np.append(np.arange(0, ny, 40), pr))
+    cols = np.unique(np.append(np.arange(0, nx, 40), pc))
+    r = np.concatenate([np.repeat(rows, nx), np.tile(np.arange(ny), cols.size)])
+    c = np.concatenate([np.tile(np.arange(nx), rows.size), np.repeat(cols, ny)])
+    centres = x0 + (c + 0.5) * (x1 - x0) / nx + 1j * (y0 + (r + 0.5) * (y1 - y0) / ny)
+    inside = np.array([not reg.violations(np.array([z])) for z in centres])
+    np.testing.assert_array_equal(alpha[r, c] > 0, inside)
+    assert inside.any() and not inside.all()
+
+
+def test_region_may_be_a_dict_of_its_fields(six):
+    a = plot_eigenvalues(six, region=REGION)
+    b = plot_eigenvalues(six, region=REGION.to_dict())
+    for gid in ("region-delay", "region-sample-period", "region-damping", "region-modulus"):
+        np.testing.assert_array_equal(_curve(a, gid), _curve(b, gid))
+    with pytest.raises(InputError, match="unknown key"):
+        plot_eigenvalues(six, region={"sampling": 0.02})
+    with pytest.raises(InputError, match="positive"):
+        plot_eigenvalues(six, region={"delay": -1.0})
+
+
+@pytest.mark.parametrize("region", [None, Region(), {}])
+def test_without_region_nothing_of_a_region_is_drawn(six, region):
+    ax = plot_eigenvalues(six, region=region)
+    assert not [ln for ln in ax.lines if str(ln.get_gid()).startswith("region-")]
+    assert len(ax.images) == 0
+    assert _legend_labels(ax) == BASE_LABELS
+    assert sum(isinstance(c, PathCollection) for c in ax.collections) == 2
+    # a region never moves the view: it is fitted to the eigenvalues only
+    with_region = plot_eigenvalues(six, region=REGION)
+    assert ax.get_xlim() == with_region.get_xlim() and ax.get_ylim() == with_region.get_ylim()
+
+
+def test_view_is_not_taken_over_by_a_huge_sampling_circle(six):
+    ax = plot_eigenvalues(six, region={"sample_period": 1e-3})
+    assert _curve(ax, "region-sample-period").real.max() > 1800  # 2/h' = 1818
+    lam, hff = _spectra(six)
+    pts = np.concatenate([lam, hff])
+    (xlo, xhi), (ylo, yhi) = ax.get_xlim(), ax.get_ylim()
+    assert np.all((xlo < pts.real) & (pts.real < xhi) & (ylo < pts.imag) & (pts.imag < yhi))
+    assert xhi < 1.5 * pts.real.max() and yhi - ylo < 1.5 * np.ptp(pts.imag)
+
+
+def test_title_gives_each_loops_delay_margin_and_sample_period(six):
+    from lapform.gains._region import spectrum_limits
+
+    lam, hff = _spectra(six)
+    f, v = spectrum_limits(lam), spectrum_limits(hff)
+    ax = plot_eigenvalues(six)
+    first, second = ax.get_title().split("\n")
+    assert first == (
+        f"D_f L_ff: delay margin {f['delay_margin']:.4g} s, "
+        f"max sample period {f['max_sample_period']:.4g} s"
+    )
+    assert first.endswith("0.0115 s, max sample period 0.02295 s")  # the paper's D2
+    assert second.startswith("H_ff:") and f"{v['delay_margin']:.4g} s" in second
+    assert f"{v['max_sample_period']:.4g} s" in second
+    given = Figure().add_subplot()
+    given.set_title("team A")
+    assert plot_eigenvalues(six, ax=given).get_title().split("\n") == ["team A", first, second]
+    s = lapform.load_scenario("paper-six")
+    unstable = plot_eigenvalues(s.position_laplacian, np.ones(6))
+    assert unstable.get_title() == "D_f L_ff: unstable, no delay or sample-period margin"
 
 
 # --------------------------------------------------------------------------- output

@@ -1,0 +1,163 @@
+"""Tests of lapform.report: the deployment numbers in the HTML page and in report.json."""
+
+from __future__ import annotations
+
+import dataclasses
+import html
+import json
+import re
+
+import numpy as np
+import pytest
+
+import lapform
+from lapform import plotting
+from lapform.pipeline import analyse
+from lapform.report import build_report
+
+LOOP_KEYS = ("delay_margin", "max_sample_period", "damping", "max_modulus")
+
+
+def _analysis(*, design_gains: bool = True, **region):
+    """paper-six (the paper's D2 is the system) with a region; its gain design is short."""
+    s = lapform.load_scenario("paper-six")
+    s = dataclasses.replace(s, gain_options={**s.gain_options, **region})
+    return analyse(s, simulate=False, navigate=False, exact=False, design_gains=design_gains)
+
+
+def _read(path):
+    return path.read_text(encoding="utf-8"), json.loads(
+        (path.parent / "report.json").read_text(encoding="utf-8")
+    )
+
+
+@pytest.fixture(scope="module")
+def region_report(tmp_path_factory):
+    """paper-six asked for a 50 Hz loop with 10 ms of delay (D2 just keeps to it)."""
+    a = _analysis(sample_period=0.02, delay=0.01)
+    page, data = _read(build_report(a, tmp_path_factory.mktemp("rep") / "region"))
+    return a, page, data
+
+
+@pytest.fixture(scope="module")
+def plain_report(tmp_path_factory):
+    a = _analysis(design_gains=False)
+    page, data = _read(build_report(a, tmp_path_factory.mktemp("rep") / "plain"))
+    return a, page, data
+
+
+def test_json_deployment_numbers_are_the_certificates(region_report):
+    a, _, data = region_report
+    cert = a.certificate
+    dep = data["deployment"]
+    assert dep["delay_margin"] == cert.delay_margin
+    assert dep["max_sample_period"] == cert.max_sample_period
+    for loop in ("formation", "velocity"):
+        for key in LOOP_KEYS:
+            assert dep[loop][key] == cert.limits[loop][key], (loop, key)
+    # the paper's D2: 0.0115 s and 0.023 s (method.md, "Beyond the paper")
+    assert round(dep["formation"]["delay_margin"], 4) == 0.0115
+    assert round(dep["formation"]["max_sample_period"], 3) == 0.023
+    assert dep["formation"]["damping"] == pytest.approx(8.649, abs=1e-3)
+    for key in LOOP_KEYS:
+        assert dep["designed"][key] == getattr(a.gains, key)
+
+
+def test_json_region_verdict_and_transient(region_report):
+    a, _, data = region_report
+    reg = data["deployment"]["region"]
+    region = lapform.Region(delay=0.01, sample_period=0.02)
+    assert {k: reg[k] for k in region.to_dict()} == region.to_dict()
+    assert reg["description"] == region.describe()
+    # the pipeline checks the designed gains against the region: so does the report
+    assert reg["deployed_gains"] == "designed" and reg["satisfied"] is True
+    assert a.ok and not region.violations(lapform.gain_spectrum(a.laplacian, a.gains.d))
+    for loop in ("formation", "designed", "velocity"):
+        assert data["deployment"][loop]["in_region"] is True
+        assert data["deployment"][loop]["violations"] == []
+    lim = lapform.deployment_limits(a.laplacian, a.gains.d)
+    assert reg["deployed_limits"]["transient_peak"] == pytest.approx(lim.transient_peak)
+    assert reg["deployed_limits"]["transient_path"] == pytest.approx(lim.transient_path)
+    assert reg["deployed_limits"]["transient_peak"] >= 1.0
+
+
+def test_html_shows_margins_region_and_transient(region_report):
+    a, page, data = region_report
+    cert = a.certificate
+    assert f"<b>{cert.delay_margin:.4g} s</b>" in page
+    assert f"<b>{cert.max_sample_period:.4g} s</b>" in page
+    assert "<b>0.0115 s</b>" in page and "<b>0.02295 s</b>" in page
+    for loop in ("formation", "velocity"):
+        lim = cert.limits[loop]
+        row = "".join(f"<td >{lim[k]:.4g}</td>" for k in LOOP_KEYS)
+        assert row in page, loop
+    assert html.escape(lapform.Region(delay=0.01, sample_period=0.02).describe()) in page
+    assert "in region</th>" in page and ">satisfy it<" in page
+    lim = data["deployment"]["region"]["deployed_limits"]
+    assert f"<b>{lim['transient_peak']:.4g}</b>" in page
+    assert f"<b>{lim['transient_path']:.4g} m</b>" in page
+    # team, D2's spectrum and the designed gains' spectrum, each in the region
+    assert page.count("data:image/png;base64,") == 3
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", page)
+    shaded = [c for c in captions if "shaded: the deployment region (delay 0.01 s" in c]
+    assert len(shaded) == 2
+
+
+def test_report_passes_the_region_to_the_eigenvalue_map(region_report, tmp_path, monkeypatch):
+    a, _, _ = region_report
+    seen = []
+    original = plotting.plot_eigenvalues
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("region"))
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(plotting, "plot_eigenvalues", spy)
+    build_report(a, tmp_path / "rep")
+    assert seen and all(r == lapform.Region(delay=0.01, sample_period=0.02) for r in seen)
+    assert (tmp_path / "rep" / "figures" / "eigenvalues.png").stat().st_size > 1000
+
+
+def test_a_region_the_gains_leave_is_reported_escaped(tmp_path):
+    # D2 cannot run a 30 Hz loop: its Euler bound is 0.023 s < 1.1 x 0.033 s
+    a = _analysis(design_gains=False, sample_period=0.033)
+    assert not a.ok and a.gains is None
+    page, data = _read(build_report(a, tmp_path / "bad"))
+    dep = data["deployment"]
+    assert dep["region"]["satisfied"] is False and dep["region"]["deployed_gains"] == "system"
+    (why,) = dep["formation"]["violations"]
+    assert why.startswith("sample_period: max sample period 0.02295 s < 0.0363 s")
+    assert dep["formation"]["in_region"] is False and dep["velocity"]["in_region"] is True
+    assert html.escape(why) in page and why not in page  # "<" is escaped
+    assert ">do NOT satisfy it<" in page
+
+
+def test_without_region_the_limits_are_still_shown(plain_report):
+    # no region and no gain design: the certificate's numbers, no region verdict
+    a, page, data = plain_report
+    dep = data["deployment"]
+    assert dep["region"] is None and dep["designed"] is None
+    assert dep["delay_margin"] == a.certificate.delay_margin
+    assert dep["max_sample_period"] == a.certificate.max_sample_period
+    assert "in_region" not in dep["formation"]
+    assert f"<b>{a.certificate.delay_margin:.4g} s</b>" in page
+    assert "in region</th>" not in page and "Deployment region" not in page
+    assert page.count("data:image/png;base64,") == 2
+
+
+def test_unstable_numbers_are_json_safe(tmp_path):
+    s = lapform.load_scenario("paper-six")
+    s = dataclasses.replace(s, gains=np.ones(6, dtype=complex))  # unit gains: unstable
+    a = analyse(s, simulate=False, navigate=False, exact=False, design_gains=False)
+    assert not a.certificate.stable
+    out = build_report(a, tmp_path / "unstable")
+    page, data = _read(out)
+
+    def strict(name):
+        raise AssertionError(f"report.json holds {name}, which is not JSON")
+
+    json.loads((out.parent / "report.json").read_text(), parse_constant=strict)
+    dep = data["deployment"]
+    assert dep["stable"] is False
+    assert dep["formation"]["damping"] is None and dep["formation"]["delay_margin"] == 0.0
+    assert "The system is not stable" in page and "<td >–</td>" in page
