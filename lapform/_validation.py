@@ -1,7 +1,16 @@
-"""Conversions shared by the public functions: planar points, indices, finiteness."""
+"""Argument checks shared by the public functions and the scenario loader.
+
+Every helper takes the value and the ``name`` the user knows it by (a keyword such as
+``"seed"``, or a scenario key such as ``"gains.seed"``) and either returns the value in
+its canonical type (a Python ``int``, ``float``, ``complex`` or a 1-D complex array) or
+raises :class:`~lapform.exceptions.InputError` with a message that starts with ``name``,
+says what was given and what to give instead. Nothing is coerced silently: ``0.7`` is not
+an agent index, ``True`` is not a number, ``"4"`` is not a bound.
+"""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -10,8 +19,159 @@ from .exceptions import InputError
 
 __all__: list[str] = []
 
+#: Largest occupancy grid a map may have (cells). The planner keeps about
+#: :data:`GRID_BYTES_PER_CELL` bytes per cell (occupancy, clearance, A* costs and parents).
+MAX_GRID_CELLS = 10**8
+#: Approximate memory the planner needs per grid cell (bytes).
+GRID_BYTES_PER_CELL = 50
+
+_INTEGERS = (int, np.integer)
+_REALS = (int, float, np.integer, np.floating)
+
+
+def _is_bool(value) -> bool:
+    return isinstance(value, (bool, np.bool_))
+
+
+def _given(value) -> str:
+    """``value`` as the message shows it: its repr and, when that is ambiguous, its type."""
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    if _is_bool(value) or isinstance(value, (str, bytes)):
+        return f"{text} (a {type(value).__name__})"
+    return text
+
+
+def as_int(value, name: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
+    """An integer in ``[minimum, maximum]``, as a Python ``int``.
+
+    Parameters
+    ----------
+    value : int or numpy integer
+        Booleans and floats (even ``3.0``) are rejected: an integer key must be written
+        as an integer.
+    name : str
+        What the value is called, for the message.
+    minimum, maximum : int, optional
+        Inclusive bounds.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    InputError
+        A non-integer or a value outside the bounds.
+
+    Examples
+    --------
+    >>> as_int(3, "starts", minimum=0)
+    3
+    >>> as_int(-1, "seed", minimum=0)
+    Traceback (most recent call last):
+    ...
+    lapform.exceptions.InputError: seed must be >= 0, got -1
+    """
+    if _is_bool(value) or not isinstance(value, _INTEGERS):
+        hint = ""
+        if isinstance(value, (float, np.floating)) and float(value).is_integer():
+            if abs(value) < 1e15:
+                hint = f"; write {int(value)} without the decimal point"
+        raise InputError(f"{name} must be an integer, got {_given(value)}{hint}")
+    out = int(value)
+    if minimum is not None and out < minimum:
+        raise InputError(f"{name} must be >= {minimum}, got {out}")
+    if maximum is not None and out > maximum:
+        raise InputError(f"{name} must be <= {maximum}, got {out}")
+    return out
+
+
+def as_float(
+    value,
+    name: str,
+    *,
+    positive: bool = False,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    finite: bool = True,
+) -> float:
+    """A real number, as a Python ``float``.
+
+    Parameters
+    ----------
+    value : int, float or numpy real
+        Booleans, strings and complex numbers are rejected.
+    name : str
+        What the value is called, for the message.
+    positive : bool
+        Require ``value > 0``.
+    minimum, maximum : float, optional
+        Inclusive bounds.
+    finite : bool
+        Reject NaN and infinities (default). With ``False`` only NaN is rejected.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InputError
+        A non-number, a non-finite value or a value outside the bounds.
+
+    Examples
+    --------
+    >>> as_float(4, "bound", positive=True)
+    4.0
+    >>> as_float("4", "bound", positive=True)
+    Traceback (most recent call last):
+    ...
+    lapform.exceptions.InputError: bound must be a number, got '4' (a str)
+    """
+    if _is_bool(value) or not isinstance(value, _REALS):
+        raise InputError(f"{name} must be a number, got {_given(value)}")
+    out = _real(value)
+    if math.isnan(out) or (finite and math.isinf(out)):
+        raise InputError(f"{name} must be a finite number, got {out}")
+    if positive and not out > 0:
+        raise InputError(f"{name} must be a positive number, got {out:g}")
+    if minimum is not None and out < minimum:
+        raise InputError(f"{name} must be >= {minimum:g}, got {out:g}")
+    if maximum is not None and out > maximum:
+        raise InputError(f"{name} must be <= {maximum:g}, got {out:g}")
+    return out
+
+
+def as_choice(value, name: str, choices: Sequence[str]) -> str:
+    """One of ``choices`` (strings).
+
+    Raises
+    ------
+    InputError
+        Anything else; the message lists the choices.
+    """
+    if not isinstance(value, str) or value not in choices:
+        raise InputError(f"{name} must be one of {', '.join(choices)}; got {_given(value)}")
+    return value
+
+
+def _real(value) -> float:
+    """``float(value)``, with integers beyond the float range as infinities."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
 
 def _parse_complex(value, what: str) -> complex:
+    """A planar point: a number, a string such as ``"1-2j"`` or an ``[x, y]`` pair.
+
+    Non-finite values pass (callers that need finiteness use :func:`as_point`).
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
     if isinstance(value, str):
         try:
             return complex(value.replace(" ", "").replace("i", "j"))
@@ -20,16 +180,43 @@ def _parse_complex(value, what: str) -> complex:
                 f"{what}: cannot read {value!r} as a complex number; write it as "
                 f"'1-2j' or as an [x, y] pair"
             ) from None
-    if isinstance(value, Sequence) and len(value) == 2:
-        x, y = value
-        return complex(float(x), float(y))
-    try:
-        return complex(value)
-    except (TypeError, ValueError):
+    if _is_bool(value):
         raise InputError(
-            f"{what}: cannot read {value!r} as a planar point; give a complex number, "
+            f"{what}: {value!r} is a boolean, not a planar point; give a complex number, "
             f"an [x, y] pair or a string such as '1-2j'"
-        ) from None
+        )
+    if isinstance(value, (int, float, complex, np.number)):
+        return complex(_real(value.real), _real(value.imag))
+    if isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, bytes):
+        if len(value) == 2 and all(isinstance(v, _REALS) and not _is_bool(v) for v in value):
+            return complex(_real(value[0]), _real(value[1]))
+        raise InputError(
+            f"{what}: cannot read {_given(value)} as a planar point; an [x, y] pair holds "
+            f"two real numbers"
+        )
+    raise InputError(
+        f"{what}: cannot read {_given(value)} as a planar point; give a complex number, "
+        f"an [x, y] pair or a string such as '1-2j'"
+    )
+
+
+def as_point(value, name: str) -> complex:
+    """A finite planar point from a number, a string such as ``"1-2j"`` or ``[x, y]``.
+
+    Raises
+    ------
+    InputError
+        Anything else, a boolean, or a non-finite coordinate.
+
+    Examples
+    --------
+    >>> as_point([3, -1], "start"), as_point("2+1j", "goal")
+    ((3-1j), (2+1j))
+    """
+    z = _parse_complex(value, name)
+    if not (math.isfinite(z.real) and math.isfinite(z.imag)):
+        raise InputError(f"{name}: {z} is not finite; a point needs finite coordinates")
+    return z
 
 
 def as_complex_vector(values, what: str = "points", *, length: int | None = None) -> np.ndarray:
@@ -37,15 +224,15 @@ def as_complex_vector(values, what: str = "points", *, length: int | None = None
 
     Accepts complex numbers, an ``(n, 2)`` real array of ``[x, y]`` pairs, a real 1-D
     array (points on the real axis), or a list mixing numbers, pairs and strings such
-    as ``"1-2j"``. Non-finite values are rejected.
+    as ``"1-2j"``. Booleans and non-finite values are rejected.
     """
     if isinstance(values, np.ndarray) and values.dtype != object:
         arr = values
+        if arr.dtype == bool or not np.issubdtype(arr.dtype, np.number):
+            raise InputError(f"{what}: expected numbers, got dtype {arr.dtype}")
         if arr.ndim == 2 and arr.shape[1] == 2 and not np.iscomplexobj(arr):
             out = arr[:, 0].astype(float) + 1j * arr[:, 1].astype(float)
         elif arr.ndim == 1:
-            if not np.issubdtype(arr.dtype, np.number):
-                raise InputError(f"{what}: expected numbers, got dtype {arr.dtype}")
             out = arr.astype(complex)
         else:
             raise InputError(
@@ -61,7 +248,7 @@ def as_complex_vector(values, what: str = "points", *, length: int | None = None
                     f"{what}: expected a sequence of planar points, got {type(values).__name__}"
                 ) from None
         out = np.array(
-            [_parse_complex(v, f"{what}[{k}]") for k, v in enumerate(values)], dtype=complex
+            [_parse_complex(v, f"{what}: entry {k}") for k, v in enumerate(values)], dtype=complex
         )
     out = np.ascontiguousarray(out, dtype=complex)
     bad = np.flatnonzero(~np.isfinite(out))
@@ -75,20 +262,95 @@ def as_complex_vector(values, what: str = "points", *, length: int | None = None
     return out
 
 
-def as_leaders(leaders, n: int) -> tuple[int, int]:
-    """Two distinct agent indices in ``range(n)``."""
-    try:
-        pair = tuple(int(v) for v in leaders)
-    except (TypeError, ValueError):
-        raise InputError(f"leaders: expected two agent indices, got {leaders!r}") from None
-    if len(pair) != 2:
-        raise InputError(f"leaders: expected exactly two agent indices, got {len(pair)}")
-    for v in pair:
+def as_leaders(leaders, n: int, name: str = "leaders") -> tuple[int, int]:
+    """Two distinct agent indices in ``range(n)``.
+
+    Raises
+    ------
+    InputError
+        Not a pair, an entry that is not an integer (floats and booleans included), an
+        agent that does not exist, or the same agent twice.
+
+    Examples
+    --------
+    >>> as_leaders([0, 2], 4)
+    (0, 2)
+    """
+    if isinstance(leaders, (str, bytes)) or not isinstance(leaders, (Sequence, np.ndarray)):
+        raise InputError(
+            f"{name}: expected two agent indices such as [0, 1], got {_given(leaders)}"
+        )
+    if len(leaders) != 2:
+        raise InputError(
+            f"{name}: expected exactly two agent indices such as [0, 1], got {len(leaders)}"
+        )
+    pair = []
+    for v in leaders:
+        if _is_bool(v) or not isinstance(v, _INTEGERS):
+            raise InputError(
+                f"{name}: expected two agent indices (integers 0..{n - 1}) such as [0, 1], "
+                f"got {_given(list(leaders))}"
+            )
+        v = int(v)
         if not 0 <= v < n:
-            raise InputError(f"leaders: agent {v} does not exist (agents are 0..{n - 1})")
+            raise InputError(f"{name}: agent {v} does not exist (agents are 0..{n - 1})")
+        pair.append(v)
     if pair[0] == pair[1]:
-        raise InputError(f"leaders: the two leaders must differ, got {pair[0]} twice")
-    return pair
+        raise InputError(f"{name}: the two leaders must differ, got {pair[0]} twice")
+    return pair[0], pair[1]
+
+
+def _format_bytes(count: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
+        if count < 1024 or unit == "EiB":
+            return f"{count:.3g} {unit}"
+        count /= 1024
+    raise AssertionError  # pragma: no cover
+
+
+def _grid_cells(width: float, height: float, resolution: float) -> float:
+    # as GridMap.from_shapes: ceil(size / resolution) cells along each side, at least one
+    return max(1.0, math.ceil(width / resolution)) * max(1.0, math.ceil(height / resolution))
+
+
+def check_grid_size(width: float, height: float, resolution: float, name: str) -> None:
+    """Refuse a map whose grid would exceed :data:`MAX_GRID_CELLS` cells.
+
+    Parameters
+    ----------
+    width, height, resolution : float
+        Map size and cell size in metres (positive and finite).
+    name : str
+        What the map is called, for the message.
+
+    Raises
+    ------
+    InputError
+        The grid is too large; the message gives its cell count, the memory it would
+        need and the finest resolution (three significant digits) that fits.
+
+    Examples
+    --------
+    >>> check_grid_size(80, 50, 0.25, "map")  # 320 x 200 cells
+    """
+    cells = _grid_cells(width, height, resolution)
+    if cells <= MAX_GRID_CELLS:
+        return
+    fits = math.sqrt(width * height / MAX_GRID_CELLS)
+    while True:
+        # round up to three significant digits, then step up until the grid fits
+        step = 10.0 ** (math.floor(math.log10(fits)) - 2)
+        fits = math.ceil(fits / step) * step
+        if _grid_cells(width, height, fits) <= MAX_GRID_CELLS:
+            break
+        fits *= 1.01
+    raise InputError(
+        f"{name}: a {width:g} m x {height:g} m map at resolution {resolution:g} m has "
+        f"{cells:.3g} grid cells, which would need about "
+        f"{_format_bytes(cells * GRID_BYTES_PER_CELL)} of memory; the limit is "
+        f"{MAX_GRID_CELLS:.0e} cells: use a resolution of at least {fits:.3g} m or a "
+        f"smaller map"
+    )
 
 
 def followers_of(n: int, leaders: tuple[int, int]) -> np.ndarray:

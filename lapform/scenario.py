@@ -57,66 +57,136 @@ Schema (every key outside this list is an error)::
     min_radius = 2.6                 # the smallest radius it may shrink to
     speed = 1.0                      # cruise speed of the formation's centre
     robot_radius = 0.2
+
+Every value is checked where it is read: integer keys take integers (not ``3.0``, not
+``true``), number keys take finite numbers, and counts and sizes have ranges. A team has
+two leaders and at least one follower (three points or more); a map's grid has at most
+10⁸ cells (the planner needs about 50 bytes a cell); ``[gains] starts`` is at most
+10 000. Every error is a :class:`~lapform.exceptions.ScenarioError` naming the file and
+the key.
+
+A scenario is named either by a path (a ``pathlib.Path``, or a string with a path
+separator or a suffix such as ``"my-team.toml"`` or ``"./team"``), which must be an
+existing file, or by a built-in name: a plain identifier such as ``"paper-six"``, which
+only ever resolves to the package's own ``data/<name>.toml``.
 """
 
 from __future__ import annotations
 
+import os
+import re
 import tomllib
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from ._validation import _parse_complex, as_leaders
+from ._validation import (
+    _given,
+    as_choice,
+    as_complex_vector,
+    as_float,
+    as_int,
+    as_leaders,
+    as_point,
+    check_grid_size,
+)
 from .exceptions import InputError, ScenarioError
 from .formation import Formation
+from .gains._design import MAX_STARTS, METHODS
 from .graph import EdgeList, as_edge_list
+from .weights import laplacian_from_matrix
 
 __all__ = ["Scenario", "builtin_scenarios", "load_scenario", "scenario_to_toml"]
 
-_SCHEMA: dict[str, dict[str, str] | str] = {
-    "name": "str",
-    "description": "str",
-    "leaders": "list",
-    "formation": {"points": "list"},
+#: Weight design methods of ``[weights] method``.
+_WEIGHT_METHODS = ("least-norm", "socp")
+#: What a built-in scenario name looks like: letters, digits, ``-`` and ``_``.
+_BUILTIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+
+
+def _string(value, name: str) -> str:
+    if not isinstance(value, str):
+        raise InputError(f"{name} must be a string in quotes, got {_given(value)}")
+    return value
+
+
+def _array(value, name: str) -> list:
+    if not isinstance(value, list):
+        raise InputError(f"{name} must be an array [...], got {_given(value)}")
+    return value
+
+
+def _positive(value, name: str) -> float:
+    return as_float(value, name, positive=True)
+
+
+def _non_negative(value, name: str) -> float:
+    return as_float(value, name, minimum=0.0)
+
+
+def _count(minimum: int, maximum: int | None = None) -> Callable[[object, str], int]:
+    def check(value, name: str) -> int:
+        return as_int(value, name, minimum=minimum, maximum=maximum)
+
+    return check
+
+
+def _method(choices) -> Callable[[object, str], str]:
+    def check(value, name: str) -> str:
+        return as_choice(value, name, choices)
+
+    return check
+
+
+# Each key's check returns the value in its canonical type; arrays whose meaning depends
+# on the team size (points, edges, matrices) are only type-checked here and read later.
+_Check = Callable[[object, str], object]
+_SCHEMA: dict[str, dict[str, _Check] | _Check] = {
+    "name": _string,
+    "description": _string,
+    "leaders": _array,
+    "formation": {"points": _array},
     "graph": {
-        "position": "list",
-        "velocity": "list",
-        "position_laplacian": "list",
-        "position_weights": "list",
-        "velocity_laplacian": "list",
-        "velocity_weights": "list",
+        "position": _array,
+        "velocity": _array,
+        "position_laplacian": _array,
+        "position_weights": _array,
+        "velocity_laplacian": _array,
+        "velocity_weights": _array,
     },
-    "weights": {"method": "str", "bound": "number", "sparsity": "number"},
+    "weights": {"method": _method(_WEIGHT_METHODS), "bound": _positive, "sparsity": _non_negative},
     "gains": {
-        "d": "list",
-        "method": "str",
-        "bound": "number",
-        "seed": "int",
-        "time_budget": "number",
-        "starts": "int",
-        "effort": "int",
-        "delay": "number",
-        "sample_period": "number",
-        "damping": "number",
-        "max_modulus": "number",
-        "slack": "number",
+        "d": _array,
+        "method": _method(METHODS),
+        "bound": _positive,
+        "seed": _count(0),
+        "time_budget": _positive,
+        "starts": _count(0, MAX_STARTS),
+        "effort": _count(1),
+        "delay": _positive,
+        "sample_period": _positive,
+        "damping": _positive,
+        "max_modulus": _positive,
+        "slack": _non_negative,
     },
-    "initial": {"positions": "list", "velocities": "list"},
-    "motion": {"leader_velocity": "point", "duration": "number"},
+    "initial": {"positions": _array, "velocities": _array},
+    "motion": {"leader_velocity": as_point, "duration": _positive},
     "navigation": {
-        "map": "str",
-        "width": "number",
-        "height": "number",
-        "resolution": "number",
-        "rectangles": "list",
-        "start": "point",
-        "goal": "point",
-        "radius": "number",
-        "min_radius": "number",
-        "speed": "number",
-        "robot_radius": "number",
+        "map": _string,
+        "width": _positive,
+        "height": _positive,
+        "resolution": _positive,
+        "rectangles": _array,
+        "start": as_point,
+        "goal": as_point,
+        "radius": _positive,
+        "min_radius": _positive,
+        "speed": _positive,
+        "robot_radius": _non_negative,
     },
 }
 
@@ -200,15 +270,17 @@ class Scenario:
         }
 
 
+def _builtin_files() -> list:
+    data = resources.files("lapform").joinpath("data")
+    return sorted((e for e in data.iterdir() if e.name.endswith(".toml")), key=lambda e: e.name)
+
+
 def builtin_scenarios() -> dict[str, str]:
     """The built-in scenarios: ``{name: description}``."""
     out = {}
-    for entry in sorted(
-        resources.files("lapform").joinpath("data").iterdir(), key=lambda p: p.name
-    ):
-        if entry.name.endswith(".toml"):
-            with entry.open("rb") as fh:
-                out[entry.name[:-5]] = tomllib.load(fh).get("description", "")
+    for entry in _builtin_files():
+        with entry.open("rb") as fh:
+            out[entry.name[:-5]] = tomllib.load(fh).get("description", "")
     return out
 
 
@@ -217,8 +289,11 @@ def load_scenario(path) -> Scenario:
 
     Parameters
     ----------
-    path : str or pathlib.Path
-        A TOML file, or a built-in name (``"paper-five"``, ``"paper-six"``).
+    path : str or os.PathLike
+        A built-in name (a plain identifier such as ``"paper-five"`` or ``"paper-six"``,
+        see :func:`builtin_scenarios`), or the path of an existing TOML file. A
+        ``pathlib.Path``, and a string with a path separator or a suffix
+        (``"team.toml"``, ``"./team"``), is a path.
 
     Returns
     -------
@@ -227,9 +302,9 @@ def load_scenario(path) -> Scenario:
     Raises
     ------
     ScenarioError
-        Missing file, TOML syntax error (with its line), unknown key, wrong type, or
-        content that fails validation (e.g. coinciding formation points); the message
-        names the file and the key.
+        Missing file, unknown built-in name, TOML syntax error (with its line), unknown
+        key, wrong type, a value out of range, or content that fails validation (e.g.
+        coinciding formation points); the message names the file and the key.
 
     Examples
     --------
@@ -238,59 +313,65 @@ def load_scenario(path) -> Scenario:
     >>> s.n, s.leaders
     (6, (0, 1))
     """
-    text, source = _read(path)
+    text, source, folder = _read(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"not valid TOML: {err}", source=source) from None
-    return _build(data, source)
+    return _build(data, source, folder)
 
 
-def _read(path) -> tuple[str, str]:
-    p = Path(path)
-    if p.suffix != ".toml" and not p.exists():
-        name = str(path)
-        res = resources.files("lapform").joinpath("data", f"{name}.toml")
-        if res.is_file():
-            return res.read_text(encoding="utf-8"), name
+def _read(path) -> tuple[str, str, Path]:
+    """The text, the source name and the folder relative paths inside it start from."""
+    if isinstance(path, str) and _BUILTIN_NAME.fullmatch(path):
+        for entry in _builtin_files():
+            if entry.name == f"{path}.toml":
+                return entry.read_text(encoding="utf-8"), path, Path()
         names = ", ".join(builtin_scenarios())
         raise ScenarioError(
-            f"no such file or built-in scenario; built-in scenarios are: {names}", source=name
+            f"no built-in scenario of this name; built-in scenarios are: {names}. To read a "
+            f"file, give its path (e.g. ./{path}.toml)",
+            source=path,
         )
+    if not isinstance(path, (str, os.PathLike)):
+        raise ScenarioError(
+            f"expected a file path or a built-in scenario name, got {_given(path)}",
+            source=str(path),
+        )
+    p, source = Path(path), os.fspath(path)
+    if p.is_dir():
+        raise ScenarioError("is a directory, not a scenario file", source=source)
+    if not p.is_file():
+        raise ScenarioError("file not found", source=source)
     try:
-        return p.read_text(encoding="utf-8"), str(path)
-    except FileNotFoundError:
-        raise ScenarioError("file not found", source=str(path)) from None
-    except IsADirectoryError:
-        raise ScenarioError("is a directory, not a scenario file", source=str(path)) from None
+        return p.read_text(encoding="utf-8"), source, p.parent
     except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"cannot read the file: {err}", source=str(path)) from None
+        raise ScenarioError(f"cannot read the file: {err}", source=source) from None
 
 
-def _check_type(value, kind: str) -> bool:
-    if kind == "str":
-        return isinstance(value, str)
-    if kind == "list":
-        return isinstance(value, list)
-    if kind == "int":
-        return isinstance(value, int) and not isinstance(value, bool)
-    if kind == "number":
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    if kind == "point":
-        return isinstance(value, (str, list, int, float)) and not isinstance(value, bool)
-    raise AssertionError(kind)
+@contextmanager
+def _at(source: str, key: str) -> Iterator[None]:
+    """Turn an InputError raised while reading ``key`` into a ScenarioError naming it.
+
+    The validation helpers start their messages with the name they were given (the
+    key); that prefix is dropped, since the ScenarioError names the key itself.
+    """
+    try:
+        yield
+    except ScenarioError:
+        raise
+    except InputError as err:
+        message = str(err)
+        for prefix in (f"{key}: ", f"{key} "):
+            if message.startswith(prefix):
+                message = message[len(prefix) :]
+                break
+        raise ScenarioError(message, source=source, key=key) from None
 
 
-_KIND_WORDS = {
-    "str": "a string",
-    "list": "an array",
-    "int": "an integer",
-    "number": "a number",
-    "point": "a complex number ('1-2j') or an [x, y] pair",
-}
-
-
-def _check_schema(data: dict, source: str) -> None:
+def _check_schema(data: dict, source: str) -> dict:
+    """Every key known, every table a table, every scalar checked and converted."""
+    out: dict = {}
     for key, value in data.items():
         spec = _SCHEMA.get(key)
         if spec is None:
@@ -298,37 +379,36 @@ def _check_schema(data: dict, source: str) -> None:
             raise ScenarioError(
                 f"unknown key; allowed top-level keys: {allowed}", source=source, key=key
             )
-        if isinstance(spec, dict):
-            if not isinstance(value, dict):
-                raise ScenarioError(f"must be a table [{key}]", source=source, key=key)
-            for sub, subval in value.items():
-                kind = spec.get(sub)
-                if kind is None:
-                    allowed = ", ".join(spec)
-                    raise ScenarioError(
-                        f"unknown key; allowed in [{key}]: {allowed}",
-                        source=source,
-                        key=f"{key}.{sub}",
-                    )
-                if not _check_type(subval, kind):
-                    raise ScenarioError(
-                        f"must be {_KIND_WORDS[kind]}, got {type(subval).__name__}",
-                        source=source,
-                        key=f"{key}.{sub}",
-                    )
-        elif not _check_type(value, spec):
+        if not isinstance(spec, dict):
+            with _at(source, key):
+                out[key] = spec(value, key)
+            continue
+        if not isinstance(value, dict):
             raise ScenarioError(
-                f"must be {_KIND_WORDS[spec]}, got {type(value).__name__}", source=source, key=key
+                f"must be a table (a [{key}] section with keys {', '.join(spec)}), got "
+                f"{_given(value)}",
+                source=source,
+                key=key,
             )
+        table = {}
+        for sub, subval in value.items():
+            check = spec.get(sub)
+            if check is None:
+                allowed = ", ".join(spec)
+                raise ScenarioError(
+                    f"unknown key; allowed in [{key}]: {allowed}",
+                    source=source,
+                    key=f"{key}.{sub}",
+                )
+            with _at(source, f"{key}.{sub}"):
+                table[sub] = check(subval, f"{key}.{sub}")
+        out[key] = table
+    return out
 
 
 def _points(value, source, key, *, length=None) -> np.ndarray:
-    from ._validation import as_complex_vector
-
-    try:
+    with _at(source, key):
         return as_complex_vector(value, key, length=length)
-    except InputError as err:
-        raise ScenarioError(str(err).removeprefix(f"{key}: "), source=source, key=key) from None
 
 
 def _matrix(value, source, key, n, *, real=False) -> np.ndarray:
@@ -337,54 +417,74 @@ def _matrix(value, source, key, n, *, real=False) -> np.ndarray:
             f"must be {n} rows of {n} entries (one per agent)", source=source, key=key
         )
     mat = np.empty((n, n), dtype=complex)
-    for i, row in enumerate(value):
-        for j, entry in enumerate(row):
-            try:
-                mat[i, j] = _parse_complex(entry, f"{key}[{i}][{j}]")
-            except InputError as err:
-                raise ScenarioError(str(err), source=source, key=key) from None
-    if not np.all(np.isfinite(mat)):
-        raise ScenarioError("has non-finite entries", source=source, key=key)
-    if real:
-        if np.any(mat.imag != 0):
-            i, j = np.argwhere(mat.imag != 0)[0]
-            raise ScenarioError(f"entry [{i}][{j}] is complex; H is real", source=source, key=key)
-        return mat.real.copy()
-    return mat
+    with _at(source, key):
+        for i, row in enumerate(value):
+            for j, entry in enumerate(row):
+                mat[i, j] = as_point(entry, f"{key}: entry [{i}][{j}]")
+    if real and np.any(mat.imag != 0):
+        i, j = np.argwhere(mat.imag != 0)[0]
+        raise ScenarioError(f"entry [{i}][{j}] is complex; H is real", source=source, key=key)
+    return mat.real.copy() if real else mat
+
+
+def _agent_pair(item, n: int) -> bool:
+    """Whether ``item`` holds two agent indices (integers, not booleans)."""
+    return all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < n for v in item)
 
 
 def _weights_matrix(value, source, key, n, *, real=False) -> np.ndarray:
     mat = np.zeros((n, n), dtype=complex)
     for k, item in enumerate(value):
         if not (isinstance(item, list) and len(item) == 3):
-            raise ScenarioError(f"entry {k} must be [j, i, w]", source=source, key=key)
-        j, i, w = item
-        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < n for v in (j, i)):
             raise ScenarioError(
-                f"entry {k}: j and i must be agent indices 0..{n - 1}", source=source, key=key
+                f"entry {k} must be [j, i, w] (i receives from j with weight w), got "
+                f"{_given(item)}",
+                source=source,
+                key=key,
+            )
+        j, i, w = item
+        if not _agent_pair((j, i), n):
+            raise ScenarioError(
+                f"entry {k}: j and i must be agent indices 0..{n - 1}, got {_given([j, i])}",
+                source=source,
+                key=key,
             )
         if j == i:
             raise ScenarioError(f"entry {k}: ({j}, {i}) is a self-loop", source=source, key=key)
-        try:
-            wv = _parse_complex(w, f"{key}[{k}]")
-        except InputError as err:
-            raise ScenarioError(str(err), source=source, key=key) from None
+        with _at(source, key):
+            wv = as_point(w, f"{key}: entry {k}")
         if mat[i, j] != 0:
             raise ScenarioError(f"edge ({j}, {i}) has two weights", source=source, key=key)
         mat[i, j] = -wv
         mat[i, i] += wv
-    if real:
-        if np.any(mat.imag != 0):
-            raise ScenarioError("velocity weights must be real", source=source, key=key)
-        return mat.real.copy()
-    return mat
+    if real and np.any(mat.imag != 0):
+        raise ScenarioError("velocity weights must be real", source=source, key=key)
+    return mat.real.copy() if real else mat
 
 
 def _edges(value, source, key, n) -> EdgeList:
-    try:
-        return as_edge_list(value if value else np.zeros((0, 2), dtype=np.int64), n=n)
-    except InputError as err:
-        raise ScenarioError(str(err), source=source, key=key) from None
+    for k, item in enumerate(value):
+        if not (isinstance(item, list) and len(item) == 2):
+            raise ScenarioError(
+                f"entry {k} must be an edge [j, i] (i receives from j), got {_given(item)}",
+                source=source,
+                key=key,
+            )
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in item):
+            raise ScenarioError(
+                f"entry {k}: an edge holds two agent indices (integers 0..{n - 1}), got "
+                f"{_given(item)}",
+                source=source,
+                key=key,
+            )
+    with _at(source, key):
+        graph = as_edge_list(value if value else np.zeros((0, 2), dtype=np.int64), n=n)
+    dup = graph.duplicate_edge()
+    if dup is not None:
+        raise ScenarioError(
+            f"edge {dup} is listed twice; list each sensing edge once", source=source, key=key
+        )
+    return graph
 
 
 def _pattern(mat: np.ndarray, n: int) -> EdgeList:
@@ -439,35 +539,75 @@ def _graph_and_matrix(graph: dict, kind: str, source: str, n: int, *, default):
     return default, None
 
 
-def _build(data: dict, source: str) -> Scenario:
-    _check_schema(data, source)
+def _check_velocity_laplacian(h: np.ndarray, leaders, source: str, key: str) -> None:
+    """Leader rows zero and zero row sums, as :class:`~lapform.FormationSystem` needs."""
+    for r in leaders:
+        if np.any(h[r] != 0):
+            raise ScenarioError(
+                f"row {r} is nonzero, but {r} is a leader and leaders receive nothing; zero "
+                f"the row or choose other leaders",
+                source=source,
+                key=key,
+            )
+    sums = np.abs(h.sum(axis=1))
+    if sums.max() > 1e-9 * max(1.0, float(np.abs(h).max())):
+        i = int(np.argmax(sums))
+        raise ScenarioError(
+            f"row {i} sums to {h[i].sum():.6g}, not 0: H is a Laplacian, set H[{i}][{i}] to "
+            f"minus the sum of the row's off-diagonal entries",
+            source=source,
+            key=key,
+        )
+
+
+def _build(data: dict, source: str, folder: Path) -> Scenario:
+    data = _check_schema(data, source)
     if "name" not in data:
         raise ScenarioError("missing required key 'name'", source=source, key="name")
     form = data.get("formation", {})
     if "points" not in form:
-        raise ScenarioError("missing required key", source=source, key="formation.points")
-    try:
-        formation = Formation(_points(form["points"], source, "formation.points"))
-    except InputError as err:
-        raise ScenarioError(str(err), source=source, key="formation.points") from None
+        raise ScenarioError(
+            "missing required key: one point per agent, e.g. points = [[0, 0], [1, 0], [0.5, 1]]",
+            source=source,
+            key="formation.points",
+        )
+    points = _points(form["points"], source, "formation.points")
+    if points.size < 3:
+        raise ScenarioError(
+            f"a team needs two leaders and at least one follower: give at least 3 points, "
+            f"got {points.size}",
+            source=source,
+            key="formation.points",
+        )
+    with _at(source, "formation.points"):
+        formation = Formation(points)
     n = formation.n
-    try:
-        leaders = as_leaders(data.get("leaders", [0, 1]), n)
-    except InputError as err:
-        raise ScenarioError(str(err), source=source, key="leaders") from None
+    with _at(source, "leaders"):
+        leaders = as_leaders(data.get("leaders", [0, 1]), n, "leaders")
 
     graph = data.get("graph", {})
     pos, lap = _graph_and_matrix(graph, "position", source, n, default=None)
     vel, hmat = _graph_and_matrix(graph, "velocity", source, n, default=pos)
+    if lap is not None:
+        # the checks the pipeline makes when it builds L, made here to name the key
+        key = "position_laplacian" if "position_laplacian" in graph else "position_weights"
+        with _at(source, f"graph.{key}"):
+            laplacian_from_matrix(lap, formation, leaders=leaders)
+    if hmat is not None:
+        key = "velocity_laplacian" if "velocity_laplacian" in graph else "velocity_weights"
+        _check_velocity_laplacian(hmat, leaders, source, f"graph.{key}")
 
-    wopts = dict(data.get("weights", {}))
-    if wopts.get("method", "least-norm") not in ("least-norm", "socp"):
-        raise ScenarioError(
-            f"must be 'least-norm' or 'socp', got {wopts['method']!r}",
-            source=source,
-            key="weights.method",
-        )
-    gains_tab = dict(data.get("gains", {}))
+    wopts = data.get("weights", {})
+    if wopts.get("method", "least-norm") == "least-norm":
+        for key in ("bound", "sparsity"):
+            if wopts.get(key):
+                raise ScenarioError(
+                    "is an option of the convex design: add method = 'socp' to [weights] or "
+                    "drop the key",
+                    source=source,
+                    key=f"weights.{key}",
+                )
+    gains_tab = data.get("gains", {})
     gains = None
     if "d" in gains_tab:
         gains = _points(gains_tab.pop("d"), source, "gains.d", length=n)
@@ -478,33 +618,6 @@ def _build(data: dict, source: str) -> Scenario:
                     source=source,
                     key="gains.d",
                 )
-    for key in (
-        "bound",
-        "time_budget",
-        "delay",
-        "sample_period",
-        "damping",
-        "max_modulus",
-        "effort",
-    ):
-        if key in gains_tab and not gains_tab[key] > 0:
-            raise ScenarioError("must be positive", source=source, key=f"gains.{key}")
-    for key in ("slack", "seed", "starts"):
-        if key in gains_tab and not gains_tab[key] >= 0:
-            raise ScenarioError("must be >= 0", source=source, key=f"gains.{key}")
-    if gains_tab.get("method", "auto") not in ("auto", "ballantine", "sdp", "nlp"):
-        raise ScenarioError(
-            f"must be one of auto, ballantine, sdp, nlp; got {gains_tab['method']!r}",
-            source=source,
-            key="gains.method",
-        )
-    for key in ("bound", "sparsity"):
-        if key in wopts and (wopts[key] < 0 or (key == "bound" and wopts[key] == 0)):
-            raise ScenarioError(
-                "must be positive" if key == "bound" else "must be >= 0",
-                source=source,
-                key=f"weights.{key}",
-            )
 
     init = data.get("initial", {})
     p0 = (
@@ -525,21 +638,6 @@ def _build(data: dict, source: str) -> Scenario:
             key="initial.positions",
         )
     motion = data.get("motion", {})
-    vel0 = 0j
-    if "leader_velocity" in motion:
-        try:
-            vel0 = _parse_complex(motion["leader_velocity"], "motion.leader_velocity")
-        except InputError as err:
-            raise ScenarioError(str(err), source=source, key="motion.leader_velocity") from None
-        if not np.isfinite(vel0):
-            raise ScenarioError("must be finite", source=source, key="motion.leader_velocity")
-    duration = float(motion.get("duration", 20.0))
-    if not (np.isfinite(duration) and duration > 0):
-        raise ScenarioError(
-            f"must be a positive number of seconds, got {duration}",
-            source=source,
-            key="motion.duration",
-        )
     return Scenario(
         name=data["name"],
         description=data.get("description", ""),
@@ -554,63 +652,106 @@ def _build(data: dict, source: str) -> Scenario:
         gains=gains,
         initial_positions=p0,
         initial_velocities=v0,
-        leader_velocity=vel0,
-        duration=duration,
-        navigation=_navigation(data.get("navigation"), source),
+        leader_velocity=motion.get("leader_velocity", 0j),
+        duration=motion.get("duration", 20.0),
+        navigation=_navigation(data.get("navigation"), source, folder),
         source=source,
     )
 
 
 _NAV_REQUIRED = ("start", "goal", "radius", "min_radius", "speed", "robot_radius")
+_CORNERS = ("x0", "y0", "x1", "y1")
 
 
-def _navigation(table, source: str) -> dict | None:
-    """Validated ``[navigation]`` options; the map is resolved to a file path or shapes."""
-    if table is None:
+def _navigation(nav: dict | None, source: str, folder: Path) -> dict | None:
+    """Validated ``[navigation]`` options; the map is resolved to a file path or shapes.
+
+    The scalars were checked by the schema; here the keys are checked together.
+    """
+    if nav is None:
         return None
-    missing = [k for k in _NAV_REQUIRED if k not in table]
+    missing = [k for k in _NAV_REQUIRED if k not in nav]
     if missing:
         raise ScenarioError(
             f"missing required key (needs {', '.join(_NAV_REQUIRED)})",
             source=source,
             key=f"navigation.{missing[0]}",
         )
-    nav = dict(table)
-    for key in ("start", "goal"):
-        try:
-            nav[key] = _parse_complex(nav[key], f"navigation.{key}")
-        except InputError as err:
-            raise ScenarioError(str(err), source=source, key=f"navigation.{key}") from None
-    for key in ("radius", "min_radius", "speed", "resolution", "width", "height"):
-        if key in nav and not (np.isfinite(nav[key]) and nav[key] > 0):
-            raise ScenarioError("must be positive", source=source, key=f"navigation.{key}")
-    if not nav["robot_radius"] >= 0:
-        raise ScenarioError("must be >= 0", source=source, key="navigation.robot_radius")
+    if nav["min_radius"] > nav["radius"]:
+        raise ScenarioError(
+            f"{nav['min_radius']:g} exceeds radius = {nav['radius']:g}; the formation "
+            f"shrinks from radius down to min_radius",
+            source=source,
+            key="navigation.min_radius",
+        )
+    if nav["robot_radius"] >= nav["min_radius"]:
+        raise ScenarioError(
+            f"{nav['robot_radius']:g} is not below min_radius = {nav['min_radius']:g}; the "
+            f"formation's disk must hold the robots' bodies",
+            source=source,
+            key="navigation.robot_radius",
+        )
     if "map" in nav:
-        if "rectangles" in nav or "width" in nav:
+        if "rectangles" in nav or "width" in nav or "height" in nav:
             raise ScenarioError(
                 "give map or width/height/rectangles, not both", source=source, key="navigation.map"
             )
-        base = Path(source).parent if Path(source).exists() else Path(".")
-        nav["map"] = str(base / nav["map"])
-    else:
-        if "width" not in nav or "height" not in nav:
+        if not nav["map"].strip():
             raise ScenarioError(
-                "give map (an ASCII file) or width and height",
+                "is empty; give the path of an ASCII map file", source=source, key="navigation.map"
+            )
+        # absolute, so the scenario means the same map wherever it is written back
+        nav["map"] = str((folder / nav["map"]).absolute())
+        return nav
+    for key in ("width", "height"):
+        if key not in nav:
+            raise ScenarioError(
+                "missing: give map (an ASCII file) or width and height",
                 source=source,
-                key="navigation.width",
+                key=f"navigation.{key}",
             )
-        rects = nav.get("rectangles", [])
-        if not all(isinstance(r, list) and len(r) == 4 for r in rects):
+    with _at(source, "navigation.resolution"):
+        check_grid_size(
+            nav["width"], nav["height"], nav.get("resolution", 1.0), "navigation.resolution"
+        )
+    rects = []
+    for k, rect in enumerate(nav.get("rectangles", [])):
+        if not (isinstance(rect, list) and len(rect) == 4):
             raise ScenarioError(
-                "every rectangle is [x0, y0, x1, y1]", source=source, key="navigation.rectangles"
+                f"entry {k} must be a rectangle [x0, y0, x1, y1] in metres, got {_given(rect)}",
+                source=source,
+                key="navigation.rectangles",
             )
-        nav["rectangles"] = [tuple(float(v) for v in r) for r in rects]
+        with _at(source, "navigation.rectangles"):
+            rects.append(
+                tuple(as_float(v, f"entry {k}: {c}") for v, c in zip(rect, _CORNERS, strict=True))
+            )
+    if "rectangles" in nav:
+        nav["rectangles"] = rects
     return nav
 
 
+# TOML basic strings: escape the quote, the backslash and every control character
+_TOML_ESCAPES = {c: f"\\u{c:04X}" for c in (*range(0x20), 0x7F)} | {
+    ord('"'): '\\"',
+    ord("\\"): "\\\\",
+    ord("\b"): "\\b",
+    ord("\t"): "\\t",
+    ord("\n"): "\\n",
+    ord("\f"): "\\f",
+    ord("\r"): "\\r",
+}
+
+
 def _toml_str(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    """``text`` as a TOML basic string, which ``tomllib`` reads back unchanged."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise InputError(
+            f"{text!r} holds a lone surrogate, which TOML cannot store; write valid Unicode"
+        ) from None
+    return '"' + text.translate(_TOML_ESCAPES) + '"'
 
 
 def _toml_complex(z) -> str:

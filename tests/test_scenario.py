@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from importlib import resources
+
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from lapform import ScenarioError, builtin_scenarios, load_scenario
 
@@ -139,3 +143,293 @@ def test_to_dict_is_json_safe():
 
     d = json.loads(json.dumps(load_scenario("paper-five").to_dict()))
     assert d["name"] == "paper-five" and len(d["formation"]) == 5
+
+
+# ---------------------------------------------------------------- hardening regressions
+
+PAPER_SIX = (resources.files("lapform") / "data" / "paper-six.toml").read_text(encoding="utf-8")
+
+
+def paper_six(tmp_path, old, new, name="six.toml"):
+    """paper-six with one edit, written to a file."""
+    assert old in PAPER_SIX, old
+    return write(tmp_path, PAPER_SIX.replace(old, new, 1), name)
+
+
+TWO_ROBOTS = """
+name = "pair"
+[formation]
+points = [[0, 0], [1, 0]]
+[graph]
+position = []
+"""
+
+
+@pytest.mark.parametrize(
+    "old, new, key, match",
+    [
+        ("leaders = [0, 1]", 'leaders = ["a", "b"]', "leaders", "agent indices"),
+        ("leaders = [0, 1]", "leaders = [[0, 1], [2, 3]]", "leaders", "agent indices"),
+        (None, None, "formation.points", "at least one follower: give at least 3 points"),
+        ("seed = 0", "seed = -1", "gains.seed", "must be >= 0, got -1"),
+        (
+            "[gains]",
+            "[weights]\nmethod = 'socp'\nsparsity = nan\n\n[gains]",
+            "weights.sparsity",
+            "must be a finite number, got nan",
+        ),
+        (
+            "[38, 0, 42, 22], [38",
+            '["38", "0", "42", "22"], [38',
+            "navigation.rectangles",
+            r"entry 0: x0 must be a number, got '38' \(a str\)",
+        ),
+        (
+            "width = 80.0",
+            "width = 1e9",
+            "navigation.resolution",
+            r"5e\+16 grid cells.*the limit is 1e\+08 cells",
+        ),
+    ],
+    ids=["leader-strings", "leader-nested", "two-robots", "seed", "sparsity", "rect", "huge"],
+)
+def test_bad_values_exit_2_with_one_line(tmp_path, capsys, old, new, key, match):
+    from lapform.cli import main
+
+    if old is None:
+        path = write(tmp_path, TWO_ROBOTS)
+    else:
+        path = paper_six(tmp_path, old, new)
+        if key == "navigation.resolution":
+            path.write_text(path.read_text().replace("resolution = 0.25", "resolution = 0.001"))
+    with pytest.raises(ScenarioError, match=match) as err:
+        load_scenario(path)
+    assert err.value.key == key
+    assert main(["check", str(path), "--no-exact"]) == 2
+    _, errs = capsys.readouterr()
+    assert errs.splitlines() == [
+        f"lapform: error: {path}: [{key}] " + str(err.value).split("] ", 1)[1]
+    ]
+    assert "Traceback" not in errs
+
+
+def test_huge_map_states_the_memory_it_would_need(tmp_path):
+    path = paper_six(tmp_path, "width = 80.0", "width = 1e9")
+    path.write_text(path.read_text().replace("resolution = 0.25", "resolution = 0.001"))
+    with pytest.raises(ScenarioError, match=r"would need about 2.17 EiB of memory") as err:
+        load_scenario(path)
+    # the resolution the message suggests is accepted
+    fits = str(err.value).split("resolution of at least ")[1].split(" m")[0]
+    path.write_text(path.read_text().replace("resolution = 0.001", f"resolution = {fits}"))
+    assert load_scenario(path).navigation["resolution"] == float(fits)
+
+
+@pytest.mark.parametrize(
+    "old, new, key, match",
+    [
+        ("leaders = [0, 1]", "leaders = [0.7, 1.9]", "leaders", r"integers 0\.\.5"),
+        ("leaders = [0, 1]", "leaders = [0.0, 1.0]", "leaders", "integers"),
+        ("leaders = [0, 1]", "leaders = [false, true]", "leaders", "integers"),
+        ('points = ["0", "4"', 'points = [true, "4"', "formation.points", "is a boolean"),
+        ('points = ["0", "4"', 'points = [[true, 0], "4"', "formation.points", "two real"),
+        ("starts = 4", "starts = -3", "gains.starts", "must be >= 0, got -3"),
+        ("starts = 4", "starts = 4.0", "gains.starts", "write 4 without the decimal point"),
+        ("starts = 4", "starts = 10001", "gains.starts", "must be <= 10000"),
+        ("seed = 0", "seed = true", "gains.seed", r"must be an integer, got True \(a bool\)"),
+        ("seed = 0", "seed = 0\neffort = 1.5", "gains.effort", "must be an integer"),
+        ("time_budget = 5.0", "time_budget = inf", "gains.time_budget", "finite"),
+        ("time_budget = 5.0", 'time_budget = "5"', "gains.time_budget", "must be a number"),
+        ('d = ["1", "1"', 'd = [true, "1"', "gains.d", "entry 0: True is a boolean"),
+        ("position = [[1, 2]", "position = [[true, 2]", "graph.position", "agent indices"),
+        ("position = [[1, 2]", "position = [[1.0, 2]", "graph.position", "agent indices"),
+        ("position = [[1, 2]", "position = [[1, 2, 3]", "graph.position", r"edge \[j, i\]"),
+        ("duration = 30.0", "duration = true", "motion.duration", "must be a number"),
+        ("radius = 5.0", "radius = true", "navigation.radius", "must be a number"),
+        ("[38, 0, 42, 22]", "[38, false, 42, 22]", "navigation.rectangles", "y0 must be"),
+        ("start = [8, 25]", "start = [8, true]", "navigation.start", "two real numbers"),
+        (
+            '["0", "0", "0", "0", "0", "0"],',
+            '["0", "0", "0", "0", "0", false],',
+            "graph.position_laplacian",
+            r"entry \[0\]\[5\]: False is a boolean",
+        ),
+    ],
+)
+def test_no_silent_coercion(tmp_path, old, new, key, match):
+    with pytest.raises(ScenarioError, match=match) as err:
+        load_scenario(paper_six(tmp_path, old, new))
+    assert err.value.key == key
+
+
+def test_checked_values_are_canonical(tmp_path):
+    s = load_scenario(paper_six(tmp_path, "time_budget = 5.0", "time_budget = 5\nbound = 4"))
+    assert s.gain_options == {"seed": 0, "starts": 4, "time_budget": 5.0, "bound": 4.0}
+    assert all(type(v) is float for k, v in s.gain_options.items() if k in ("time_budget", "bound"))
+    assert type(s.gain_options["seed"]) is int and type(s.duration) is float
+    assert type(s.leader_velocity) is complex and type(s.navigation["start"]) is complex
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "a\x00b\x01\x1f\x7fc",
+        'quote " backslash \\ tab \t newline \n return \r',
+        "\b\f\x1b[31mred\x1b[0m",
+        "naïve 名前 🤖",
+    ],
+)
+def test_control_characters_in_names_round_trip(tmp_path, name):
+    import dataclasses
+    import tomllib
+
+    from lapform.scenario import scenario_to_toml
+
+    s = dataclasses.replace(load_scenario("paper-six"), name=name, description=name[::-1])
+    text = scenario_to_toml(s)
+    assert tomllib.loads(text)["name"] == name
+    again = load_scenario(write(tmp_path, text))
+    assert again.name == name and again.description == name[::-1]
+
+
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(name=st.text(), description=st.text())
+def test_toml_writer_round_trips_any_text(tmp_path_factory, name, description):
+    import dataclasses
+    import tomllib
+
+    from lapform.scenario import scenario_to_toml
+
+    s = dataclasses.replace(load_scenario("paper-five"), name=name, description=description)
+    text = scenario_to_toml(s)
+    data = tomllib.loads(text)
+    assert data["name"] == name and data.get("description", "") == description
+    path = tmp_path_factory.mktemp("roundtrip") / "s.toml"
+    path.write_text(text, encoding="utf-8")
+    again = load_scenario(path)
+    assert (again.name, again.description) == (name, description)
+
+
+def test_writer_refuses_a_lone_surrogate():
+    import dataclasses
+
+    from lapform import InputError
+    from lapform.scenario import scenario_to_toml
+
+    with pytest.raises(InputError, match="surrogate"):
+        scenario_to_toml(dataclasses.replace(load_scenario("paper-five"), name="a\ud800"))
+
+
+def test_builtin_names_never_leave_the_data_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # relative to the package's data folder, this is the project's pyproject.toml
+    for name in ("../../pyproject", "../../pyproject.toml", "paper-six/../../../pyproject"):
+        with pytest.raises(ScenarioError, match="file not found"):
+            load_scenario(name)
+    with pytest.raises(ScenarioError, match="no built-in scenario"):
+        load_scenario("pyproject")
+
+
+def test_plain_names_are_built_ins_and_paths_are_files(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write(tmp_path, GOOD, name="team")
+    write(tmp_path, GOOD.replace('"square"', '"local"'), name="paper-six")
+    # a plain name is only ever a built-in, even when a file of that name exists
+    assert load_scenario("paper-six").name == "paper-six"
+    with pytest.raises(
+        ScenarioError, match=r"no built-in scenario.*give its path \(e\.g\. \./team"
+    ):
+        load_scenario("team")
+    assert load_scenario("./team").name == "square"
+    assert load_scenario("./paper-six").name == "local"
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(ScenarioError, match="is a directory"):
+        load_scenario("folder/")
+    with pytest.raises(ScenarioError, match="expected a file path or a built-in"):
+        load_scenario(6)
+
+
+def test_bad_point_names_file_and_key_once(tmp_path):
+    path = paper_six(tmp_path, 'points = ["0", "4"', 'points = ["zz", "4"')
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert str(err.value) == (
+        f"{path}: [formation.points] entry 0: cannot read 'zz' as a complex number; write "
+        f"it as '1-2j' or as an [x, y] pair"
+    )
+
+
+def test_unknown_keys_list_the_known_ones(tmp_path):
+    with pytest.raises(ScenarioError, match="allowed in \\[gains\\]: d, method, bound, seed") as e:
+        load_scenario(paper_six(tmp_path, "seed = 0", "sead = 0"))
+    assert e.value.key == "gains.sead"
+
+
+def test_a_string_where_a_table_belongs(tmp_path):
+    text = PAPER_SIX.replace("[gains]\n", "[gainz]\n").replace(
+        'name = "paper-six"', 'gains = "x"\nname = "paper-six"'
+    )
+    with pytest.raises(ScenarioError, match=r"must be a table .*got 'x' \(a str\)") as err:
+        load_scenario(write(tmp_path, text))
+    assert err.value.key == "gains"
+
+
+@pytest.mark.parametrize(
+    "old, new, key, match",
+    [
+        (
+            '["0", "-4j", "4+4j", "-4", "0", "0"]',
+            '["0", "-4j", "5", "-4", "0", "0"]',
+            "graph.position_laplacian",
+            r"row 2: .*L·1 ≠ 0",
+        ),
+        (
+            "[0, 0, 0, 0, 0, 0],\n    [0, -1",
+            "[0, 0, 0, 0, 0, 1],\n    [0, -1",
+            "graph.velocity_laplacian",
+            "row 1 is nonzero, but 1 is a leader",
+        ),
+        (
+            "[0, -1, 2, -1, 0, 0]",
+            "[0, -1, 3, -1, 0, 0]",
+            "graph.velocity_laplacian",
+            r"row 2 sums to 1, not 0",
+        ),
+        ("[gains]", "[weights]\nbound = 2.0\n\n[gains]", "weights.bound", "method = 'socp'"),
+        ("min_radius = 2.6", "min_radius = 6", "navigation.min_radius", "exceeds radius"),
+        ("robot_radius = 0.2", "robot_radius = 3", "navigation.robot_radius", "not below"),
+        ("width = 80.0", 'map = "room.txt"\nwidth = 80.0', "navigation.map", "not both"),
+    ],
+)
+def test_content_checked_at_load(tmp_path, old, new, key, match):
+    with pytest.raises(ScenarioError, match=match) as err:
+        load_scenario(paper_six(tmp_path, old, new))
+    assert err.value.key == key
+
+
+def test_starts_limit_is_shared_with_the_api(tmp_path):
+    from lapform import InputError, design_gains
+    from lapform.gains._design import MAX_STARTS
+
+    s = load_scenario(paper_six(tmp_path, "starts = 4", f"starts = {MAX_STARTS}"))
+    assert s.gain_options["starts"] == MAX_STARTS
+    with pytest.raises(ScenarioError, match=f"must be <= {MAX_STARTS}"):
+        load_scenario(paper_six(tmp_path, "starts = 4", f"starts = {MAX_STARTS + 1}"))
+    with pytest.raises(InputError, match=f"starts must be <= {MAX_STARTS}"):
+        design_gains(s.position_laplacian, starts=MAX_STARTS + 1)
+
+
+def test_map_path_survives_writing_elsewhere(tmp_path):
+    from lapform.scenario import scenario_to_toml
+
+    (tmp_path / "maps").mkdir()
+    text = GOOD + (
+        '\n[navigation]\nmap = "maps/room.txt"\nstart = [1, 1]\ngoal = [5, 1]\nradius = 1.0\n'
+        "min_radius = 0.5\nspeed = 1.0\nrobot_radius = 0.1\n"
+    )
+    s = load_scenario(write(tmp_path, text))
+    assert s.navigation["map"] == str((tmp_path / "maps" / "room.txt").absolute())
+    (tmp_path / "out").mkdir()
+    again = load_scenario(write(tmp_path / "out", scenario_to_toml(s)))
+    assert again.navigation == s.navigation

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._validation import as_choice, as_float, as_int
 from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, LapformError
 from ..solver import SolverStats
 from ._region import Region, as_region, spectrum_limits
@@ -22,6 +23,8 @@ METHODS = ("auto", "ballantine", "nlp", "sdp")
 NLP_SOLVERS = ("bfgs", "ipopt")
 #: Random starting points of ``"nlp"`` besides the constructive candidates.
 DEFAULT_STARTS = 6
+#: Most random starting points accepted (each one is built before the search starts).
+MAX_STARTS = 10_000
 #: Relative distance kept from the region's boundary when D is scaled into it.
 SCALE_SAFETY = 1e-7
 #: Wall-time safety cap (s); results never depend on it unless it fires.
@@ -168,18 +171,6 @@ def _in_region(a: np.ndarray, d: np.ndarray, region: Region) -> tuple[np.ndarray
     return d * s, m * s
 
 
-def _check_number(value, name: str, *, integer: bool = False, minimum=None):
-    if isinstance(value, bool) or not isinstance(
-        value, (int, np.integer) if integer else (int, float, np.integer, np.floating)
-    ):
-        kind = "an integer" if integer else "a number"
-        raise InputError(f"{name} must be {kind}, got {value!r}")
-    if not integer and not math.isfinite(float(value)):
-        raise InputError(f"{name} must be finite, got {value}")
-    if minimum is not None and value < minimum:
-        raise InputError(f"{name} must be >= {minimum}, got {value}")
-
-
 def design_gains(
     laplacian,
     *,
@@ -291,22 +282,16 @@ def design_gains(
     >>> bool(g.max_sample_period >= 0.055 and g.delay_margin >= 0.033)
     True
     """
-    if not isinstance(method, str) or method not in METHODS:
-        raise InputError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
-    if not isinstance(nlp_solver, str) or nlp_solver not in NLP_SOLVERS:
-        raise InputError(f"nlp_solver must be one of {', '.join(NLP_SOLVERS)}; got {nlp_solver!r}")
-    _check_number(bound, "bound")
-    if not bound > 0:
-        raise InputError(f"bound must be a positive number, got {bound}")
-    _check_number(seed, "seed", integer=True, minimum=0)
-    _check_number(starts, "starts", integer=True, minimum=0)
-    _check_number(sdp_iterations, "sdp_iterations", integer=True, minimum=0)
+    method = as_choice(method, "method", METHODS)
+    nlp_solver = as_choice(nlp_solver, "nlp_solver", NLP_SOLVERS)
+    bound = as_float(bound, "bound", positive=True)
+    seed = as_int(seed, "seed", minimum=0)
+    starts = as_int(starts, "starts", minimum=0, maximum=MAX_STARTS)
+    sdp_iterations = as_int(sdp_iterations, "sdp_iterations", minimum=0)
     if effort is not None:
-        _check_number(effort, "effort", integer=True, minimum=1)
+        effort = as_int(effort, "effort", minimum=1)
     if time_budget is not None:
-        _check_number(time_budget, "time_budget")
-        if not time_budget > 0:
-            raise InputError(f"time_budget must be positive, got {time_budget}")
+        time_budget = as_float(time_budget, "time_budget", positive=True)
     region = as_region(
         region,
         delay=delay,
