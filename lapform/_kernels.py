@@ -139,31 +139,3 @@ def subtree_sizes(n, idom, order):  # pragma: no cover - compiled
         if idom[w] >= 0:
             size[idom[w]] += size[w]
     return size
-
-
-@njit(cache=True)
-def taylor_steps(indptr, indices, data, z0, nsteps, nsub, order, out):  # pragma: no cover
-    """``out[k] = (T_p(B))^(nsub·k) z0`` with T_p the degree-``order`` Taylor polynomial
-    of exp: exact-to-roundoff stepping of z' = A z when ``data`` holds A·h/nsub.
-
-    Each Taylor polynomial is applied by Horner's rule, ``r = z + B r / j``, one sparse
-    product per degree; nothing is allocated inside the time loop.
-    """
-    size = z0.shape[0]
-    z = z0.copy()
-    r = np.empty(size, np.complex128)
-    tmp = np.empty(size, np.complex128)
-    out[0, :] = z
-    for k in range(1, nsteps + 1):
-        for _ in range(nsub):
-            r[:] = z
-            for j in range(order, 0, -1):
-                for i in range(size):
-                    acc = 0j
-                    for q in range(indptr[i], indptr[i + 1]):
-                        acc += data[q] * r[indices[q]]
-                    tmp[i] = acc
-                for i in range(size):
-                    r[i] = z[i] + tmp[i] / j
-            z[:] = r
-        out[k, :] = z

@@ -1,4 +1,4 @@
-"""Formation shapes and their similar formations (method.md, "Conventions").
+"""Formation shapes and their similar formations (:ref:`concepts-laplacian`).
 
 A shape is a complex vector ξ with distinct entries; its similar formations are
 S_ξ = {c1·1 + c2·ξ}. :meth:`Formation.fit` measures how far a configuration is from
@@ -125,7 +125,7 @@ class Formation:
     def place(self, leader_positions, leaders=(0, 1)) -> np.ndarray:
         """The similar formation whose leaders sit at ``leader_positions``.
 
-        Solves ``[[1, ξ_r1], [1, ξ_r2]] [c1; c2] = [p_r1; p_r2]`` (method.md eq. 12-13):
+        Solves ``[[1, ξ_r1], [1, ξ_r2]] [c1; c2] = [p_r1; p_r2]`` (:ref:`concepts-steady-state`):
         the configuration a stable formation converges to.
         """
         r1, r2 = as_leaders(leaders, self.n)

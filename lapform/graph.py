@@ -1,4 +1,4 @@
-"""Sensing graphs and the two-rooted condition (method.md, "Graph condition").
+"""Sensing graphs and the two-rooted condition (:ref:`concepts-two-rooted`).
 
 An edge ``(j, i)`` means agent ``i`` receives information from agent ``j``. A node ``v``
 is 2-reachable from the root pair ``U = {r1, r2}`` when, after deleting any one node

@@ -1,4 +1,4 @@
-"""Global navigation of a formation through a map (method.md, "Navigation", Algorithm 2).
+"""Global navigation of a formation through a map (:ref:`concepts-navigation`).
 
 The formation is planned as one disk: its centre follows an A* path planned for the
 smallest radius the formation can shrink to, preferring cells where the full formation

@@ -1,4 +1,4 @@
-"""Grid maps and path planning for formation navigation (method.md, "Navigation").
+"""Grid maps and path planning for formation navigation (:ref:`concepts-navigation`).
 
 Algorithm 1 of the paper plans on a 2-D occupancy grid with A*, treating the whole
 formation as one disk of radius R: obstacles are inflated by R, the leaders follow the

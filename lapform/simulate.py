@@ -1,4 +1,4 @@
-"""Closed-loop simulation (method.md, "Control law" and "Formation scaling", eq. 8-21).
+"""Closed-loop simulation (:ref:`concepts-control-law`, :ref:`concepts-scaling`).
 
 The team's state is the complex positions p and the followers' velocity estimates γ.
 Leaders move with a commanded velocity V(t); with a scaling term (eq. 17) they also
@@ -10,7 +10,7 @@ steer their distance to r(t):
 Without the scaling term the loop is linear and time-invariant, so a piecewise-constant
 leader velocity gives the exact solution at the sample times from matrix exponentials:
 one ``expm`` per distinct step (zero-order hold, dense teams) or, for large sparse
-teams, compiled Taylor stepping truncated below roundoff. A callable V(t) or the
+teams, sparse Taylor stepping (scipy sparse products) truncated below roundoff. A callable V(t) or the
 scaling term use scipy's ``solve_ivp`` on the real/imaginary split.
 """
 
@@ -486,7 +486,7 @@ def simulate(
         Simulate an unstable loop anyway (with a warning) instead of refusing.
     method : {"auto", "zoh", "taylor", "solve_ivp"}
         How to compute a linear run; ``"auto"`` picks ZOH (dense ``expm``) for small
-        teams and compiled sparse Taylor stepping for large ones, both exact at the
+        teams and sparse Taylor stepping for large ones, both exact at the
         samples to roundoff; the scaling term and callable velocities always use
         ``solve_ivp``.
     rtol, atol : float

@@ -1,4 +1,4 @@
-"""The closed-loop formation system (method.md, "Control law", eq. 8-13).
+"""The closed-loop formation system (:ref:`concepts-control-law`).
 
 Leaders move with their own velocities; followers run
 

@@ -1,4 +1,4 @@
-"""Complex weight design (method.md, "Weight design", eq. 3-4).
+"""Complex weight design (:ref:`concepts-weights`).
 
 Each follower i chooses its own weights w_ij on its in-neighbours by the constrained
 least-norm problem
@@ -850,7 +850,7 @@ def laplacian_from_weights(weights, formation=None, *, n=None, leaders=(0, 1)) -
 
 
 def velocity_laplacian(graph, *, n: int | None = None, leaders=(0, 1), weights=None):
-    """The real Laplacian H of the velocity graph (method.md, eq. 8-11).
+    """The real Laplacian H of the velocity graph (:ref:`concepts-velocity`).
 
     Parameters
     ----------

@@ -55,7 +55,7 @@ def test_json_deployment_numbers_are_the_certificates(region_report):
     for loop in ("formation", "velocity"):
         for key in LOOP_KEYS:
             assert dep[loop][key] == cert.limits[loop][key], (loop, key)
-    # the paper's D2: 0.0115 s and 0.023 s (method.md, "Beyond the paper")
+    # the paper's D2: 0.0115 s and 0.023 s (docs: concepts, deployment limits)
     assert round(dep["formation"]["delay_margin"], 4) == 0.0115
     assert round(dep["formation"]["max_sample_period"], 3) == 0.023
     assert dep["formation"]["damping"] == pytest.approx(8.649, abs=1e-3)

@@ -1,4 +1,4 @@
-"""Stabilising diagonal gains D (``docs/method.rst``, "Gains").
+"""Stabilising diagonal gains D (:ref:`concepts-gains`).
 
 The follower loop ṗ_f = −D_f (L_ff p_f + L_fl p_l) is stable exactly when every
 eigenvalue of D_f L_ff has positive real part; the formation margin is

@@ -197,7 +197,7 @@ def design_gains(
     The margin min Re λ(D_f L_ff) is maximised under |d_i| <= bound and, when given, a
     deployment region for every eigenvalue λ of D_f L_ff: a uniform feedback delay τ
     (|arg λ| + τ|λ| <= π/2), a sample period h (|1 − hλ| <= 1), a damping sector
-    (|Im λ| <= c·Re λ) and a speed limit (|λ| <= ρ). See ``docs/method.rst``.
+    (|Im λ| <= c·Re λ) and a speed limit (|λ| <= ρ). See :ref:`concepts-region`.
 
     Parameters
     ----------

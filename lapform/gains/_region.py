@@ -2,7 +2,7 @@
 
 A robot team does not run the continuous law of eq. 11: its network delays the
 feedback, its loop samples it, its actuators saturate. Each of these is a condition on
-the eigenvalues λ of M = D_f L_ff (``docs/method.rst``, "Deploying on robots"):
+the eigenvalues λ of M = D_f L_ff (:ref:`concepts-deployment`):
 
 - uniform delay τ on the feedback term, ṗ_f(t) = γ_f(t) − M p_f(t − τ) − …: each mode
   obeys s + λ e^{−sτ} = 0, stable for every τ < τ*(λ) = (π/2 − |arg λ|)/|λ| (exact for

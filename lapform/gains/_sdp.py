@@ -3,7 +3,7 @@
 max γ s.t. Herm(D L_ff) ⪰ γI is a certified lower bound on the margin (often
 infeasible); the Lyapunov iteration fixes P from a Lyapunov equation and maximises γ over
 D with Herm(P D L_ff) ⪰ γP. Both are LMIs of size 2k in the real embedding; their cost
-grows about like k⁶, which is why ``"auto"`` does not run them (see ``docs/``).
+grows about like k⁶, which is why ``"auto"`` does not run them (see :ref:`concepts-gains`).
 """
 
 from __future__ import annotations
