@@ -6,69 +6,79 @@ The pipeline follows the method one concept per module: :mod:`lapform.graph`
 :mod:`lapform.scenario` (scenario files).
 """
 
-from importlib.metadata import PackageNotFoundError, version
+import sys
+import types
+from importlib import import_module
 
-from .certify import Certificate, RecheckResult, certify, recheck
-from .exceptions import (
-    DegenerateDesignError,
-    GraphConditionError,
-    InfeasibleError,
-    InputError,
-    InvalidFormationError,
-    InvalidGraphError,
-    LapformError,
-    LapformWarning,
-    NoPathError,
-    NotTwoRootedError,
-    NumericalError,
-    ScenarioError,
-)
-from .formation import Formation, SimilarityFit, as_formation
-from .gains import (
-    DeploymentLimits,
-    GainDesign,
-    Region,
-    deployment_limits,
-    design_gains,
-    follower_block,
-    formation_margin,
-    gain_spectrum,
-)
-from .graph import (
-    EdgeList,
-    TwoRootedResult,
-    Witness,
-    as_edge_list,
-    check_two_rooted,
-    find_roots,
-    random_two_rooted,
-)
-from .planning import (
-    GridMap,
-    Path,
-    SpeedProfile,
-    node_velocities,
-    plan_path,
-    shortcut,
-    speed_profile,
-)
-from .scenario import Scenario, builtin_scenarios, load_scenario
-from .simulate import Trajectory, simulate
-from .solver import SolverStats
-from .system import FormationSystem, design, realify
-from .weights import (
-    ComplexLaplacian,
-    LaplacianCheck,
-    design_weights,
-    laplacian_from_matrix,
-    laplacian_from_weights,
-    velocity_laplacian,
-)
+#: Where each public name lives: ``{submodule: names}``. The names are imported on first
+#: use (PEP 562), so ``import lapform`` and the command line's usage errors stay instant;
+#: numpy, scipy and the solvers load with the first function that needs them.
+_SOURCES = {
+    "certify": ("Certificate", "RecheckResult", "certify", "recheck"),
+    "exceptions": (
+        "DegenerateDesignError",
+        "GraphConditionError",
+        "InfeasibleError",
+        "InputError",
+        "InvalidFormationError",
+        "InvalidGraphError",
+        "LapformError",
+        "LapformWarning",
+        "NoPathError",
+        "NotTwoRootedError",
+        "NumericalError",
+        "ScenarioError",
+    ),
+    "formation": ("Formation", "SimilarityFit", "as_formation"),
+    "gains": (
+        "DeploymentLimits",
+        "GainDesign",
+        "Region",
+        "deployment_limits",
+        "design_gains",
+        "follower_block",
+        "formation_margin",
+        "gain_spectrum",
+    ),
+    "graph": (
+        "EdgeList",
+        "TwoRootedResult",
+        "Witness",
+        "as_edge_list",
+        "check_two_rooted",
+        "find_roots",
+        "random_two_rooted",
+    ),
+    "planning": (
+        "GridMap",
+        "Path",
+        "SpeedProfile",
+        "node_velocities",
+        "plan_path",
+        "shortcut",
+        "speed_profile",
+    ),
+    "scenario": ("Scenario", "builtin_scenarios", "load_scenario"),
+    "simulate": ("Trajectory", "simulate"),
+    "solver": ("SolverStats",),
+    "system": ("FormationSystem", "design", "realify"),
+    "weights": (
+        "ComplexLaplacian",
+        "LaplacianCheck",
+        "design_weights",
+        "laplacian_from_matrix",
+        "laplacian_from_weights",
+        "velocity_laplacian",
+    ),
+}
+_HOME = {name: module for module, names in _SOURCES.items() for name in names}
 
-try:
-    __version__ = version("lapform")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0"
+#: Submodules reachable as attributes without an import statement (``lapform.gains``), as
+#: they were when ``import lapform`` loaded them all.
+_SUBMODULES = frozenset(_SOURCES) | {"navigation", "pipeline", "plotting", "report"}
+
+#: Public functions named like the module that defines them: the name means the function.
+_SHADOWED = frozenset(m for m, names in _SOURCES.items() if m in names)
 
 __all__ = [
     "Certificate",
@@ -129,3 +139,48 @@ __all__ = [
     "speed_profile",
     "velocity_laplacian",
 ]
+
+
+def __getattr__(name: str):
+    """Import a public name from its submodule on first use, and keep it (PEP 562)."""
+    if name in _HOME:
+        value = getattr(import_module(f".{_HOME[name]}", __name__), name)
+    elif name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            value = version("lapform")
+        except PackageNotFoundError:  # pragma: no cover - running from a source tree
+            value = "0.0.0"
+    elif name in _SUBMODULES:
+        return import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__) | _SUBMODULES)
+
+
+class _Package(types.ModuleType):
+    """The package's module type: importing ``lapform.certify`` keeps the function.
+
+    The import system sets a submodule as an attribute of its package once it has run
+    (``lapform.certify = <module lapform.certify>``); for :data:`_SHADOWED` names the
+    function of that module is kept instead, so ``lapform.certify(...)`` and
+    ``lapform.simulate(...)`` work whichever code imported the modules first.
+    """
+
+    def __setattr__(self, name: str, value) -> None:
+        if (
+            name in _SHADOWED
+            and isinstance(value, types.ModuleType)
+            and value.__name__ == f"{__name__}.{name}"
+        ):
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

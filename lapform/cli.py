@@ -1,32 +1,63 @@
 """The ``lapform`` command.
 
-Exit codes: 0 the design is verified; 1 it fails verification (not two-rooted,
-degenerate, unstable, a collision), with the reason; 2 bad input (missing file, TOML
-error, schema error). User errors are printed without a traceback, and nothing is
-written when a command fails.
+Exit codes:
+
+- 0: the design is verified.
+- 1: it fails verification (not two-rooted, degenerate, unstable, a collision), with the
+  reason.
+- 2: bad input: a missing or unreadable file, a TOML or schema error, an output location
+  that cannot be written, or any other error reading or writing a file.
+- 130: interrupted (Ctrl-C).
+- 141: standard output was closed before everything was printed (``lapform check
+  paper-six | head -1``); the rest is discarded. 141 = 128 + SIGPIPE is the status a
+  shell reports for a process that signal ended, so ``set -o pipefail`` sees the cut.
+
+Errors are printed as one line (``lapform: error: PATH: reason``), never as a traceback.
+Arguments, input files and output locations are checked before any computation and
+before numpy, scipy or a solver is imported, so a usage error is instant. Outputs are
+written under a temporary name beside their destination and renamed into place, so a
+command that fails or is interrupted leaves no temporary file and no half-written output;
+with exit code 2 or 130 it writes nothing at all. A design that fails verification (exit
+1) still gets the report, certificate or trajectory that records why; ``design`` writes
+its scenario only for a verified design.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import re
+import shutil
 import sys
+import tempfile
 import time
 import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
-from .exceptions import InputError, LapformError, LapformWarning
+from .exceptions import InputError, LapformError, LapformWarning, ScenarioError
 
 __all__ = ["main"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+#: 128 + the signal number (SIGINT, SIGPIPE), as a shell reports a process they end.
+EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 130, 141
+
+#: A scenario argument ``load_scenario`` reads as a built-in name rather than a path.
+_BUILTIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+
+#: The deployment-region options, as ``args`` attributes and ``[gains]`` keys.
+_REGION = ("delay", "sample_period", "damping", "max_modulus")
 
 
 def _fmt(z) -> str:
     z = complex(z)
-    re = 0.0 if abs(z.real) < 5e-13 else z.real
-    im = 0.0 if abs(z.imag) < 5e-13 else z.imag
-    return f"{re:+.4f}{im:+.4f}j"
+    real = 0.0 if abs(z.real) < 5e-13 else z.real
+    imag = 0.0 if abs(z.imag) < 5e-13 else z.imag
+    return f"{real:+.4f}{imag:+.4f}j"
 
 
 class _Progress:
@@ -144,23 +175,241 @@ def _finish(analysis, args, extra: list[str] = ()) -> int:
     return EXIT_OK if analysis.ok else EXIT_FAILED
 
 
-def _analyse(args, **kw):
-    from .pipeline import analyse
+def _path_arg(value: str, what: str) -> Path:
+    """``value`` as a Path, or an InputError when no file can have that name."""
+    if value == "":
+        raise InputError(f"{what}: the path is empty")
+    if "\0" in value:
+        raise InputError(f"{value!r}: a path cannot contain a NUL character")
+    try:
+        os.fsencode(value)
+    except UnicodeEncodeError:
+        raise InputError(f"{value!r}: not a valid file name on this system") from None
+    return Path(value)
+
+
+def _check_readable(value: str, what: str) -> Path:
+    """The path of an input file, checked to be a readable regular file."""
+    path = _path_arg(value, what)
+    if path.is_dir():
+        raise InputError(f"{value}: is a directory, not a {what}")
+    if not path.exists():
+        raise InputError(f"{value}: {what} not found")
+    if not path.is_file():
+        raise InputError(f"{value}: not a regular file; give the path of a {what}")
+    with open(path, "rb"):  # an unreadable file raises OSError: one line, exit 2
+        pass
+    return path
+
+
+def _check_scenario(name: str) -> None:
+    """Fail fast on a scenario argument that is neither a readable file nor a built-in.
+
+    The resolution of :func:`lapform.scenario.load_scenario` (a plain identifier is a
+    built-in name, anything else a path), without importing it and numpy; the loader
+    reads and validates the content afterwards.
+    """
+    if _BUILTIN_NAME.fullmatch(name):
+        from importlib import resources
+
+        data = resources.files("lapform").joinpath("data")
+        if not data.joinpath(f"{name}.toml").is_file():
+            names = sorted(e.name[:-5] for e in data.iterdir() if e.name.endswith(".toml"))
+            raise ScenarioError(
+                f"no built-in scenario of this name; built-in scenarios are: "
+                f"{', '.join(names)}. To read a file, give its path (e.g. ./{name}.toml)",
+                source=name,
+            )
+        return
+    _check_readable(name, "scenario file")
+
+
+def _target(out: Path) -> Path:
+    """The path that is written for ``out``: a symbolic link's target, not the link."""
+    return Path(os.path.realpath(out)) if out.is_symlink() else out
+
+
+def _probe(folder: Path, value: str, name: str = "lapform") -> None:
+    """Create and remove a file in ``folder``: the one sure test that it takes files.
+
+    ``os.access`` misses read-only file systems, access control lists and root's view of
+    permissions; creating a file does not. The file is named like the temporary file of
+    the entry ``name`` the writer will create there, so a name the file system refuses
+    (too long, say) is caught too.
+    """
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{name}-", suffix=".probe", dir=folder)
+    except OSError as err:
+        where = "the current folder" if str(folder) == "." else folder
+        raise InputError(f"{value}: cannot write in {where}: {err.strerror or err}") from None
+    os.close(fd)
+    with suppress(OSError):
+        os.unlink(probe)
+
+
+def _check_output(value: str | None, *, folder: bool, example: str = "") -> Path | None:
+    """Check an output location before any work starts.
+
+    Parameters
+    ----------
+    value : str or None
+        The ``-o`` argument; ``None`` when there is no output.
+    folder : bool
+        The command writes a folder of files (created when missing, its files of the
+        same names replaced) rather than one file (replaced when it exists).
+    example : str
+        A file name to suggest when a folder is given where a file is expected.
+
+    Returns
+    -------
+    Path or None
+        The output path as given.
+
+    Raises
+    ------
+    InputError
+        An existing file where a folder is expected or the reverse, a parent that is a
+        file, or a folder that does not take new files.
+
+    Notes
+    -----
+    The temporary files go beside the output, so the folder that holds it (or the
+    nearest existing folder above, where the missing ones will be created) must take
+    new files, and so must an existing output folder. Each is probed with
+    :func:`_probe`; the check creates nothing that outlives it.
+    """
+    if value is None:
+        return None
+    out = _path_arg(value, "-o")
+    target = _target(out)
+    if folder:
+        if os.path.lexists(target) and not target.is_dir():
+            raise InputError(
+                f"{value}: exists and is not a folder; give a folder for the output (it is "
+                f"created if missing), or move the file away"
+            )
+    elif target.is_dir():
+        raise InputError(f"{value}: is a folder; give the file to write, e.g. {out / example}")
+    elif os.path.lexists(target) and not target.is_file():
+        raise InputError(f"{value}: exists and is not a regular file; give another file name")
+    parent, first = target.parent, target  # the nearest existing folder, the entry made in it
+    while not os.path.lexists(parent) and parent.parent != parent:
+        parent, first = parent.parent, parent
+    if not parent.is_dir():
+        raise InputError(f"{value}: {parent} is not a folder; choose an output path outside it")
+    _probe(parent, value, first.name)
+    if folder and target.is_dir():
+        _probe(target, value)
+    return out
+
+
+@contextmanager
+def _placing(out: Path) -> Iterator[None]:
+    """Create the missing folders above ``out``; undo it all if the block fails.
+
+    On any exception, ``KeyboardInterrupt`` included, ``out`` (when it did not exist
+    before) and the folders created here are removed, then the exception goes on.
+    """
+    missing = []
+    parent = out.parent
+    while not os.path.lexists(parent) and parent.parent != parent:
+        missing.append(parent)
+        parent = parent.parent
+    existed = os.path.lexists(out)
+    try:
+        for parent in reversed(missing):
+            parent.mkdir()
+        yield
+    except BaseException:
+        if not existed and out.is_dir() and not out.is_symlink():
+            shutil.rmtree(out, ignore_errors=True)
+        elif not existed:
+            with suppress(OSError):
+                out.unlink()
+        for parent in missing:  # deepest first; only the ones still empty go
+            with suppress(OSError):
+                parent.rmdir()
+        raise
+
+
+@contextmanager
+def _naming(out: Path) -> Iterator[None]:
+    """Let an OSError name the output the user gave, not a temporary file beside it."""
+    try:
+        yield
+    except OSError as err:
+        if err.errno is None:
+            raise
+        raise OSError(err.errno, err.strerror, os.fspath(out)) from None
+
+
+def _new_file_mode() -> int:
+    """The mode ``open`` gives a new file under the process umask (mkstemp gives 0o600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def _write_file(out: Path, text: str) -> None:
+    """Write ``text`` to ``out`` through a temporary file beside it and an atomic rename."""
+    target = _target(out)
+    with _naming(out), _placing(target):
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}-", suffix=".tmp", dir=target.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(text)
+            os.chmod(tmp, _new_file_mode())
+            os.replace(tmp, target)
+        finally:
+            with suppress(FileNotFoundError):
+                os.unlink(tmp)
+
+
+def _write_folder(out: Path, write: Callable[[Path], None]) -> None:
+    """Let ``write(folder)`` fill a temporary folder beside ``out``, then move its files in.
+
+    ``out`` is created when missing; its other files stay, files of the same names are
+    replaced, each by an atomic rename.
+    """
+    target = _target(out)
+    with _naming(out), _placing(target):
+        stage = Path(tempfile.mkdtemp(prefix=f".{target.name}-", suffix=".tmp", dir=target.parent))
+        try:
+            write(stage)
+            names = sorted(p.name for p in stage.iterdir())
+            for name in names:
+                if (target / name).is_dir():
+                    raise InputError(
+                        f"{out / name}: is a folder where lapform writes a file; remove it or "
+                        f"choose another output folder"
+                    )
+            target.mkdir(exist_ok=True)
+            for name in names:
+                os.replace(stage / name, target / name)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+
+
+def _load(args, name: str):
+    """The scenario ``name`` with the region options of ``args``; inputs checked first."""
+    region = {key: getattr(args, key) for key in _REGION if getattr(args, key, None) is not None}
+    for key, value in region.items():
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"--{key.replace('_', '-')} must be positive and finite, got {value}")
+    _check_scenario(name)
     from .scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    region = {
-        key: getattr(args, key)
-        for key in ("delay", "sample_period", "damping", "max_modulus")
-        if getattr(args, key, None) is not None
-    }
+    scenario = load_scenario(name)
     if region:
         import dataclasses
 
-        for key, value in region.items():
-            if not value > 0:
-                raise InputError(f"--{key.replace('_', '-')} must be positive, got {value}")
         scenario = dataclasses.replace(scenario, gain_options={**scenario.gain_options, **region})
+    return scenario
+
+
+def _analyse(scenario, args, **kw):
+    from .pipeline import analyse
+
     return analyse(scenario, progress=_Progress(not getattr(args, "json", False)), **kw)
 
 
@@ -180,110 +429,119 @@ def _region_options(parser) -> None:
 
 
 def _cmd_check(args) -> int:
-    analysis = _analyse(args, simulate=False, exact=None if not args.no_exact else False)
+    scenario = _load(args, args.scenario)
+    analysis = _analyse(scenario, args, simulate=False, exact=False if args.no_exact else None)
     return _finish(analysis, args)
 
 
 def _cmd_design(args) -> int:
-    from .scenario import scenario_to_toml
-
-    out = Path(args.output)
-    if out.suffix != ".toml":
+    if Path(args.output).suffix != ".toml":
         raise InputError(f"-o {args.output}: the output must be a .toml file")
-    analysis = _analyse(args, simulate=False, exact=False, design_gains=True)
+    out = _check_output(args.output, folder=False, example="team.toml")
+    scenario = _load(args, args.scenario)
+    analysis = _analyse(scenario, args, simulate=False, exact=False, design_gains=True)
     if not analysis.ok or analysis.gains is None:
         return _finish(analysis, args)
+    from .scenario import scenario_to_toml
+
     # the gains were designed for analysis.laplacian (the given one, or the least-norm
     # design): write that one, so the file is the team the gains stabilise
     text = scenario_to_toml(analysis.scenario, weights=analysis.laplacian, gains=analysis.gains.d)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(out)
+    _write_file(out, text)
     return _finish(analysis, args, [f"\nwrote the designed scenario to {out}"])
 
 
 def _cmd_certify(args) -> int:
-    analysis = _analyse(args, simulate=False, exact=args.exact, design_gains=False)
+    out = _check_output(args.output, folder=False, example="certificate.json")
+    scenario = _load(args, args.scenario)
+    analysis = _analyse(scenario, args, simulate=False, exact=args.exact, design_gains=False)
     extra = []
-    if args.output and analysis.certificate is not None:
-        out = Path(args.output)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps(analysis.certificate.to_dict(), indent=1), encoding="utf-8")
-        tmp.replace(out)
+    if out is not None and analysis.certificate is not None:
+        _write_file(out, json.dumps(analysis.certificate.to_dict(), indent=1))
         extra.append(f"\nwrote the certificate to {out}")
     return _finish(analysis, args, extra)
 
 
 def _cmd_simulate(args) -> int:
-    analysis = _analyse(args, simulate=True, exact=False, design_gains=False)
+    out = _check_output(args.output, folder=True)
+    scenario = _load(args, args.scenario)
+    if scenario.initial_positions is None:
+        raise InputError(f"{scenario.source}: [initial] positions are needed to simulate")
+    analysis = _analyse(scenario, args, simulate=True, exact=False, design_gains=False)
     extra = []
-    if args.output and analysis.trajectory is not None:
-        from . import plotting
+    tr = analysis.trajectory
+    if out is not None and tr is not None:
 
-        out = Path(args.output)
-        out.mkdir(parents=True, exist_ok=True)
-        tr = analysis.trajectory
-        (out / "trajectory.json").write_text(
-            json.dumps(tr.to_dict(every=max(1, tr.timepts.size // 500)))
-        )
-        plotting.save_figure(plotting.plot_trajectories(tr).figure, out / "trajectories.png")
-        plotting.save_figure(plotting.plot_formation_error(tr).figure, out / "formation_error.png")
+        def write(folder: Path) -> None:
+            from . import plotting
+
+            text = json.dumps(tr.to_dict(every=max(1, tr.timepts.size // 500)))
+            (folder / "trajectory.json").write_text(text, encoding="utf-8")
+            trajectories = plotting.plot_trajectories(tr).figure
+            plotting.save_figure(trajectories, folder / "trajectories.png")
+            error = plotting.plot_formation_error(tr).figure
+            plotting.save_figure(error, folder / "formation_error.png")
+
+        _write_folder(out, write)
         extra.append(f"\nwrote trajectory.json and figures to {out}")
-    elif analysis.scenario.initial_positions is None:
-        raise InputError(f"{analysis.scenario.source}: [initial] positions are needed to simulate")
     return _finish(analysis, args, extra)
 
 
 def _cmd_navigate(args) -> int:
-    from .planning import GridMap
-
-    scenario_map = None
-    if args.map:
-        path = Path(args.map)
-        if not path.is_file():
-            raise InputError(f"{args.map}: map file not found")
-        scenario_map = GridMap.from_ascii(path, resolution=args.resolution)
-    analysis = _analyse(
-        args, simulate=False, exact=False, design_gains=False, grid_map=scenario_map
-    )
-    if analysis.scenario.navigation is None:
+    out = _check_output(args.output, folder=True)
+    map_path = None if args.map is None else _check_readable(args.map, "map file")
+    if not (math.isfinite(args.resolution) and args.resolution > 0):
+        raise InputError(f"--resolution must be positive and finite, got {args.resolution}")
+    scenario = _load(args, args.scenario)
+    if scenario.navigation is None:
         raise InputError(
-            f"{analysis.scenario.source}: the scenario has no [navigation] table (start, goal, "
+            f"{scenario.source}: the scenario has no [navigation] table (start, goal, "
             f"radius, min_radius, speed, robot_radius)"
         )
+    grid_map = None
+    if map_path is not None:
+        from .planning import GridMap
+
+        grid_map = GridMap.from_ascii(map_path, resolution=args.resolution)
+    analysis = _analyse(
+        scenario, args, simulate=False, exact=False, design_gains=False, grid_map=grid_map
+    )
     extra = []
     run = analysis.navigation
-    if args.output and run is not None:
-        out = Path(args.output)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "navigation.json").write_text(json.dumps(run.to_dict(), indent=1))
-        names = [p.name for p, _ in run.figures(out)]
+    if out is not None and run is not None:
+        names = []
+
+        def write(folder: Path) -> None:
+            text = json.dumps(run.to_dict(), indent=1)
+            (folder / "navigation.json").write_text(text, encoding="utf-8")
+            names.extend(p.name for p, _ in run.figures(folder))
+
+        _write_folder(out, write)
         extra.append(f"\nwrote navigation.json and {', '.join(names)} to {out}")
     return _finish(analysis, args, extra)
 
 
-def _report(args, scenario_name: str, out_default: str | None = None) -> int:
-    from .pipeline import analyse
-    from .report import build_report
-    from .scenario import load_scenario
-
+def _report(args, scenario_name: str, output: str) -> int:
+    out = _check_output(output, folder=True)
     t0 = time.perf_counter()
-    scenario = load_scenario(scenario_name)
-    analysis = analyse(scenario, progress=_Progress(True))
-    out = Path(args.output or out_default)
-    path = build_report(analysis, out)
-    code = _finish(analysis, args, [f"\nreport: {path}  ({time.perf_counter() - t0:.1f} s)"])
-    return code
+    scenario = _load(args, scenario_name)
+    analysis = _analyse(scenario, args)
+    from .report import build_report
+
+    # build_report stages the report beside the folder and renames it in; _placing
+    # removes the folders made on the way when it fails
+    with _naming(out), _placing(_target(out)):
+        path = build_report(analysis, _target(out))
+    return _finish(analysis, args, [f"\nreport: {path}  ({time.perf_counter() - t0:.1f} s)"])
 
 
 def _cmd_report(args) -> int:
-    return _report(args, args.scenario)
+    return _report(args, args.scenario, args.output)
 
 
 def _cmd_demo(args) -> int:
-    return _report(args, "paper-six", out_default=str(Path("reports") / "demo"))
+    output = str(Path("reports") / "demo") if args.output is None else args.output
+    return _report(args, "paper-six", output)
 
 
 def _cmd_scenarios(args) -> int:
@@ -294,13 +552,24 @@ def _cmd_scenarios(args) -> int:
     return EXIT_OK
 
 
-def _parser() -> argparse.ArgumentParser:
-    from . import __version__
+class _Version(argparse.Action):
+    """``--version``, looking the version up only when asked (importlib.metadata is slow)."""
 
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=argparse.SUPPRESS, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from . import __version__
+
+        print(f"lapform {__version__}")
+        parser.exit()
+
+
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="lapform", description="Formation control design with the complex Laplacian."
     )
-    p.add_argument("--version", action="version", version=f"lapform {__version__}")
+    p.add_argument("--version", action=_Version, help="show the version and exit")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     scen_help = "a scenario TOML file or a built-in name (see 'lapform scenarios')"
 
@@ -335,7 +604,9 @@ def _parser() -> argparse.ArgumentParser:
         "Design the weights and gains and write the scenario with them filled in.",
     )
     g.add_argument("scenario", help=scen_help)
-    g.add_argument("-o", "--output", required=True, help="the .toml file to write")
+    g.add_argument(
+        "-o", "--output", required=True, help="the .toml file to write (replaced if it exists)"
+    )
     _region_options(g)
 
     f = add(
@@ -351,7 +622,7 @@ def _parser() -> argparse.ArgumentParser:
         help="prove it in rational arithmetic (with --sample-period / --delay: also the "
         "sampled and the delayed loop)",
     )
-    f.add_argument("-o", "--output", help="write the certificate as JSON")
+    f.add_argument("-o", "--output", help="write the certificate as JSON to this file")
     _region_options(f)
 
     m = add(
@@ -361,7 +632,9 @@ def _parser() -> argparse.ArgumentParser:
         "Simulate the closed loop from the scenario's initial positions.",
     )
     m.add_argument("scenario", help=scen_help)
-    m.add_argument("-o", "--output", help="folder for trajectory.json and figures")
+    m.add_argument(
+        "-o", "--output", help="folder for trajectory.json and figures (created if missing)"
+    )
 
     n = add(
         "navigate",
@@ -377,7 +650,9 @@ def _parser() -> argparse.ArgumentParser:
     n.add_argument(
         "--resolution", type=float, default=1.0, help="metres per cell of --map (default 1)"
     )
-    n.add_argument("-o", "--output", help="folder for navigation.json and figures")
+    n.add_argument(
+        "-o", "--output", help="folder for navigation.json and figures (created if missing)"
+    )
 
     r = add(
         "report",
@@ -387,27 +662,85 @@ def _parser() -> argparse.ArgumentParser:
         "and the figures.",
     )
     r.add_argument("scenario", help=scen_help)
-    r.add_argument("-o", "--output", required=True, help="report folder")
+    r.add_argument("-o", "--output", required=True, help="report folder (created if missing)")
 
     add("scenarios", _cmd_scenarios, "list the built-in scenarios", "List the built-in scenarios.")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``lapform`` command; returns the exit code."""
-    parser = _parser()
-    args = parser.parse_args(argv)
+    """Entry point of the ``lapform`` command; returns the exit code.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``lapform``; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit code (see the module docstring). A usage error, ``--help`` and
+        ``--version`` end in argparse's ``SystemExit`` (2, 0 and 0) instead.
+
+    Notes
+    -----
+    The one boundary between lapform and the shell: an :class:`InputError` is exit 2,
+    any other :class:`LapformError` exit 1, an ``OSError`` reading or writing a file
+    exit 2, each printed as one line on stderr; Ctrl-C is exit 130 with
+    ``lapform: interrupted``; a closed standard output is exit 141, silently.
+    """
     try:
+        parser = _parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit:
+            sys.stdout.flush()  # --help into a closed pipe fails here, not at exit
+            raise
         with warnings.catch_warnings():
             warnings.simplefilter("always", LapformWarning)
             warnings.showwarning = _show_warning
-            return args.func(args)
+            code = args.func(args)
+        sys.stdout.flush()
+        return code
     except InputError as err:
         print(f"lapform: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except LapformError as err:
         print(f"lapform: design fails verification: {err}", file=sys.stderr)
         return EXIT_FAILED
+    except BrokenPipeError:
+        _discard_stdout()
+        return EXIT_BROKEN_PIPE
+    except OSError as err:
+        print(f"lapform: error: {_os_error_line(err)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("lapform: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _os_error_line(err: OSError) -> str:
+    """``PATH: reason`` for an OSError (``SOURCE -> DESTINATION: reason`` for a rename)."""
+    reason = err.strerror or str(err)
+    if err.filename is None:
+        return reason
+    where = str(err.filename)
+    if err.filename2 is not None:
+        where += f" -> {err.filename2}"
+    return f"{where}: {reason}"
+
+
+def _discard_stdout() -> None:
+    """Point stdout at the null device, so the flush at exit cannot fail again.
+
+    The recipe of the Python documentation (signal module, "Note on SIGPIPE").
+    """
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (AttributeError, OSError, ValueError):
+        pass  # stdout is no file descriptor (captured in tests): nothing to flush at exit
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

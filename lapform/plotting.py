@@ -1,4 +1,6 @@
-"""Figures of simulated runs and closed-loop spectra (Wu et al. 2023, Figs. 4-12; :ref:`concepts-references`).
+"""Figures of simulated runs and closed-loop spectra (Wu et al. 2023, Figs. 4-12).
+
+The figures follow those of the paper (:ref:`concepts-references`).
 
 Every function draws on a :class:`matplotlib.axes.Axes` it is given, or on a new
 :class:`matplotlib.figure.Figure` it creates without pyplot, and returns the axes, so

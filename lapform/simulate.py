@@ -10,8 +10,8 @@ steer their distance to r(t):
 Without the scaling term the loop is linear and time-invariant, so a piecewise-constant
 leader velocity gives the exact solution at the sample times from matrix exponentials:
 one ``expm`` per distinct step (zero-order hold, dense teams) or, for large sparse
-teams, sparse Taylor stepping (scipy sparse products) truncated below roundoff. A callable V(t) or the
-scaling term use scipy's ``solve_ivp`` on the real/imaginary split.
+teams, sparse Taylor stepping (scipy sparse products) truncated below roundoff. A
+callable V(t) or the scaling term use scipy's ``solve_ivp`` on the real/imaginary split.
 """
 
 from __future__ import annotations
