@@ -430,7 +430,9 @@ def _region_options(parser) -> None:
 
 def _cmd_check(args) -> int:
     scenario = _load(args, args.scenario)
-    analysis = _analyse(scenario, args, simulate=False, exact=False if args.no_exact else None)
+    analysis = _analyse(
+        scenario, args, run_simulation=False, exact=False if args.no_exact else None
+    )
     return _finish(analysis, args)
 
 
@@ -439,7 +441,14 @@ def _cmd_design(args) -> int:
         raise InputError(f"-o {args.output}: the output must be a .toml file")
     out = _check_output(args.output, folder=False, example="team.toml")
     scenario = _load(args, args.scenario)
-    analysis = _analyse(scenario, args, simulate=False, exact=False, design_gains=True)
+    analysis = _analyse(
+        scenario,
+        args,
+        run_simulation=False,
+        exact=False,
+        run_gain_design=True,
+        run_navigation=False,
+    )
     if not analysis.ok or analysis.gains is None:
         return _finish(analysis, args)
     from .scenario import scenario_to_toml
@@ -454,7 +463,14 @@ def _cmd_design(args) -> int:
 def _cmd_certify(args) -> int:
     out = _check_output(args.output, folder=False, example="certificate.json")
     scenario = _load(args, args.scenario)
-    analysis = _analyse(scenario, args, simulate=False, exact=args.exact, design_gains=False)
+    analysis = _analyse(
+        scenario,
+        args,
+        run_simulation=False,
+        exact=args.exact,
+        run_gain_design=False,
+        run_navigation=False,
+    )
     extra = []
     if out is not None and analysis.certificate is not None:
         _write_file(out, json.dumps(analysis.certificate.to_dict(), indent=1))
@@ -467,7 +483,14 @@ def _cmd_simulate(args) -> int:
     scenario = _load(args, args.scenario)
     if scenario.initial_positions is None:
         raise InputError(f"{scenario.source}: [initial] positions are needed to simulate")
-    analysis = _analyse(scenario, args, simulate=True, exact=False, design_gains=False)
+    analysis = _analyse(
+        scenario,
+        args,
+        run_simulation=True,
+        exact=False,
+        run_gain_design=False,
+        run_navigation=False,
+    )
     extra = []
     tr = analysis.trajectory
     if out is not None and tr is not None:
@@ -504,7 +527,7 @@ def _cmd_navigate(args) -> int:
 
         grid_map = GridMap.from_ascii(map_path, resolution=args.resolution)
     analysis = _analyse(
-        scenario, args, simulate=False, exact=False, design_gains=False, grid_map=grid_map
+        scenario, args, run_simulation=False, exact=False, run_gain_design=False, grid_map=grid_map
     )
     extra = []
     run = analysis.navigation

@@ -138,10 +138,10 @@ def analyse(
     scenario,
     *,
     exact: bool | None = None,
-    simulate: bool = True,
-    design_gains: bool = True,
+    run_simulation: bool = True,
+    run_gain_design: bool = True,
     samples: int = 2001,
-    navigate: bool = True,
+    run_navigation: bool = True,
     grid_map=None,
     progress: Callable[[str, bool, float], None] | None = None,
 ) -> Analysis:
@@ -153,13 +153,13 @@ def analyse(
         A scenario or a file path / built-in name.
     exact : bool, optional
         Prove the certificate exactly; default: for teams of at most EXACT_MAX agents.
-    simulate : bool
+    run_simulation : bool
         Simulate the scenario's motion (needs ``[initial] positions``).
-    design_gains : bool
+    run_gain_design : bool
         Design gains even when the scenario gives its own (to compare with them).
     samples : int
         Simulation samples over the scenario's duration.
-    navigate : bool
+    run_navigation : bool
         Drive the formation through the scenario's ``[navigation]`` map, if it has one.
     grid_map : GridMap, optional
         A map that replaces the scenario's own.
@@ -174,7 +174,7 @@ def analyse(
     from .certify import certify
     from .graph import check_two_rooted
     from .scenario import Scenario, load_scenario
-    from .simulate import simulate as run_simulation
+    from .simulate import simulate
     from .system import FormationSystem
     from .weights import design_weights, laplacian_from_matrix, velocity_laplacian
 
@@ -264,7 +264,7 @@ def analyse(
         h = h.toarray() if hasattr(h, "toarray") else np.asarray(h)
 
     gain_design = None
-    if scenario.gains is None or design_gains:
+    if scenario.gains is None or run_gain_design:
         with step("gains"):
             opts = dict(scenario.gain_options)
             if scenario.gains is not None and "bound" not in opts:
@@ -286,7 +286,7 @@ def analyse(
     )
     if region.active:
         # the gains that will be deployed: the designed ones when a design was asked for
-        checked = gain_design.d if (design_gains and gain_design is not None) else d
+        checked = gain_design.d if (run_gain_design and gain_design is not None) else d
         bad = region.violations(gains_mod.gain_spectrum(lap, checked))
         if bad:
             given = scenario.gains is not None and checked is scenario.gains
@@ -329,16 +329,16 @@ def analyse(
         ]
         failures.append("the exact proof is incomplete: " + "; ".join(bad))
 
-    if simulate and scenario.initial_positions is not None and cert.stable:
+    if run_simulation and scenario.initial_positions is not None and cert.stable:
         with step("simulation"):
-            res["trajectory"] = run_simulation(
+            res["trajectory"] = simulate(
                 system,
                 scenario.initial_positions,
                 timepts=np.linspace(0.0, scenario.duration, samples),
                 leader_velocity=scenario.leader_velocity,
                 velocities=scenario.initial_velocities,
             )
-    if navigate and scenario.navigation is not None and cert.stable:
+    if run_navigation and scenario.navigation is not None and cert.stable:
         from .exceptions import NoPathError
         from .navigation import navigate_scenario
 

@@ -22,7 +22,9 @@ def _analysis(*, design_gains: bool = True, **region):
     """paper-six (the paper's D2 is the system) with a region; its gain design is short."""
     s = lapform.load_scenario("paper-six")
     s = dataclasses.replace(s, gain_options={**s.gain_options, **region})
-    return analyse(s, simulate=False, navigate=False, exact=False, design_gains=design_gains)
+    return analyse(
+        s, run_simulation=False, run_navigation=False, exact=False, run_gain_design=design_gains
+    )
 
 
 def _read(path):
@@ -148,7 +150,7 @@ def test_without_region_the_limits_are_still_shown(plain_report):
 def test_unstable_numbers_are_json_safe(tmp_path):
     s = lapform.load_scenario("paper-six")
     s = dataclasses.replace(s, gains=np.ones(6, dtype=complex))  # unit gains: unstable
-    a = analyse(s, simulate=False, navigate=False, exact=False, design_gains=False)
+    a = analyse(s, run_simulation=False, run_navigation=False, exact=False, run_gain_design=False)
     assert not a.certificate.stable
     out = build_report(a, tmp_path / "unstable")
     page, data = _read(out)
