@@ -51,7 +51,7 @@ _SOURCES = {
     ),
     "planning": (
         "GridMap",
-        "Path",
+        "PlannedPath",
         "SpeedProfile",
         "node_velocities",
         "plan_path",
@@ -101,7 +101,7 @@ __all__ = [
     "NoPathError",
     "NotTwoRootedError",
     "NumericalError",
-    "Path",
+    "PlannedPath",
     "RecheckResult",
     "Region",
     "Scenario",

@@ -84,7 +84,7 @@ class NavigationRun:
     ----------
     trajectory : Trajectory
         The simulated closed loop.
-    path : Path
+    path : PlannedPath
         The planned (shortcut) path of the formation's centre.
     profile : SpeedProfile
         The centre's timed reference along the path.

@@ -36,7 +36,7 @@ from .exceptions import InputError, NoPathError
 
 __all__ = [
     "GridMap",
-    "Path",
+    "PlannedPath",
     "SpeedProfile",
     "node_velocities",
     "plan_path",
@@ -497,11 +497,11 @@ def _as_grid_map(grid_map) -> GridMap:
     )
 
 
-# -------------------------------------------------------------------------------- Path
+# ------------------------------------------------------------------------- PlannedPath
 
 
 @dataclass(frozen=True, eq=False)
-class Path:
+class PlannedPath:
     """A planned route for a formation of radius ``radius``.
 
     Attributes
@@ -662,7 +662,7 @@ def plan_path(
     preferred_weight: float = 1.0,
     connectivity: int = 8,
     heuristic: str = "octile",
-) -> Path:
+) -> PlannedPath:
     """Shortest route for a formation disk of radius ``radius`` (A*, Algorithm 1).
 
     Parameters
@@ -688,7 +688,7 @@ def plan_path(
 
     Returns
     -------
-    Path
+    PlannedPath
 
     Raises
     ------
@@ -780,7 +780,7 @@ def plan_path(
     n_axial = int(steps.shape[0]) - n_diag
     waypoints = gm.to_world(cells)
     seg_min, _ = _scan_segments(gm, clear, mult, waypoints[:-1], waypoints[1:])
-    return Path(
+    return PlannedPath(
         waypoints=waypoints,
         cells=cells,
         length=gm.resolution * (n_axial + math.sqrt(2.0) * n_diag),
@@ -847,7 +847,7 @@ def _scan_segments(
     return worst, cost
 
 
-def shortcut(path: Path, grid_map: GridMap, *, radius: float | None = None) -> Path:
+def shortcut(path: PlannedPath, grid_map: GridMap, *, radius: float | None = None) -> PlannedPath:
     """Line-of-sight shortcutting that keeps the clearance constraint.
 
     From each kept waypoint, later waypoints are tried in order; the path jumps straight
@@ -859,7 +859,7 @@ def shortcut(path: Path, grid_map: GridMap, *, radius: float | None = None) -> P
 
     Parameters
     ----------
-    path : Path
+    path : PlannedPath
         A path from :func:`plan_path` on ``grid_map``.
     grid_map : GridMap
     radius : float, optional
@@ -867,7 +867,7 @@ def shortcut(path: Path, grid_map: GridMap, *, radius: float | None = None) -> P
 
     Returns
     -------
-    Path
+    PlannedPath
         ``method="astar+shortcut"``; ``explored`` and ``expanded`` are the original
         search's; ``cost`` is the line integral of the planner's weights.
 
@@ -884,8 +884,8 @@ def shortcut(path: Path, grid_map: GridMap, *, radius: float | None = None) -> P
     O(k + sum of the tested segment lengths / resolution) for k waypoints.
     """
     gm = _as_grid_map(grid_map)
-    if not isinstance(path, Path):
-        raise InputError(f"path must be a Path from plan_path, got {type(path).__name__}")
+    if not isinstance(path, PlannedPath):
+        raise InputError(f"path must be a PlannedPath from plan_path, got {type(path).__name__}")
     if path.explored.shape != gm.shape:
         raise InputError(
             f"the path was planned on a {path.explored.shape} grid, not this "
@@ -940,7 +940,7 @@ def shortcut(path: Path, grid_map: GridMap, *, radius: float | None = None) -> P
         i = j_best
     idx = np.array(keep)
     new_pts = pts[idx]
-    return Path(
+    return PlannedPath(
         waypoints=new_pts,
         cells=path.cells[idx],
         length=float(np.abs(np.diff(new_pts)).sum()),
@@ -1016,8 +1016,8 @@ class SpeedProfile:
         }
 
 
-def _as_waypoints(waypoints: Path | ArrayLike) -> np.ndarray:
-    if isinstance(waypoints, Path):
+def _as_waypoints(waypoints: PlannedPath | ArrayLike) -> np.ndarray:
+    if isinstance(waypoints, PlannedPath):
         return waypoints.waypoints
     pts = as_complex_vector(waypoints, "waypoints")
     if pts.size == 0:
@@ -1026,13 +1026,13 @@ def _as_waypoints(waypoints: Path | ArrayLike) -> np.ndarray:
 
 
 def speed_profile(
-    waypoints: Path | ArrayLike, *, speed: float, max_accel: float, dt: float
+    waypoints: PlannedPath | ArrayLike, *, speed: float, max_accel: float, dt: float
 ) -> SpeedProfile:
     """Cruise along the polyline, slowing down at corners; sampled every ``dt``.
 
     Parameters
     ----------
-    waypoints : Path or array_like of complex
+    waypoints : PlannedPath or array_like of complex
         The polyline, start first (repeated points are dropped).
     speed : float
         Cruise speed (m/s, > 0).
@@ -1135,12 +1135,12 @@ def speed_profile(
     return SpeedProfile(timepts, positions, velocities, v_at, duration, speed, accel, dt)
 
 
-def node_velocities(waypoints: Path | ArrayLike, dt: float) -> np.ndarray:
+def node_velocities(waypoints: PlannedPath | ArrayLike, dt: float) -> np.ndarray:
     """The paper's eq. 16: velocity = difference of consecutive path nodes / ``dt``.
 
     Parameters
     ----------
-    waypoints : Path or array_like of complex, shape (k,)
+    waypoints : PlannedPath or array_like of complex, shape (k,)
     dt : float
         Time per node (s, > 0).
 
