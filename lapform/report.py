@@ -38,7 +38,7 @@ _PACKAGES = (
     "clarabel",
     "casadi",
     "python-flint",
-    "sympy",
+    "threadpoolctl",
     "matplotlib",
 )
 
