@@ -290,3 +290,12 @@ def test_same_seed_same_gains_in_two_processes_one_under_load():
         [sys.executable, "-c", REPRO], capture_output=True, text=True, check=True
     ).stdout
     assert runs[0] == runs[1] == quiet and len(quiet) > 100
+
+
+def test_large_dense_design_warns_of_its_memory(monkeypatch):
+    from lapform.gains import _design
+
+    monkeypatch.setattr(_design, "DENSE_WARN_FOLLOWERS", 3)
+    lap = lapform.load_scenario("paper-six").position_laplacian
+    with pytest.warns(lapform.LapformWarning, match=r"dense 4 x 4 follower block: about"):
+        lapform.design_gains(lap, method="ballantine", bound=4)

@@ -31,6 +31,14 @@ SCALE_SAFETY = 1e-7
 DEFAULT_TIME_CAP = 300.0
 
 
+#: Above this many followers design_gains warns of its dense memory and time.
+DENSE_WARN_FOLLOWERS = 1500
+#: Bytes per entry of the k x k follower block the dense design holds at once: one
+#: evaluation of the optimiser peaks at about 54 bytes per entry beyond the block
+#: (measured at k = 1000), plus the block and the dense Laplacian it is cut from.
+DENSE_BYTES_PER_ENTRY = 96
+
+
 def default_effort(k: int) -> int:
     """Eigen-decompositions ``"nlp"`` may spend on k followers by default.
 
@@ -303,6 +311,18 @@ def design_gains(
     a, f, leaders = follower_block(laplacian, leaders)
     if f.size == 0:
         raise InputError("the team has no followers: there are no gains to design")
+    if f.size > DENSE_WARN_FOLLOWERS:
+        import warnings
+
+        from ..exceptions import LapformWarning
+
+        gib = DENSE_BYTES_PER_ENTRY * f.size**2 / 2**30
+        warnings.warn(
+            f"design_gains works on the dense {f.size} x {f.size} follower block: about "
+            f"{gib:.1f} GiB of memory and O(k³) time per eigen-decomposition",
+            LapformWarning,
+            stacklevel=2,
+        )
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
