@@ -7,6 +7,7 @@ a scenario file.
 
 from __future__ import annotations
 
+import re as _re
 from fractions import Fraction
 
 import flint
@@ -15,6 +16,18 @@ import numpy as np
 __all__: list[str] = []
 
 ZERO = flint.fmpq(0)
+
+#: Most digits a numerator or denominator may have in a certificate (besides ξ, whose
+#: cap grows with the team, see ``certify.MAX_DIGITS_PER_FOLLOWER``). The longest in the
+#: certificates lapform issues for the built-in scenarios (13) and random teams up to
+#: n = 60 (40: the least-norm weights of full-precision float shapes); the cap is over
+#: ten times that.
+MAX_DIGITS = 500
+
+#: Most bits of a binary exponent :func:`to_fmpq` turns into an exact rational.
+MAX_EXPONENT_BITS = 1 << 20
+
+_RATIONAL = _re.compile(r"([+-]?)([0-9]+)(?:/([0-9]+))?")
 
 
 def rational(x: float) -> flint.fmpq:
@@ -177,10 +190,71 @@ def dyadic(x: float, exponent: int) -> flint.fmpq:
     return flint.fmpq(mantissa * 2 ** (-exponent))
 
 
-def parse(text: str) -> flint.fmpq:
-    """An exact rational from ``'p/q'`` or an integer string."""
-    f = Fraction(text)
-    return flint.fmpq(f.numerator, f.denominator)
+def parse(text: str, max_digits: int = MAX_DIGITS) -> flint.fmpq:
+    """An exact rational from ``'p/q'`` or an integer string, read strictly.
+
+    The grammar is an optional sign, ASCII digits and an optional ``/`` with digits:
+    what ``str`` of an ``fmpq`` prints. Decimal points, exponents (``'1e999999'``, whose
+    expansion costs seconds to minutes), spaces, underscores and non-ASCII digits are
+    refused, and so is a numerator or denominator longer than ``max_digits``, before any
+    integer is built from the text.
+
+    Parameters
+    ----------
+    text : str
+        The rational, e.g. ``'-3/4'`` or ``'12'``.
+    max_digits : int
+        Most digits the numerator and the denominator may each have.
+
+    Raises
+    ------
+    ValueError
+        ``text`` is not a string of that grammar, has a longer part or a zero denominator.
+
+    Notes
+    -----
+    O(len(text)) to check, quasi-linear in it to build the integers.
+    """
+    if not isinstance(text, str):
+        raise ValueError(f"{describe(text)} is not a rational p/q string")
+    if len(text) > 2 * max_digits + 2:
+        raise ValueError(
+            f"{describe(text)} is too long for a rational: at most {max_digits} digits in "
+            f"the numerator and the denominator"
+        )
+    match = _RATIONAL.fullmatch(text)
+    if match is None:
+        raise ValueError(
+            f"{describe(text)} is not a rational p/q (digits with an optional sign and "
+            f"/denominator; no decimal point or exponent)"
+        )
+    sign, num, den = match.groups()
+    for part, name in ((num, "numerator"), (den, "denominator")):
+        if part is not None and len(part) > max_digits:
+            raise ValueError(
+                f"{describe(text)} has a {name} of {len(part)} digits: at most {max_digits}"
+            )
+    q = flint.fmpz(1 if den is None else den)  # fmpz reads long digit strings fast
+    if q == 0:
+        raise ValueError(f"{describe(text)} has a zero denominator")
+    p = flint.fmpz(num)
+    return flint.fmpq(-p if sign == "-" else p, q)
+
+
+def describe(value, limit: int = 24) -> str:
+    """A short, safe description of an untrusted value for an error message."""
+    if isinstance(value, str):
+        if len(value) <= limit:
+            return repr(value)
+        return f"{value[:limit]!r}… ({len(value)} characters)"
+    if value is None:
+        return "null"
+    if isinstance(value, bool | float) or (isinstance(value, int) and value.bit_length() < 64):
+        return f"{value!r} ({type(value).__name__})"
+    if isinstance(value, int):
+        return f"an integer of {value.bit_length()} bits"
+    names = {dict: "an object", list: "an array", tuple: "an array"}
+    return names.get(type(value), f"a value of type {type(value).__name__}")
 
 
 def exact_float(x: float) -> flint.fmpq:
@@ -194,6 +268,9 @@ def to_fmpq(x: flint.arb) -> flint.fmpq:
     if not (x.is_finite() and x.is_exact()):
         raise ValueError(f"{x} is not an exact finite number")
     man, exp = x.man_exp()
+    if abs(int(exp)) > MAX_EXPONENT_BITS:
+        # 2**exp would take memory and time in proportion to |exp|
+        raise ValueError(f"the binary exponent {exp} of {x} is beyond ±{MAX_EXPONENT_BITS}")
     if exp >= 0:
         return flint.fmpq(man * flint.fmpz(2) ** int(exp))
     return flint.fmpq(man, flint.fmpz(2) ** int(-exp))

@@ -29,16 +29,16 @@ It holds iff h < min 2 Re λ/|λ|² (the numeric ``max_sample_period``).
 
 *Delay.* The whole feedback term is delayed by one uniform τ,
 ṗ_f(t) = v̂_f(t) − M p_f(t − τ) − …, and likewise for H_ff. Each mode obeys
-s + λe^{−sτ} = 0, stable for every τ < (π/2 − |arg λ|)/|λ|; the condition is exact for
-a diagonalisable M (``method.md``). The eigenvalues of the exact M are enclosed in
+s + λe^{−sτ} = 0, stable for every τ < (π/2 − |arg λ|)/|λ| [1]_; the condition is exact
+for a diagonalisable M (:ref:`concepts-deployment`). The eigenvalues of the exact M are enclosed in
 complex balls at a stated precision (``_exact.eigen_enclosures``): ``acb_mat.eig``'s
-isolated enclosures when it can isolate them, which proves every eigenvalue simple and
+isolated enclosures when it can isolate them [2]_, which proves every eigenvalue simple and
 so M diagonalisable; otherwise (a multiple eigenvalue or a Jordan block, as an
 unweighted H_ff often has) the isolated roots of M's exact characteristic polynomial.
 In that case diagonalisability is not shown and the claim rests on
 det(sI + e^{−sτ}M) = Π(s + e^{−sτ}λ) (Schur form QᴴMQ = T): the delay equation
 becomes triangular, each diagonal mode is a scalar s + λe^{−sτ} loop driven by modes
-that decay, so the same condition holds for any M; the claim names which route was
+that decay, so the same condition holds for any M [3]_; the claim names which route was
 used. The functional is evaluated on every ball in ``arb`` interval arithmetic and τ_lo
 is a four-digit rational at or below the smallest lower endpoint.
 
@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -599,8 +600,355 @@ def _digest(data: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+# ------------------------------------------------------- reading an untrusted certificate
+
+#: Most agents a certificate may describe. lapform proves teams of up to
+#: ``pipeline.EXACT_MAX`` = 60 agents exactly by default and larger ones on request; the
+#: cap only keeps a forged n from sizing the work.
+MAX_AGENTS = 2000
+
+#: Most digits per follower of ξ and of the weights scaled to integers (by the least
+#: common denominator of each), the numbers that grow with the team: lapform's own
+#: certificates need at most 35 (full-precision float shapes, or ξ solved exactly from
+#: the kernel of a bare Laplacian). The cap is over three times that, not ten: the
+#: checks' time grows faster than the length of the integers, and this keeps a forged
+#: certificate within about ten times what the slowest genuine one of its size costs.
+MAX_DIGITS_PER_FOLLOWER = 120
+
+#: Most digits of every other matrix the proof eliminates (the gains, H_ff, H_fl, the
+#: Lyapunov matrices) scaled to integers, and of the margin bounds γ and the sample
+#: period h that enter them: lapform's own certificates need at most 20 (the dyadic
+#: Lyapunov matrices 13, the shortest decimal of a float period 18), so the cap is five
+#: times that.
+MAX_MATRIX_DIGITS = 100
+
+#: The working precisions (bits) a certificate may ask the delay enclosures for:
+#: lapform issues 128 (``DELAY_PRECISION``); at 1024 the enclosures of 58 followers
+#: take 13 s a loop, at 4096 over a minute.
+PRECISION_RANGE = (53, 1024)
+
+_LOOPS = ("formation", "velocity")
+_BOUNDS = ("formation_bound", "velocity_bound")
+
+
+@dataclass(frozen=True)
+class _Body:
+    """A certificate body, shape-checked and with every number read as an exact rational.
+
+    Gaussian rationals are ``(re, im)`` pairs of ``fmpq``; ``p_*`` are ``None`` when the
+    certificate holds no such Lyapunov matrix; ``sampled`` and ``delay`` are ``None``
+    when it makes no such claim.
+    """
+
+    n: int
+    leaders: tuple[int, int]
+    followers: list[int]
+    formation: list
+    sources: np.ndarray
+    targets: np.ndarray
+    weights: list
+    gains: list
+    formation_bound: object
+    velocity_bound: object
+    p_formation: list | None
+    p_velocity: list | None
+    h_ff: list
+    h_fl: list
+    sampled: dict | None
+    delay: dict | None
+
+
+def _where(path: tuple) -> str:
+    """``('sampled', 'P_formation', 0, 1)`` → ``'sampled.P_formation[0][1]'``."""
+    out = ""
+    for key in path:
+        out += f"[{key}]" if isinstance(key, int) else (f".{key}" if out else key)
+    return out
+
+
+def _describe(value) -> str:
+    from . import _exact
+
+    return _exact.describe(value)
+
+
+def _bad(path: tuple, message: str) -> InputError:
+    return InputError(f"certificate: {_where(path)}: {message}")
+
+
+def _field(obj: dict, key: str, path: tuple = (), *, required: bool = True):
+    """``obj[key]``; a missing required key is an InputError, a missing optional one ``None``."""
+    if key not in obj:
+        if required:
+            raise _bad((*path, key), "missing")
+        return None
+    return obj[key]
+
+
+def _object(value, path: tuple) -> dict:
+    if not isinstance(value, dict):
+        raise _bad(path, f"expected an object, got {_describe(value)}")
+    return value
+
+
+def _array(value, path: tuple, length: int | None = None, what: str = "") -> list:
+    """A JSON array (list or tuple), of exactly ``length`` entries when given."""
+    if not isinstance(value, list | tuple):
+        raise _bad(path, f"expected an array, got {_describe(value)}")
+    if length is not None and len(value) != length:
+        raise _bad(path, f"has {len(value)} entries, expected {length} ({what})")
+    return value
+
+
+def _integer(value, path: tuple, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _bad(path, f"{_describe(value)} is not an integer")
+    if not lo <= value <= hi:
+        raise _bad(path, f"{_describe(value)} is outside {lo}..{hi}")
+    return value
+
+
+def _rational(value, path: tuple, digits: int | None = None):
+    """An exact rational of at most ``digits`` digits a part (``_exact.MAX_DIGITS``)."""
+    from . import _exact
+
+    try:
+        return _exact.parse(value, _exact.MAX_DIGITS if digits is None else digits)
+    except ValueError as err:
+        raise _bad(path, str(err)) from None
+
+
+def _gaussian(value, path: tuple, digits: int | None = None) -> tuple:
+    re, im = _array(value, path, 2, "a Gaussian rational [re, im]")
+    return _rational(re, (*path, 0), digits), _rational(im, (*path, 1), digits)
+
+
+def _vector(value, path: tuple, length: int, what: str, read=_gaussian, digits=None) -> list:
+    entries = _array(value, path, length, what)
+    return [read(v, (*path, i), digits) for i, v in enumerate(entries)]
+
+
+def _matrix(value, path: tuple, rows: int, cols: int, what: str, read=_gaussian) -> list:
+    """A ``rows``×``cols`` matrix; every row's length is checked before its entries are read."""
+    shape = f"a {rows}×{cols} matrix: {what}"
+    lines = _array(value, path, rows, shape)
+    return [_vector(row, (*path, r), cols, shape, read) for r, row in enumerate(lines)]
+
+
+def _optional(value, read, *args):
+    return None if value is None else read(value, *args)
+
+
+def _flat(nested) -> list:
+    """The rationals of a read list or matrix (of Gaussian rationals or not), in order."""
+    if isinstance(nested, list | tuple):
+        return [q for item in nested for q in _flat(item)]
+    return [nested]
+
+
+def _cap_height(path: tuple, nested, digits: int, rule: str) -> None:
+    """Refuse a list or matrix whose entries, scaled to integers, exceed ``digits`` digits.
+
+    The exact eliminations scale each matrix by the least common denominator of its
+    entries and work on the integers that gives; their cost grows with the length of
+    those integers, which this bounds (the bound of every product the proof forms is
+    the sum of its factors'). Each pass stops as soon as it passes the cap, so this
+    costs O(entries) operations on integers of O(digits) digits at most.
+    """
+    from . import _exact
+
+    bound = _exact.flint.fmpz(10) ** digits
+    entries = _flat(nested)
+    lcm = _exact.flint.fmpz(1)
+    for q in entries:
+        lcm = lcm.lcm(q.q)
+        if lcm >= bound:
+            break
+    else:
+        if all(abs(q.p) * (lcm // q.q) < bound for q in entries):
+            return
+    raise _bad(
+        path,
+        f"its entries, scaled to integers by their least common denominator, have more "
+        f"than {digits} digits ({rule})",
+    )
+
+
+_MATRIX_RULE = (
+    f"at most {MAX_MATRIX_DIGITS} for the gains, H and a Lyapunov matrix; lapform's own "
+    f"certificates need at most 20"
+)
+
+
+def _scalar(value, path: tuple):
+    """A rational that enters the eliminations (γ, h), capped like a matrix's entries."""
+    return _rational(value, path, MAX_MATRIX_DIGITS)
+
+
+def _read_edges(value, n: int) -> np.ndarray:
+    edges = _array(value, ("edges",))
+    if len(edges) > n * (n - 1):
+        raise _bad(
+            ("edges",),
+            f"has {len(edges)} entries, more than the {n * (n - 1)} distinct edges of {n} agents",
+        )
+    out = np.empty((len(edges), 2), dtype=np.int64)
+    seen: dict[tuple[int, int], int] = {}
+    for e, pair in enumerate(edges):
+        path = ("edges", e)
+        j, i = _array(pair, path, 2, "an edge [source, target]")
+        j = _integer(j, (*path, 0), 0, n - 1)
+        i = _integer(i, (*path, 1), 0, n - 1)
+        if i == j:
+            raise _bad(path, f"[{j}, {i}] is a self-loop")
+        if (j, i) in seen:
+            raise _bad(path, f"[{j}, {i}] repeats edges[{seen[j, i]}]")
+        seen[j, i] = e
+        out[e] = (j, i)
+    return out
+
+
+def _lyapunov(obj: dict, key: str, path: tuple, k: int) -> list | None:
+    """An optional k×k Lyapunov matrix (``None`` when the certificate holds none)."""
+    where = (*path, key)
+    p = _optional(
+        _field(obj, key, path, required=False),
+        _matrix,
+        where,
+        k,
+        k,
+        "a row and a column per follower",
+    )
+    if p is not None:
+        _cap_height(where, p, MAX_MATRIX_DIGITS, _MATRIX_RULE)
+    return p
+
+
+def _period_limit(value, path: tuple) -> float:
+    """A recorded largest safe sample period: a finite number ≥ 0 (quoted in messages)."""
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    try:
+        ok = ok and math.isfinite(value) and value >= 0
+    except OverflowError:  # an integer beyond the float range
+        ok = False
+    if not ok:
+        raise _bad(path, f"{_describe(value)} is not a finite number ≥ 0")
+    return float(value)
+
+
+def _read_sampled(value, k: int) -> dict:
+    path = ("sampled",)
+    sampled = _object(value, path)
+    out: dict = {"period": _scalar(_field(sampled, "period", path), (*path, "period"))}
+    limits = _field(sampled, "max_period", path, required=False)
+    out["max_period"] = {}
+    if limits is not None:
+        limits = _object(limits, (*path, "max_period"))
+        for name in _LOOPS:
+            v = limits.get(name)
+            out["max_period"][name] = _optional(v, _period_limit, (*path, "max_period", name))
+    for name in _LOOPS:
+        out[f"P_{name}"] = _lyapunov(sampled, f"P_{name}", path, k)
+    return out
+
+
+def _read_delay(value) -> dict:
+    path = ("delay",)
+    delay = _object(value, path)
+    lo, hi = PRECISION_RANGE
+    out: dict = {
+        "precision": _integer(_field(delay, "precision", path), (*path, "precision"), lo, hi)
+    }
+    for key in ("tau", "formation_bound", "velocity_bound"):
+        out[key] = _optional(_field(delay, key, path, required=False), _rational, (*path, key))
+    return out
+
+
+def _read_body(data: dict) -> _Body:
+    """Check a certificate body's types, shapes and number sizes; read its numbers exactly.
+
+    Every length is checked before the entries it counts are read, and every number's
+    digits before an integer is built from it, so a forged body costs O(its size) here
+    and is refused before any exact arithmetic. The caps on number sizes follow how
+    lapform builds each field: ξ (solved exactly from the kernel when no shape is given)
+    and the weights (the least-norm formula) grow with the team, everything else is
+    shortest decimals or dyadic rounding.
+
+    Raises
+    ------
+    InputError
+        Naming the first offending field, e.g. ``certificate: gains[3][0]: ...``.
+    """
+    from . import _exact
+
+    n = _integer(_field(data, "n"), ("n",), 3, MAX_AGENTS)
+    k = n - 2
+    per_team = max(_exact.MAX_DIGITS, MAX_DIGITS_PER_FOLLOWER * k)
+    rule = (
+        f"at most {per_team} for {k} followers; lapform's own certificates need at most "
+        f"35 a follower"
+    )
+    raw = _array(_field(data, "leaders"), ("leaders",), 2, "the two leaders")
+    leaders = tuple(_integer(v, ("leaders", i), 0, n - 1) for i, v in enumerate(raw))
+    if leaders[0] == leaders[1]:
+        raise _bad(("leaders",), f"names agent {leaders[0]} twice: the two leaders must differ")
+    formation = _vector(
+        _field(data, "formation"), ("formation",), n, "one point per agent", digits=per_team
+    )
+    _cap_height(("formation",), formation, per_team, rule)
+    edges = _read_edges(_field(data, "edges"), n)
+    weights = _vector(_field(data, "weights"), ("weights",), len(edges), "one per edge")
+    _cap_height(("weights",), weights, per_team, rule)
+    gains = _vector(_field(data, "gains"), ("gains",), n, "one per agent")
+    bounds = {key: _scalar(_field(data, key), (key,)) for key in _BOUNDS}
+    p_formation = _lyapunov(data, "P_formation", (), k)
+    p_velocity = _lyapunov(data, "P_velocity", (), k)
+    h_ff = _matrix(
+        _field(data, "H_ff"), ("H_ff",), k, k, "a row and a column per follower", _rational
+    )
+    h_fl = _matrix(
+        _field(data, "H_fl"), ("H_fl",), k, 2, "a row per follower, a column per leader", _rational
+    )
+    for key, entries in (("gains", gains), ("H_ff", h_ff), ("H_fl", h_fl)):
+        _cap_height((key,), entries, MAX_MATRIX_DIGITS, _MATRIX_RULE)
+    sampled = _field(data, "sampled", required=False)
+    delay = _field(data, "delay", required=False)
+    return _Body(
+        n=n,
+        leaders=leaders,
+        followers=[v for v in range(n) if v not in leaders],
+        formation=formation,
+        sources=edges[:, 0],
+        targets=edges[:, 1],
+        weights=weights,
+        gains=gains,
+        formation_bound=bounds["formation_bound"],
+        velocity_bound=bounds["velocity_bound"],
+        p_formation=p_formation,
+        p_velocity=p_velocity,
+        h_ff=h_ff,
+        h_fl=h_fl,
+        sampled=None if sampled is None else _read_sampled(sampled, k),
+        delay=None if delay is None else _read_delay(delay),
+    )
+
+
+# ------------------------------------------------------------------------- the claims
+
+
 def _check_claims(data: dict) -> dict:
-    """Verify every exact claim of a certificate body from its own data."""
+    """Verify every exact claim of a certificate body from its own data.
+
+    Raises
+    ------
+    InputError
+        A malformed body (see :func:`_read_body`).
+    """
+    return {"steps": _claims(_read_body(data))}
+
+
+def _claims(body: _Body) -> list[dict]:
+    """The proof steps of a read certificate body, each ``{"claim", "ok", "why"}``."""
     from . import _exact
 
     steps: list[dict] = []
@@ -609,76 +957,84 @@ def _check_claims(data: dict) -> dict:
         steps.append({"claim": claim, "ok": bool(ok), "why": "" if ok else why})
         return ok
 
-    def gq(pair):
-        return (_exact.parse(pair[0]), _exact.parse(pair[1]))
-
-    n = int(data["n"])
-    lead = tuple(int(v) for v in data["leaders"])
-    f = [v for v in range(n) if v not in lead]
-    xi = [gq(p) for p in data["formation"]]
-    edges = np.array(data["edges"], dtype=np.int64).reshape(-1, 2)
-    src, dst = edges[:, 0], edges[:, 1]
-    w = [gq(p) for p in data["weights"]]
-    if np.any(np.isin(dst, lead)):
-        step("leader rows of L are zero", False, "an edge points into a leader")
-        return {"steps": steps}
-    ones = [(_exact.flint.fmpq(1), _exact.ZERO)] * n
-    r1 = _exact.row_residuals(n, src, dst, w, ones)
+    n, lead, xi, w = body.n, body.leaders, body.formation, body.weights
+    src, dst = body.sources, body.targets
+    into = np.flatnonzero(np.isin(dst, lead))
+    if into.size:
+        e = int(into[0])
+        step(
+            "leader rows of L are zero",
+            False,
+            f"edges[{e}] = [{src[e]}, {dst[e]}] points into leader {dst[e]}: leaders hear nobody",
+        )
+        return steps
+    one = (_exact.flint.fmpq(1), _exact.ZERO)
+    r1 = _exact.row_residuals(n, src, dst, w, [one] * n)
+    bad1 = [i for i, (a, b) in enumerate(r1) if a != 0 or b != 0]
     step(
         "L·1 = 0 (every follower's diagonal is the exact sum of its weights)",
-        all(a == 0 and b == 0 for a, b in r1),
-        "row sums are not zero",
+        not bad1,
+        f"row {bad1[0]} of L does not sum to zero" if bad1 else "",
     )
     rx = _exact.row_residuals(n, src, dst, w, xi)
     bad = [i for i, (a, b) in enumerate(rx) if a != 0 or b != 0]
     step("L·ξ = 0 exactly", not bad, f"(L·ξ)_{bad[0]} ≠ 0" if bad else "")
     distinct = xi[lead[0]] != xi[lead[1]]
-    block, m, hff = _exact_loops(data)
+    block, m, hff = _loops(body)
     det = block.det()
     step(
         "rank L = n − 2 (det of L_ff's real embedding ≠ 0, ξ_r1 ≠ ξ_r2)",
         det != 0 and distinct,
         "L_ff is singular" if det == 0 else "the leaders share a shape point",
     )
-
-    d = [gq(p) for p in data["gains"]]
+    d = body.gains
+    off = [r for r in lead if d[r] != one]
     step(
         "leaders' gains are 1",
-        all(d[r] == (_exact.flint.fmpq(1), _exact.ZERO) for r in lead),
-        "a leader's gain is not 1",
+        not off,
+        f"leader {off[0]}'s gain is {_exact.to_str(d[off[0]])}, not 1" if off else "",
     )
-    k = len(f)
     _definite_claim(
         step,
         m,
-        data.get("P_formation"),
-        data["formation_bound"],
+        body.p_formation,
+        body.formation_bound,
         "formation: Re λ(D_f L_ff) > {γ}: P ≻ 0 and (M − γI)ᴴP + P(M − γI) ≻ 0, M = D_f L_ff",
     )
-    if hff is not None:
-        hfl = [[_exact.parse(v) for v in row] for row in data["H_fl"]]
-        sums_ok = all(
-            sum((hff[r][c][0] for c in range(k)), _exact.ZERO) + sum(hfl[r], _exact.ZERO) == 0
-            for r in range(k)
-        )
-        step("H·1 = 0 on the follower rows", sums_ok, "a row of H does not sum to zero")
-        _definite_claim(
-            step,
-            hff,
-            data.get("P_velocity"),
-            data["velocity_bound"],
-            "velocity: Re λ(H_ff) > {γ}: P ≻ 0 and (H_ff − γI)ᵀP + P(H_ff − γI) ≻ 0",
-        )
+    k = len(body.followers)
+    hfl = body.h_fl
+    bad_rows = [
+        r
+        for r in range(k)
+        if sum((hff[r][c][0] for c in range(k)), _exact.ZERO) + sum(hfl[r], _exact.ZERO) != 0
+    ]
+    step(
+        "H·1 = 0 on the follower rows",
+        not bad_rows,
+        f"row {bad_rows[0]} of [H_ff H_fl] does not sum to zero" if bad_rows else "",
+    )
+    _definite_claim(
+        step,
+        hff,
+        body.p_velocity,
+        body.velocity_bound,
+        "velocity: Re λ(H_ff) > {γ}: P ≻ 0 and (H_ff − γI)ᵀP + P(H_ff − γI) ≻ 0",
+    )
     loops = {"formation": ("D_f L_ff", m), "velocity": ("H_ff", hff)}
-    if "sampled" in data:
-        _sampled_claims(step, data["sampled"], loops)
-    if "delay" in data:
-        _delay_claims(step, data["delay"], loops)
-    return {"steps": steps}
+    if body.sampled is not None:
+        _sampled_claims(step, body.sampled, loops)
+    if body.delay is not None:
+        _delay_claims(step, body.delay, loops)
+    return steps
 
 
 def _exact_loops(data: dict) -> tuple:
-    """The exact loop matrices of a certificate body.
+    """The exact loop matrices of a certificate body (a dict; see :func:`_loops`)."""
+    return _loops(_read_body(data))
+
+
+def _loops(body: _Body) -> tuple:
+    """The exact loop matrices of a read certificate body.
 
     Returns
     -------
@@ -686,24 +1042,18 @@ def _exact_loops(data: dict) -> tuple:
         The real embedding of L_ff.
     m : list of list of (fmpq, fmpq)
         M = D_f L_ff (row r of L_ff scaled by the follower's gain d_r).
-    hff : list of list of (fmpq, fmpq) or None
-        H_ff, when the certificate has it.
+    hff : list of list of (fmpq, fmpq)
+        H_ff.
     """
     from . import _exact
 
-    n = int(data["n"])
-    lead = {int(v) for v in data["leaders"]}
-    f = [v for v in range(n) if v not in lead]
-    edges = np.array(data["edges"], dtype=np.int64).reshape(-1, 2)
-    w = [(_exact.parse(a), _exact.parse(b)) for a, b in data["weights"]]
-    d = [(_exact.parse(a), _exact.parse(b)) for a, b in data["gains"]]
-    block = _exact.follower_block(n, f, edges[:, 0], edges[:, 1], w)
+    f = body.followers
+    block = _exact.follower_block(body.n, f, body.sources, body.targets, body.weights)
     lff = _exact.unembed(block)
+    d = body.gains
     k = len(f)
     m = [[_mul(d[f[r]], lff[r][c]) for c in range(k)] for r in range(k)]
-    hff = None
-    if "H_ff" in data:
-        hff = [[(_exact.parse(v), _exact.ZERO) for v in row] for row in data["H_ff"]]
+    hff = [[(v, _exact.ZERO) for v in row] for row in body.h_ff]
     return block, m, hff
 
 
@@ -711,33 +1061,25 @@ def _sampled_claims(step, sampled: dict, loops: dict) -> None:
     """ρ(I − hM) < 1 for each loop: P ≻ 0 and P − AᴴPA ≻ 0 on the real embeddings."""
     from . import _exact
 
-    h = _exact.parse(sampled["period"])
+    h = sampled["period"]
     for name, (label, mat) in loops.items():
-        if mat is None:
-            continue
         claim = (
             f"sampled {name} loop at h = {h} s (zero-order hold / forward Euler) is stable: "
             f"P ≻ 0 and P − AᴴPA ≻ 0, A = I − h·{label}"
         )
-        hmax = sampled.get("max_period", {}).get(name)
+        hmax = sampled["max_period"].get(name)
         if hmax is None:
             limit = "the certificate does not record the largest safe sample period"
-            near = limit
         else:
             limit = (
                 f"the largest safe sample period of the {name} loop is {hmax:.4g} s "
                 f"(min 2 Re λ/|λ|²)"
             )
-            near = (
-                f"h is {_float(h) / hmax:.1%} of the largest safe sample period of the {name} "
-                f"loop ({hmax:.4g} s), so close that the Lyapunov matrix is too "
-                f"ill-conditioned to round to a proof: take a slightly smaller h"
-            )
         if not h > 0:
-            step(claim, False, f"the sample period {h} is not positive")
+            step(claim, False, f"the sample period h = {h} s must be positive")
             continue
-        p_data = sampled.get(f"P_{name}")
-        if p_data is None:
+        p = sampled[f"P_{name}"]
+        if p is None:
             step(
                 claim,
                 False,
@@ -747,6 +1089,16 @@ def _sampled_claims(step, sampled: dict, loops: dict) -> None:
                 else f"no Lyapunov matrix: {limit}",
             )
             continue
+        if hmax is not None and _float(h) >= hmax:
+            near = f"h = {_float(h):.4g} s is at or beyond the limit: {limit}"
+        elif hmax is not None:
+            near = (
+                f"h is {_float(h) / hmax:.1%} of the largest safe sample period of the "
+                f"{name} loop ({hmax:.4g} s), so close that the Lyapunov matrix is too "
+                f"ill-conditioned to round to a proof: take a slightly smaller h"
+            )
+        else:
+            near = limit
         k = len(mat)
         one = _exact.flint.fmpq(1)
         a = [
@@ -757,33 +1109,32 @@ def _sampled_claims(step, sampled: dict, loops: dict) -> None:
             for r in range(k)
         ]
         emb_a = _exact.embed(a)
-        emb_p = _exact.embed(
-            [[(_exact.parse(x), _exact.parse(y)) for x, y in row] for row in p_data]
-        )
+        emb_p = _exact.embed(p)
         ok_p, idx_p = _exact.positive_definite(emb_p)
         if not ok_p:
-            step(claim, False, f"P is not positive definite (pivot {idx_p}); {near}")
+            step(claim, False, f"P is not positive definite ({_pivot(idx_p)}); {near}")
             continue
         ok_q, idx_q = _exact.positive_definite(emb_p - emb_a.transpose() * emb_p * emb_a)
-        step(claim, ok_q, f"P − AᴴPA is not positive definite (pivot {idx_q}); {near}")
+        step(claim, ok_q, f"P − AᴴPA is not positive definite ({_pivot(idx_q)}); {near}")
 
 
 def _delay_claims(step, delay: dict, loops: dict) -> None:
     """τ_lo ≤ min (π/2 − |arg λ|)/|λ| from rigorous enclosures, and τ < τ_lo if given."""
     from . import _exact
 
-    prec = int(delay["precision"])
-    if not 53 <= prec <= 4096:
-        raise ValueError(f"delay precision {prec} bits is outside 53..4096")
-    tau = None if delay.get("tau") is None else _exact.parse(delay["tau"])
+    prec = delay["precision"]
+    tau = delay["tau"]
     for name, (label, mat) in loops.items():
-        if mat is None:
-            continue
-        text = delay.get(f"{name}_bound")
-        bound = None if text is None else _exact.parse(text)
+        bound = delay[f"{name}_bound"]
         shown = "none" if bound is None else f"{bound} s (≈ {_float(bound):.4g} s)"
         claim = f"uniform delay τ < τ_lo = {shown} keeps the {name} loop stable"
         given = "" if tau is None else f"; the given τ = {tau} s is below it"
+        if bound is not None and not bound > 0:
+            step(claim + given, False, f"the delay bound τ_lo = {bound} s must be positive")
+            continue
+        if tau is not None and not tau > 0:
+            step(claim + given, False, f"the given delay τ = {tau} s must be positive")
+            continue
         try:
             lower, isolated = _exact.delay_lower_bound(mat, prec)
         except ValueError as err:
@@ -804,7 +1155,7 @@ def _delay_claims(step, delay: dict, loops: dict) -> None:
                 f"an eigenvalue enclosure of {label} reaches |arg λ| ≥ π/2: no positive delay "
                 f"bound (the loop is not stable, or the enclosures are too wide)",
             )
-        elif bound is None or not 0 < bound <= lower:
+        elif bound is None or not bound <= lower:
             step(
                 claim,
                 False,
@@ -827,44 +1178,63 @@ def _delay_claims(step, delay: dict, loops: dict) -> None:
 
 
 def _float(q) -> float:
-    return float(Fraction(int(q.p), int(q.q)))
+    """``q`` as a float for a message (±inf beyond the float range)."""
+    try:
+        return float(Fraction(int(q.p), int(q.q)))
+    except OverflowError:
+        return math.inf if q > 0 else -math.inf
 
 
 def _mul(a, b):
     return (a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0])
 
 
-def _definite_claim(step, m, p_data, bound: str, template: str):
+def _pivot(index: int | None) -> str:
+    return "it is not symmetric" if index is None else f"pivot {index} of its real embedding"
+
+
+def _definite_claim(step, m, p, gamma, template: str) -> None:
+    """Re λ(m) > γ: P ≻ 0 and (m − γI)ᴴP + P(m − γI) ≻ 0 on the real embeddings."""
     from . import _exact
 
-    claim = template.format(γ=bound)
-    if p_data is None:
+    claim = template.format(γ=gamma)
+    if p is None:
         step(claim, False, "no Lyapunov matrix: the numeric margin is not positive")
         return
-    gamma = _exact.parse(bound)
+    if not gamma > 0:
+        step(claim, False, f"the claimed margin bound γ = {gamma} must be positive")
+        return
     k = len(m)
     shifted = [
         [(m[r][c][0] - (gamma if r == c else 0), m[r][c][1]) for c in range(k)] for r in range(k)
     ]
-    p = [[(_exact.parse(a), _exact.parse(b)) for a, b in row] for row in p_data]
     emb_m = _exact.embed(shifted)
     emb_p = _exact.embed(p)
-    q = emb_m.transpose() * emb_p + emb_p * emb_m
     ok_p, idx_p = _exact.positive_definite(emb_p)
     if not ok_p:
-        step(claim, False, f"P is not positive definite (pivot {idx_p} of its real embedding)")
+        step(claim, False, f"P is not positive definite ({_pivot(idx_p)})")
         return
+    q = emb_m.transpose() * emb_p + emb_p * emb_m
     ok_q, idx_q = _exact.positive_definite(q)
-    step(
-        claim,
-        ok_q and gamma >= 0,
-        "" if ok_q else f"(M − γI)ᴴP + P(M − γI) is not positive definite (pivot {idx_q})",
-    )
+    step(claim, ok_q, f"(M − γI)ᴴP + P(M − γI) is not positive definite ({_pivot(idx_q)})")
+
+
+# ------------------------------------------------------------------------------ recheck
 
 
 @dataclass(frozen=True)
 class RecheckResult:
-    """The outcome of :func:`recheck`."""
+    """The outcome of :func:`recheck`. ``bool(result)`` is ``result.ok``.
+
+    Attributes
+    ----------
+    ok : bool
+        The digest matches and every claim was proven again.
+    problems : tuple of str
+        Why not, one non-empty reason per failed check (empty when ok).
+    proven : tuple of str
+        The claims proven again.
+    """
 
     ok: bool
     problems: tuple[str, ...]
@@ -873,37 +1243,140 @@ class RecheckResult:
     def __bool__(self) -> bool:
         return self.ok
 
+    def summary(self) -> str:
+        """One line per claim proven and per problem."""
+        head = "recheck: every claim PROVEN again" if self.ok else "recheck: FAILED"
+        lines = [head] + [f"  [proven] {c}" for c in self.proven]
+        return "\n".join(lines + [f"  [FAILED] {p}" for p in self.problems])
+
+    def to_dict(self) -> dict:
+        """JSON-safe form."""
+        return {"ok": self.ok, "problems": list(self.problems), "proven": list(self.proven)}
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number a certificate may hold")
+
+
+def _load(certificate) -> dict:
+    """The certificate body of any accepted form, or an InputError saying why not."""
+    if isinstance(certificate, Certificate):
+        if certificate.exact is None:
+            raise InputError("certificate: it has no exact part: certify with exact=True")
+        certificate = certificate.exact
+    if isinstance(certificate, str | bytes | bytearray):
+        try:
+            certificate = json.loads(certificate, parse_constant=_no_constant)
+        except json.JSONDecodeError as err:
+            raise InputError(
+                f"certificate: not valid JSON: line {err.lineno} col {err.colno}: {err.msg}"
+            ) from None
+        except RecursionError:
+            raise InputError("certificate: not valid JSON: nested too deeply") from None
+        except ValueError as err:  # NaN / Infinity, an integer beyond Python's digit limit
+            raise InputError(f"certificate: not valid JSON: {err}") from None
+    if isinstance(certificate, dict) and "exact" in certificate and "format" not in certificate:
+        if certificate["exact"] is None:
+            raise InputError("certificate: it has no exact part: certify with exact=True")
+        certificate = certificate["exact"]
+    if not isinstance(certificate, dict):
+        raise InputError(
+            f"certificate: expected a {CERTIFICATE_FORMAT} certificate (a dict, its JSON text "
+            f"or a Certificate), got {_describe(certificate)}"
+        )
+    if certificate.get("format") != CERTIFICATE_FORMAT:
+        raise InputError(
+            f"certificate: format: {_describe(certificate.get('format'))}: not a "
+            f"{CERTIFICATE_FORMAT} certificate"
+        )
+    return certificate
+
 
 def recheck(certificate) -> RecheckResult:
     """Re-verify an exact certificate from its JSON alone.
 
+    The certificate is untrusted input: malformed or oversized data is refused before
+    any exact arithmetic, with an :class:`~lapform.exceptions.InputError` naming the
+    field; well-formed data whose claims are false gives ``ok=False`` with the reasons.
+
     Parameters
     ----------
-    certificate : dict or str or Certificate
-        The ``exact`` part of a :class:`Certificate` (or the whole certificate, or its
-        JSON text).
+    certificate : dict or str or bytes or Certificate
+        The ``exact`` part of a :class:`Certificate` (or the whole certificate, its
+        ``to_dict()``, or the JSON text of either).
 
     Returns
     -------
     RecheckResult
-        ``ok`` when the digest matches and every claim is proven again from the data.
+        ``ok`` when the digest matches and every claim is proven again from the data;
+        otherwise ``problems`` holds a non-empty reason for each failure (a digest
+        mismatch, a false claim, a bound that is not positive).
+
+    Raises
+    ------
+    InputError
+        Malformed or hostile input, with a reason naming the field
+        (``certificate: gains[3][0]: '1e999999' is not a rational p/q ...``): text that
+        is not JSON (``certificate: not valid JSON: line L col C: ...``), a wrong
+        format, a missing key, a wrong type, a list of the wrong length or a matrix of
+        the wrong shape, leaders out of range or repeated, an edge out of range, a
+        self-loop or a repeated edge, a delay precision outside 53..1024 bits, or a
+        number beyond the caps below.
+
+    Notes
+    -----
+    The caps, all checked while reading, before any exact arithmetic (the figures
+    lapform's own certificates need are measured on the built-in scenarios and random
+    teams up to n = 60, see ``tests/test_certify.py``):
+
+    * n ≤ ``MAX_AGENTS`` = 2000, exactly two distinct leaders, at most n(n − 1)
+      distinct edges, and every list and matrix of exactly its length or k×k shape
+      (k = n − 2 followers);
+    * every number a string ``[+-]digits[/digits]``: no decimal point or exponent
+      (``'1e999999'`` alone would cost minutes to expand), at most
+      ``_exact.MAX_DIGITS`` = 500 digits in its numerator and in its denominator
+      (lapform's need at most 40);
+    * the numbers the eliminations work on, scaled to integers by the least common
+      denominator of their list or matrix: ξ and the weights at most
+      ``MAX_DIGITS_PER_FOLLOWER`` = 120 digits per follower (at least 500; lapform's
+      need at most 35), the gains, H, the Lyapunov matrices, γ and h at most
+      ``MAX_MATRIX_DIGITS`` = 100 digits (lapform's need at most 20).
+
+    Reading costs O(size of the input), and breaking any cap is refused in well under
+    0.5 s (under 1 ms for a 10⁶-digit number, an exponent or n = 2000 with six
+    agents' data; 0.1 s for n = 2000 with 2000 points read first). Within the caps
+    every matrix the checks eliminate, of order 2k, holds integers of
+    B = O(k·MAX_DIGITS_PER_FOLLOWER + MAX_MATRIX_DIGITS) digits, so the fraction-free
+    eliminations, which dominate, cost O(k³) multiplications of integers of O(k·B)
+    digits; the eigenvalue enclosures O(k³) ball operations at the stated precision.
+    On one core, lapform's own certificates (sampled and delayed loops included)
+    recheck in 0.01 s for the paper scenarios; with full-precision float shapes, the
+    slowest kind, in about 0.5 s at n = 12, 13 s at n = 20 and 9 minutes at n = 40; at
+    n = 60 in 1.5 to 3 minutes for integer and 6 for two-decimal shapes. A forged
+    certificate at the caps costs about ten times the slowest genuine one of its size
+    (5 s against 0.5 s at n = 12, 125 s against 13 s at n = 20).
+
+    Examples
+    --------
+    >>> import lapform
+    >>> cert = lapform.certify(lapform.design("paper-six"), exact=True)
+    >>> lapform.recheck(cert).ok
+    True
+    >>> lapform.recheck('{"n": 6, ')
+    Traceback (most recent call last):
+    ...
+    lapform.exceptions.InputError: certificate: not valid JSON: line 1 col 10: Expecting ...
     """
-    if isinstance(certificate, Certificate):
-        certificate = certificate.exact
-    if isinstance(certificate, str):
-        certificate = json.loads(certificate)
-    if isinstance(certificate, dict) and "exact" in certificate and "format" not in certificate:
-        certificate = certificate["exact"]
-    if not isinstance(certificate, dict) or certificate.get("format") != CERTIFICATE_FORMAT:
-        raise InputError(f"not a {CERTIFICATE_FORMAT} certificate")
+    data = _load(certificate)
+    body = _read_body(data)
     problems = []
-    if certificate.get("digest") != _digest(certificate):
-        problems.append("digest mismatch: the certificate was altered after it was issued")
     try:
-        steps = _check_claims(certificate)["steps"]
-    except (KeyError, ValueError, TypeError, ZeroDivisionError, IndexError) as err:
-        problems.append(f"malformed certificate data: {err}")
-        steps = []
+        digest = _digest(data)
+    except (TypeError, ValueError, RecursionError) as err:
+        raise InputError(f"certificate: cannot be serialised as JSON: {err}") from None
+    if data.get("digest") != digest:
+        problems.append("digest mismatch: the certificate was altered after it was issued")
+    steps = _claims(body)
     problems += [f"{s['claim']}: {s['why']}" for s in steps if not s["ok"]]
     proven = tuple(s["claim"] for s in steps if s["ok"])
     return RecheckResult(not problems and bool(steps), tuple(problems), proven)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import random
 
 import numpy as np
 import pytest
@@ -317,3 +318,587 @@ def test_deployment_proofs_on_random_teams(case, seed):
         assert 0.99 * margin <= tau <= margin * (1 + 1e-3)
     too_long = certify(sysm, exact=True, sample_period=1.01 * num.max_sample_period)
     assert too_long.exact_ok is False
+
+
+# ------------------------------------------- recheck hardening: untrusted certificates
+#
+# Contract: malformed or hostile input raises InputError naming the field, before any
+# exact arithmetic; well-formed data with false claims gives ok=False with reasons.
+
+
+@pytest.fixture(scope="module")
+def six_full():
+    """A paper-six certificate with every optional part (sampled and delayed loops)."""
+    return certify(design("paper-six"), exact=True, sample_period=0.02, delay=0.01).exact
+
+
+def _set(data: dict, path: tuple, value) -> dict:
+    out = copy.deepcopy(data)
+    target = out
+    for key in path[:-1]:
+        target = target[key]
+    target[path[-1]] = value
+    return out
+
+
+def _refused(certificate, match: str, seconds: float = 0.5) -> lapform.InputError:
+    """recheck raises InputError matching ``match``, and does so quickly."""
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(lapform.InputError, match=match) as err:
+        recheck(certificate)
+    assert time.perf_counter() - t0 < seconds
+    assert str(err.value).startswith("certificate: ")
+    assert isinstance(err.value, ValueError)
+    return err.value
+
+
+def _redigest(data: dict) -> dict:
+    from lapform.certify import _digest
+
+    data["digest"] = _digest(data)
+    return data
+
+
+def test_huge_exponent_is_refused_at_once(six_cert):
+    data = _set(six_cert.exact, ("gains", 3, 0), "1e999999")
+    _refused(data, r"^certificate: gains\[3\]\[0\]: '1e999999' is not a rational p/q")
+    _refused(json.dumps(data), r"gains\[3\]\[0\]: '1e999999'")
+
+
+@pytest.mark.parametrize(
+    "text", ["1.5", "1e3", "1E3", " 3", "3 ", "3\n", "0x10", "1_000", "٣", "+-3", "3/-4", "", "/3"]
+)
+def test_only_the_strict_rational_grammar_is_read(six_cert, text):
+    data = _set(six_cert.exact, ("weights", 1, 0), text)
+    _refused(data, r"^certificate: weights\[1\]\[0\]: .* is not a rational p/q")
+
+
+def test_zero_denominator_is_refused(six_cert):
+    _refused(
+        _set(six_cert.exact, ("formation_bound",), "1/0"), "formation_bound: .*zero denominator"
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("9" * 501, "numerator of 501 digits: at most 500"),
+        ("1/" + "7" * 501, "denominator of 501 digits: at most 500"),
+        ("-" + "9" * 10**6, r"\(1000001 characters\) is too long"),
+    ],
+)
+def test_too_many_digits_are_refused(six_cert, text, match):
+    err = _refused(_set(six_cert.exact, ("P_formation", 1, 2, 1), text), match)
+    assert str(err).startswith("certificate: P_formation[1][2][1]: ")
+    assert len(str(err)) < 300  # the message quotes the number, not all of it
+
+
+@pytest.mark.parametrize(
+    "path", [("delay", "tau"), ("delay", "formation_bound"), ("formation", 2, 0)]
+)
+def test_digits_up_to_the_cap_are_read_and_judged(six_full, path):
+    from lapform._exact import MAX_DIGITS
+
+    r = recheck(_redigest(_set(six_full, path, "9" * MAX_DIGITS)))
+    assert not r.ok and r.problems
+    assert all(p.strip() and not p.endswith(": ") for p in r.problems)
+
+
+@pytest.mark.parametrize(
+    ("path", "text", "match"),
+    [
+        (("gains", 2, 0), "1/" + "3" * 101, r"^certificate: gains: its entries, scaled to"),
+        (("P_formation", 1, 1, 0), "1/" + "3" * 101, r"P_formation: .* more than 100 digits"),
+        (("sampled", "P_velocity", 0, 0, 0), "3" * 101, "sampled.P_velocity: .* than 100"),
+        (("H_ff", 0, 1), "1/" + "3" * 101, r"H_ff: .* more than 100 digits \(at most 100 for the"),
+        (("formation_bound",), "1/" + "3" * 101, "formation_bound: .* 101 digits: at most 100"),
+        (("sampled", "period"), "3" * 101 + "/2", "sampled.period: .* 101 digits: at most 100"),
+        (("weights", 0, 0), "9" * 500, r"weights: .* than 500 digits \(at most 500 for 4 "),
+        (("formation", 0, 1), "1/" + "3" * 501, r"formation\[0\]\[1\]: .* 501 digits: at most 500"),
+    ],
+)
+def test_numbers_the_eliminations_use_are_capped(six_full, path, text, match):
+    """One long entry is enough: its denominator scales every entry of the matrix."""
+    _refused(_set(six_full, path, text), match)
+
+
+def test_the_team_cap_grows_with_the_team(six_cert):
+    """ξ solved from the kernel grows with the team: its cap is 120 digits per follower."""
+    from lapform.certify import MAX_DIGITS_PER_FOLLOWER, _read_body
+
+    data = certify(_random_team("float", 12, 12), exact=True).exact
+    cap = MAX_DIGITS_PER_FOLLOWER * (data["n"] - 2)
+    long = "1/" + "7" * 600  # beyond 500, within 1200 for ten followers
+    assert _read_body(_set(data, ("formation", 2, 0), long)).formation[2][0].q > 10**599
+    _refused(_set(six_cert.exact, ("formation", 2, 0), long), "formation.* at most 500")
+    _refused(_set(data, ("formation", 2, 0), "1/" + "7" * (cap + 1)), f"at most {cap}$")
+    wide = _set(data, ("weights", 0, 0), "1/" + "7" * 450)
+    assert _read_body(wide).n == 12
+    wide["weights"][1][0] = "1/" + "3" * 449 + "1"
+    wide["weights"][2][0] = "1/" + "1" * 449 + "3"  # three coprime 450-digit denominators
+    _refused(wide, rf"^certificate: weights: .* more than {cap} digits \(at most {cap} for 10 ")
+
+
+def test_max_length_digits_in_every_entry_are_refused_fast(six_full):
+    """Every number 500 digits over its own denominator: the common-denominator cap bites."""
+    from lapform._exact import MAX_DIGITS
+
+    counter = iter(range(10**6))
+
+    def swell(x):
+        if isinstance(x, dict):
+            return {
+                k: x[k] if k in ("format", "digest", "steps") else swell(v) for k, v in x.items()
+            }
+        if isinstance(x, list):
+            return [swell(v) for v in x]
+        if isinstance(x, str) and x.lstrip("-").replace("/", "").isdigit():
+            den = 10 ** (MAX_DIGITS - 1) + next(counter)
+            return f"{'9' * MAX_DIGITS}/{den}"
+        return x
+
+    data = swell(six_full)
+    _refused(data, r"^certificate: formation: its entries, scaled to integers by their least")
+    _refused(json.dumps(data), "more than 500 digits")
+
+
+def test_an_integer_beyond_pythons_digit_limit_is_refused(six_cert):
+    text = json.dumps(six_cert.exact).replace('"n": 6', '"n": ' + "9" * 5000)
+    _refused(text, "^certificate: not valid JSON: ")
+    _refused(_set(six_cert.exact, ("n",), 10**5000), r"^certificate: n: an integer of \d+ bits")
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("{not json", r"^certificate: not valid JSON: line 1 col 2: Expecting property name"),
+        ("", "^certificate: not valid JSON: line 1 col 1: Expecting value"),
+        ("[" * 100_000, "^certificate: not valid JSON: "),
+        ('{"format": "lapform-certificate/1", "n": NaN}', "NaN is not a number"),
+        ('{"format": "lapform-certificate/1", "n": Infinity}', "Infinity is not a number"),
+        ("[1, 2]", "expected a lapform-certificate/1 certificate .* got an array"),
+        ("42", r"got 42 \(int\)"),
+        ('{"format": "lapform-certificate/0"}', "format: 'lapform-certificate/0': not a"),
+    ],
+)
+def test_non_json_text_is_an_input_error(text, match):
+    _refused(text, match)
+
+
+def test_truncated_json_is_an_input_error(six_full):
+    text = json.dumps(six_full)
+    for cut in (1, len(text) // 3, len(text) - 1):
+        _refused(text[:cut], r"^certificate: not valid JSON: line 1 col \d+: ")
+    _refused(text.encode()[: len(text) // 2], "not valid JSON")
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        (("gains", 0, 0), 1, r"gains\[0\]\[0\]: 1 \(int\) is not a rational p/q string"),
+        (("weights", 2, 1), 0.5, r"weights\[2\]\[1\]: 0.5 \(float\) is not a rational"),
+        (("formation_bound",), None, "formation_bound: null is not a rational"),
+        (("n",), "6", r"^certificate: n: '6' is not an integer"),
+        (("n",), 6.0, r"n: 6.0 \(float\) is not an integer"),
+        (("n",), True, r"n: True \(bool\) is not an integer"),
+        (("edges", 0, 1), "2", r"edges\[0\]\[1\]: '2' is not an integer"),
+        (("delay", "precision"), "128", r"delay.precision: '128' is not an integer"),
+        (("sampled", "max_period", "formation"), "0.02", "max_period.formation: '0.02' is not a"),
+        (("sampled", "max_period", "velocity"), float("inf"), "inf .* is not a finite number"),
+    ],
+)
+def test_wrong_types_name_the_field(six_full, path, value, match):
+    _refused(_set(six_full, path, value), match)
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        (("sampled",), [], "sampled: expected an object, got an array"),
+        (("delay",), "yes", "delay: expected an object, got 'yes'"),
+        (("sampled", "max_period"), [0.1], "sampled.max_period: expected an object"),
+        (("gains",), {}, "gains: expected an array, got an object"),
+        (("P_formation", 0), {"0": 1}, r"P_formation\[0\]: expected an array, got an object"),
+        (("edges",), "0,2", "edges: expected an array"),
+    ],
+)
+def test_list_and_object_mixups_name_the_field(six_full, path, value, match):
+    _refused(_set(six_full, path, value), match)
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        ("n",),
+        ("leaders",),
+        ("formation",),
+        ("edges",),
+        ("weights",),
+        ("gains",),
+        ("formation_bound",),
+        ("velocity_bound",),
+        ("H_ff",),
+        ("H_fl",),
+        ("sampled", "period"),
+        ("delay", "precision"),
+    ],
+)
+def test_missing_keys_name_the_key(six_full, path):
+    data = copy.deepcopy(six_full)
+    target = data
+    for key in path[:-1]:
+        target = target[key]
+    del target[path[-1]]
+    _refused(data, f"^certificate: {'.'.join(path)}: missing$")
+
+
+def test_missing_format_and_empty_certificates_are_refused(six_cert):
+    data = copy.deepcopy(six_cert.exact)
+    del data["format"]
+    _refused(data, "format: null: not a lapform-certificate/1 certificate")
+    _refused(lapform.certify(design("paper-six")), "no exact part: certify with exact=True")
+    _refused({"exact": None, "stable": True}, "no exact part")
+
+
+@pytest.mark.parametrize("n", [2001, 10**6, 2, -1])
+def test_n_outside_the_cap_is_refused(six_cert, n):
+    _refused(_set(six_cert.exact, ("n",), n), rf"^certificate: n: {n} \(int\) is outside 3\.\.2000")
+
+
+def test_n_at_the_cap_with_wrong_shapes_is_refused_fast(six_full):
+    from lapform.certify import MAX_AGENTS
+
+    data = _set(six_full, ("n",), MAX_AGENTS)
+    _refused(data, r"formation: has 6 entries, expected 2000 \(one point per agent\)")
+    # shapes right up to P_formation: 2000 points, edges, weights and gains are read
+    data["formation"] = [["0", "0"]] * MAX_AGENTS
+    data["gains"] = [["1", "0"]] * MAX_AGENTS
+    _refused(data, r"P_formation: has 4 entries, expected 1998 \(a 1998×1998 matrix")
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        (("P_formation", 2), [["1", "0"]] * 3, r"P_formation\[2\]: has 3 entries, expected 4"),
+        (("P_velocity",), [], r"P_velocity: has 0 entries, expected 4 \(a 4×4 matrix"),
+        (("sampled", "P_formation", 0, 0), ["1"], r"P_formation\[0\]\[0\]: has 1 entries"),
+        (("H_fl", 1), ["0", "0", "0"], r"H_fl\[1\]: has 3 entries, expected 2 \(a 4×2 matrix"),
+        (("H_ff",), [["0"] * 4] * 5, "H_ff: has 5 entries, expected 4"),
+        (("weights",), [["1", "0"]] * 3, r"weights: has 3 entries, expected \d+ \(one per edge\)"),
+        (("gains", 4), ["1", "0", "0"], r"gains\[4\]: has 3 entries, expected 2"),
+        (("edges", 1), [0, 1, 2], r"edges\[1\]: has 3 entries, expected 2"),
+        (("edges",), [[0, 2]] * 31, "edges: has 31 entries, more than the 30 distinct edges"),
+    ],
+)
+def test_shape_mismatches_name_the_field(six_full, path, value, match):
+    _refused(_set(six_full, path, value), match)
+
+
+@pytest.mark.parametrize(
+    ("leaders", "match"),
+    [
+        ([0, 6], r"leaders\[1\]: 6 \(int\) is outside 0\.\.5"),
+        ([-1, 1], r"leaders\[0\]: -1 \(int\) is outside 0\.\.5"),
+        ([1, 1], "leaders: names agent 1 twice: the two leaders must differ"),
+        ([0, 1, 2], r"leaders: has 3 entries, expected 2 \(the two leaders\)"),
+        ([0], "leaders: has 1 entries, expected 2"),
+    ],
+)
+def test_leaders_out_of_range_or_repeated(six_cert, leaders, match):
+    _refused(_set(six_cert.exact, ("leaders",), leaders), match)
+
+
+def test_bad_edges_are_refused(six_cert):
+    edges = six_cert.exact["edges"]
+    _refused(_set(six_cert.exact, ("edges", 0, 0), 6), r"edges\[0\]\[0\]: 6 \(int\) is outside")
+    i = edges[2][1]
+    _refused(
+        _set(six_cert.exact, ("edges", 2), [i, i]), rf"edges\[2\]: \[{i}, {i}\] is a self-loop"
+    )
+    _refused(_set(six_cert.exact, ("edges", 3), edges[1]), r"edges\[3\]: .* repeats edges\[1\]")
+
+
+def test_an_edge_into_a_leader_is_a_false_claim_not_malformed(six_cert):
+    data = copy.deepcopy(six_cert.exact)
+    data["edges"][0] = [data["edges"][0][1], data["leaders"][0]]
+    r = recheck(_redigest(data))
+    assert not r.ok and r.problems == (
+        f"leader rows of L are zero: edges[0] = {data['edges'][0]} points into leader "
+        f"{data['leaders'][0]}: leaders hear nobody",
+    )
+
+
+@pytest.mark.parametrize("bits", [52, 1025, 10**6])
+def test_delay_precision_outside_its_range_is_refused(six_full, bits):
+    """lapform issues 128 bits; 4096 would cost minutes of enclosures for a large team."""
+    _refused(_set(six_full, ("delay", "precision"), bits), r"precision: .* outside 53\.\.1024")
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "culprit", "reason"),
+    [
+        (("formation_bound",), "-1", "formation: Re λ(D_f L_ff) > -1", "γ = -1 must be positive"),
+        (("formation_bound",), "0", "formation: Re λ(D_f L_ff) > 0", "γ = 0 must be positive"),
+        (("velocity_bound",), "-1/2", "velocity: Re λ(H_ff) > -1/2", "γ = -1/2 must be positive"),
+        (("delay", "formation_bound"), "-1/100", "uniform delay τ < τ_lo = -1/100", "must be"),
+        (("delay", "velocity_bound"), "0", "uniform delay τ < τ_lo = 0 s", "τ_lo = 0 s must be"),
+        (("delay", "tau"), "-1/100", "uniform delay", "the given delay τ = -1/100 s must be"),
+        (("sampled", "period"), "-1/50", "sampled formation loop at h = -1/50", "h = -1/50 s must"),
+        (("sampled", "period"), "0", "sampled velocity loop at h = 0", "h = 0 s must be positive"),
+    ],
+)
+def test_a_bound_that_is_not_positive_fails_with_a_reason(six_full, path, value, culprit, reason):
+    r = recheck(_redigest(_set(six_full, path, value)))
+    assert not r.ok
+    hits = [p for p in r.problems if p.startswith(culprit)]
+    assert hits and all(reason in p for p in hits), r.problems
+
+
+def _tampered(full: dict) -> list[dict]:
+    """Well-formed certificates (digest recomputed) with false claims of every kind."""
+    edits = [
+        (("formation_bound",), "2"),
+        (("formation_bound",), "-1"),
+        (("velocity_bound",), "0"),
+        (("velocity_bound",), "50"),
+        (("gains", full["leaders"][0], 0), "2"),
+        (("gains", 3, 0), "-1"),
+        (("weights", 0, 0), "7/3"),
+        (("formation", full["leaders"][1], 0), "0"),
+        (("P_formation", 0, 0, 0), "-1"),
+        (("P_formation", 0, 1, 1), "1/3"),  # not Hermitian
+        (("P_velocity",), None),
+        (("H_ff", 0, 0), "9"),
+        (("H_fl", 0, 0), "1"),
+        (("sampled", "period"), "1"),
+        (("sampled", "period"), "-1"),
+        (("sampled", "P_formation"), None),
+        (("sampled", "P_velocity", 1, 1, 0), "-1"),
+        (("sampled", "max_period"), {"formation": 0, "velocity": None}),
+        (("delay", "formation_bound"), "1"),
+        (("delay", "formation_bound"), None),
+        (("delay", "velocity_bound"), "-1"),
+        (("delay", "tau"), "1"),
+        (("delay", "tau"), "0"),
+        (("delay", "precision"), 53),
+    ]
+    return [_redigest(_set(full, path, value)) for path, value in edits]
+
+
+def test_every_failing_step_has_a_reason(six_full):
+    from lapform.certify import _check_claims
+
+    failed = 0
+    for data in _tampered(six_full):
+        steps = _check_claims(data)["steps"]
+        assert all(s["ok"] or s["why"].strip() for s in steps), steps
+        failed += sum(not s["ok"] for s in steps)
+        r = recheck(data)
+        assert r.problems == tuple(f"{s['claim']}: {s['why']}" for s in steps if not s["ok"])
+    assert failed >= 20
+
+
+def test_unserialisable_extra_data_is_an_input_error(six_cert):
+    data = copy.deepcopy(six_cert.exact)
+    data["note"] = data
+    _refused(data, "cannot be serialised as JSON")
+
+
+def test_recheck_result_reads_and_serialises(six_cert):
+    good = recheck(six_cert)
+    assert good.summary().startswith("recheck: every claim PROVEN again")
+    assert json.loads(json.dumps(good.to_dict())) == {
+        "ok": True,
+        "problems": [],
+        "proven": list(good.proven),
+    }
+    bad = recheck(_set(six_cert.exact, ("digest",), "0"))
+    assert not bad and "[FAILED] digest mismatch" in bad.summary()
+
+
+def _number_sizes(exact: dict) -> dict:
+    """What the caps bound, measured on a certificate, in digits.
+
+    ``digits``: the longest numerator or denominator but ξ's; ``team``: ξ and the
+    weights scaled to integers by the lcm of their denominators (they grow with the
+    team: ξ solved from the kernel, the least-norm weights); ``matrix``: the same for
+    the gains, H, the Lyapunov matrices, γ and h (shortest decimals, dyadic rounding).
+    """
+    import math
+    from fractions import Fraction
+
+    fields: dict[str, list[Fraction]] = {}
+
+    def walk(x, key):
+        if isinstance(x, dict):
+            for name, v in x.items():
+                if name not in ("format", "digest", "steps", "model"):
+                    walk(v, f"{key}.{name}".lstrip("."))
+        elif isinstance(x, list):
+            for v in x:
+                walk(v, key)
+        elif isinstance(x, str):
+            fields.setdefault(key, []).append(Fraction(x))
+
+    walk(exact, "")
+
+    def height(qs):
+        lcm = math.lcm(*(q.denominator for q in qs))
+        return max(len(str(lcm)), *(len(str(abs(q.numerator) * lcm // q.denominator)) for q in qs))
+
+    team = ("formation", "weights")
+    return {
+        "digits": max(
+            max(len(str(abs(q.numerator))), len(str(q.denominator)))
+            for key, qs in fields.items()
+            if key != "formation"
+            for q in qs
+        ),
+        "team": max(height(fields[key]) for key in team),
+        "matrix": max(
+            height(qs)
+            for key, qs in fields.items()
+            if key not in team and not key.startswith("delay.") and key != "gain_digits"
+        ),
+    }
+
+
+def _random_team(kind: str, n: int, seed: int) -> FormationSystem:
+    rng = np.random.default_rng(seed)
+    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
+    if kind == "float":  # full-precision float coordinates: the longest weights
+        shape = rng.uniform(-10, 10, n) + 1j * rng.uniform(-10, 10, n)
+    elif kind == "kernel":  # a bare Laplacian of two-decimal shape: ξ solved exactly
+        shape = np.round(rng.uniform(-10, 10, n), 2) + 1j * np.round(rng.uniform(-10, 10, n), 2)
+    else:
+        pts = rng.choice(441, n, replace=False)
+        shape = (pts % 21 - 10) + 1j * (pts // 21 - 10)
+    lap = lapform.design_weights(edges, shape, leaders=(0, 1))
+    if kind == "kernel":
+        lap = lapform.laplacian_from_matrix(lap.dense(), leaders=(0, 1))
+    return FormationSystem(lap, lapform.design_gains(lap).d, edges)
+
+
+@pytest.mark.parametrize(
+    "which",
+    [
+        "paper-six",
+        "paper-five",
+        pytest.param(("float", 12, 12), id="float-12"),
+        pytest.param(("int", 16, 17), id="int-16"),
+        pytest.param(("kernel", 16, 16), id="kernel-16"),
+        pytest.param(("float", 20, 20), id="float-20", marks=pytest.mark.slow),
+    ],
+)
+def test_genuine_certificates_are_far_inside_the_caps(which):
+    """The caps leave room over what lapform's own certificates need.
+
+    Measured for the caps (sampled and delayed loops included; random teams up to
+    n = 60 outside the suite): at most 40 digits a number (the weights of
+    full-precision float shapes; the built-in scenarios 13), ξ and the weights scaled
+    to integers at most 35 digits per follower (the same weights, or ξ solved from
+    the kernel of a bare Laplacian), everything else at most 20.
+    """
+    from lapform._exact import MAX_DIGITS
+    from lapform.certify import MAX_DIGITS_PER_FOLLOWER, MAX_MATRIX_DIGITS
+
+    sysm = design(which) if isinstance(which, str) else _random_team(*which)
+    num = certify(sysm)
+    cert = certify(
+        sysm, exact=True, sample_period=0.9 * num.max_sample_period, delay=0.9 * num.delay_margin
+    )
+    assert cert.exact_ok and recheck(cert).ok
+    sizes = _number_sizes(cert.exact)
+    k = cert.exact["n"] - 2
+    assert 10 * sizes["digits"] <= MAX_DIGITS, sizes
+    assert 3 * sizes["team"] <= max(MAX_DIGITS, MAX_DIGITS_PER_FOLLOWER * k), sizes
+    assert 5 * sizes["matrix"] <= MAX_MATRIX_DIGITS, sizes
+
+
+_JSON_VALUES = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**30), 10**30)
+    | st.floats(allow_nan=False)
+    | st.text(max_size=12)
+    | st.from_regex(r"-?[0-9]{1,30}(/[0-9]{1,30})?", fullmatch=True)
+    | st.sampled_from(["1e999999", "9" * 500, "9" * 501, "1/" + "7" * 500, "0", "1/0", "-1"]),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=3)
+    ),
+    max_leaves=8,
+)
+
+
+def _paths(x, prefix=()) -> list[tuple]:
+    out = [prefix] if prefix else []
+    if isinstance(x, dict):
+        for k, v in x.items():
+            out += _paths(v, (*prefix, k))
+    elif isinstance(x, list):
+        for i, v in enumerate(x):
+            out += _paths(v, (*prefix, i))
+    return out
+
+
+@st.composite
+def _mutations(draw, base: dict):
+    data = copy.deepcopy(base)
+    # a seeded Random picks paths uniformly (sampled_from and st.randoms favour the first)
+    rng = random.Random(draw(st.integers(0, 2**32 - 1)))
+    for _ in range(draw(st.integers(1, 3))):
+        paths = _paths(data)
+        if not paths:
+            break
+        path = rng.choice(paths)
+        parent = data
+        for key in path[:-1]:
+            parent = parent[key]
+        key = path[-1]
+        op = draw(st.sampled_from(["delete", "replace", "digits"]))
+        if op == "delete":
+            del parent[key]
+        elif op == "digits" and isinstance(parent[key], str):
+            at = draw(st.integers(0, len(parent[key])))
+            ins = draw(st.from_regex(r"[0-9]{1,600}", fullmatch=True))
+            parent[key] = parent[key][:at] + ins + parent[key][at:]
+        else:
+            parent[key] = draw(_JSON_VALUES)
+    return data, draw(st.booleans())
+
+
+def _body_text(data) -> str:
+    return json.dumps({k: v for k, v in data.items() if k != "steps"}, sort_keys=True)
+
+
+@pytest.fixture(scope="module")
+def six_full_text(six_full):
+    return _body_text(six_full)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data())
+def test_mutated_certificates_are_refused_or_rejected(six_full, six_full_text, data):
+    mutated, as_text = data.draw(_mutations(six_full))
+    try:
+        r = recheck(json.dumps(mutated) if as_text else mutated)
+    except lapform.InputError as err:
+        assert str(err).startswith("certificate: ")
+        return
+    if _body_text(mutated) != six_full_text:
+        assert not r.ok
+    if not r.ok:
+        assert r.problems and all(p.strip() and not p.endswith(": ") for p in r.problems)
+
+
+def test_an_enclosure_endpoint_with_a_huge_exponent_is_refused():
+    """to_fmpq would build 2**|exp| exactly: an exponent beyond ±2**20 bits is an error."""
+    from lapform import _exact
+
+    flint = _exact.flint
+    assert _exact.to_fmpq(flint.arb(3) / 4) == flint.fmpq(3, 4)
+    assert _exact.to_fmpq(flint.arb(2) ** 1000) == flint.fmpq(2**1000)
+    with pytest.raises(ValueError, match="binary exponent"):
+        _exact.to_fmpq(flint.arb(2) ** -(2**40))
