@@ -21,7 +21,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._validation import as_leaders, followers_of
+from ._validation import as_float, as_leaders, followers_of
 from .exceptions import (
     DegenerateDesignError,
     GraphConditionError,
@@ -503,10 +503,9 @@ def design_weights(
         raise InputError(f"method must be 'least-norm' or 'socp', got {method!r}")
     if method == "least-norm" and (bound is not None or sparsity):
         raise InputError("bound= and sparsity= need method='socp'")
-    if bound is not None and not bound > 0:
-        raise InputError(f"bound must be positive, got {bound}")
-    if sparsity < 0:
-        raise InputError(f"sparsity must be >= 0, got {sparsity}")
+    if bound is not None:
+        bound = as_float(bound, "bound", positive=True)
+    sparsity = as_float(sparsity, "sparsity", minimum=0.0)
     dup = g.duplicate_edge()
     if dup is not None:
         raise InputError(f"edge {dup} is listed twice; list each sensing edge once")

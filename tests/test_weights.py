@@ -280,3 +280,21 @@ def test_no_warnings_on_clean_design(paper_six):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         design_weights(paper_six.position_graph, paper_six.formation).verify()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"sparsity": float("nan")}, "sparsity"),
+        ({"sparsity": "0.1"}, "sparsity"),
+        ({"sparsity": -1.0}, "sparsity"),
+        ({"bound": "4"}, "bound"),
+        ({"bound": 0.0}, "bound"),
+    ],
+)
+def test_socp_options_are_checked_before_cvxpy(kwargs, match):
+    s = lapform.load_scenario("paper-six")
+    with pytest.raises(lapform.InputError, match=match):
+        lapform.design_weights(
+            s.position_graph, s.formation, leaders=s.leaders, method="socp", **kwargs
+        )
