@@ -34,7 +34,7 @@ import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
 import lapform
-from lapform.simulate import _linear_model
+from lapform._simulate import _linear_model
 
 
 def team(n: int, seed: int):

@@ -111,12 +111,16 @@ html_show_sourcelink = False
 
 
 def _home(obj) -> str | None:
-    """The public module an object is defined in: ``lapform.gains._region`` → ``lapform.gains``."""
+    """The module an object is documented under: ``lapform.gains._region`` → ``lapform.gains``.
+
+    A private module of a subpackage folds into the subpackage; a private top-level
+    module (``lapform._certify``) is its own section.
+    """
     modname = getattr(obj, "__module__", None)
     if not modname:
         return None
     parts = modname.split(".")
-    while len(parts) > 1 and parts[-1].startswith("_"):
+    while len(parts) > 2 and parts[-1].startswith("_"):
         parts.pop()
     return ".".join(parts)
 

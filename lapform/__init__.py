@@ -6,15 +6,13 @@ The pipeline follows the method one concept per module: :mod:`lapform.graph`
 :mod:`lapform.scenario` (scenario files).
 """
 
-import sys
-import types
 from importlib import import_module
 
 #: Where each public name lives: ``{submodule: names}``. The names are imported on first
 #: use (PEP 562), so ``import lapform`` and the command line's usage errors stay instant;
 #: numpy, scipy and the solvers load with the first function that needs them.
 _SOURCES = {
-    "certify": ("Certificate", "RecheckResult", "certify", "recheck"),
+    "_certify": ("Certificate", "RecheckResult", "certify", "recheck"),
     "exceptions": (
         "DegenerateDesignError",
         "GraphConditionError",
@@ -59,7 +57,7 @@ _SOURCES = {
         "speed_profile",
     ),
     "scenario": ("Scenario", "builtin_scenarios", "load_scenario"),
-    "simulate": ("Trajectory", "simulate"),
+    "_simulate": ("Trajectory", "simulate"),
     "solver": ("SolverStats",),
     "system": ("FormationSystem", "design", "realify"),
     "weights": (
@@ -76,9 +74,6 @@ _HOME = {name: module for module, names in _SOURCES.items() for name in names}
 #: Submodules reachable as attributes without an import statement (``lapform.gains``), as
 #: they were when ``import lapform`` loaded them all.
 _SUBMODULES = frozenset(_SOURCES) | {"navigation", "pipeline", "plotting", "report"}
-
-#: Public functions named like the module that defines them: the name means the function.
-_SHADOWED = frozenset(m for m, names in _SOURCES.items() if m in names)
 
 __all__ = [
     "Certificate",
@@ -161,26 +156,4 @@ def __getattr__(name: str):
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__) | _SUBMODULES)
-
-
-class _Package(types.ModuleType):
-    """The package's module type: importing ``lapform.certify`` keeps the function.
-
-    The import system sets a submodule as an attribute of its package once it has run
-    (``lapform.certify = <module lapform.certify>``); for :data:`_SHADOWED` names the
-    function of that module is kept instead, so ``lapform.certify(...)`` and
-    ``lapform.simulate(...)`` work whichever code imported the modules first.
-    """
-
-    def __setattr__(self, name: str, value) -> None:
-        if (
-            name in _SHADOWED
-            and isinstance(value, types.ModuleType)
-            and value.__name__ == f"{__name__}.{name}"
-        ):
-            value = getattr(value, name)
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
+    return sorted(set(globals()) | set(__all__) | {m for m in _SUBMODULES if m[0] != "_"})

@@ -382,7 +382,7 @@ def _drive(
 ):
     """One run along a planned path at a given speed: reference, simulation, safety."""
     from . import planning
-    from .simulate import simulate
+    from ._simulate import simulate
 
     xi = system.formation.points
     profile = planning.speed_profile(path.waypoints, speed=speed, max_accel=accel, dt=dt)

@@ -171,10 +171,10 @@ def analyse(
     Analysis
     """
     from . import gains as gains_mod
-    from .certify import certify
+    from ._certify import certify
+    from ._simulate import simulate
     from .graph import check_two_rooted
     from .scenario import Scenario, load_scenario
-    from .simulate import simulate
     from .system import FormationSystem
     from .weights import design_weights, laplacian_from_matrix, velocity_laplacian
 

@@ -73,7 +73,7 @@ def _new_axes(ax: Axes | None, figsize: tuple[float, float]) -> Axes:
 
 
 def _check_trajectory(traj, what: str, *, needs_formation: bool) -> None:
-    from .simulate import Trajectory
+    from ._simulate import Trajectory
 
     if not isinstance(traj, Trajectory):
         raise InputError(

@@ -89,7 +89,7 @@ def test_tampering_is_caught(six_cert, path):
 
 def test_tampered_claims_fail_on_their_own(six_cert):
     """Even with a recomputed digest, a false claim does not survive the recheck."""
-    from lapform.certify import _digest
+    from lapform._certify import _digest
 
     data = copy.deepcopy(six_cert.exact)
     data["formation_bound"] = "2"  # the margin is 1.057: Re λ > 2 is false
@@ -193,7 +193,7 @@ def test_sampled_loop_fails_beyond_the_max_period_quoting_it():
 
 
 def test_sampled_certificate_rechecks_and_catches_a_changed_period(six_sampled):
-    from lapform.certify import _digest
+    from lapform._certify import _digest
 
     assert recheck(json.dumps(six_sampled.to_dict())).ok
     data = copy.deepcopy(six_sampled.exact)
@@ -217,7 +217,7 @@ def test_sampled_certificate_rechecks_and_catches_a_changed_period(six_sampled):
     ],
 )
 def test_false_deployment_claims_fail_on_their_own(six_sampled, path, value, culprit):
-    from lapform.certify import _digest
+    from lapform._certify import _digest
 
     data = copy.deepcopy(six_sampled.exact)
     target = data
@@ -355,7 +355,7 @@ def _refused(certificate, match: str, seconds: float = 0.5) -> lapform.InputErro
 
 
 def _redigest(data: dict) -> dict:
-    from lapform.certify import _digest
+    from lapform._certify import _digest
 
     data["digest"] = _digest(data)
     return data
@@ -426,7 +426,7 @@ def test_numbers_the_eliminations_use_are_capped(six_full, path, text, match):
 
 def test_the_team_cap_grows_with_the_team(six_cert):
     """ξ solved from the kernel grows with the team: its cap is 120 digits per follower."""
-    from lapform.certify import MAX_DIGITS_PER_FOLLOWER, _read_body
+    from lapform._certify import MAX_DIGITS_PER_FOLLOWER, _read_body
 
     data = certify(_random_team("float", 12, 12), exact=True).exact
     cap = MAX_DIGITS_PER_FOLLOWER * (data["n"] - 2)
@@ -568,7 +568,7 @@ def test_n_outside_the_cap_is_refused(six_cert, n):
 
 
 def test_n_at_the_cap_with_wrong_shapes_is_refused_fast(six_full):
-    from lapform.certify import MAX_AGENTS
+    from lapform._certify import MAX_AGENTS
 
     data = _set(six_full, ("n",), MAX_AGENTS)
     _refused(data, r"formation: has 6 entries, expected 2000 \(one point per agent\)")
@@ -688,7 +688,7 @@ def _tampered(full: dict) -> list[dict]:
 
 
 def test_every_failing_step_has_a_reason(six_full):
-    from lapform.certify import _check_claims
+    from lapform._certify import _check_claims
 
     failed = 0
     for data in _tampered(six_full):
@@ -801,8 +801,8 @@ def test_genuine_certificates_are_far_inside_the_caps(which):
     to integers at most 35 digits per follower (the same weights, or ξ solved from
     the kernel of a bare Laplacian), everything else at most 20.
     """
+    from lapform._certify import MAX_DIGITS_PER_FOLLOWER, MAX_MATRIX_DIGITS
     from lapform._exact import MAX_DIGITS
-    from lapform.certify import MAX_DIGITS_PER_FOLLOWER, MAX_MATRIX_DIGITS
 
     sysm = design(which) if isinstance(which, str) else _random_team(*which)
     num = certify(sysm)

@@ -342,9 +342,9 @@ def test_lazy_names_are_the_eager_ones():
 
 @pytest.mark.parametrize("first", ["the modules", "the functions"])
 def test_certify_and_simulate_stay_functions_whatever_is_imported_first(first):
-    # `import lapform.certify` sets the package attribute to the module: the package
-    # keeps the function of the same name instead
-    imports = "import lapform.certify, lapform.simulate, lapform.pipeline\n"
+    # the implementations are private modules (lapform._certify, lapform._simulate), so
+    # importing them never replaces the public functions of the same name
+    imports = "import lapform._certify, lapform._simulate, lapform.pipeline\n"
     functions = "f, g = lapform.certify, lapform.simulate\n"
     code = (
         "import numpy as np, lapform\n"
