@@ -121,3 +121,21 @@ def paper_five():
     from lapform import load_scenario
 
     return load_scenario("paper-five")
+
+
+#: A four-robot team that designs, certifies and simulates in about a second (CLI tests).
+SQUARE_TEAM = """
+name = "square"
+[formation]
+points = [[0, 0], [1, 0], [1, 1], [0, 1]]
+[graph]
+position = [[0, 2], [1, 2], [0, 3], [2, 3]]
+[gains]
+method = "ballantine"
+bound = 2.0
+[initial]
+positions = ["0", "1.5", "2+1j", "-1j"]
+[motion]
+leader_velocity = "0.2+0.1j"
+duration = 30
+"""

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import SQUARE_TEAM
 
 import lapform
 
@@ -23,21 +24,8 @@ def run(*args, cwd=None, timeout=300):
     )
 
 
-SQUARE = """
-name = "square <b>&"
-[formation]
-points = [[0, 0], [1, 0], [1, 1], [0, 1]]
-[graph]
-position = [[0, 2], [1, 2], [0, 3], [2, 3]]
-[gains]
-method = "ballantine"
-bound = 2.0
-[initial]
-positions = ["0", "1.5", "2+1j", "-1j"]
-[motion]
-leader_velocity = "0.2+0.1j"
-duration = 30
-"""
+#: The CLI tests' team, with characters the report must escape in its name.
+SQUARE = SQUARE_TEAM.replace('name = "square"', 'name = "square <b>&"', 1)
 
 
 @pytest.fixture

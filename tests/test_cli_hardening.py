@@ -19,6 +19,7 @@ import sys
 import tempfile
 
 import pytest
+from conftest import SQUARE_TEAM
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -33,22 +34,6 @@ needs_permissions = pytest.mark.skipif(
 )
 
 HEAVY = ("numpy", "scipy", "numba", "cvxpy", "casadi", "matplotlib", "control", "flint")
-
-SQUARE = """
-name = "square"
-[formation]
-points = [[0, 0], [1, 0], [1, 1], [0, 1]]
-[graph]
-position = [[0, 2], [1, 2], [0, 3], [2, 3]]
-[gains]
-method = "ballantine"
-bound = 2.0
-[initial]
-positions = ["0", "1.5", "2+1j", "-1j"]
-[motion]
-leader_velocity = "0.2+0.1j"
-duration = 30
-"""
 
 
 def tree(folder) -> set[str]:
@@ -105,7 +90,7 @@ def cli(capsys, *argv) -> tuple[int, str, str]:
 @pytest.fixture
 def square(tmp_path):
     p = tmp_path / "square.toml"
-    p.write_text(SQUARE)
+    p.write_text(SQUARE_TEAM)
     return p
 
 
@@ -231,7 +216,7 @@ def test_folder_outputs_keep_other_files_and_refuse_a_folder_in_a_files_place(
 def test_scenario_checks_before_the_computation(tmp_path, capsys, analyses, square):
     # was: a missing [initial] / [navigation] table was found after the whole analysis
     bare = tmp_path / "bare.toml"
-    bare.write_text(SQUARE.split("[initial]")[0])
+    bare.write_text(SQUARE_TEAM.split("[initial]")[0])
     code, _, err = cli(capsys, "simulate", bare)
     assert code == 2 and "[initial] positions are needed to simulate" in err
     code, _, err = cli(capsys, "navigate", square)
@@ -465,7 +450,7 @@ def test_fuzzed_argument_lists(tmp_path, capsys, cheap_analyses, case):
     box = tempfile.mkdtemp(dir=tmp_path)
     try:
         with open(os.path.join(box, "square.toml"), "w") as fh:
-            fh.write(SQUARE)
+            fh.write(SQUARE_TEAM)
         with open(os.path.join(box, "afile"), "w") as fh:
             fh.write("x")
         os.mkdir(os.path.join(box, "adir"))
