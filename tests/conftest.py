@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections import deque
 
 import numpy as np
@@ -14,9 +15,12 @@ settings.register_profile(
     max_examples=200,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
-    derandomize=False,
+    # the same examples on every machine and run: CI cannot fail on a draw it never
+    # made before (explore with HYPOTHESIS_PROFILE=explore)
+    derandomize=True,
 )
-settings.load_profile("lapform")
+settings.register_profile("explore", parent=settings.get_profile("lapform"), derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "lapform"))
 
 
 def two_rooted_edges(rng: np.random.Generator, n: int, extra: int) -> list[tuple[int, int]]:

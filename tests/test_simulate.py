@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import two_rooted_graphs
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import lapform
@@ -169,8 +169,14 @@ class TestErrors:
         assert np.all(np.isfinite(tr.positions))
 
 
+# a Ballantine design with margin 1.3e-4: it converges, over 3e5 s
+_SLOW_EDGES = "86 84 87 89 26 64 61 60 67 41 40 49 43 14 10 17 15 13 04 01 75 94 93 56 54 50 53 37"
+SLOW_DESIGN = (10, [(int(e[0]), int(e[1])) for e in _SLOW_EDGES.split()], (8, 2))
+
+
 @settings(max_examples=30)
 @given(two_rooted_graphs(max_n=10), st.integers(0, 2**32 - 1))
+@example(SLOW_DESIGN, 1)
 def test_random_certified_designs_converge_to_the_shape(case, seed):
     n, edges, roots = case
     rng = np.random.default_rng(seed)
@@ -182,7 +188,8 @@ def test_random_certified_designs_converge_to_the_shape(case, seed):
     gains = lapform.design_gains(lap, method="ballantine", bound=5.0)
     system = FormationSystem(lap, gains, edges)
     rate = min(system.formation_margin(), system.velocity_margin())
-    horizon = min(40.0 / rate, 4000.0)
+    # 40 time constants of the slowest mode, however slow: the samples are exact
+    horizon = 40.0 / rate
     p0 = rng.normal(size=n) * 3 + 1j * rng.normal(size=n) * 3
     if abs(p0[roots[0]] - p0[roots[1]]) < 1e-3:
         return
