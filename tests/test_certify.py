@@ -105,16 +105,24 @@ def test_bare_matrix_system_cannot_be_proven_exactly():
     assert "without a shape" in c.exact["steps"][0]["why"]
 
 
-@settings(max_examples=25)
-@given(two_rooted_graphs(max_n=9), st.integers(0, 2**32 - 1), st.floats(0.5, 3.0))
-def test_numeric_and_exact_verdicts_agree(case, seed, flip):
+def _integer_shape_team(case, seed):
+    """``(least-norm Laplacian, rng)`` of a random team with an integer shape, or ``None``."""
     n, edges, roots = case
     rng = np.random.default_rng(seed)
     shape = rng.integers(-5, 6, n) + 1j * rng.integers(-5, 6, n)
     try:
-        lap = lapform.design_weights(edges, shape, leaders=roots)
+        return lapform.design_weights(edges, shape, leaders=roots), rng
     except (lapform.InvalidFormationError, lapform.DegenerateDesignError):
+        return None
+
+
+@settings(max_examples=25)
+@given(two_rooted_graphs(max_n=9), st.integers(0, 2**32 - 1), st.floats(0.5, 3.0))
+def test_numeric_and_exact_verdicts_agree(case, seed, flip):
+    team = _integer_shape_team(case, seed)
+    if team is None:
         return
+    (lap, rng), edges = team, case[1]
     gains = lapform.design_gains(lap, method="ballantine", bound=2.0)
     d = gains.d.copy()
     if flip > 1.5:  # half of the cases: a random follower's gain turned around
@@ -297,13 +305,10 @@ def test_deployment_proof_needs_exact(name):
 @settings(max_examples=20)
 @given(two_rooted_graphs(max_n=9), st.integers(0, 2**32 - 1))
 def test_deployment_proofs_on_random_teams(case, seed):
-    n, edges, roots = case
-    rng = np.random.default_rng(seed)
-    shape = rng.integers(-5, 6, n) + 1j * rng.integers(-5, 6, n)
-    try:
-        lap = lapform.design_weights(edges, shape, leaders=roots)
-    except (lapform.InvalidFormationError, lapform.DegenerateDesignError):
+    team = _integer_shape_team(case, seed)
+    if team is None:
         return
+    (lap, _), edges = team, case[1]
     sysm = FormationSystem(lap, lapform.design_gains(lap, method="ballantine", bound=2.0).d, edges)
     if sysm.formation_margin() < 1e-5 or sysm.velocity_margin() < 1e-6:
         return
