@@ -1,0 +1,1021 @@
+"""From a design to robots: the sampled-data distributed controller
+(:ref:`concepts-deployment`).
+
+Every follower i runs, once per sample period h, on what it measures and hears:
+
+    u_i[k]   = γ_i[k] + d_i Σ_j w_ij (p_j[k] − p_i[k])          (its velocity command)
+    γ_i[k+1] = γ_i[k] + h Σ_j h_ij (γ_j[k] − γ_i[k])             (its velocity estimate)
+
+the forward-Euler form of eq. 8-11. With p[k+1] = p[k] + h·u[k] (a zero-order hold on a
+single integrator) the followers' loop is block triangular with blocks I − h·D_f L_ff and
+I − h·H_ff, so it is stable exactly when |1 − hλ| < 1 for every eigenvalue λ of both,
+i.e. h < min 2 Re λ / |λ|². :class:`Controller` refuses a sample period at or above that
+bound and names the largest safe one.
+
+Leaders track a reference with feedback, u_l = g·V + k_l (p_ref − p_l), so a robot pushed
+off its path (by the safety filter, by contact) returns to it instead of redefining the
+formation. The reference governor g = min(1, v_max / max_f |u_f|) slows the leaders'
+reference while a follower's command is saturated, so the team keeps its shape instead
+of stretching. Commands are limited to v_max by per-robot norm scaling (direction kept)
+or, with a safety filter, inside the filter's QP (:mod:`lapform.safety`).
+
+Unicycles (ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω) are driven through the point
+q = p + l·e^{jθ} ahead of the axle, a single integrator under v = Re(u e^{−jθ}),
+ω = Im(u e^{−jθ}) / l; the law runs on the q points.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from ._validation import as_complex_vector, as_float, as_int, as_leaders
+from .exceptions import InfeasibleError, InputError
+
+__all__ = [
+    "CONTROLLER_FORMAT",
+    "Agent",
+    "ArenaFit",
+    "Controller",
+    "DeployRun",
+    "Unicycle",
+    "fit_to_arena",
+    "sampled_limits",
+]
+
+#: Format tag of controller files; a reader refuses other formats.
+CONTROLLER_FORMAT = "lapform-controller/1"
+
+
+# --------------------------------------------------------------------------- robots
+
+
+@dataclass(frozen=True)
+class Unicycle:
+    """Unicycle robots driven through a point ahead of the axle.
+
+    Parameters
+    ----------
+    lookahead : float
+        l > 0 (m): the controlled point is p + l·e^{jθ}.
+    max_speed : float, optional
+        |v| limit (m/s).
+    max_turn_rate : float, optional
+        |ω| limit (rad/s).
+    """
+
+    lookahead: float
+    max_speed: float | None = None
+    max_turn_rate: float | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "lookahead", as_float(self.lookahead, "lookahead", positive=True))
+        for name in ("max_speed", "max_turn_rate"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, as_float(value, name, positive=True))
+
+    def points(self, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        """The controlled points q = p + l·e^{jθ}."""
+        return positions + self.lookahead * np.exp(1j * headings)
+
+    def commands(self, u: np.ndarray, headings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(v, ω) for single-integrator commands u at the controlled points, limited."""
+        rot = u * np.exp(-1j * headings)
+        v, w = rot.real, rot.imag / self.lookahead
+        if self.max_speed is not None:
+            v = np.clip(v, -self.max_speed, self.max_speed)
+        if self.max_turn_rate is not None:
+            w = np.clip(w, -self.max_turn_rate, self.max_turn_rate)
+        return v, w
+
+    @staticmethod
+    def integrate(positions, headings, v, w, dt: float):
+        """Exact motion over dt under constant (v, ω): arcs, or lines where ω = 0."""
+        turn = w * dt
+        small = np.abs(turn) < 1e-9
+        # (e^{jΔθ} − 1)/(jω), written to stay accurate as ω → 0
+        chord = np.where(
+            small,
+            dt * (1 + 0.5j * turn),
+            (np.exp(1j * turn) - 1) / (1j * np.where(small, 1.0, w)),
+        )
+        return positions + v * np.exp(1j * headings) * chord, headings + turn
+
+
+def sampled_limits(system) -> dict[str, float]:
+    """The largest stable sample periods of a system's two follower loops.
+
+    Returns ``{"formation": h_M, "velocity": h_H, "max_dt": min}`` with
+    h = min 2 Re λ / |λ|² over the eigenvalues of D_f L_ff and H_ff (0 when a loop is
+    not stable).
+
+    Notes
+    -----
+    Dense eigenvalues, O(k³) for k followers.
+    """
+    from .gains._region import spectrum_limits
+
+    b = system.blocks()
+    m = b["D_f"][:, None] * b["L_ff"]
+    h_m = spectrum_limits(np.linalg.eigvals(m))["max_sample_period"]
+    h_h = spectrum_limits(np.linalg.eigvals(b["H_ff"]))["max_sample_period"]
+    return {"formation": float(h_m), "velocity": float(h_h), "max_dt": float(min(h_m, h_h))}
+
+
+def _team_positions(positions, n: int):
+    """Positions in any of the usual layouts -> (complex (n,), headings or None, layout).
+
+    Layouts: complex (n,), ``[x, y]`` rows (n, 2), simulator columns (2, n) or poses
+    (3, n) with the heading in the third row.
+    """
+    arr = positions
+    if isinstance(arr, np.ndarray) and arr.ndim == 2 and not np.iscomplexobj(arr):
+        if arr.shape == (2, n) and n != 2:
+            z = as_complex_vector(arr.T, "positions", length=n)
+            return z, None, "columns"
+        if arr.shape == (3, n):
+            z = as_complex_vector(arr[:2].T, "positions", length=n)
+            th = np.asarray(arr[2], dtype=float)
+            if not np.all(np.isfinite(th)):
+                raise InputError("positions: the headings (third row) must be finite")
+            return z, th, "columns"
+        if arr.shape == (n, 2):
+            return as_complex_vector(arr, "positions", length=n), None, "rows"
+        raise InputError(
+            f"positions: expected {n} complex numbers, an ({n}, 2) array of [x, y] rows, a "
+            f"(2, {n}) array of columns or (3, {n}) poses; got shape {arr.shape}"
+        )
+    return as_complex_vector(arr, "positions", length=n), None, "complex"
+
+
+def _headings(headings, n: int) -> np.ndarray:
+    th = np.asarray(headings, dtype=float)
+    if th.shape != (n,) or not np.all(np.isfinite(th)):
+        raise InputError(f"headings: expected {n} finite angles (rad), got shape {th.shape}")
+    return th
+
+
+def _closest_pair(z: np.ndarray) -> tuple[float, int, int]:
+    """Smallest distance between two points and the pair (k-d tree, O(n log n))."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.column_stack([z.real, z.imag]))
+    d, idx = tree.query(np.column_stack([z.real, z.imag]), k=2)
+    i = int(np.argmin(d[:, 1]))
+    return float(d[i, 1]), i, int(idx[i, 1])
+
+
+# --------------------------------------------------------------------------- one robot
+
+
+@dataclass(frozen=True, eq=False)
+class Agent:
+    """What one robot holds and computes: its neighbours, weights, gain and H row.
+
+    Attributes
+    ----------
+    index : int
+    role : {"leader", "follower"}
+    neighbours : ndarray of int
+        Its in-neighbours j in the position graph (w_ij ≠ 0).
+    weights : ndarray of complex
+        w_ij = −L_ij for those neighbours.
+    gain : complex
+        d_i.
+    velocity_neighbours : ndarray of int
+        Its in-neighbours in the velocity graph.
+    velocity_weights : ndarray of float
+        h_ij = −H_ij for those.
+    dt : float
+    max_speed : float or None
+    leader_gain : float
+        k_l of a leader's tracking feedback.
+    """
+
+    index: int
+    role: str
+    neighbours: np.ndarray = field(repr=False)
+    weights: np.ndarray = field(repr=False)
+    gain: complex
+    velocity_neighbours: np.ndarray = field(repr=False)
+    velocity_weights: np.ndarray = field(repr=False)
+    dt: float
+    max_speed: float | None = None
+    leader_gain: float = 1.0
+
+    def command(self, position, neighbour_positions, estimate, neighbour_estimates):
+        """A follower's command and next velocity estimate from its neighbours alone.
+
+        Parameters
+        ----------
+        position : complex
+            Its own (controlled) position p_i.
+        neighbour_positions : array_like of complex
+            p_j for ``neighbours``, in that order.
+        estimate : complex
+            Its velocity estimate γ_i.
+        neighbour_estimates : array_like of complex
+            γ_j for ``velocity_neighbours``, in that order.
+
+        Returns
+        -------
+        (u_i, γ_i next) : tuple of complex
+            The command before the speed limit, and the estimate for the next step.
+        """
+        if self.role != "follower":
+            raise InputError(f"robot {self.index} is a leader; use lead()")
+        pj = np.asarray(neighbour_positions, dtype=complex)
+        gj = np.asarray(neighbour_estimates, dtype=complex)
+        u = estimate + self.gain * np.dot(self.weights, pj - position)
+        nxt = estimate + self.dt * np.dot(self.velocity_weights, gj - estimate)
+        return complex(u), complex(nxt)
+
+    def lead(self, position, reference, velocity):
+        """A leader's command: feedforward plus feedback to its reference position."""
+        if self.role != "leader":
+            raise InputError(f"robot {self.index} is a follower; use command()")
+        return complex(velocity + self.leader_gain * (reference - position))
+
+    def limit(self, u: complex) -> complex:
+        """The command scaled to |u| <= max_speed, direction kept."""
+        if self.max_speed is None or abs(u) <= self.max_speed:
+            return u
+        return u * (self.max_speed / abs(u))
+
+    def to_dict(self) -> dict:
+        """JSON-safe form: everything the robot needs, nothing of the others."""
+        return {
+            "format": CONTROLLER_FORMAT,
+            "robot": self.index,
+            "role": self.role,
+            "neighbours": self.neighbours.tolist(),
+            "weights": [[w.real, w.imag] for w in self.weights.tolist()],
+            "gain": [self.gain.real, self.gain.imag],
+            "velocity_neighbours": self.velocity_neighbours.tolist(),
+            "velocity_weights": self.velocity_weights.tolist(),
+            "dt": self.dt,
+            "max_speed": self.max_speed,
+            "leader_gain": self.leader_gain,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Agent:
+        """Rebuild from :meth:`to_dict`."""
+        try:
+            if data.get("format") != CONTROLLER_FORMAT:
+                raise InputError(
+                    f"robot file format {data.get('format')!r}; expected {CONTROLLER_FORMAT!r}"
+                )
+            w = np.array([complex(a, b) for a, b in data["weights"]], dtype=complex)
+            nb = np.array(data["neighbours"], dtype=np.int64)
+            vn = np.array(data["velocity_neighbours"], dtype=np.int64)
+            vw = np.array(data["velocity_weights"], dtype=float)
+            if nb.shape != w.shape or vn.shape != vw.shape:
+                raise InputError("neighbours and weights have different lengths")
+            return cls(
+                index=as_int(data["robot"], "robot", minimum=0),
+                role=data["role"],
+                neighbours=nb,
+                weights=w,
+                gain=complex(*data["gain"]),
+                velocity_neighbours=vn,
+                velocity_weights=vw,
+                dt=as_float(data["dt"], "dt", positive=True),
+                max_speed=None
+                if data["max_speed"] is None
+                else as_float(data["max_speed"], "max_speed", positive=True),
+                leader_gain=as_float(data["leader_gain"], "leader_gain", positive=True),
+            )
+        except (KeyError, TypeError, ValueError) as err:
+            if isinstance(err, InputError):
+                raise
+            raise InputError(f"malformed robot entry: {err!r}") from None
+
+
+# --------------------------------------------------------------------------- the team
+
+
+class Controller:
+    """The team's sampled-data controller, one robot's law stacked for every robot.
+
+    Parameters
+    ----------
+    system : FormationSystem, Scenario or scenario name/path
+        The closed loop (a scenario is designed first with :func:`~lapform.design`).
+    dt : float
+        Sample period (s); refused at or above the largest stable one.
+    max_speed : float, optional
+        Speed limit of every robot (m/s): commands are scaled to it, direction kept.
+    leader_velocity : complex, pair, callable or (times, values)
+        The leaders' reference velocity V, as in :func:`~lapform.simulate`; a callable
+        or schedule is evaluated at the governed reference time.
+    leader_gain : float
+        k_l (1/s) of the leaders' tracking feedback; needs k_l·dt < 1.
+    governor : bool
+        Slow the leaders' reference while a follower is saturated.
+    unicycle : Unicycle, optional
+        Drive unicycles through their look-ahead points.
+    safety : SafetyFilter or float, optional
+        An inter-robot safety filter, or its safety distance d_s (m) (needs ``max_speed``;
+        with unicycles the look-ahead points keep d_s + 2l, so the bodies keep d_s).
+    grid_map : GridMap, optional
+        Walls for a filter built from a distance.
+
+    Attributes
+    ----------
+    system : FormationSystem
+    agents : list of Agent
+    limits : dict
+        :func:`sampled_limits` of the design.
+    estimates : ndarray of complex
+        The velocity estimates γ (leaders: their last reference velocity).
+    last : dict
+        What the last step did: ``governor``, ``saturated`` (robots), ``safety``
+        (:class:`~lapform.safety.SafetyStep` or None), ``nominal`` commands.
+
+    Examples
+    --------
+    >>> import numpy as np, lapform
+    >>> s = lapform.load_scenario("paper-six")
+    >>> ctl = lapform.Controller(lapform.design(s), dt=0.01, leader_velocity=s.leader_velocity)
+    >>> u = ctl.step(s.initial_positions)
+    >>> u.shape
+    (6,)
+    >>> lapform.Controller(lapform.design(s), dt=0.05)
+    Traceback (most recent call last):
+    ...
+    lapform.exceptions.InputError: dt = 0.05 s is at or above the largest stable sample period ...
+    """
+
+    def __init__(
+        self,
+        system,
+        *,
+        dt: float,
+        max_speed: float | None = None,
+        leader_velocity=0j,
+        leader_gain: float = 1.0,
+        governor: bool = True,
+        unicycle: Unicycle | None = None,
+        safety=None,
+        grid_map=None,
+    ):
+        from ._simulate import _schedule
+        from .system import FormationSystem
+        from .system import design as build
+
+        if not isinstance(system, FormationSystem):
+            system = build(system)
+        self.system = system
+        self.dt = as_float(dt, "dt", positive=True)
+        self.max_speed = (
+            None if max_speed is None else as_float(max_speed, "max_speed", positive=True)
+        )
+        self.leader_gain = as_float(leader_gain, "leader_gain", positive=True)
+        if self.leader_gain * self.dt >= 1:
+            raise InputError(
+                f"leader_gain·dt = {self.leader_gain * self.dt:.3g} must be below 1 (the leaders' "
+                f"sampled tracking loop would overshoot); lower leader_gain below {1 / self.dt:.4g}"
+            )
+        if unicycle is not None and not isinstance(unicycle, Unicycle):
+            raise InputError("unicycle must be a lapform.Unicycle(lookahead, ...)")
+        self.unicycle = unicycle
+        self.governor = bool(governor)
+        self.limits = sampled_limits(system)
+        self._check_dt()
+        self._v_of, _ = _schedule(leader_velocity, "leader_velocity", pair=True)
+        self.safety = self._safety(safety, grid_map)
+        self._build()
+        self.reset()
+
+    # -- construction
+
+    def _check_dt(self) -> None:
+        lim = self.limits
+        if lim["max_dt"] <= 0:
+            raise InputError("the design is not stable; certify it before deploying")
+        if self.dt >= lim["max_dt"]:
+            loop = "D_f L_ff" if lim["formation"] <= lim["velocity"] else "H_ff"
+            raise InputError(
+                f"dt = {self.dt:g} s is at or above the largest stable sample period "
+                f"{lim['max_dt']:.4g} s of this design (the sampled loop I − dt·{loop} has an "
+                f"eigenvalue outside the unit circle); run the robots with dt < "
+                f"{lim['max_dt']:.4g} s, or design the gains for this period "
+                f"(design_gains(..., sample_period={self.dt:g}))"
+            )
+
+    def _safety(self, safety, grid_map):
+        from .safety import SafetyFilter
+
+        if safety is None:
+            return None
+        if isinstance(safety, SafetyFilter):
+            return safety
+        if self.max_speed is None:
+            raise InputError("a safety filter needs max_speed (it bounds how far robots move)")
+        ds = as_float(safety, "safety", positive=True)
+        extra = 2 * self.unicycle.lookahead if self.unicycle is not None else 0.0
+        return SafetyFilter(ds + extra, max_speed=self.max_speed, grid_map=grid_map)
+
+    def _build(self) -> None:
+        sysm = self.system
+        n = sysm.n
+        lmat = sp.csr_array(sysm.L)
+        hmat = sp.csr_array(sysm.H)
+        self._lap, self._hlap = lmat, hmat
+        self._f = sysm.followers
+        self._lead = np.array(sysm.leaders)
+        roles = np.full(n, "follower", dtype=object)
+        roles[self._lead] = "leader"
+        agents = []
+        for i in range(n):
+            lo, hi = lmat.indptr[i], lmat.indptr[i + 1]
+            cols, vals = lmat.indices[lo:hi], lmat.data[lo:hi]
+            keep = cols != i
+            vlo, vhi = hmat.indptr[i], hmat.indptr[i + 1]
+            vcols, vvals = hmat.indices[vlo:vhi], hmat.data[vlo:vhi]
+            vkeep = vcols != i
+            agents.append(
+                Agent(
+                    index=i,
+                    role=str(roles[i]),
+                    neighbours=cols[keep].astype(np.int64),
+                    weights=-vals[keep].astype(complex),
+                    gain=complex(sysm.d[i]),
+                    velocity_neighbours=vcols[vkeep].astype(np.int64),
+                    velocity_weights=-vvals[vkeep].astype(float),
+                    dt=self.dt,
+                    max_speed=self.max_speed,
+                    leader_gain=self.leader_gain,
+                )
+            )
+        self.agents = agents
+
+    def agent(self, i: int) -> Agent:
+        """Robot i's own controller."""
+        i = as_int(i, "robot", minimum=0, maximum=self.system.n - 1)
+        return self.agents[i]
+
+    def reset(self, velocities=None) -> None:
+        """Forget the estimates and the leaders' reference (the next step starts afresh)."""
+        n = self.system.n
+        self.estimates = (
+            np.zeros(n, dtype=complex)
+            if velocities is None
+            else as_complex_vector(velocities, "velocities", length=n)
+        )
+        self.reference = None
+        self.reference_time = 0.0
+        self.steps = 0
+        self.last: dict = {}
+
+    # -- one step
+
+    def step(self, positions, *, leader_velocity=None, headings=None):
+        """The velocity commands of every robot for one sample period.
+
+        Parameters
+        ----------
+        positions : array_like
+            Measured positions: complex (n,), (n, 2) rows, (2, n) columns or (3, n)
+            poses (x, y, θ) as robot simulators use.
+        leader_velocity : complex or pair, optional
+            The leaders' reference velocity for this step (default: the controller's
+            reference).
+        headings : array_like, shape (n,), optional
+            θ of every robot (unicycles; or the third row of poses).
+
+        Returns
+        -------
+        ndarray
+            Single integrators: commands in the layout of ``positions`` (complex (n,),
+            (n, 2) or (2, n)). Unicycles: a (2, n) array of [v; ω].
+        """
+        n = self.system.n
+        z, th, layout = _team_positions(positions, n)
+        if headings is not None:
+            th = _headings(headings, n)
+        if self.unicycle is not None:
+            if th is None:
+                raise InputError("unicycles need headings: pass headings= or (3, n) poses")
+            q = self.unicycle.points(z, th)
+        else:
+            q = z
+        if self.steps == 0 and self.safety is not None:
+            self._check_spacing(q)
+        u = self._command(q, leader_velocity)
+        if self.unicycle is not None:
+            v, w = self.unicycle.commands(u, th)
+            return np.vstack([v, w])
+        if layout == "rows":
+            return np.column_stack([u.real, u.imag])
+        if layout == "columns":
+            return np.vstack([u.real, u.imag])
+        return u
+
+    def _check_spacing(self, q: np.ndarray) -> None:
+        ds = self.safety.safety_distance
+        dist, i, j = _closest_pair(q)
+        if dist < ds:
+            what = "look-ahead points" if self.unicycle is not None else "robots"
+            raise InputError(
+                f"robots {min(i, j)} and {max(i, j)} start {dist:.3g} m apart ({what}), closer "
+                f"than the safety distance {ds:g} m; move them apart first"
+            )
+
+    def _command(self, q: np.ndarray, leader_velocity) -> np.ndarray:
+        f, lead, dt = self._f, self._lead, self.dt
+        if self.reference is None:
+            self.reference = q[lead].copy()
+        if leader_velocity is None:
+            v = self._v_of(self.reference_time)
+        else:
+            from ._simulate import _schedule
+
+            v = _schedule(leader_velocity, "leader_velocity", pair=True)[0](0.0)
+        gam = self.estimates
+        nominal = np.empty_like(q)
+        nominal[f] = gam[f] - self.system.d[f] * (self._lap @ q)[f]
+        g = 1.0
+        if self.governor and self.max_speed is not None and f.size:
+            top = float(np.abs(nominal[f]).max())
+            g = min(1.0, self.max_speed / top) if top > 0 else 1.0
+        vg = g * v
+        nominal[lead] = vg + self.leader_gain * (self.reference - q[lead])
+        gam = gam.copy()
+        gam[lead] = vg
+        nxt = gam.copy()
+        nxt[f] = gam[f] - dt * (self._hlap @ gam)[f]
+        self.estimates = nxt
+        self.reference = self.reference + dt * vg
+        self.reference_time += g * dt
+        self.steps += 1
+        info = None
+        if self.safety is not None:
+            u, info = self.safety.filter(q, nominal, dt=dt)
+        elif self.max_speed is not None:
+            speed = np.abs(nominal)
+            over = speed > self.max_speed
+            u = np.where(over, nominal * (self.max_speed / np.where(over, speed, 1.0)), nominal)
+        else:
+            u = nominal
+        sat = (
+            np.flatnonzero(np.abs(nominal) > self.max_speed * (1 + 1e-12))
+            if self.max_speed is not None
+            else np.zeros(0, dtype=np.int64)
+        )
+        self.last = {"governor": g, "saturated": sat, "safety": info, "nominal": nominal}
+        return u
+
+    # -- a whole run
+
+    def run(self, positions, *, duration: float, headings=None, velocities=None) -> DeployRun:
+        """Simulate the sampled (saturated, filtered) team from given positions.
+
+        Single integrators move p[k+1] = p[k] + dt·u[k]; unicycles move on exact arcs
+        under constant (v, ω). The controller is reset first.
+
+        Parameters
+        ----------
+        positions : array_like
+            Initial positions (as for :meth:`step`).
+        duration : float
+            Length of the run (s); ``ceil(duration / dt)`` steps.
+        headings : array_like, optional
+            Initial headings (unicycles).
+        velocities : array_like, optional
+            Initial velocity estimates (default 0).
+
+        Returns
+        -------
+        DeployRun
+        """
+        n = self.system.n
+        z, th, _ = _team_positions(positions, n)
+        if headings is not None:
+            th = _headings(headings, n)
+        if self.unicycle is not None and th is None:
+            raise InputError("unicycles need headings: pass headings= or (3, n) poses")
+        duration = as_float(duration, "duration", positive=True)
+        steps = math.ceil(duration / self.dt - 1e-9)
+        self.reset(velocities)
+        pos = np.empty((steps + 1, n), dtype=complex)
+        pts = np.empty((steps + 1, n), dtype=complex)
+        heads = None if self.unicycle is None else np.empty((steps + 1, n))
+        cmd = np.empty((steps, n), dtype=complex)
+        nominal = np.empty((steps, n), dtype=complex)
+        gov = np.empty(steps)
+        status = np.empty(steps, dtype=object)
+        change = np.zeros(steps)
+        events = []
+        pos[0] = z
+        if heads is not None:
+            heads[0] = th
+        for k in range(steps):
+            if self.unicycle is not None:
+                q = self.unicycle.points(pos[k], heads[k])
+                pts[k] = q
+                if k == 0 and self.safety is not None:
+                    self._check_spacing(q)
+                u = self._command(q, None)
+                v, w = self.unicycle.commands(u, heads[k])
+                pos[k + 1], heads[k + 1] = Unicycle.integrate(pos[k], heads[k], v, w, self.dt)
+                # the velocity the controlled point actually got
+                cmd[k] = (self.unicycle.points(pos[k + 1], heads[k + 1]) - q) / self.dt
+            else:
+                pts[k] = pos[k]
+                if k == 0 and self.safety is not None:
+                    self._check_spacing(pos[k])
+                u = self._command(pos[k], None)
+                pos[k + 1] = pos[k] + self.dt * u
+                cmd[k] = u
+            last = self.last
+            nominal[k] = last["nominal"]
+            gov[k] = last["governor"]
+            info = last["safety"]
+            if info is not None:
+                status[k] = info.status
+                change[k] = info.change
+                if info.status == "stopped":
+                    events.append((k * self.dt, info.message))
+            else:
+                status[k] = "off"
+        pts[steps] = (
+            pos[steps] if self.unicycle is None else self.unicycle.points(pos[steps], heads[steps])
+        )
+        return DeployRun(
+            timepts=self.dt * np.arange(steps + 1),
+            positions=pos,
+            points=pts,
+            headings=heads,
+            commands=cmd,
+            nominal=nominal,
+            governor=gov,
+            safety_status=status,
+            safety_change=change,
+            events=events,
+            formation=self.system.formation,
+            leaders=self.system.leaders,
+            max_speed=self.max_speed,
+            safety_distance=None if self.safety is None else self.safety.safety_distance,
+            dt=self.dt,
+        )
+
+    # -- files
+
+    def to_dict(self) -> dict:
+        """JSON-safe form: the team's settings and every robot's :meth:`Agent.to_dict`."""
+        sysm = self.system
+        v0 = self._v_of(0.0)
+        return {
+            "format": CONTROLLER_FORMAT,
+            "n": sysm.n,
+            "leaders": list(sysm.leaders),
+            "dt": self.dt,
+            "max_speed": self.max_speed,
+            "leader_gain": self.leader_gain,
+            "governor": self.governor,
+            "leader_velocity": [[v.real, v.imag] for v in v0.tolist()],
+            "max_sample_period": self.limits["max_dt"],
+            "formation": None
+            if sysm.formation is None
+            else [[z.real, z.imag] for z in sysm.formation.points.tolist()],
+            "unicycle": None
+            if self.unicycle is None
+            else {
+                "lookahead": self.unicycle.lookahead,
+                "max_speed": self.unicycle.max_speed,
+                "max_turn_rate": self.unicycle.max_turn_rate,
+            },
+            "agents": [a.to_dict() for a in self.agents],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Controller:
+        """Rebuild from :meth:`to_dict`; the design's stability and dt are checked again."""
+        from .system import FormationSystem
+        from .weights import laplacian_from_matrix
+
+        if not isinstance(data, dict) or data.get("format") != CONTROLLER_FORMAT:
+            got = data.get("format") if isinstance(data, dict) else type(data).__name__
+            raise InputError(f"controller format {got!r}; expected {CONTROLLER_FORMAT!r}")
+        try:
+            n = as_int(data["n"], "n", minimum=3)
+            agents = [Agent.from_dict(a) for a in data["agents"]]
+            if sorted(a.index for a in agents) != list(range(n)):
+                raise InputError(f"the controller needs one entry per robot 0..{n - 1}")
+            agents.sort(key=lambda a: a.index)
+            lmat = np.zeros((n, n), dtype=complex)
+            hmat = np.zeros((n, n))
+            d = np.ones(n, dtype=complex)
+            for a in agents:
+                if np.any((a.neighbours < 0) | (a.neighbours >= n)):
+                    raise InputError(f"robot {a.index} names a neighbour outside 0..{n - 1}")
+                lmat[a.index, a.neighbours] = -a.weights
+                lmat[a.index, a.index] = a.weights.sum()
+                hmat[a.index, a.velocity_neighbours] = -a.velocity_weights
+                hmat[a.index, a.index] = a.velocity_weights.sum()
+                d[a.index] = a.gain
+            leaders = as_leaders(data["leaders"], n)
+            shape = data.get("formation")
+            if shape is not None:
+                shape = np.array([complex(x, y) for x, y in shape])
+            lap = laplacian_from_matrix(lmat, shape, leaders=leaders)
+            system = FormationSystem(lap, d, hmat)
+            uni = data.get("unicycle")
+            return cls(
+                system,
+                dt=data["dt"],
+                max_speed=data["max_speed"],
+                leader_velocity=tuple(complex(x, y) for x, y in data["leader_velocity"]),
+                leader_gain=data["leader_gain"],
+                governor=bool(data["governor"]),
+                unicycle=None if uni is None else Unicycle(**uni),
+            )
+        except (KeyError, TypeError) as err:
+            raise InputError(f"malformed controller: missing or wrong entry {err}") from None
+
+    def save(self, folder) -> list[Path]:
+        """Write ``team.json`` and one ``robot_<i>.json`` per robot into ``folder``."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        data = self.to_dict()
+        written = []
+        width = len(str(self.system.n - 1))
+        names = []
+        for a in data["agents"]:
+            name = f"robot_{a['robot']:0{width}d}.json"
+            names.append(name)
+            written.append(_write_json(folder / name, a))
+        team = {k: v for k, v in data.items() if k != "agents"}
+        team["robots"] = names
+        written.insert(0, _write_json(folder / "team.json", team))
+        return written
+
+    @classmethod
+    def load(cls, folder) -> Controller:
+        """Read a folder written by :meth:`save` (or ``lapform deploy``)."""
+        folder = Path(folder)
+        try:
+            team = json.loads((folder / "team.json").read_text(encoding="utf-8"))
+            names = team.pop("robots")
+            team["agents"] = [
+                json.loads((folder / name).read_text(encoding="utf-8")) for name in names
+            ]
+        except FileNotFoundError as err:
+            raise InputError(
+                f"{err.filename}: no such file (a folder from lapform deploy?)"
+            ) from None
+        except (json.JSONDecodeError, KeyError, TypeError) as err:
+            raise InputError(f"{folder}: not a controller folder ({err})") from None
+        return cls.from_dict(team)
+
+
+def _write_json(path: Path, data) -> Path:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True, eq=False)
+class DeployRun:
+    """A sampled run of the deployed controller.
+
+    Attributes
+    ----------
+    timepts : ndarray, shape (T,)
+    positions : ndarray of complex, shape (T, n)
+        Robot positions (unicycles: the axle centres).
+    points : ndarray of complex, shape (T, n)
+        The controlled points (look-ahead points for unicycles, else the positions).
+    headings : ndarray or None, shape (T, n)
+    commands : ndarray of complex, shape (T − 1, n)
+        The velocity each controlled point got.
+    nominal : ndarray of complex, shape (T − 1, n)
+        The law's command before the speed limit and the safety filter.
+    governor : ndarray, shape (T − 1,)
+        The reference governor's factor g.
+    safety_status : ndarray of str, shape (T − 1,)
+        ``"off"``, ``"inactive"``, ``"solved"`` or ``"stopped"``.
+    safety_change : ndarray, shape (T − 1,)
+        max_i |u_i − u_i,nominal| the filter applied (m/s).
+    events : list of (float, str)
+        Times the filter stopped the team, and why.
+    """
+
+    timepts: np.ndarray = field(repr=False)
+    positions: np.ndarray = field(repr=False)
+    points: np.ndarray = field(repr=False)
+    headings: np.ndarray | None = field(repr=False)
+    commands: np.ndarray = field(repr=False)
+    nominal: np.ndarray = field(repr=False)
+    governor: np.ndarray = field(repr=False)
+    safety_status: np.ndarray = field(repr=False)
+    safety_change: np.ndarray = field(repr=False)
+    events: list = field(repr=False)
+    formation: object = field(repr=False)
+    leaders: tuple[int, int] = (0, 1)
+    max_speed: float | None = None
+    safety_distance: float | None = None
+    dt: float = 0.0
+
+    def formation_error(self) -> np.ndarray:
+        """Distance of the controlled points from the similar formations, over time."""
+        if self.formation is None:
+            raise InputError("this run has no formation shape to measure against")
+        return self.formation.fit(self.points).residual
+
+    @cached_property
+    def min_distance(self) -> np.ndarray:
+        """Smallest centre-to-centre distance between two robots at every sample."""
+        return np.array([_closest_pair(z)[0] for z in self.positions])
+
+    @property
+    def filter_active(self) -> np.ndarray:
+        """Whether the safety filter changed the command, per step."""
+        return np.isin(self.safety_status, ("solved", "stopped"))
+
+    def converged(self, tol: float = 1e-2) -> bool:
+        """The formation error ends below ``tol`` (m)."""
+        return bool(self.formation_error()[-1] < tol)
+
+    def deadlocked(self, *, tol: float = 1e-2, window: float = 5.0, speed: float = 1e-3) -> bool:
+        """Stuck: error above ``tol``, every robot slower than ``speed`` m/s over the last
+        ``window`` seconds, with the filter active (a deadlock against a robot or a wall)."""
+        k = max(1, round(window / self.dt))
+        tail = np.abs(self.commands[-k:])
+        return bool(
+            self.formation_error()[-1] >= tol
+            and tail.max() < speed
+            and self.filter_active[-k:].any()
+        )
+
+    def summary(self) -> str:
+        """A few lines: convergence, spacing, saturation, filter activity."""
+        err = self.formation_error()[-1] if self.formation is not None else float("nan")
+        lines = [
+            f"deployed run: {self.timepts.size - 1} steps of {self.dt:g} s; final formation "
+            f"error {err:.3g} m; min distance between robots {self.min_distance.min():.3f} m",
+        ]
+        if self.max_speed is not None:
+            sat = float(np.mean(np.abs(self.nominal).max(axis=1) > self.max_speed))
+            lines.append(
+                f"  speed limit {self.max_speed:g} m/s: saturated on {100 * sat:.1f} % of "
+                f"steps; governor min {self.governor.min():.3f}"
+            )
+        if self.safety_distance is not None:
+            lines.append(
+                f"  safety filter (d_s = {self.safety_distance:g} m): active on "
+                f"{100 * self.filter_active.mean():.1f} % of steps, max change "
+                f"{self.safety_change.max():.3g} m/s, {len(self.events)} stops"
+            )
+        return "\n".join(lines)
+
+    def to_dict(self, *, every: int = 1) -> dict:
+        """JSON-safe form (every ``every``-th sample)."""
+        sl = slice(None, None, every)
+        return {
+            "timepts": self.timepts[sl].tolist(),
+            "positions": [[[z.real, z.imag] for z in row] for row in self.positions[sl].tolist()],
+            "min_distance": self.min_distance[sl].tolist(),
+            "governor": self.governor[sl].tolist(),
+            "filter_active": self.filter_active[sl].tolist(),
+            "filter_change": self.safety_change[sl].tolist(),
+            "events": [[t, m] for t, m in self.events],
+        }
+
+
+# --------------------------------------------------------------------------- arenas
+
+
+@dataclass(frozen=True)
+class ArenaFit:
+    """A formation placed in an arena.
+
+    Attributes
+    ----------
+    positions : ndarray of complex
+        The robots' positions c + s·e^{jθ}·ξ.
+    scale, rotation : float
+        s and θ (rad).
+    centre : complex
+    closest_pair : float
+        Smallest distance between two robots (m).
+    extent : float
+        The largest distance between two robots (m).
+    ratio : float
+        closest_pair / extent: the shape's spacing, independent of the arena.
+    """
+
+    positions: np.ndarray = field(repr=False)
+    scale: float
+    rotation: float
+    centre: complex
+    closest_pair: float
+    extent: float
+    ratio: float
+
+    def summary(self) -> str:
+        """One line."""
+        return (
+            f"scale {self.scale:.4g}, rotation {math.degrees(self.rotation):.1f} deg: closest "
+            f"pair {self.closest_pair:.3f} m, extent {self.extent:.3f} m (ratio {self.ratio:.3g})"
+        )
+
+
+def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.0) -> ArenaFit:
+    """The largest placement of a formation inside a rectangular arena.
+
+    Parameters
+    ----------
+    formation : Formation or array_like of complex
+        The shape ξ.
+    arena : (x_min, y_min, x_max, y_max) or GridMap
+        The walls (a map's outer bounds).
+    safety_distance : float
+        Every pair of robots must be at least this far apart (m).
+    margin : float
+        Distance kept from the walls (say a body radius plus a clearance).
+
+    Returns
+    -------
+    ArenaFit
+
+    Raises
+    ------
+    InfeasibleError
+        The arena is too small: the message gives the closest-pair to extent ratio and
+        the arena size the shape needs.
+
+    Notes
+    -----
+    The rotation is searched on a grid of 720 angles (0.25°), vectorised; for each angle
+    the scale is the largest that keeps the bounding box inside the walls.
+    """
+    from .formation import as_formation
+
+    xi = as_formation(formation).points
+    safety_distance = as_float(safety_distance, "safety_distance", positive=True)
+    margin = as_float(margin, "margin", minimum=0.0)
+    if hasattr(arena, "occupied"):
+        gm = arena
+        half = gm.resolution / 2
+        rows, cols = gm.occupied.shape
+        box = (
+            gm.origin.real - half,
+            gm.origin.imag - half,
+            gm.origin.real + (cols - 0.5) * gm.resolution,
+            gm.origin.imag + (rows - 0.5) * gm.resolution,
+        )
+    else:
+        try:
+            box = tuple(as_float(v, "arena") for v in arena)
+        except TypeError:
+            raise InputError("arena must be (x_min, y_min, x_max, y_max) or a GridMap") from None
+        if len(box) != 4:
+            raise InputError("arena must be (x_min, y_min, x_max, y_max)")
+    width, height = box[2] - box[0] - 2 * margin, box[3] - box[1] - 2 * margin
+    if width <= 0 or height <= 0:
+        raise InputError(f"the arena {box} has no room inside a margin of {margin:g} m")
+    theta = np.linspace(0, np.pi, 720, endpoint=False)
+    rot = xi[None, :] * np.exp(1j * theta)[:, None]
+    w = rot.real.max(axis=1) - rot.real.min(axis=1)
+    h = rot.imag.max(axis=1) - rot.imag.min(axis=1)
+    scales = np.minimum(width / np.maximum(w, 1e-300), height / np.maximum(h, 1e-300))
+    best = int(np.argmax(scales))
+    s = float(scales[best])
+    gaps = np.abs(xi[:, None] - xi[None, :])[np.triu_indices(xi.size, 1)]
+    ratio = float(gaps.min() / gaps.max())
+    if s * gaps.min() < safety_distance:
+        need = safety_distance / (s * gaps.min())
+        raise InfeasibleError(
+            f"the formation does not fit: at the largest scale that fits the arena ({s:.4g}) "
+            f"the closest pair is {s * gaps.min():.3g} m apart, below the safety distance "
+            f"{safety_distance:g} m (closest pair / extent = {ratio:.3g}); the arena must be "
+            f"{need:.3g} times larger, or the shape's spacing wider"
+        )
+    r = rot[best]
+    centre = complex((box[0] + box[2]) / 2, (box[1] + box[3]) / 2)
+    mid = complex((r.real.max() + r.real.min()) / 2, (r.imag.max() + r.imag.min()) / 2)
+    pos = centre + s * (r - mid)
+    return ArenaFit(
+        positions=pos,
+        scale=s,
+        rotation=float(theta[best]),
+        centre=centre,
+        closest_pair=float(s * gaps.min()),
+        extent=float(s * gaps.max()),
+        ratio=ratio,
+    )
