@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ._validation import as_complex_vector, as_float, as_int, as_leaders
+from ._validation import as_choice, as_complex_vector, as_float, as_int, as_leaders
 from .exceptions import InfeasibleError, InputError
 
 __all__ = [
@@ -317,10 +317,22 @@ class Controller:
     leader_velocity : complex, pair, callable or (times, values)
         The leaders' reference velocity V, as in :func:`~lapform.simulate`; a callable
         or schedule is evaluated at the governed reference time.
+    leader_path : callable, optional
+        ``leader_path(σ)`` -> the two leaders' reference positions at reference time σ
+        (instead of integrating ``leader_velocity``); the feedforward velocity is the
+        path's difference over one step.
     leader_gain : float
         k_l (1/s) of the leaders' tracking feedback; needs k_l·dt < 1.
     governor : bool
-        Slow the leaders' reference while a follower is saturated.
+        Slow the leaders' reference while a follower is saturated or held back by the
+        safety filter.
+    saturation : {"robot", "team"}
+        How commands meet ``max_speed``. ``"robot"``: each robot scales its own command
+        (direction kept), and the governor slows the leaders by the most saturated
+        follower's factor. ``"team"``: every command and the leaders' reference are
+        scaled by one factor, so the team runs the nominal law in slower time and keeps
+        its shape exactly (what a high-gain, rotating design such as the paper's D2
+        needs: per-robot saturation can destabilise it).
     unicycle : Unicycle, optional
         Drive unicycles through their look-ahead points.
     safety : SafetyFilter or float, optional
@@ -362,8 +374,10 @@ class Controller:
         dt: float,
         max_speed: float | None = None,
         leader_velocity=0j,
+        leader_path=None,
         leader_gain: float = 1.0,
         governor: bool = True,
+        saturation: str = "robot",
         unicycle: Unicycle | None = None,
         safety=None,
         grid_map=None,
@@ -389,9 +403,13 @@ class Controller:
             raise InputError("unicycle must be a lapform.Unicycle(lookahead, ...)")
         self.unicycle = unicycle
         self.governor = bool(governor)
+        self.saturation = as_choice(saturation, "saturation", ("robot", "team"))
         self.limits = sampled_limits(system)
         self._check_dt()
         self._v_of, _ = _schedule(leader_velocity, "leader_velocity", pair=True)
+        if leader_path is not None and not callable(leader_path):
+            raise InputError("leader_path must be a callable σ -> the leaders' two positions")
+        self._path = leader_path
         self.safety = self._safety(safety, grid_map)
         self._build()
         self.reset()
@@ -521,6 +539,14 @@ class Controller:
             return np.vstack([u.real, u.imag])
         return u
 
+    def _leader_path(self, sigma: float) -> np.ndarray:
+        ref = np.asarray(self._path(sigma), dtype=complex)
+        if ref.shape != (2,) or not np.all(np.isfinite(ref)):
+            raise InputError(
+                f"leader_path({sigma:g}) must give the two leaders' finite positions, got {ref!r}"
+            )
+        return ref
+
     def _check_spacing(self, q: np.ndarray) -> None:
         ds = self.safety.safety_distance
         dist, i, j = _closest_pair(q)
@@ -533,43 +559,69 @@ class Controller:
 
     def _command(self, q: np.ndarray, leader_velocity) -> np.ndarray:
         f, lead, dt = self._f, self._lead, self.dt
-        if self.reference is None:
-            self.reference = q[lead].copy()
-        if leader_velocity is None:
-            v = self._v_of(self.reference_time)
+        sigma = self.reference_time
+        if self._path is not None:
+            here = self._leader_path(sigma)
+            if self.reference is None:
+                self.reference = here
+            v = (self._leader_path(sigma + dt) - here) / dt
         else:
-            from ._simulate import _schedule
+            if self.reference is None:
+                self.reference = q[lead].copy()
+            if leader_velocity is None:
+                v = self._v_of(sigma)
+            else:
+                from ._simulate import _schedule
 
-            v = _schedule(leader_velocity, "leader_velocity", pair=True)[0](0.0)
+                v = _schedule(leader_velocity, "leader_velocity", pair=True)[0](0.0)
         gam = self.estimates
         nominal = np.empty_like(q)
         nominal[f] = gam[f] - self.system.d[f] * (self._lap @ q)[f]
-        g = 1.0
-        if self.governor and self.max_speed is not None and f.size:
-            top = float(np.abs(nominal[f]).max())
-            g = min(1.0, self.max_speed / top) if top > 0 else 1.0
-        vg = g * v
-        nominal[lead] = vg + self.leader_gain * (self.reference - q[lead])
+        vmax = self.max_speed
+        held = self.last.get("safety")
+        # robots held back by the filter: the plan waits for them
+        wait = 1.0
+        if self.governor and vmax is not None and held is not None and held.active:
+            wait = max(0.0, 1.0 - held.change / vmax)
+        team = self.saturation == "team" and vmax is not None
+        if team:
+            # everyone, leaders' reference included, slows by one factor: the nominal
+            # loop in slower time, so the shape is kept exactly
+            nominal[lead] = v + self.leader_gain * (self.reference - q[lead])
+            top = float(np.abs(nominal).max())
+            g = (min(1.0, vmax / top) if top > 0 else 1.0) * (wait if self.governor else 1.0)
+            broadcast, advance = v, g * v
+        else:
+            g = 1.0
+            if self.governor and vmax is not None and f.size:
+                top = float(np.abs(nominal[f]).max())
+                g = (min(1.0, vmax / top) if top > 0 else 1.0) * wait
+            broadcast = advance = g * v
+            nominal[lead] = advance + self.leader_gain * (self.reference - q[lead])
         gam = gam.copy()
-        gam[lead] = vg
+        gam[lead] = broadcast
         nxt = gam.copy()
         nxt[f] = gam[f] - dt * (self._hlap @ gam)[f]
         self.estimates = nxt
-        self.reference = self.reference + dt * vg
         self.reference_time += g * dt
+        if self._path is not None:
+            self.reference = self._leader_path(self.reference_time)
+        else:
+            self.reference = self.reference + dt * advance
         self.steps += 1
         info = None
+        sent = g * nominal if team else nominal
         if self.safety is not None:
-            u, info = self.safety.filter(q, nominal, dt=dt)
-        elif self.max_speed is not None:
-            speed = np.abs(nominal)
-            over = speed > self.max_speed
-            u = np.where(over, nominal * (self.max_speed / np.where(over, speed, 1.0)), nominal)
+            u, info = self.safety.filter(q, sent, dt=dt)
+        elif vmax is not None:
+            speed = np.abs(sent)
+            over = speed > vmax
+            u = np.where(over, sent * (vmax / np.where(over, speed, 1.0)), sent)
         else:
-            u = nominal
+            u = sent
         sat = (
-            np.flatnonzero(np.abs(nominal) > self.max_speed * (1 + 1e-12))
-            if self.max_speed is not None
+            np.flatnonzero(np.abs(nominal) > vmax * (1 + 1e-12))
+            if vmax is not None
             else np.zeros(0, dtype=np.int64)
         )
         self.last = {"governor": g, "saturated": sat, "safety": info, "nominal": nominal}
@@ -577,7 +629,16 @@ class Controller:
 
     # -- a whole run
 
-    def run(self, positions, *, duration: float, headings=None, velocities=None) -> DeployRun:
+    def run(
+        self,
+        positions,
+        *,
+        duration: float,
+        headings=None,
+        velocities=None,
+        wait_for_reference: bool = False,
+        max_duration: float | None = None,
+    ) -> DeployRun:
         """Simulate the sampled (saturated, filtered) team from given positions.
 
         Single integrators move p[k+1] = p[k] + dt·u[k]; unicycles move on exact arcs
@@ -593,6 +654,11 @@ class Controller:
             Initial headings (unicycles).
         velocities : array_like, optional
             Initial velocity estimates (default 0).
+        wait_for_reference : bool
+            Run until the governed reference time reaches ``duration`` (the governor may
+            have slowed it), at most ``max_duration`` (default 4·duration) of time; a run
+            cut by that cap records an event.
+        max_duration : float, optional
 
         Returns
         -------
@@ -605,7 +671,11 @@ class Controller:
         if self.unicycle is not None and th is None:
             raise InputError("unicycles need headings: pass headings= or (3, n) poses")
         duration = as_float(duration, "duration", positive=True)
-        steps = math.ceil(duration / self.dt - 1e-9)
+        cap = duration
+        if wait_for_reference:
+            cap = 4 * duration if max_duration is None else max_duration
+            cap = as_float(cap, "max_duration", positive=True)
+        steps = math.ceil(cap / self.dt - 1e-9)
         self.reset(velocities)
         pos = np.empty((steps + 1, n), dtype=complex)
         pts = np.empty((steps + 1, n), dtype=complex)
@@ -619,7 +689,11 @@ class Controller:
         pos[0] = z
         if heads is not None:
             heads[0] = th
+        done = steps
         for k in range(steps):
+            if wait_for_reference and self.reference_time >= duration - 1e-9 * duration:
+                done = k
+                break
             if self.unicycle is not None:
                 q = self.unicycle.points(pos[k], heads[k])
                 pts[k] = q
@@ -648,6 +722,19 @@ class Controller:
                     events.append((k * self.dt, info.message))
             else:
                 status[k] = "off"
+        if wait_for_reference and done == steps and self.reference_time < duration * (1 - 1e-9):
+            events.append(
+                (
+                    steps * self.dt,
+                    f"the reference reached only {self.reference_time:.4g} s of {duration:g} s "
+                    f"within max_duration = {cap:g} s",
+                )
+            )
+        steps = done
+        pos, cmd, nominal, gov = pos[: steps + 1], cmd[:steps], nominal[:steps], gov[:steps]
+        pts, status, change = pts[: steps + 1], status[:steps], change[:steps]
+        if heads is not None:
+            heads = heads[: steps + 1]
         pts[steps] = (
             pos[steps] if self.unicycle is None else self.unicycle.points(pos[steps], heads[steps])
         )
@@ -683,6 +770,7 @@ class Controller:
             "max_speed": self.max_speed,
             "leader_gain": self.leader_gain,
             "governor": self.governor,
+            "saturation": self.saturation,
             "leader_velocity": [[v.real, v.imag] for v in v0.tolist()],
             "max_sample_period": self.limits["max_dt"],
             "formation": None
@@ -738,6 +826,7 @@ class Controller:
                 leader_velocity=tuple(complex(x, y) for x, y in data["leader_velocity"]),
                 leader_gain=data["leader_gain"],
                 governor=bool(data["governor"]),
+                saturation=data.get("saturation", "robot"),
                 unicycle=None if uni is None else Unicycle(**uni),
             )
         except (KeyError, TypeError) as err:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from ._validation import as_float
 from .exceptions import InputError
 
 #: Cells of clearance the planner's disk holds back for the grid's own error (√2: half a
@@ -82,8 +83,8 @@ class NavigationRun:
 
     Attributes
     ----------
-    trajectory : Trajectory
-        The simulated closed loop.
+    trajectory : Trajectory or DeployRun
+        The simulated closed loop (the sampled one with ``safety``).
     path : PlannedPath
         The planned (shortcut) path of the formation's centre.
     profile : SpeedProfile
@@ -108,6 +109,10 @@ class NavigationRun:
         Formation error at the end.
     radius, min_radius, robot_radius : float
     grid_map : GridMap
+    safety : dict or None
+        With the deployed loop: the control period, speed limit, safety and wall
+        distances, the filter's activity (fraction of steps, largest change, stops, and
+        ``activity`` = (times, change) over the run) and the governor's smallest factor.
     """
 
     trajectory: object = field(repr=False)
@@ -127,6 +132,7 @@ class NavigationRun:
     speed: float = 0.0
     attempts: int = 1
     contacts: list = field(default_factory=list, repr=False)
+    safety: dict | None = field(default=None, repr=False)
 
     @property
     def safe(self) -> bool:
@@ -152,6 +158,15 @@ class NavigationRun:
             f"  min distance between robots: {self.min_inter_robot_distance:.3f} m; final "
             f"formation error {self.final_error:.2e}",
         ]
+        if self.safety is not None:
+            sf = self.safety
+            lines.append(
+                f"  deployed loop: {sf['control_period']:g} s period, {sf['max_speed']:g} m/s "
+                f"limit; safety filter (d_s = {sf['safety_distance']:g} m) active on "
+                f"{100 * sf['filter_active_fraction']:.1f} % of steps, largest change "
+                f"{sf['filter_max_change']:.3g} m/s, {len(sf['stops'])} stops; governor down "
+                f"to {sf['governor_min']:.3f}"
+            )
         for robot, t in self.collisions[:5]:
             lines.append(f"  collision: robot {robot} at t = {t:.2f} s")
         for a, b, t in self.contacts[:5]:
@@ -181,7 +196,20 @@ class NavigationRun:
             "final_formation_error": self.final_error,
             "path": [[z.real, z.imag] for z in self.path.waypoints.tolist()],
             "schedule": {"timepts": t[::step].tolist(), "radius": r[::step].tolist()},
+            "deployed": None if self.safety is None else self._safety_dict(),
         }
+
+    def _safety_dict(self) -> dict:
+        out = {k: v for k, v in self.safety.items() if k != "activity"}
+        times, change = self.safety["activity"]
+        step = max(1, times.size // 400)
+        dist = self.trajectory.min_distance
+        out["activity"] = {
+            "timepts": times[::step].tolist(),
+            "change": change[::step].tolist(),
+            "min_distance": dist[1:][::step].tolist(),
+        }
+        return out
 
     def figures(self, folder) -> list:
         """Write the navigation figures into ``folder``: ``[(path, caption), ...]``."""
@@ -232,6 +260,10 @@ def navigate(
     positions=None,
     preferred_weight: float = 1.0,
     retries: int = 3,
+    safety: bool = False,
+    clearance: float = 0.1,
+    max_speed: float | None = None,
+    control_period: float | None = None,
 ) -> NavigationRun:
     """Drive a formation from ``start`` to ``goal`` through a map (Algorithm 2).
 
@@ -272,6 +304,20 @@ def navigate(
         If a robot touches an obstacle or another robot (the followers lag behind the
         moving leaders, the more so the smaller the margin), drive again at half the
         speed, up to this many times; the run records the attempts and the speed used.
+        Not used with ``safety``.
+    safety : bool
+        Run the deployed loop instead of the continuous law: the sampled controller
+        (:class:`~lapform.Controller`) with the speed limit, leaders tracking their
+        planned positions, and the safety filter (:class:`~lapform.SafetyFilter`) keeping
+        every pair of robots at least ``2·robot_radius + clearance`` apart and every robot
+        ``robot_radius + clearance`` from the walls. One run, at the cruise speed.
+    clearance : float
+        The gap the safety filter keeps between two robots' bodies (m).
+    max_speed : float, optional
+        Robots' speed limit with ``safety`` (default twice the cruise speed).
+    control_period : float, optional
+        Sample period of the deployed loop; default the smaller of 0.05 s and half the
+        design's largest stable sample period (rounded down to two digits).
 
     Returns
     -------
@@ -339,6 +385,39 @@ def navigate(
         preferred_weight=preferred_weight,
     )
     path = planning.shortcut(path, grid_map, radius=min_radius + pad)
+    if safety:
+        from .deploy import sampled_limits
+
+        clearance = as_float(clearance, "clearance", minimum=0.0)
+        vmax = 2.0 * speed if max_speed is None else as_float(max_speed, "max_speed", positive=True)
+        if vmax <= speed:
+            raise InputError(
+                f"max_speed ({vmax:g} m/s) must exceed the cruise speed ({speed:g} m/s): the "
+                f"followers need headroom to hold the formation"
+            )
+        if control_period is None:
+            half = 0.5 * sampled_limits(system)["max_dt"]
+            digits = 10.0 ** np.floor(np.log10(half)) / 10  # two significant digits, down
+            control_period = min(0.05, float(np.floor(half / digits) * digits))
+        period = as_float(control_period, "control_period", positive=True)
+        return _drive(
+            system,
+            grid_map,
+            path,
+            centre,
+            rho,
+            speed=speed,
+            accel=accel,
+            dt=dt,
+            settle=settle,
+            k=k,
+            radius=radius,
+            min_radius=min_radius,
+            robot_radius=robot_radius,
+            positions=positions,
+            attempts=1,
+            deployed={"dt": period, "max_speed": vmax, "clearance": clearance},
+        )
     for attempt in range(retries + 1):
         run = _drive(
             system,
@@ -379,8 +458,13 @@ def _drive(
     robot_radius,
     positions,
     attempts,
+    deployed=None,
 ):
-    """One run along a planned path at a given speed: reference, simulation, safety."""
+    """One run along a planned path at a given speed: reference, simulation, safety.
+
+    ``deployed`` (``dt``, ``max_speed``, ``clearance``) runs the sampled controller with
+    the safety filter instead of the continuous law.
+    """
     from . import planning
     from ._simulate import simulate
 
@@ -422,37 +506,44 @@ def _drive(
         return np.interp(tt, t, dist)
 
     p0 = (c_ref[0] + kappa[0] * (xi - centre)) if positions is None else positions
-    traj = simulate(
-        system,
-        p0,
-        timepts=t,
-        leader_velocity=leader_velocity,
-        leader_distance=leader_distance,
-        scaling_gain=k,
-        rtol=1e-8,
-        atol=1e-10,
-    )
-
-    pos = traj.positions
+    safety = None
+    if deployed is None:
+        traj = simulate(
+            system,
+            p0,
+            timepts=t,
+            leader_velocity=leader_velocity,
+            leader_distance=leader_distance,
+            scaling_gain=k,
+            rtol=1e-8,
+            atol=1e-10,
+        )
+        pos = traj.positions
+    else:
+        traj, safety = _deployed_run(
+            system, grid_map, p0, t, c_ref, kappa, off, robot_radius, deployed
+        )
+        pos = traj.positions
+    tp = traj.timepts  # the assessment runs on the run's own samples
     clear = clearance_bound(grid_map, pos) - robot_radius
     min_clear = clear.min(axis=0)
     collisions = []
     for robot in np.flatnonzero(min_clear < 0).tolist():
         first = int(np.argmax(clear[:, robot] < 0))
-        collisions.append((robot, float(t[first])))
+        collisions.append((robot, float(tp[first])))
     n = pos.shape[1]
     iu = np.triu_indices(n, 1)
-    stride = max(1, t.size // 4000)
+    stride = max(1, (tp.size * n * n) // 20_000_000)  # every sample unless very large
     inter = np.abs(pos[::stride, :, None] - pos[::stride, None, :])[:, iu[0], iu[1]]
     contacts = []
     for pair in np.flatnonzero(inter.min(axis=0) < 2 * robot_radius).tolist():
         first = int(np.argmax(inter[:, pair] < 2 * robot_radius))
-        contacts.append((int(iu[0][pair]), int(iu[1][pair]), float(t[::stride][first])))
-    fit = traj.fit()
+        contacts.append((int(iu[0][pair]), int(iu[1][pair]), float(tp[::stride][first])))
+    fit = system.formation.fit(pos)
     disc_centre = fit.c1 + fit.c2 * centre
     near = np.abs(disc_centre - profile.positions[-1]) <= grid_map.resolution
-    time_to_goal = float(t[int(np.argmax(near))]) if near.any() else None
-    final_error = float(traj.formation_error()[-1])
+    time_to_goal = float(tp[int(np.argmax(near))]) if near.any() else None
+    final_error = float(fit.residual[-1])
     reached = bool(near[-1]) and final_error < 1e-2 * radius
     return NavigationRun(
         trajectory=traj,
@@ -472,7 +563,62 @@ def _drive(
         speed=float(speed),
         attempts=attempts,
         contacts=contacts,
+        safety=safety,
     )
+
+
+def _deployed_run(system, grid_map, p0, t, c_ref, kappa, off, robot_radius, deployed):
+    """The sampled, speed-limited, filtered loop along the planned reference.
+
+    The leaders track their planned positions c(σ) + κ(σ)·(ξ_l − centre) with feedback;
+    the reference time σ is the governor's, so the plan waits for saturated followers.
+    Returns the :class:`~lapform.DeployRun` and its safety summary.
+    """
+    from .deploy import Controller
+    from .safety import SafetyFilter
+
+    dt = deployed["dt"]
+    gap = deployed["clearance"]
+    filt = SafetyFilter(
+        2 * robot_radius + gap,
+        max_speed=deployed["max_speed"],
+        grid_map=grid_map,
+        wall_distance=robot_radius + gap,
+    )
+    lead_ref = c_ref[:, None] + kappa[:, None] * off[None, :]
+
+    def leader_path(sigma):
+        tt = min(max(sigma, t[0]), t[-1])
+        return np.array(
+            [
+                np.interp(tt, t, lead_ref[:, j].real) + 1j * np.interp(tt, t, lead_ref[:, j].imag)
+                for j in range(2)
+            ]
+        )
+
+    ctl = Controller(
+        system,
+        dt=dt,
+        max_speed=deployed["max_speed"],
+        leader_path=leader_path,
+        saturation="team",
+        safety=filt,
+    )
+    run = ctl.run(p0, duration=float(t[-1] - t[0]), wait_for_reference=True)
+    active = run.filter_active
+    summary = {
+        "control_period": dt,
+        "max_speed": deployed["max_speed"],
+        "safety_distance": filt.safety_distance,
+        "wall_distance": filt.wall_distance,
+        "min_inter_robot_distance": float(run.min_distance.min()),
+        "filter_active_fraction": float(active.mean()),
+        "filter_max_change": float(run.safety_change.max()),
+        "stops": [[float(a), b] for a, b in run.events],
+        "governor_min": float(run.governor.min()),
+        "activity": (run.timepts[1:], run.safety_change),
+    }
+    return run, summary
 
 
 def grid_map_of(options: dict):
@@ -502,4 +648,8 @@ def navigate_scenario(system, options: dict, grid_map=None) -> NavigationRun:
         min_radius=options["min_radius"],
         speed=options["speed"],
         robot_radius=options["robot_radius"],
+        safety=options.get("safety", False),
+        clearance=options.get("clearance", 0.1),
+        max_speed=options.get("max_speed"),
+        control_period=options.get("control_period"),
     )

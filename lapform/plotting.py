@@ -912,4 +912,31 @@ def navigation_figures(run) -> list[tuple[str, Figure, str]]:
     out.append(
         ("navigation_radius", fig, "Radius schedule and the smallest robot clearance over time.")
     )
+    if run.safety is not None:
+        sf = run.safety
+        times, change = sf["activity"]
+        fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+        a1, a2 = fig.subplots(2, 1, sharex=True)
+        a1.plot(times, change, color="#9467bd", lw=0.8)
+        a1.set_ylabel("filter change (m/s)")
+        a1.set_title(
+            f"safety filter: active on {100 * sf['filter_active_fraction']:.1f} % of steps, "
+            f"{len(sf['stops'])} stops"
+        )
+        dist = tr.min_distance
+        a2.plot(tr.timepts, dist, color="#1f77b4", lw=0.8, label="closest pair")
+        a2.axhline(sf["safety_distance"], color="#d62728", ls="--", lw=1, label="d_s")
+        a2.axhline(2 * run.robot_radius, color="black", lw=0.8, label="bodies touch")
+        a2.set_ylim(0, max(3 * sf["safety_distance"], 1.2 * sf["safety_distance"]))
+        a2.set_xlabel("t (s)")
+        a2.set_ylabel("distance (m)")
+        a2.legend(loc="best", fontsize=8)
+        out.append(
+            (
+                "navigation_safety",
+                fig,
+                "Safety filter: the largest change to a robot's command, and the closest "
+                "pair of robots against the safety distance, over the run.",
+            )
+        )
     return out

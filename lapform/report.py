@@ -547,7 +547,21 @@ def _sections(analysis, data: dict, figs: dict[str, str]) -> list[str]:
             )
             + "</table>"
         )
-        for key in ("navigation_path", "navigation_run", "navigation_radius"):
+        dep = nav.get("deployed")
+        if dep is not None:
+            out.append(
+                "<p>Deployed loop: "
+                + _e(
+                    f"sampled every {dep['control_period']:g} s, speed limit "
+                    f"{dep['max_speed']:g} m/s, safety filter keeping robots "
+                    f"{dep['safety_distance']:g} m apart and {dep['wall_distance']:g} m from "
+                    f"walls; closest pair {dep['min_inter_robot_distance']:.3f} m; filter "
+                    f"active on {100 * dep['filter_active_fraction']:.1f} % of steps, "
+                    f"{len(dep['stops'])} stops"
+                )
+                + ".</p>"
+            )
+        for key in ("navigation_path", "navigation_run", "navigation_radius", "navigation_safety"):
             out.append(figs.get(key, ""))
     # versions
     out.append("<h2>Versions</h2>")

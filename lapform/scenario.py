@@ -57,6 +57,10 @@ Schema (every key outside this list is an error)::
     min_radius = 2.6                 # the smallest radius it may shrink to
     speed = 1.0                      # cruise speed of the formation's centre
     robot_radius = 0.2
+    safety = true                    # run the deployed loop with the safety filter:
+    clearance = 0.1                  # the gap kept between two robots' bodies (m),
+    max_speed = 2.0                  # the robots' speed limit (default 2 x speed) and
+    control_period = 0.01            # the loop's sample period (default from the design)
 
 Every value is checked where it is read: integer keys take integers (not ``3.0``, not
 ``true``), number keys take finite numbers, and counts and sizes have ranges. A team has
@@ -117,6 +121,12 @@ def _string(value, name: str) -> str:
 def _array(value, name: str) -> list:
     if not isinstance(value, list):
         raise InputError(f"{name} must be an array [...], got {_given(value)}")
+    return value
+
+
+def _boolean(value, name: str) -> bool:
+    if not isinstance(value, bool):
+        raise InputError(f"{name} must be true or false, got {_given(value)}")
     return value
 
 
@@ -187,6 +197,10 @@ _SCHEMA: dict[str, dict[str, _Check] | _Check] = {
         "min_radius": _positive,
         "speed": _positive,
         "robot_radius": _non_negative,
+        "safety": _boolean,
+        "clearance": _non_negative,
+        "max_speed": _positive,
+        "control_period": _positive,
     },
 }
 
