@@ -544,6 +544,86 @@ def _cmd_navigate(args) -> int:
     return _finish(analysis, args, extra)
 
 
+def _positive_option(args, *names: str) -> None:
+    for name in names:
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"--{name.replace('_', '-')} must be positive and finite, got {value}")
+
+
+def _cmd_deploy(args) -> int:
+    _positive_option(args, "dt", "max_speed", "lookahead", "max_turn_rate", "safety_distance")
+    if args.max_turn_rate is not None and args.lookahead is None:
+        raise InputError("--max-turn-rate is for unicycles: give --lookahead too")
+    if args.safety_distance is not None and args.max_speed is None:
+        raise InputError("--safety-distance needs --max-speed (the filter bounds each step)")
+    out = _check_output(args.output, folder=True)
+    scenario = _load(args, args.scenario)
+    analysis = _analyse(
+        scenario,
+        args,
+        run_simulation=False,
+        exact=False,
+        run_gain_design=False,
+        run_navigation=False,
+    )
+    if not analysis.ok or analysis.system is None:
+        return _finish(analysis, args)
+    from .deploy import Controller, Unicycle, sampled_limits
+
+    system = analysis.system
+    dt = args.dt
+    if dt is None:
+        nav = scenario.navigation or {}
+        dt = nav.get("control_period") or 0.5 * sampled_limits(system)["max_dt"]
+        dt = float(f"{dt:.2g}") if float(f"{dt:.2g}") <= dt else dt
+    unicycle = (
+        None
+        if args.lookahead is None
+        else Unicycle(args.lookahead, max_speed=args.max_speed, max_turn_rate=args.max_turn_rate)
+    )
+    controller = Controller(
+        system,
+        dt=dt,
+        max_speed=args.max_speed,
+        leader_velocity=scenario.leader_velocity,
+        unicycle=unicycle,
+        safety=args.safety_distance,
+    )
+    extra = [
+        "",
+        "deployment",
+        f"  {system.n} robots, sample period {dt:g} s (largest stable "
+        f"{controller.limits['max_dt']:.4g} s)"
+        + ("" if args.max_speed is None else f", speed limit {args.max_speed:g} m/s")
+        + ("" if unicycle is None else f", unicycles (look-ahead {unicycle.lookahead:g} m)")
+        + ("" if args.safety_distance is None else f", safety distance {args.safety_distance:g} m"),
+    ]
+    if scenario.initial_positions is not None:
+        run = controller.run(
+            scenario.initial_positions,
+            duration=scenario.duration,
+            headings=None if unicycle is None else _initial_headings(scenario),
+        )
+        extra += ["  " + ln for ln in run.summary().splitlines()]
+    names = []
+
+    def write(folder: Path) -> None:
+        names.extend(p.name for p in controller.save(folder))
+
+    _write_folder(out, write)
+    extra.append(f"\nwrote {names[0]} and {len(names) - 1} robot files to {out}")
+    return _finish(analysis, args, extra)
+
+
+def _initial_headings(scenario):
+    """Unicycles start facing the leaders' direction of motion (east when they stand)."""
+    import numpy as np
+
+    v = complex(scenario.leader_velocity)
+    return np.full(scenario.n, np.angle(v) if v != 0 else 0.0)
+
+
 def _report(args, scenario_name: str, output: str) -> int:
     out = _check_output(output, folder=True)
     t0 = time.perf_counter()
@@ -675,6 +755,33 @@ def _parser() -> argparse.ArgumentParser:
     )
     n.add_argument(
         "-o", "--output", help="folder for navigation.json and figures (created if missing)"
+    )
+
+    y = add(
+        "deploy",
+        _cmd_deploy,
+        "write the per-robot sampled-data controllers",
+        "Check the sample period against the design, run the sampled (speed-limited, "
+        "filtered) loop from the scenario's start, and write team.json and one "
+        "robot_<i>.json per robot: its neighbours, weights, gain, H row, dt and limits.",
+    )
+    y.add_argument("scenario", help=scen_help)
+    y.add_argument("-o", "--output", required=True, help="folder for the controller files")
+    y.add_argument(
+        "--dt", type=float, help="sample period in seconds (default: half the largest stable)"
+    )
+    y.add_argument("--max-speed", dest="max_speed", type=float, help="speed limit in m/s")
+    y.add_argument(
+        "--lookahead", type=float, help="unicycle robots: look-ahead distance l in metres"
+    )
+    y.add_argument(
+        "--max-turn-rate", dest="max_turn_rate", type=float, help="unicycles' |ω| limit (rad/s)"
+    )
+    y.add_argument(
+        "--safety-distance",
+        dest="safety_distance",
+        type=float,
+        help="add the inter-robot safety filter keeping robots this far apart (m)",
     )
 
     r = add(

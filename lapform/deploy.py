@@ -783,12 +783,25 @@ class Controller:
                 "max_speed": self.unicycle.max_speed,
                 "max_turn_rate": self.unicycle.max_turn_rate,
             },
+            "safety": None
+            if self.safety is None
+            else {
+                "safety_distance": self.safety.safety_distance,
+                "max_speed": self.safety.max_speed,
+                "sensing_radius": self.safety.sensing_radius,
+                "gamma": self.safety.gamma,
+                "wall_distance": self.safety.wall_distance,
+                "walls": self.safety.grid_map is not None,
+            },
             "agents": [a.to_dict() for a in self.agents],
         }
 
     @classmethod
-    def from_dict(cls, data: dict) -> Controller:
-        """Rebuild from :meth:`to_dict`; the design's stability and dt are checked again."""
+    def from_dict(cls, data: dict, *, grid_map=None) -> Controller:
+        """Rebuild from :meth:`to_dict`; the design's stability and dt are checked again.
+
+        A safety filter that had walls needs its ``grid_map`` again (maps are not stored).
+        """
         from .system import FormationSystem
         from .weights import laplacian_from_matrix
 
@@ -819,6 +832,16 @@ class Controller:
             lap = laplacian_from_matrix(lmat, shape, leaders=leaders)
             system = FormationSystem(lap, d, hmat)
             uni = data.get("unicycle")
+            safety = data.get("safety")
+            if safety is not None:
+                from .safety import SafetyFilter
+
+                if safety.pop("walls", False) and grid_map is None:
+                    raise InputError(
+                        "this controller's safety filter kept robots off walls: pass its "
+                        "grid_map= to load it"
+                    )
+                safety = SafetyFilter(**safety, grid_map=grid_map)
             return cls(
                 system,
                 dt=data["dt"],
@@ -828,6 +851,7 @@ class Controller:
                 governor=bool(data["governor"]),
                 saturation=data.get("saturation", "robot"),
                 unicycle=None if uni is None else Unicycle(**uni),
+                safety=safety,
             )
         except (KeyError, TypeError) as err:
             raise InputError(f"malformed controller: missing or wrong entry {err}") from None
@@ -850,7 +874,7 @@ class Controller:
         return written
 
     @classmethod
-    def load(cls, folder) -> Controller:
+    def load(cls, folder, *, grid_map=None) -> Controller:
         """Read a folder written by :meth:`save` (or ``lapform deploy``)."""
         folder = Path(folder)
         try:
@@ -865,7 +889,7 @@ class Controller:
             ) from None
         except (json.JSONDecodeError, KeyError, TypeError) as err:
             raise InputError(f"{folder}: not a controller folder ({err})") from None
-        return cls.from_dict(team)
+        return cls.from_dict(team, grid_map=grid_map)
 
 
 def _write_json(path: Path, data) -> Path:

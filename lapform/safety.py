@@ -2,8 +2,9 @@
 (:ref:`concepts-deployment`).
 
 Every pair of robots closer than a sensing radius R gets the barrier
-h_ij = |p_i − p_j|² − d_s², and every robot near a wall one barrier per occupied cell
-within R. On a sampled single integrator (p[k+1] = p[k] + h·u[k]) the filter keeps
+h_ij = |p_i − p_j|² − d_s² [1]_, and every robot near a wall one barrier per occupied
+cell within R. On a sampled single integrator (p[k+1] = p[k] + h·u[k]) the filter keeps
+the discrete barrier condition [2]_
 
     h_ij(p[k+1]) ≥ (1 − γ) h_ij(p[k])
 
