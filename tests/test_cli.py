@@ -65,6 +65,22 @@ def test_demo_writes_the_report(demo_report):
     assert html.count("data:image/png;base64,") >= 4 and "http" not in html.split("<body>")[1]
 
 
+def test_demo_navigates_with_the_safety_filter_at_cruise_speed(demo_report):
+    r, out = demo_report
+    nav = json.loads((out / "report.json").read_text())["navigation"]
+    # one run at the scenario's cruise speed, no slower retry
+    assert nav["reached"] and nav["safe"] and nav["attempts"] == 1 and nav["speed"] == 1.0
+    dep = nav["deployed"]
+    # bodies of 0.2 m plus the scenario's 0.1 m clearance, at every sample of the run
+    assert dep["safety_distance"] == pytest.approx(0.5)
+    assert nav["min_inter_robot_distance"] >= 0.5 * (1 - 1e-9)
+    assert dep["min_inter_robot_distance"] >= 0.5 * (1 - 1e-9)
+    assert dep["stops"] == [] and 0 < dep["filter_active_fraction"] < 1
+    assert nav["min_clearance"] > 0 and nav["final_formation_error"] < 1e-3
+    assert (out / "figures" / "navigation_safety.png").is_file()
+    assert "safety filter (d_s = 0.5 m)" in r.stdout
+
+
 def test_report_escapes_scenario_strings(square, tmp_path):
     r = run("report", str(square), "-o", str(tmp_path / "rep"))
     assert r.returncode == 0, r.stderr

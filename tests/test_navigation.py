@@ -107,3 +107,53 @@ def test_summary_and_dict(corridor_run):
     assert "reached the goal" in text and "collisions: 0" in text
     d = json.loads(json.dumps(corridor_run.to_dict()))
     assert d["reached"] and d["safe"] and d["smallest_radius_used"] <= 3.0 + 1e-9
+
+
+@pytest.fixture(scope="module")
+def filtered_run(six):
+    return navigate(
+        six,
+        corridor_map(6.0),
+        8 + 20j,
+        52 + 20j,
+        radius=5.0,
+        min_radius=2.6,
+        speed=1.0,
+        robot_radius=0.2,
+        safety=True,
+        clearance=0.1,
+    )
+
+
+def test_safety_filter_keeps_bodies_apart_at_cruise_speed(six, filtered_run, corridor_run):
+    run = filtered_run
+    assert run.reached and run.safe and run.attempts == 1 and run.speed == 1.0
+    # every sample of the deployed run, bodies 0.2 m plus 0.1 m clearance
+    assert run.trajectory.min_distance.min() >= 0.5 * (1 - 1e-9)
+    assert run.min_inter_robot_distance >= 0.5 * (1 - 1e-9)
+    assert run.min_clearance.min() > 0 and run.safety["stops"] == []
+    # the continuous law alone touches at this speed and needs the slower retry
+    assert corridor_run.attempts > 1 or corridor_run.min_inter_robot_distance < 0.5
+    # the deployed loop respected its period and speed limit
+    traj = run.trajectory
+    assert traj.dt <= 0.5 * lapform.sampled_limits(six)["max_dt"]
+    assert np.abs(traj.commands).max() <= run.safety["max_speed"] * (1 + 1e-9)
+    data = run.to_dict()
+    assert data["deployed"]["min_inter_robot_distance"] == pytest.approx(traj.min_distance.min())
+    assert "safety filter (d_s = 0.5 m)" in run.summary()
+
+
+def test_safety_needs_headroom_above_the_cruise_speed(six):
+    with pytest.raises(InputError, match="must exceed the cruise speed"):
+        navigate(
+            six,
+            corridor_map(6.0),
+            8 + 20j,
+            52 + 20j,
+            radius=5.0,
+            min_radius=2.6,
+            speed=1.0,
+            robot_radius=0.2,
+            safety=True,
+            max_speed=1.0,
+        )
