@@ -231,7 +231,9 @@ def as_complex_vector(values, what: str = "points", *, length: int | None = None
         if arr.dtype == bool or not np.issubdtype(arr.dtype, np.number):
             raise InputError(f"{what}: expected numbers, got dtype {arr.dtype}")
         if arr.ndim == 2 and arr.shape[1] == 2 and not np.iscomplexobj(arr):
-            out = arr[:, 0].astype(float) + 1j * arr[:, 1].astype(float)
+            # set the parts directly: 1j * inf would make a NaN real part
+            out = np.empty(arr.shape[0], dtype=complex)
+            out.real, out.imag = arr[:, 0], arr[:, 1]
         elif arr.ndim == 1:
             out = arr.astype(complex)
         else:

@@ -53,6 +53,21 @@ __all__ = [
 #: Format tag of controller files; a reader refuses other formats.
 CONTROLLER_FORMAT = "lapform-controller/1"
 
+#: Seconds the reference governor takes to restore full speed once no follower is
+#: saturated (``saturation="robot"``).
+GOVERNOR_RECOVERY = 1.0
+#: Fraction of the speed limit the governor keeps free for the followers' corrections.
+GOVERNOR_HEADROOM = 0.05
+
+
+def _down(value: float, digits: int = 4) -> str:
+    """``value`` rounded down to ``digits`` significant digits, as text."""
+    if not (math.isfinite(value) and value > 0):
+        return f"{value:g}"
+    scale = 10.0 ** (math.floor(math.log10(value)) - digits + 1)
+    out = math.floor(value / scale) * scale
+    return f"{out:.{digits}g}"
+
 
 # --------------------------------------------------------------------------- robots
 
@@ -100,13 +115,8 @@ class Unicycle:
     def integrate(positions, headings, v, w, dt: float):
         """Exact motion over dt under constant (v, ω): arcs, or lines where ω = 0."""
         turn = w * dt
-        small = np.abs(turn) < 1e-9
-        # (e^{jΔθ} − 1)/(jω), written to stay accurate as ω → 0
-        chord = np.where(
-            small,
-            dt * (1 + 0.5j * turn),
-            (np.exp(1j * turn) - 1) / (1j * np.where(small, 1.0, w)),
-        )
+        # (e^{jΔθ} − 1)/(jω) = dt·(sin Δθ/Δθ + j·2 sin²(Δθ/2)/Δθ), without cancellation
+        chord = dt * (np.sinc(turn / np.pi) + 0.5j * turn * np.sinc(turn / (2 * np.pi)) ** 2)
         return positions + v * np.exp(1j * headings) * chord, headings + turn
 
 
@@ -269,6 +279,8 @@ class Agent:
     @classmethod
     def from_dict(cls, data: dict) -> Agent:
         """Rebuild from :meth:`to_dict`."""
+        if not isinstance(data, dict):
+            raise InputError(f"a robot entry must be an object {{...}}, got {type(data).__name__}")
         try:
             if data.get("format") != CONTROLLER_FORMAT:
                 raise InputError(
@@ -325,7 +337,10 @@ class Controller:
         k_l (1/s) of the leaders' tracking feedback; needs k_l·dt < 1.
     governor : bool
         Slow the leaders' reference while a follower is saturated or held back by the
-        safety filter.
+        safety filter. With ``saturation="robot"`` the factor g is cut at once by the
+        most loaded follower's ratio |u_f| / (0.95·v_max) and restored smoothly, so it
+        settles with every follower just below the limit (for a reference faster than
+        the robots, at about 0.95·v_max / |V|).
     saturation : {"robot", "team"}
         How commands meet ``max_speed``. ``"robot"``: each robot scales its own command
         (direction kept), and the governor slows the leaders by the most saturated
@@ -406,7 +421,8 @@ class Controller:
         self.saturation = as_choice(saturation, "saturation", ("robot", "team"))
         self.limits = sampled_limits(system)
         self._check_dt()
-        self._v_of, _ = _schedule(leader_velocity, "leader_velocity", pair=True)
+        self._v_of, breaks = _schedule(leader_velocity, "leader_velocity", pair=True)
+        self._v_constant = breaks is not None and len(breaks) == 0
         if leader_path is not None and not callable(leader_path):
             raise InputError("leader_path must be a callable σ -> the leaders' two positions")
         self._path = leader_path
@@ -422,11 +438,12 @@ class Controller:
             raise InputError("the design is not stable; certify it before deploying")
         if self.dt >= lim["max_dt"]:
             loop = "D_f L_ff" if lim["formation"] <= lim["velocity"] else "H_ff"
+            safe = _down(lim["max_dt"])
             raise InputError(
                 f"dt = {self.dt:g} s is at or above the largest stable sample period "
-                f"{lim['max_dt']:.4g} s of this design (the sampled loop I − dt·{loop} has an "
-                f"eigenvalue outside the unit circle); run the robots with dt < "
-                f"{lim['max_dt']:.4g} s, or design the gains for this period "
+                f"{safe} s of this design (the sampled loop I − dt·{loop} has an "
+                f"eigenvalue on or outside the unit circle); run the robots with dt < "
+                f"{safe} s, or design the gains for this period "
                 f"(design_gains(..., sample_period={self.dt:g}))"
             )
 
@@ -492,6 +509,7 @@ class Controller:
         )
         self.reference = None
         self.reference_time = 0.0
+        self._pace = 1.0
         self.steps = 0
         self.last: dict = {}
 
@@ -594,8 +612,17 @@ class Controller:
         else:
             g = 1.0
             if self.governor and vmax is not None and f.size:
-                top = float(np.abs(nominal[f]).max())
-                g = (min(1.0, vmax / top) if top > 0 else 1.0) * wait
+                # the followers' commands already carry the governed speed through their
+                # estimates, so the factor is kept and corrected: cut at once by the load
+                # ratio, restored smoothly (at most 1/GOVERNOR_RECOVERY per second, less
+                # near the limit); it settles with the most loaded follower just below
+                # the limit, so the law stays linear and the formation exact
+                ratio = float(np.abs(nominal[f]).max()) / ((1 - GOVERNOR_HEADROOM) * vmax)
+                if ratio > 1:
+                    self._pace /= ratio
+                else:
+                    self._pace = min(1.0, self._pace + dt / GOVERNOR_RECOVERY * (1 - ratio))
+                g = self._pace * wait
             broadcast = advance = g * v
             nominal[lead] = advance + self.leader_gain * (self.reference - q[lead])
         gam = gam.copy()
@@ -759,7 +786,22 @@ class Controller:
     # -- files
 
     def to_dict(self) -> dict:
-        """JSON-safe form: the team's settings and every robot's :meth:`Agent.to_dict`."""
+        """JSON-safe form: the team's settings and every robot's :meth:`Agent.to_dict`.
+
+        The leaders' reference is stored as a constant velocity; a schedule, a callable or
+        a path is the leaders' own business and is not stored (a warning says so).
+        """
+        if not self._v_constant or self._path is not None:
+            import warnings
+
+            from .exceptions import LapformWarning
+
+            warnings.warn(
+                "the leaders' reference is not a constant velocity; the controller file "
+                "stores its value at t = 0 only",
+                LapformWarning,
+                stacklevel=2,
+            )
         sysm = self.system
         v0 = self._v_of(0.0)
         return {
@@ -791,6 +833,8 @@ class Controller:
                 "sensing_radius": self.safety.sensing_radius,
                 "gamma": self.safety.gamma,
                 "wall_distance": self.safety.wall_distance,
+                "solver": self.safety.solver,
+                "walls_per_robot": self.safety.walls_per_robot,
                 "walls": self.safety.grid_map is not None,
             },
             "agents": [a.to_dict() for a in self.agents],
@@ -810,7 +854,10 @@ class Controller:
             raise InputError(f"controller format {got!r}; expected {CONTROLLER_FORMAT!r}")
         try:
             n = as_int(data["n"], "n", minimum=3)
-            agents = [Agent.from_dict(a) for a in data["agents"]]
+            entries = data["agents"]
+            if not isinstance(entries, list) or not all(isinstance(a, dict) for a in entries):
+                raise InputError("agents must be a list of robot objects ({...} per robot)")
+            agents = [Agent.from_dict(a) for a in entries]
             if sorted(a.index for a in agents) != list(range(n)):
                 raise InputError(f"the controller needs one entry per robot 0..{n - 1}")
             agents.sort(key=lambda a: a.index)
@@ -818,8 +865,14 @@ class Controller:
             hmat = np.zeros((n, n))
             d = np.ones(n, dtype=complex)
             for a in agents:
-                if np.any((a.neighbours < 0) | (a.neighbours >= n)):
-                    raise InputError(f"robot {a.index} names a neighbour outside 0..{n - 1}")
+                for kind, nb in (("", a.neighbours), ("velocity ", a.velocity_neighbours)):
+                    if np.any((nb < 0) | (nb >= n)) or np.any(nb == a.index):
+                        raise InputError(
+                            f"robot {a.index} names a {kind}neighbour outside 0..{n - 1} or "
+                            f"itself: {nb.tolist()}"
+                        )
+                    if np.unique(nb).size != nb.size:
+                        raise InputError(f"robot {a.index} names a {kind}neighbour twice")
                 lmat[a.index, a.neighbours] = -a.weights
                 lmat[a.index, a.index] = a.weights.sum()
                 hmat[a.index, a.velocity_neighbours] = -a.velocity_weights
@@ -836,6 +889,9 @@ class Controller:
             if safety is not None:
                 from .safety import SafetyFilter
 
+                if not isinstance(safety, dict):
+                    raise InputError("safety must be an object {...} or null")
+                safety = dict(safety)
                 if safety.pop("walls", False) and grid_map is None:
                     raise InputError(
                         "this controller's safety filter kept robots off walls: pass its "

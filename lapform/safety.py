@@ -42,6 +42,9 @@ __all__ = ["SafetyFilter", "SafetyStep"]
 #: The speed limit enters the QP as an octagon inscribed in the disk |u| <= v_max.
 _OCTAGON = np.exp(1j * np.pi / 4 * np.arange(4))
 _OCTAGON_HALF_WIDTH = math.cos(math.pi / 8)
+#: OSQP adapts its step every this many iterations (its default adapts by wall time, so
+#: it would not be reproducible).
+_RHO_INTERVAL = 50
 
 
 @dataclass(frozen=True)
@@ -93,7 +96,8 @@ class SafetyFilter:
     gamma : float
         γ in (0, 1]: how fast a barrier may shrink per step, h[k+1] >= (1 − γ) h[k].
     grid_map : GridMap, optional
-        Walls: the occupied cells (each covered by a disk of half its diagonal).
+        Walls: the occupied cells (each covered by a disk of half its diagonal) and the
+        map's border (the outside counts as occupied).
     wall_distance : float, optional
         Smallest distance from a robot's centre to a wall (m); default d_s / 2.
     solver : {"osqp", "clarabel"}
@@ -122,6 +126,7 @@ class SafetyFilter:
     solver: str = "osqp"
     walls_per_robot: int = 8
     _walls: object = field(default=None, init=False, repr=False)
+    _border: object = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
         self.safety_distance = as_float(self.safety_distance, "safety_distance", positive=True)
@@ -147,6 +152,12 @@ class SafetyFilter:
                 centres,
                 self.wall_distance + gm.resolution / math.sqrt(2.0),
             )
+            # the outside of the map counts as occupied: its four sides are walls too
+            half = gm.resolution / 2
+            r_max, c_max = gm.occupied.shape
+            lo = gm.origin - half * (1 + 1j)
+            hi = gm.origin + gm.resolution * ((c_max - 1) + 1j * (r_max - 1)) + half * (1 + 1j)
+            self._border = (np.array([1, -1, 1j, -1j]), np.array([lo, hi, lo, hi]))
 
     # ------------------------------------------------------------------ constraints
 
@@ -195,32 +206,51 @@ class SafetyFilter:
         i, j = pr[:, 0], pr[:, 1]
         robot, obst, dist = self._wall_points(z, dt)
         ds2 = self.safety_distance**2
+        # map sides within reach: h = n·(q − side) − wall_distance, linear in q
+        if self._border is not None:
+            normal, anchor = self._border
+            reach = self.wall_distance + max(self.safety_distance, 4 * self.max_speed * dt)
+            gap = (np.conj(normal)[None, :] * (z[:, None] - anchor[None, :])).real
+            side_robot, side = np.nonzero(gap < reach)
+            side_normal, side_anchor = normal[side], anchor[side]
+        else:
+            side_robot = np.zeros(0, dtype=np.int64)
+            side_normal = side_anchor = np.zeros(0, dtype=complex)
 
         def barrier(q):
             return np.concatenate(
-                [np.abs(q[i] - q[j]) ** 2 - ds2, np.abs(q[robot] - obst) ** 2 - dist**2]
+                [
+                    np.abs(q[i] - q[j]) ** 2 - ds2,
+                    np.abs(q[robot] - obst) ** 2 - dist**2,
+                    (np.conj(side_normal) * (q[side_robot] - side_anchor)).real
+                    - self.wall_distance,
+                ]
             )
 
         delta, dw = z[i] - z[j], z[robot] - obst
-        m, w = i.size, robot.size
-        rows = np.concatenate([np.repeat(np.arange(m), 4), m + np.repeat(np.arange(w), 2)])
+        m, w, b = i.size, robot.size, side_robot.size
+        rows = np.concatenate(
+            [
+                np.repeat(np.arange(m), 4),
+                m + np.repeat(np.arange(w), 2),
+                m + w + np.repeat(np.arange(b), 2),
+            ]
+        )
         cols = np.concatenate(
             [
                 np.column_stack([i, n + i, j, n + j]).ravel(),
                 np.column_stack([robot, n + robot]).ravel(),
+                np.column_stack([side_robot, n + side_robot]).ravel(),
             ]
         )
-        g = (
-            2
-            * dt
-            * np.concatenate(
-                [
-                    np.column_stack([delta.real, delta.imag, -delta.real, -delta.imag]).ravel(),
-                    np.column_stack([dw.real, dw.imag]).ravel(),
-                ]
-            )
+        g = dt * np.concatenate(
+            [
+                2 * np.column_stack([delta.real, delta.imag, -delta.real, -delta.imag]).ravel(),
+                2 * np.column_stack([dw.real, dw.imag]).ravel(),
+                np.column_stack([side_normal.real, side_normal.imag]).ravel(),
+            ]
         )
-        gmat = sp.csc_array((g, (rows, cols)), shape=(m + w, 2 * n))
+        gmat = sp.csc_array((g, (rows, cols)), shape=(m + w + b, 2 * n))
         h = barrier(z)
         return gmat, -self.gamma * h, h, barrier
 
@@ -262,6 +292,11 @@ class SafetyFilter:
         if x is not None:
             u = x[: z.size] + 1j * x[z.size :]
             why = self._unsafe(z, u, dt, h, barrier)
+            if why and self.solver == "osqp":
+                retry, _ = _solve_clarabel(*self._qp(gmat, b, z.size), x0)
+                if retry is not None:
+                    u = retry[: z.size] + 1j * retry[z.size :]
+                    why = self._unsafe(z, u, dt, h, barrier)
             if not why:
                 change = float(np.abs(u - u0).max())
                 return u, SafetyStep("solved", int(h.size), change, min_h)
@@ -280,8 +315,8 @@ class SafetyFilter:
             return f"the QP answer breaks barrier {int(bad[0])} (h = {h_next[bad[0]]:.3g} m²)"
         return ""
 
-    def _solve(self, gmat, b, x0, n):
-        """Least-squares QP: min |x − x0|² s.t. G x >= b and the speed octagon."""
+    def _qp(self, gmat, b, n):
+        """``(G, b tightened, speed rows, cap)`` of the QP."""
         k = np.arange(n)
         rows = np.concatenate([a * n + k for a in range(4)] * 2)
         cols = np.concatenate([k] * 4 + [n + k] * 4)
@@ -289,12 +324,32 @@ class SafetyFilter:
             [np.full(n, c) for c in _OCTAGON.real] + [np.full(n, s) for s in _OCTAGON.imag]
         )
         speed = sp.csc_array((vals, (rows, cols)), shape=(4 * n, 2 * n))
-        cap = self.max_speed * _OCTAGON_HALF_WIDTH
         # a small tightening keeps the solver's tolerance inside the true constraint
         tight = 1e-7 * max(1.0, float(np.abs(b).max()))
+        return gmat, b + tight, speed, self.max_speed * _OCTAGON_HALF_WIDTH
+
+    def _solve(self, gmat, b, x0, n):
+        """Least-squares QP: min |x − x0|² s.t. G x >= b and the speed octagon."""
+        gmat, b, speed, cap = self._qp(gmat, b, n)
         if self.solver == "osqp":
-            return _solve_osqp(gmat, b + tight, speed, cap, x0)
-        return _solve_clarabel(gmat, b + tight, speed, cap, x0)
+            x, why = _solve_osqp(gmat, b, speed, cap, x0)
+            if x is not None:
+                return x, why
+            # a first-order method can stall on a degenerate QP; the interior-point
+            # solver decides it
+            x, why2 = _solve_clarabel(gmat, b, speed, cap, x0)
+            return x, (why2 if x is None else "")
+        return _solve_clarabel(gmat, b, speed, cap, x0)
+
+
+def _failure(status: str) -> str:
+    """The stop message for a solver status."""
+    if "infeasible" in status.lower():
+        return (
+            "the safety QP is infeasible: no command within the speed limit keeps every "
+            "barrier (robots already closer than the safety distance?)"
+        )
+    return f"the safety QP was not solved ({status})"
 
 
 def _csc32(mat) -> sp.csc_matrix:
@@ -324,11 +379,11 @@ def _solve_osqp(gmat, b, speed, cap, x0):
         eps_rel=1e-6,
         polishing=True,
         max_iter=20000,
-        adaptive_rho_interval=25,  # a fixed interval: the default adapts by wall time
+        adaptive_rho_interval=_RHO_INTERVAL,
     )
     res = solver.solve(raise_error=False)
     if res.info.status_val not in (1, 2):  # solved, solved inaccurate
-        return None, f"the safety QP is {res.info.status}"
+        return None, _failure(str(res.info.status))
     return np.asarray(res.x, dtype=float), ""
 
 
@@ -351,5 +406,5 @@ def _solve_clarabel(gmat, b, speed, cap, x0):
     )
     sol = solver.solve()
     if str(sol.status) not in ("Solved", "AlmostSolved"):
-        return None, f"the safety QP is {sol.status}"
+        return None, _failure(str(sol.status))
     return np.asarray(sol.x, dtype=float), ""

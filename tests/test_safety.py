@@ -1,0 +1,328 @@
+"""The safety filter: barriers kept at and between samples, the least-squares projection,
+the two QP solvers agreeing, walls, stopping (not raising) when nothing is safe."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import lapform
+from lapform import InputError, SafetyFilter
+
+#: The speed limit enters the QP as the octagon inscribed in the disk |u| <= v_max.
+OCTAGON = np.exp(1j * np.pi / 4 * np.arange(4))
+
+
+def pairs_of(z):
+    i, j = np.triu_indices(z.size, 1)
+    return i, j
+
+
+def closest_on_segments(p, q) -> float:
+    """Smallest distance between two robots moving on straight segments p → q.
+
+    For a pair the difference moves linearly, δ(t) = δ0 + t(δ1 − δ0), t in [0, 1]; its
+    smallest modulus is at the clipped vertex of the quadratic |δ(t)|².
+    """
+    i, j = pairs_of(p)
+    d0, d1 = p[i] - p[j], q[i] - q[j]
+    dd = d1 - d0
+    a = np.abs(dd) ** 2
+    t = np.where(a > 0, -np.real(d0 * np.conj(dd)) / np.where(a > 0, a, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    return float(np.abs(d0 + t * dd).min())
+
+
+def capped(u, vmax):
+    """The nominal command scaled into the disk |u_i| <= v_max (direction kept)."""
+    s = np.abs(u)
+    return np.where(s > vmax, u * (vmax / np.where(s > 0, s, 1.0)), u)
+
+
+# --------------------------------------------------------------------------- crossing
+
+
+def cross(n: int, *, jitter: float, steps: int, ds=0.4, vmax=0.5, dt=0.05, radius=2.0):
+    """n robots on a circle, each driving to the antipodal point at constant speed."""
+    rng = np.random.default_rng(n)
+    angle = 2 * np.pi * np.arange(n) / n + jitter * rng.normal(size=n)
+    p = radius * np.exp(1j * angle)
+    goal = -p
+    fil = SafetyFilter(ds, max_speed=vmax)
+    statuses, closest = [], np.inf
+    for _ in range(steps):
+        e = goal - p
+        dist = np.abs(e)
+        if dist.max() < 1e-9:
+            break
+        # straight at the goal at v_max, slowing to land on it (collides at the centre)
+        nominal = np.where(dist > 0, e / np.maximum(dist, 1e-300), 0) * np.minimum(vmax, dist / dt)
+        u, info = fil.filter(p, nominal, dt=dt)
+        statuses.append(info.status)
+        assert np.all(np.abs(u) <= vmax * (1 + 1e-9))
+        q = p + dt * u
+        closest = min(closest, closest_on_segments(p, q))
+        p = q
+    return p, goal, statuses, closest
+
+
+@pytest.mark.parametrize("n", [4, 6, 8])
+def test_crossing_robots_never_come_closer_than_the_safety_distance(n):
+    ds = 0.4
+    p, goal, statuses, closest = cross(n, jitter=1e-3, steps=600, ds=ds)
+    # between samples too (the barrier is convex in the command)
+    assert closest >= ds * (1 - 1e-9)
+    assert "stopped" not in statuses
+    assert "solved" in statuses  # the nominal law collides: the filter had to act
+    # a slightly asymmetric crossing resolves: everyone arrives
+    assert np.abs(p - goal).max() < 1e-6
+
+
+def test_symmetric_crossing_is_safe_without_stopping():
+    """Exact symmetry is a deadlock of the barrier (every robot pushed back equally), but
+    the filter still keeps the distance and never needs the emergency stop."""
+    ds = 0.4
+    _, _, statuses, closest = cross(6, jitter=0.0, steps=150, ds=ds)
+    assert closest >= ds * (1 - 1e-9)
+    assert "stopped" not in statuses
+
+
+# --------------------------------------------------------------------------- the projection
+
+
+def test_safe_nominal_passes_unchanged():
+    fil = SafetyFilter(0.5, max_speed=1.0)
+    p = np.array([0, 0.7, 3 + 3j, -4j])
+    # 0 and 1 close but separating; 2 and 3 far; robot 2 too fast
+    nominal = np.array([-0.5, 0.6 + 0.1j, 1.5 - 2j, 0.2j])
+    u, info = fil.filter(p, nominal, dt=0.1)
+    assert info.status == "inactive" and not info.active
+    assert info.change == 0.0 and info.message == ""
+    assert info.constraints == 1
+    assert info.min_barrier == pytest.approx(0.7**2 - 0.25, rel=1e-12)
+    np.testing.assert_array_equal(u, capped(nominal, 1.0))
+    assert abs(u[2]) == pytest.approx(1.0, rel=1e-15)
+    # nobody near anybody: nothing to check
+    far = np.array([0, 10, 20j])
+    u, info = fil.filter(far, np.array([1, -1, 1j]), dt=0.1)
+    assert info.status == "inactive" and info.constraints == 0 and info.min_barrier == math.inf
+    np.testing.assert_array_equal(u, [1, -1, 1j])
+
+
+def active_case(seed: int, n: int = 6):
+    """Robots on a tight jittered ring driving inwards: several barriers are active."""
+    rng = np.random.default_rng(seed)
+    p = 0.9 * np.exp(2j * np.pi * (np.arange(n) + 0.1 * rng.random(n)) / n)
+    nominal = -p * rng.uniform(0.5, 2.0, n) + 0.3 * (rng.normal(size=n) + 1j * rng.normal(size=n))
+    return p, nominal
+
+
+def reference_qp(fil, p, nominal, dt):
+    """The filter's QP written out with cvxpy: min Σ|u_i − u0_i|² over the barrier rows
+    G x >= b and the speed octagon |Re(e^{−jkπ/4} u_i)| <= v_max cos(π/8), solved tight."""
+    import cvxpy as cp
+
+    n = p.size
+    gmat, b, _, _ = fil.constraints(p, dt)
+    u0 = capped(nominal, fil.max_speed)
+    x0 = np.concatenate([u0.real, u0.imag])
+    x = cp.Variable(2 * n)
+    cap = fil.max_speed * math.cos(math.pi / 8)
+    cons = [gmat.toarray() @ x >= b]
+    for c in OCTAGON:
+        cons.append(cp.abs(c.real * x[:n] + c.imag * x[n:]) <= cap)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(x - x0)), cons)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    assert prob.status == "optimal"
+    return x.value[:n] + 1j * x.value[n:], gmat, b, u0
+
+
+def solver_tolerance(solver, u0, best) -> float:
+    """How far a solver's answer may be from the exact projection (m/s).
+
+    OSQP's answer is polished (an exact solve on the active set) of the QP with b
+    tightened by 1e-7: 1e-5 covers both. Clarabel stops at a duality gap of
+    1e-8·(1 + |f|) for f = ½|x|² − x0·x; the QP is 1-strongly convex, so the distance to
+    the optimum is at most √(2·gap).
+    """
+    if solver == "osqp":
+        return 1e-5
+    f = 0.5 * np.sum(np.abs(best) ** 2) - np.sum(np.real(np.conj(u0) * best))
+    return math.sqrt(2e-8 * (1 + abs(f))) + 1e-6
+
+
+@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_active_filter_is_the_least_squares_projection(seed, solver):
+    fil = SafetyFilter(0.5, max_speed=1.0, solver=solver)
+    p, nominal = active_case(seed)
+    dt = 0.1
+    u, info = fil.filter(p, nominal, dt=dt)
+    assert info.status == "solved" and info.active
+    best, gmat, b, u0 = reference_qp(fil, p, nominal, dt)
+    tol = solver_tolerance(solver, u0, best)
+    np.testing.assert_allclose(u, best, rtol=0, atol=tol)
+    x = np.concatenate([u.real, u.imag])
+    assert np.all(gmat @ x >= b - 1e-9)  # feasible, with the tightening to spare
+    proj = np.abs(np.real(np.conj(OCTAGON)[:, None] * u[None, :]))
+    assert np.all(proj <= fil.max_speed * math.cos(math.pi / 8) * (1 + 1e-6))
+    # optimal: no feasible command is closer to the nominal one (to solver accuracy)
+    assert np.sum(np.abs(u - u0) ** 2) <= np.sum(np.abs(best - u0) ** 2) + 2 * tol
+    assert info.change == pytest.approx(np.abs(u - u0).max(), rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_osqp_and_clarabel_agree(seed):
+    p, nominal = active_case(seed, n=8)
+    a, ia = SafetyFilter(0.5, max_speed=1.0, solver="osqp").filter(p, nominal, dt=0.1)
+    b, ib = SafetyFilter(0.5, max_speed=1.0, solver="clarabel").filter(p, nominal, dt=0.1)
+    assert ia.status == ib.status == "solved"
+    u0 = capped(nominal, 1.0)
+    tol = solver_tolerance("osqp", u0, a) + solver_tolerance("clarabel", u0, a)
+    np.testing.assert_allclose(a, b, rtol=0, atol=tol)
+
+
+# --------------------------------------------------------------------------- walls
+
+
+def wall_distance(gm, z) -> np.ndarray:
+    """Exact distance from points to the union of the occupied cell squares."""
+    rows, cols = np.nonzero(gm.occupied)
+    centres = gm.origin + gm.resolution * (cols + 1j * rows)
+    half = gm.resolution / 2
+    z = np.atleast_1d(z)[:, None]
+    dx = np.maximum(np.abs(z.real - centres.real) - half, 0)
+    dy = np.maximum(np.abs(z.imag - centres.imag) - half, 0)
+    return np.hypot(dx, dy).min(axis=1)
+
+
+@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+@pytest.mark.parametrize(
+    "start, heading",
+    [
+        pytest.param(1 + 2j, 1 + 0j, id="head-on"),
+        pytest.param(1 + 1j, 0.8 + 0.6j, id="into-the-corner"),
+        pytest.param(1 + 2.5j, 1 + 0.15j, id="sliding-along"),
+    ],
+)
+def test_robot_driven_at_a_wall_stops_short_of_it(start, heading, solver):
+    # walls: x >= 4 and y >= 3 (an inside corner at (4, 3))
+    gm = lapform.GridMap.from_shapes(6, 5, rectangles=[(4, 0, 6, 5), (0, 3, 6, 5)], resolution=0.1)
+    wd, vmax, dt = 0.3, 0.5, 0.1
+    fil = SafetyFilter(0.4, max_speed=vmax, grid_map=gm, wall_distance=wd, solver=solver)
+    p = np.array([start])
+    u0 = np.array([heading / abs(heading) * vmax])
+    closest = np.inf
+    for k in range(150):
+        u, info = fil.filter(p, u0, dt=dt)
+        assert info.status in ("inactive", "solved"), f"step {k} at {p[0]:.4f}: {info.message}"
+        q = p + dt * u
+        # at and between the samples
+        closest = min(closest, wall_distance(gm, p + np.linspace(0, 1, 11) * (q - p)).min())
+        p = q
+    assert closest >= wd * (1 - 1e-9)
+    # and it got there: the barrier covers each cell by a disk of half its diagonal, so
+    # the robot ends within that much more than wd of the wall
+    assert wall_distance(gm, p)[0] <= wd + gm.resolution / math.sqrt(2)
+
+
+def test_robot_driven_at_the_map_border_stays_inside():
+    """A GridMap counts everything outside it as occupied, so its border is a wall too."""
+    gm = lapform.GridMap.from_shapes(6, 4, resolution=0.1)  # an empty room
+    x0, x1, _, _ = gm.extent
+    wd, vmax, dt = 0.3, 0.5, 0.1
+    fil = SafetyFilter(0.4, max_speed=vmax, grid_map=gm, wall_distance=wd)
+    p = np.array([3 + 2j])
+    for _ in range(100):
+        u, _ = fil.filter(p, np.array([vmax + 0j]), dt=dt)
+        p = p + dt * u
+    assert x0 + wd <= p[0].real <= x1 - wd, f"the robot left the room: x = {p[0].real:.3f}"
+
+
+# --------------------------------------------------------------------------- stopping, errors
+
+
+def test_no_safe_command_stops_the_team_and_says_why():
+    fil = SafetyFilter(0.5, max_speed=1.0)
+    # 0.1 m apart: h = −0.24 must grow by γ|h| = 0.072 in one step, but 2·dt·|δ|·|Δu| is
+    # at most 2·0.1·0.1·2 = 0.04
+    p = np.array([0, 0.1, 3 + 0j])
+    u, info = fil.filter(p, np.array([1, -1, 0.5j]), dt=0.1)
+    assert info.status == "stopped" and info.active
+    np.testing.assert_array_equal(u, np.zeros(3))
+    assert "infeasible" in info.message
+    assert info.min_barrier == pytest.approx(0.01 - 0.25)
+    assert info.change == pytest.approx(1.0)
+
+
+def test_bad_filter_settings_are_refused():
+    fil = SafetyFilter(0.5, max_speed=1.0, sensing_radius=0.6)
+    p = np.array([0, 1, 2j])
+    # d_s + 2·v_max·dt = 0.7 > 0.6: a pair could jump the barrier in one step
+    with pytest.raises(InputError, match=r"sensing_radius 0\.6 m is too small .* 0\.7 m"):
+        fil.filter(p, np.zeros(3), dt=0.1)
+    assert fil.filter(p, np.zeros(3), dt=0.04)[1].status == "inactive"  # 0.6 is enough here
+    for gamma in (0.0, -0.1, 1.0001, 2.0):
+        with pytest.raises(InputError, match="gamma"):
+            SafetyFilter(0.5, max_speed=1.0, gamma=gamma)
+    for gamma in (math.nan, math.inf):
+        with pytest.raises(InputError, match="gamma"):
+            SafetyFilter(0.5, max_speed=1.0, gamma=gamma)
+    SafetyFilter(0.5, max_speed=1.0, gamma=1.0)  # the bound itself is allowed
+    with pytest.raises(InputError, match="safety_distance"):
+        SafetyFilter(0.0, max_speed=1.0)
+    with pytest.raises(InputError, match="max_speed"):
+        SafetyFilter(0.5, max_speed=-1.0)
+    with pytest.raises(InputError, match="solver"):
+        SafetyFilter(0.5, max_speed=1.0, solver="gurobi")
+
+
+# --------------------------------------------------------------------------- property
+
+
+@st.composite
+def spaced_teams(draw):
+    """Robots on a jittered, rotated grid with every pair at least d_s apart (some exactly),
+    random nominal commands up to twice the speed limit."""
+    n = draw(st.integers(2, 12))
+    seed = draw(st.integers(0, 2**32 - 1))
+    slack = draw(st.sampled_from([0.0, 0.05, 0.3, 1.0]))
+    gamma = draw(st.sampled_from([0.05, 0.3, 1.0]))
+    rng = np.random.default_rng(seed)
+    ds = 0.5
+    side = math.ceil(math.sqrt(n)) + 1
+    cells = rng.permutation(side * side)[:n]
+    spacing = ds * (1 + slack)
+    grid = spacing * (cells % side + 1j * (cells // side))
+    # jitter of at most slack·d_s/2 each keeps every pair >= spacing − slack·d_s = d_s
+    jitter = 0.5 * slack * ds * rng.random(n) * np.exp(2j * np.pi * rng.random(n))
+    p = (grid + jitter) * np.exp(2j * np.pi * rng.random())
+    nominal = 2 * rng.random(n) * np.exp(2j * np.pi * rng.random(n))
+    return p, nominal, gamma
+
+
+@settings(max_examples=40, deadline=None)
+@given(spaced_teams(), st.sampled_from(["osqp", "clarabel"]))
+def test_filtered_step_keeps_every_barrier(team, solver):
+    p, nominal, gamma = team
+    ds, vmax, dt = 0.5, 1.0, 0.1
+    fil = SafetyFilter(ds, max_speed=vmax, gamma=gamma, solver=solver)
+    u, info = fil.filter(p, nominal, dt=dt)
+    assert info.status in ("inactive", "solved", "stopped")
+    assert np.all(np.abs(u) <= vmax * (1 + 1e-9))
+    q = p + dt * u
+    i, j = pairs_of(p)
+    # every pair, constrained or not (the sensing radius covers one step of both)
+    assert np.abs(q[i] - q[j]).min() >= ds * (1 - 1e-9)
+    assert closest_on_segments(p, q) >= ds * (1 - 1e-9)
+    # the constrained pairs shrink their barrier by at most the factor 1 − γ
+    pr = fil.pairs(p, dt)
+    h = np.abs(p[pr[:, 0]] - p[pr[:, 1]]) ** 2 - ds**2
+    h_next = np.abs(q[pr[:, 0]] - q[pr[:, 1]]) ** 2 - ds**2
+    assert np.all(h_next >= (1 - gamma) * h - 1e-9 * ds**2)
+    if info.status == "inactive":
+        np.testing.assert_array_equal(u, capped(nominal, vmax))
