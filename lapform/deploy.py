@@ -58,6 +58,8 @@ CONTROLLER_FORMAT = "lapform-controller/1"
 GOVERNOR_RECOVERY = 1.0
 #: Fraction of the speed limit the governor keeps free for the followers' corrections.
 GOVERNOR_HEADROOM = 0.05
+#: The leaders' default tracking gain (1/s), below 0.5/dt.
+DEFAULT_LEADER_GAIN = 5.0
 
 
 def _down(value: float, digits: int = 4) -> str:
@@ -333,8 +335,12 @@ class Controller:
         ``leader_path(σ)`` -> the two leaders' reference positions at reference time σ
         (instead of integrating ``leader_velocity``); the feedforward velocity is the
         path's difference over one step.
-    leader_gain : float
-        k_l (1/s) of the leaders' tracking feedback; needs k_l·dt < 1.
+    leader_gain : float, optional
+        k_l (1/s) of the leaders' tracking feedback; needs k_l·dt < 1. Default
+        ``min(5, 0.5 / dt)``: a leader pushed by a follower through the safety filter
+        gives way by about v_max / k_l, and the formation it defines with it, so a stiff
+        leader keeps the shape (at 1/s a follower pushing at 0.2 m/s moved its leader by
+        0.2 m and deadlocked 5 of 50 random arena starts; at 5/s none).
     governor : bool
         Slow the leaders' reference while a follower is saturated or held back by the
         safety filter. With ``saturation="robot"`` the factor g is cut at once by the
@@ -390,7 +396,7 @@ class Controller:
         max_speed: float | None = None,
         leader_velocity=0j,
         leader_path=None,
-        leader_gain: float = 1.0,
+        leader_gain: float | None = None,
         governor: bool = True,
         saturation: str = "robot",
         unicycle: Unicycle | None = None,
@@ -408,6 +414,8 @@ class Controller:
         self.max_speed = (
             None if max_speed is None else as_float(max_speed, "max_speed", positive=True)
         )
+        if leader_gain is None:
+            leader_gain = min(DEFAULT_LEADER_GAIN, 0.5 / self.dt)
         self.leader_gain = as_float(leader_gain, "leader_gain", positive=True)
         if self.leader_gain * self.dt >= 1:
             raise InputError(
@@ -556,6 +564,10 @@ class Controller:
         if layout == "columns":
             return np.vstack([u.real, u.imag])
         return u
+
+    def _lookahead_gap(self) -> float:
+        """What the filter's distance adds for the look-ahead points (2l, unicycles)."""
+        return 0.0 if self.unicycle is None else 2 * self.unicycle.lookahead
 
     def _leader_path(self, sigma: float) -> np.ndarray:
         ref = np.asarray(self._path(sigma), dtype=complex)
@@ -779,7 +791,10 @@ class Controller:
             formation=self.system.formation,
             leaders=self.system.leaders,
             max_speed=self.max_speed,
-            safety_distance=None if self.safety is None else self.safety.safety_distance,
+            safety_distance=None
+            if self.safety is None
+            else self.safety.safety_distance - self._lookahead_gap(),
+            lookahead=None if self.unicycle is None else self.unicycle.lookahead,
             dt=self.dt,
         )
 
@@ -982,6 +997,12 @@ class DeployRun:
         max_i |u_i − u_i,nominal| the filter applied (m/s).
     events : list of (float, str)
         Times the filter stopped the team, and why.
+    safety_distance : float or None
+        The distance the filter keeps between robot centres (for unicycles it keeps
+        this plus 2·lookahead between the look-ahead points; the points move on arcs
+        within a step, so the centres keep it up to a term of order (ω·dt)²·v·dt).
+    lookahead : float or None
+        l of unicycles.
     """
 
     timepts: np.ndarray = field(repr=False)
@@ -999,6 +1020,7 @@ class DeployRun:
     max_speed: float | None = None
     safety_distance: float | None = None
     dt: float = 0.0
+    lookahead: float | None = None
 
     def formation_error(self) -> np.ndarray:
         """Distance of the controlled points from the similar formations, over time."""
@@ -1022,14 +1044,23 @@ class DeployRun:
 
     def deadlocked(self, *, tol: float = 1e-2, window: float = 5.0, speed: float = 1e-3) -> bool:
         """Stuck: error above ``tol``, every robot slower than ``speed`` m/s over the last
-        ``window`` seconds, with the filter active (a deadlock against a robot or a wall)."""
+        ``window`` seconds, with the filter's QP solved and holding them (robots pressing
+        on each other or on a wall). A team the filter *stopped* is :meth:`halted`."""
         k = max(1, round(window / self.dt))
         tail = np.abs(self.commands[-k:])
+        status = self.safety_status[-k:]
         return bool(
             self.formation_error()[-1] >= tol
             and tail.max() < speed
-            and self.filter_active[-k:].any()
+            and np.any(status == "solved")
+            and not np.all(status == "stopped")
         )
+
+    def halted(self, *, window: float = 5.0) -> bool:
+        """The filter stopped the team (infeasible or unsafe QP) on every one of the last
+        ``window`` seconds of steps."""
+        k = max(1, round(window / self.dt))
+        return bool(np.all(self.safety_status[-k:] == "stopped"))
 
     def summary(self) -> str:
         """A few lines: convergence, spacing, saturation, filter activity."""
@@ -1045,8 +1076,14 @@ class DeployRun:
                 f"steps; governor min {self.governor.min():.3f}"
             )
         if self.safety_distance is not None:
+            extra = (
+                ""
+                if self.lookahead is None
+                else f" between centres, {self.safety_distance + 2 * self.lookahead:g} m "
+                f"between look-ahead points"
+            )
             lines.append(
-                f"  safety filter (d_s = {self.safety_distance:g} m): active on "
+                f"  safety filter (d_s = {self.safety_distance:g} m{extra}): active on "
                 f"{100 * self.filter_active.mean():.1f} % of steps, max change "
                 f"{self.safety_change.max():.3g} m/s, {len(self.events)} stops"
             )

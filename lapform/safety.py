@@ -101,7 +101,11 @@ class SafetyFilter:
     wall_distance : float, optional
         Smallest distance from a robot's centre to a wall (m); default d_s / 2.
     solver : {"osqp", "clarabel"}
-        The QP solver (default OSQP, chosen by measurement: analysis/bench_deploy.py).
+        The QP solver. Default OSQP, chosen by measurement (analysis/bench_deploy.py: a
+        solved step at N = 30, 100, 300 takes 1.3, 3.3, 8.1 ms with OSQP and 1.6, 5.0,
+        17.9 ms with Clarabel; Clarabel is faster only at N = 10); OSQP is warm-started
+        at the nominal command and, when it stalls or its answer fails the barrier
+        check, Clarabel (interior point) decides the step.
     walls_per_robot : int
         Nearest occupied cells constrained per robot.
 
@@ -367,7 +371,7 @@ def _solve_osqp(gmat, b, speed, cap, x0):
     amat = _csc32(sp.vstack([gmat, speed]))
     lo = np.concatenate([b, np.full(speed.shape[0], -cap)])
     hi = np.concatenate([np.full(b.size, np.inf), np.full(speed.shape[0], cap)])
-    solver = osqp.OSQP()
+    solver = osqp.OSQP(algebra="builtin")  # no probing for GPU / MKL back-ends per step
     solver.setup(
         _csc32(sp.identity(size)),
         -x0,
@@ -381,6 +385,7 @@ def _solve_osqp(gmat, b, speed, cap, x0):
         max_iter=20000,
         adaptive_rho_interval=_RHO_INTERVAL,
     )
+    solver.warm_start(x=x0)  # the nominal command: most of it is already feasible
     res = solver.solve(raise_error=False)
     if res.info.status_val not in (1, 2):  # solved, solved inaccurate
         return None, _failure(str(res.info.status))
