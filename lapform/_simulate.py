@@ -445,6 +445,18 @@ def _ode(system, a, b, x0, v_of, v_breaks, r_of, r_breaks, k_scale, timepts, rto
     return out
 
 
+def _shape_of(system):
+    """The shape errors are measured against: known, or from ker L (None if singular)."""
+    from .exceptions import DegenerateDesignError
+
+    if system.formation is not None:
+        return system.formation
+    try:
+        return system.shape()
+    except (DegenerateDesignError, NumericalError, InputError):
+        return None
+
+
 # --------------------------------------------------------------------------- public API
 
 
@@ -568,7 +580,7 @@ def simulate(
     return Trajectory(
         timepts=t,
         positions=states[:, :n],
-        formation=system.formation,
+        formation=_shape_of(system),
         leaders=system.leaders,
         leader_distance=dist,
         method=use,

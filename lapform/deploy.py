@@ -777,6 +777,8 @@ class Controller:
         pts[steps] = (
             pos[steps] if self.unicycle is None else self.unicycle.points(pos[steps], heads[steps])
         )
+        from ._simulate import _shape_of as shape_of
+
         return DeployRun(
             timepts=self.dt * np.arange(steps + 1),
             positions=pos,
@@ -788,7 +790,7 @@ class Controller:
             safety_status=status,
             safety_change=change,
             events=events,
-            formation=self.system.formation,
+            formation=shape_of(self.system),
             leaders=self.system.leaders,
             max_speed=self.max_speed,
             safety_distance=None

@@ -270,7 +270,8 @@ def navigate(
     Parameters
     ----------
     system : FormationSystem
-        A certified closed loop with a known shape (``system.formation``).
+        A certified closed loop. Its shape is the known one, or ξ solved from ker L
+        (:meth:`~lapform.FormationSystem.shape`) for a system built from a bare matrix.
     grid_map : GridMap
     start, goal : complex
         World positions of the formation's centre.
@@ -334,8 +335,7 @@ def navigate(
     """
     from . import planning
 
-    if system.formation is None:
-        raise InputError("navigate needs a system with a known shape (see lapform.design)")
+    shape = system.shape()  # the known shape, or ξ from ker L
     for name, value in (
         ("radius", radius),
         ("min_radius", min_radius),
@@ -348,7 +348,7 @@ def navigate(
         raise InputError(f"robot_radius must be >= 0, got {robot_radius}")
     if min_radius > radius:
         raise InputError(f"min_radius ({min_radius:g}) must not exceed radius ({radius:g})")
-    xi = system.formation.points
+    xi = shape.points
     centre, rho = enclosing_circle(xi)
     if min_radius <= robot_radius:
         raise InputError(
@@ -468,7 +468,8 @@ def _drive(
     from . import planning
     from ._simulate import simulate
 
-    xi = system.formation.points
+    shape = system.shape()
+    xi = shape.points
     profile = planning.speed_profile(path.waypoints, speed=speed, max_accel=accel, dt=dt)
 
     # the run: the trip, then a tail to settle at the goal
@@ -539,7 +540,7 @@ def _drive(
     for pair in np.flatnonzero(inter.min(axis=0) < 2 * robot_radius).tolist():
         first = int(np.argmax(inter[:, pair] < 2 * robot_radius))
         contacts.append((int(iu[0][pair]), int(iu[1][pair]), float(tp[::stride][first])))
-    fit = system.formation.fit(pos)
+    fit = shape.fit(pos)
     disc_centre = fit.c1 + fit.c2 * centre
     near = np.abs(disc_centre - profile.positions[-1]) <= grid_map.resolution
     time_to_goal = float(tp[int(np.argmax(near))]) if near.any() else None

@@ -153,6 +153,46 @@ class FormationSystem:
         """Follower indices."""
         return followers_of(self.n, self.leaders)
 
+    def shape(self, *, exact: bool = False):
+        """The formation ξ the loop converges to, up to similarity.
+
+        The known shape when the system has one; otherwise (a system built from a bare
+        matrix) ξ solved from ker L = span{1, ξ}: ξ_r1 = 0, ξ_r2 = 1 and
+        L_ff ξ_f = −L_fl ξ_l. With ``exact=True`` the solve is done in rational arithmetic
+        (python-flint) on the matrix entries read exactly, and rounded once.
+
+        Returns
+        -------
+        Formation
+
+        Raises
+        ------
+        DegenerateDesignError
+            L_ff is singular: ker L is larger than the similar formations of one shape.
+        """
+        from .formation import Formation
+        from .weights import exact_data, laplacian_from_matrix
+
+        if self.formation is not None and not exact:
+            return self.formation
+        cache = self.__dict__.setdefault("_shapes", {})
+        if exact not in cache:
+            lap = laplacian_from_matrix(self.L, leaders=self.leaders)
+            if exact:
+                from . import _exact
+                from .exceptions import DegenerateDesignError
+
+                _, xi, _ = exact_data(lap)
+                if xi is None:
+                    raise DegenerateDesignError(
+                        "L_ff is exactly singular, so ker L is larger than the similar "
+                        "formations of one shape"
+                    )
+                cache[exact] = Formation(np.array([_exact.to_complex(q) for q in xi]))
+            else:
+                cache[exact] = lap.formation
+        return cache[exact]
+
     def closed_loop_matrix(self) -> np.ndarray:
         """The whole team's matrix [[−D L, I], [0, −H]] of eq. 11 (complex, 2n × 2n)."""
         n = self.n

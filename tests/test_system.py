@@ -97,3 +97,30 @@ def test_design_fills_in_missing_parts(tmp_path):
     assert sysm.laplacian.method == "least-norm"
     assert sysm.gain_design is not None and sysm.gain_design.method == "ballantine"
     assert np.abs(sysm.d).max() <= 3 + 1e-9 and sysm.formation_margin() > 0
+
+
+def test_shape_from_the_kernel_of_a_bare_matrix():
+    s = lapform.load_scenario("paper-six")
+    bare = lapform.FormationSystem(np.asarray(s.position_laplacian), s.gains, s.velocity_laplacian)
+    assert bare.formation is None
+    known = s.formation.points
+    for exact in (False, True):
+        xi = bare.shape(exact=exact).points
+        # the kernel gives ξ with ξ_0 = 0, ξ_1 = 1: the known shape up to similarity
+        assert xi[0] == 0 and xi[1] == 1
+        np.testing.assert_allclose(xi, (known - known[0]) / (known[1] - known[0]), atol=1e-12)
+    # simulate measures the formation error against it
+    traj = lapform.simulate(
+        bare, s.initial_positions, timepts=np.linspace(0, 30, 31), leader_velocity=0.1
+    )
+    assert traj.formation_error()[-1] < 1e-6
+
+
+def test_a_singular_follower_block_has_no_shape():
+    # followers 2 and 3 hear only the same leader 0 with the same weight: L_ff is singular
+    lap = np.array([[0, 0, 0, 0], [0, 0, 0, 0], [-1, 0, 2, -1], [-1, 0, -1, 2]], dtype=complex)
+    lap[2] = [-1, 0, 1, 0]
+    lap[3] = [-2, 0, 2, 0]
+    system = lapform.FormationSystem(lap, [1, 1, 1, 1], np.zeros((4, 4)))
+    with pytest.raises(lapform.DegenerateDesignError):
+        system.shape()
