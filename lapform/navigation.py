@@ -20,7 +20,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from ._validation import as_float
-from .exceptions import InputError
+from .exceptions import InputError, NoPathError
 
 #: Cells of clearance the planner's disk holds back for the grid's own error (√2: half a
 #: diagonal for the centre-to-centre clearance, half a diagonal for a centre off-grid).
@@ -90,7 +90,10 @@ class NavigationRun:
     profile : SpeedProfile
         The centre's timed reference along the path.
     schedule : tuple of ndarray
-        ``(timepts, radius)``: the formation radius commanded over time.
+        ``(timepts, radius)``: the formation radius commanded over time (κ·ρ plus the
+        robot radius, ρ the shape's enclosing radius).
+    rotation : tuple of ndarray
+        ``(timepts, θ)``: the formation's commanded rotation (rad, relative to ξ).
     reached : bool
         The formation's centre ended at the goal (within one cell) with a small
         formation error.
@@ -133,6 +136,7 @@ class NavigationRun:
     attempts: int = 1
     contacts: list = field(default_factory=list, repr=False)
     safety: dict | None = field(default=None, repr=False)
+    rotation: tuple | None = field(default=None, repr=False)
 
     @property
     def safe(self) -> bool:
@@ -221,25 +225,181 @@ class NavigationRun:
         return made
 
 
-def _radius_schedule(profile, grid_map, radius, min_radius, *, ahead, behind, rate):
-    """Allowed radius along the timed path: clearance, windowed minimum, rate-limited.
+#: Rotations the footprint search tries (every 5°) and scales (geometric, full to smallest).
+ANGLES, SCALES = 72, 24
+#: Cost of one unit of lost scale against a half-turn away from the preferred heading.
+SCALE_WEIGHT = 100.0
 
-    The window ``[t − behind, t + ahead]`` makes the formation small before a passage
-    and keeps it small until through; the rate limit (``rate`` m/s of radius change) turns
-    the steps into ramps that start early enough. Both are vectorised (a sliding-window
-    minimum and two cumulative minima).
+
+def half_widths(points, angles) -> np.ndarray:
+    """Half-width of a point set across each direction: max_i |Im(e^{−jφ} z_i)|."""
+    z = np.asarray(points, dtype=complex)
+    return np.abs((np.exp(-1j * np.asarray(angles))[:, None] * z[None, :]).imag).max(axis=1)
+
+
+def rho_of(offsets) -> float:
+    """The enclosing radius of the shape's offsets from its centre."""
+    return float(np.abs(np.asarray(offsets)).max())
+
+
+def _fits(grid_map, centres, offsets, need, *, chunk: int = 2_000_000) -> np.ndarray:
+    """``ok[s, a, k]``: every robot at centres[s] + offsets[a, k, :] has clearance >= need.
+
+    Vectorised over path samples, rotations, scales and robots; chunked over the path so
+    the point array stays a few tens of MB.
     """
-    t = profile.timepts
-    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
-    allow = np.clip(clearance_bound(grid_map, profile.positions), min_radius, radius)
-    n_ahead = int(np.ceil(ahead / dt))
-    n_behind = int(np.ceil(behind / dt))
-    padded = np.pad(allow, (n_behind, n_ahead), mode="edge")
-    win = sliding_window_view(padded, n_behind + n_ahead + 1).min(axis=1)
-    idx = np.arange(win.size) * rate * dt
-    up = np.minimum.accumulate(win - idx) + idx  # restore no faster than the rate
-    down = (np.minimum.accumulate((up + idx)[::-1]))[::-1] - idx  # shrink early enough
-    return np.clip(down, min_radius, radius)
+    per = max(1, chunk // offsets.size)
+    out = np.empty((centres.size, *offsets.shape[:2]), dtype=bool)
+    for lo in range(0, centres.size, per):
+        pts = centres[lo : lo + per, None, None, None] + offsets[None]
+        out[lo : lo + per] = (clearance_bound(grid_map, pts) >= need).all(axis=-1)
+    return out
+
+
+@dataclass(frozen=True)
+class _Schedule:
+    """The formation's pose along the path, by arc length: rotation θ(s) and scale κ(s)."""
+
+    arclength: np.ndarray
+    centres: np.ndarray
+    rotation: np.ndarray
+    scale: np.ndarray
+
+
+def _footprint_schedule(
+    grid_map,
+    waypoints,
+    offsets,
+    *,
+    kappa_full,
+    kappa_min,
+    need,
+    heading,
+    rotate,
+    ahead,
+    behind,
+    turn_per_sample,
+):
+    """Rotation and scale along the path that keep every robot's footprint in free space.
+
+    At path samples one cell apart, every rotation on a 5° grid and every scale on a
+    geometric grid from full size to the smallest admissible is tested with the rigorous
+    clearance bound at every robot (``need`` = body radius plus the grid's error). A pose
+    must fit over the window ``[s − behind, s + ahead]`` of arc length, so the formation
+    turns and shrinks before a passage and keeps it until through. Among the poses that
+    fit, a dynamic programme over the path picks the largest scale first, then the
+    rotation nearest ``heading``, turning at most ``turn_per_sample`` grid steps per
+    sample. The scale then gets ramps of one metre of radius per metre of path.
+
+    Returns the schedule, or ``None`` and the arc length of the first sample where no
+    pose fits.
+    """
+    pts = np.asarray(waypoints, dtype=complex)
+    seg = np.abs(np.diff(pts))
+    total = float(seg.sum())
+    step = grid_map.resolution
+    count = max(2, int(np.ceil(total / step)) + 1)
+    s = np.linspace(0.0, total, count)
+    knots = np.concatenate([[0.0], np.cumsum(seg)])
+    centres = np.interp(s, knots, pts.real) + 1j * np.interp(s, knots, pts.imag)
+    angles = heading + (2 * np.pi / ANGLES) * np.arange(ANGLES if rotate else 1)
+    scales = np.geomspace(kappa_full, kappa_min, SCALES) if kappa_full > kappa_min else [kappa_full]
+    scales = np.asarray(scales, dtype=float)
+    rot = np.exp(1j * angles)[:, None, None] * scales[None, :, None] * offsets[None, None, :]
+    ok = _fits(grid_map, centres, rot, need)
+    ds = total / (count - 1) if count > 1 else step
+    n_ahead, n_behind = int(np.ceil(ahead / ds)), int(np.ceil(behind / ds))
+    padded = np.pad(ok, ((n_behind, n_ahead), (0, 0), (0, 0)), mode="edge")
+    ok = sliding_window_view(padded, n_behind + n_ahead + 1, axis=0).all(axis=-1)
+    feasible = ok.any(axis=2)
+    if not feasible.any(axis=1).all():
+        return None, float(s[int(np.argmin(feasible.any(axis=1)))])
+    best = np.argmax(ok, axis=2)  # first True: the largest scale that fits
+    kap = scales[best]
+    away = np.abs(np.angle(np.exp(1j * (angles - heading))))
+    cost = np.where(feasible, SCALE_WEIGHT * (1 - kap / kappa_full) + away[None, :] / np.pi, np.inf)
+    # the dynamic programme: J_s(a) = cost_s(a) + min_{|d| <= m} J_{s-1}(a - d) + turn cost
+    m = int(turn_per_sample) if rotate else 0
+    shifts = np.arange(-m, m + 1)
+    jcur = cost[0].copy()
+    back = np.zeros((count, angles.size), dtype=np.int64)
+    for k in range(1, count):
+        cand = np.stack([np.roll(jcur, d) + 0.01 * abs(d) for d in shifts])
+        pick = np.argmin(cand, axis=0)
+        back[k] = shifts[pick]
+        jcur = cost[k] + cand[pick, np.arange(angles.size)]
+        if not np.isfinite(jcur).any():
+            return None, float(s[k])
+    a = np.empty(count, dtype=np.int64)
+    a[-1] = int(np.argmin(jcur))
+    for k in range(count - 1, 0, -1):
+        a[k - 1] = (a[k] - back[k, a[k]]) % angles.size
+    theta = angles[0] + (2 * np.pi / ANGLES) * np.concatenate(
+        [[a[0]], a[0] + np.cumsum(np.diff(a) - ANGLES * np.round(np.diff(a) / ANGLES))]
+    )
+    kappa = kap[np.arange(count), a]
+    # the turn as a smooth ramp (a moving average over one enclosing radius of path on
+    # each side): the leaders then start and stop turning gradually; the fit window
+    # ahead and behind covers the difference
+    width = max(1, int(np.ceil(rho_of(offsets) * kappa_full / ds)))
+    kernel = np.ones(2 * width + 1) / (2 * width + 1)
+    theta = np.convolve(np.pad(theta, width, mode="edge"), kernel, mode="valid")
+    # ramps: no faster than one metre of radius per metre of path, shrinking in time
+    rho = rho_of(offsets)
+    idx = np.arange(count) * ds / max(rho, 1e-300)
+    up = np.minimum.accumulate(kappa - idx) + idx
+    kappa = np.minimum.accumulate((up + idx)[::-1])[::-1] - idx
+    # smooth ramps that stay below the fitted scale: a running minimum over ±width
+    # then a moving average over the same window (each average is of values at most
+    # the scale at its centre)
+    eroded = sliding_window_view(np.pad(kappa, width, mode="edge"), 2 * width + 1).min(axis=1)
+    kappa = np.convolve(np.pad(eroded, width, mode="edge"), kernel, mode="valid")
+    kappa = np.clip(kappa, kappa_min, kappa_full)
+    return _Schedule(s, centres, theta, kappa), None
+
+
+def _arclength(waypoints):
+    """``(s, points)`` of a polyline's vertices for interpolation by arc length."""
+    pts = np.asarray(waypoints, dtype=complex)
+    s = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(pts)))])
+    return s, pts
+
+
+def _warp(profile, sched, *, limit, dt):
+    """Slow the timed reference where the formation turns or shrinks fast.
+
+    Besides the centre's motion, the outermost robot moves at ρ·v·(κ|dθ/ds| + |dκ/ds|)
+    when the reference drives the path at speed v. The speed is capped at
+    ``limit / (κ|θ_s| + |κ_s|)`` (``limit`` in 1/s: the allowed extra speed over ρ), the
+    time axis is stretched by the slowdown, and the reference is sampled every ``dt``
+    again. The cap is reached and left within the profile's acceleration limit. Away from
+    turning and shrinking the cruise speed is kept.
+    """
+    t, pos = profile.timepts, profile.positions
+    s_prof = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(pos)))])
+    s_prof = np.minimum(s_prof, sched.arclength[-1])
+    th_s = np.gradient(sched.rotation, sched.arclength) if sched.arclength.size > 1 else 0
+    ka_s = np.gradient(sched.scale, sched.arclength) if sched.arclength.size > 1 else 0
+    rate = sched.scale * np.abs(th_s) + np.abs(ka_s)
+    cap_t = np.interp(s_prof, sched.arclength, limit / np.maximum(rate, 1e-300))
+    # reach and leave the slow stretches within the acceleration limit:
+    # v²(s) <= min over s' of cap(s')² + 2·a·|s − s'| (two cumulative minima)
+    two_a = 2.0 * profile.max_accel
+    v2 = np.minimum(cap_t, 1e150) ** 2
+    fwd = np.minimum.accumulate(v2 - two_a * s_prof) + two_a * s_prof
+    bwd = (np.minimum.accumulate((v2 + two_a * s_prof)[::-1]))[::-1] - two_a * s_prof
+    cap_t = np.sqrt(np.maximum(np.minimum(fwd, bwd), 0.0))
+    v = np.abs(profile.velocities)
+    factor = np.ones_like(v)
+    slow = v > cap_t
+    factor[slow] = cap_t[slow] / v[slow]
+    # stretch each interval by the slowdown at its ends, then sample uniformly again
+    stretch = 2.0 / (factor[:-1] + factor[1:]) if t.size > 1 else np.zeros(0)
+    t_new = np.concatenate([[0.0], np.cumsum(np.diff(t) * stretch)])
+    grid = np.arange(0.0, t_new[-1] + 0.5 * dt, dt)
+    s_new = np.interp(grid, t_new, s_prof)
+    c_new = np.interp(grid, t_new, pos.real) + 1j * np.interp(grid, t_new, pos.imag)
+    return grid, s_new, c_new
 
 
 def navigate(
@@ -264,6 +424,8 @@ def navigate(
     clearance: float = 0.1,
     max_speed: float | None = None,
     control_period: float | None = None,
+    rotate: bool = True,
+    heading: float = 0.0,
 ) -> NavigationRun:
     """Drive a formation from ``start`` to ``goal`` through a map (Algorithm 2).
 
@@ -311,11 +473,19 @@ def navigate(
         (:class:`~lapform.Controller`) with the speed limit, leaders tracking their
         planned positions, and the safety filter (:class:`~lapform.SafetyFilter`) keeping
         every pair of robots at least ``2·robot_radius + clearance`` apart and every robot
-        ``robot_radius + clearance`` from the walls. One run, at the cruise speed.
+        ``robot_radius + clearance`` plus the grid's error (√2 cells) from the walls. One
+        run, at the cruise speed.
     clearance : float
         The gap the safety filter keeps between two robots' bodies (m).
     max_speed : float, optional
         Robots' speed limit with ``safety`` (default twice the cruise speed).
+    rotate : bool
+        Let the formation turn to fit (default): along the path the rotation θ and scale
+        κ are chosen so that every robot's body fits the free space, the largest scale
+        first, then the rotation nearest ``heading``.
+    heading : float
+        The preferred rotation of the formation relative to ξ (rad); with
+        ``rotate=False`` the only one.
     control_period : float, optional
         Sample period of the deployed loop; default the smaller of 0.05 s and half the
         design's largest stable sample period (rounded down to two digits).
@@ -374,17 +544,73 @@ def navigate(
     k = 0.5 / min_radius**2 if scaling_gain is None else float(scaling_gain)
     accel = speed if max_accel is None else float(max_accel)
 
-    # the planner's disk carries the grid's own error, like the radius schedule
+    # the planner's disk and the footprint carry the grid's own error
     pad = SAFETY * grid_map.resolution
-    path = planning.plan_path(
-        grid_map,
-        start,
-        goal,
-        radius=min_radius + pad,
-        preferred_radius=radius + pad,
-        preferred_weight=preferred_weight,
-    )
-    path = planning.shortcut(path, grid_map, radius=min_radius + pad)
+    offsets = xi - centre
+    kappa_full = (radius - robot_radius) / rho
+    if rotate:
+        narrow = float(half_widths(offsets, np.linspace(0, np.pi, 180, endpoint=False)).min())
+    else:
+        narrow = float(half_widths(offsets, [heading + np.pi / 2, heading]).min())
+    footprint = {
+        "offsets": offsets,
+        "kappa_full": kappa_full,
+        "kappa_min": kappa_min,
+        "need": robot_radius + pad,
+        "heading": float(heading),
+        "rotate": bool(rotate),
+        "ahead": settle * speed + radius,
+        "behind": radius,
+        "turn_per_sample": 1,
+    }
+    sched = None
+    # the narrowest the formation can be (end-on, smallest scale) first, then the disk
+    widths = half_widths(offsets, np.linspace(0, np.pi, 180, endpoint=False))
+    end_on = 2 * (kappa_min * float(widths.min()) + robot_radius + pad)
+    for r_plan in dict.fromkeys([kappa_min * narrow + robot_radius + pad, min_radius + pad]):
+        try:
+            path = planning.plan_path(
+                grid_map,
+                start,
+                goal,
+                radius=r_plan,
+                preferred_radius=radius + pad,
+                preferred_weight=preferred_weight,
+            )
+        except NoPathError as err:
+            if sched is None and r_plan == kappa_min * narrow + robot_radius + pad:
+                gap = (
+                    ""
+                    if err.max_radius is None
+                    else f" (the widest route is {2 * err.max_radius:.3g} m wide)"
+                )
+                raise NoPathError(
+                    f"{err} — at its smallest scale (min_radius = {min_radius:g} m), turned "
+                    f"end-on, the formation needs passages about {end_on:.3g} m wide{gap}; "
+                    f"lower min_radius or choose a wider route",
+                    radius=r_plan,
+                    max_radius=err.max_radius,
+                ) from None
+            continue
+        path = planning.shortcut(path, grid_map, radius=r_plan)
+        sched, stuck = _footprint_schedule(grid_map, path.waypoints, **footprint)
+        if sched is not None:
+            break
+    if sched is None:
+        need = end_on
+        where = np.interp(stuck, *_arclength(path.waypoints))
+        raise NoPathError(
+            f"no rotation and scale down to min_radius = {min_radius:g} m fits the formation "
+            f"through the passage near ({where.real:.2f}, {where.imag:.2f}) "
+            f"{stuck:.1f} m along the path: at its smallest scale, turned end-on, it needs "
+            f"a passage about {need:.3g} m wide (its {2 * kappa_min * float(widths.min()):.3g} m "
+            f"plus the robots' bodies and the grid's error); lower min_radius or widen it",
+            radius=min_radius,
+            max_radius=None,
+        )
+    # the followers lag a reference moving at u m/s by about u / λ; keep that lag from
+    # turning and shrinking below a tenth of the smallest radius plus the grid's error
+    lag_limit = margin * pad / rho
     if safety:
         from .deploy import sampled_limits
 
@@ -404,8 +630,10 @@ def navigate(
             system,
             grid_map,
             path,
+            sched,
             centre,
             rho,
+            lag_limit=lag_limit,
             speed=speed,
             accel=accel,
             dt=dt,
@@ -423,8 +651,10 @@ def navigate(
             system,
             grid_map,
             path,
+            sched,
             centre,
             rho,
+            lag_limit=lag_limit,
             speed=speed * 0.5**attempt,
             accel=accel * 0.25**attempt,
             dt=dt,
@@ -445,9 +675,11 @@ def _drive(
     system,
     grid_map,
     path,
+    sched,
     centre,
     rho,
     *,
+    lag_limit,
     speed,
     accel,
     dt,
@@ -470,29 +702,33 @@ def _drive(
 
     shape = system.shape()
     xi = shape.points
-    profile = planning.speed_profile(path.waypoints, speed=speed, max_accel=accel, dt=dt)
+    base = planning.speed_profile(path.waypoints, speed=speed, max_accel=accel, dt=dt)
+    t_trip, s_trip, c_trip = _warp(base, sched, limit=lag_limit, dt=dt)
+    theta_trip = np.interp(s_trip, sched.arclength, sched.rotation)
+    kappa_trip = np.interp(s_trip, sched.arclength, sched.scale)
+    profile = planning.SpeedProfile(
+        timepts=t_trip,
+        positions=c_trip,
+        velocities=np.gradient(c_trip, t_trip) if t_trip.size > 1 else np.zeros(1, complex),
+        corner_speeds=base.corner_speeds,
+        duration=float(t_trip[-1]),
+        speed=speed,
+        max_accel=accel,
+        dt=dt,
+    )
 
     # the run: the trip, then a tail to settle at the goal
     tail = int(np.ceil(2 * settle / dt))
-    t_ref = profile.timepts
-    t = np.concatenate([t_ref, t_ref[-1] + dt * np.arange(1, tail + 1)])
-    c_ref = np.concatenate([profile.positions, np.full(tail, profile.positions[-1])])
-    v_ref = np.concatenate([profile.velocities, np.zeros(tail, dtype=complex)])
-    rad = _radius_schedule(
-        profile,
-        grid_map,
-        radius,
-        min_radius,
-        ahead=settle + radius / speed,
-        behind=radius / speed,
-        rate=speed,
-    )
-    rad = np.concatenate([rad, np.full(tail, rad[-1])])
-    kappa = (rad - robot_radius) / rho
-    kappa_dot = np.gradient(kappa, t)
+    t = np.concatenate([t_trip, t_trip[-1] + dt * np.arange(1, tail + 1)])
+    c_ref = np.concatenate([c_trip, np.full(tail, c_trip[-1])])
+    theta = np.concatenate([theta_trip, np.full(tail, theta_trip[-1])])
+    kappa = np.concatenate([kappa_trip, np.full(tail, kappa_trip[-1])])
+    pose = kappa * np.exp(1j * theta)  # the similarity applied to ξ − centre
+    rad = kappa * rho + robot_radius
     r1, r2 = system.leaders
     off = xi[[r1, r2]] - centre  # leaders' offsets from the disk centre in the shape
-    v_lead = v_ref[:, None] + kappa_dot[:, None] * off[None, :]
+    lead_ref = c_ref[:, None] + pose[:, None] * off[None, :]
+    v_lead = np.gradient(lead_ref, t, axis=0)
     dist = kappa * abs(xi[r1] - xi[r2])
 
     def leader_velocity(tt):
@@ -506,7 +742,7 @@ def _drive(
     def leader_distance(tt):
         return np.interp(tt, t, dist)
 
-    p0 = (c_ref[0] + kappa[0] * (xi - centre)) if positions is None else positions
+    p0 = (c_ref[0] + pose[0] * (xi - centre)) if positions is None else positions
     safety = None
     if deployed is None:
         traj = simulate(
@@ -522,7 +758,7 @@ def _drive(
         pos = traj.positions
     else:
         traj, safety = _deployed_run(
-            system, grid_map, p0, t, c_ref, kappa, off, robot_radius, deployed
+            system, grid_map, p0, t, c_ref, pose, off, robot_radius, deployed
         )
         pos = traj.positions
     tp = traj.timepts  # the assessment runs on the run's own samples
@@ -551,6 +787,7 @@ def _drive(
         path=path,
         profile=profile,
         schedule=(t, rad),
+        rotation=(t, theta),
         reached=reached,
         time_to_goal=time_to_goal,
         min_clearance=min_clear,
@@ -568,10 +805,11 @@ def _drive(
     )
 
 
-def _deployed_run(system, grid_map, p0, t, c_ref, kappa, off, robot_radius, deployed):
+def _deployed_run(system, grid_map, p0, t, c_ref, pose, off, robot_radius, deployed):
     """The sampled, speed-limited, filtered loop along the planned reference.
 
-    The leaders track their planned positions c(σ) + κ(σ)·(ξ_l − centre) with feedback;
+    The leaders track their planned positions c(σ) + κ(σ)e^{jθ(σ)}·(ξ_l − centre) with
+    feedback;
     the reference time σ is the governor's, so the plan waits for saturated followers.
     Returns the :class:`~lapform.DeployRun` and its safety summary.
     """
@@ -584,9 +822,11 @@ def _deployed_run(system, grid_map, p0, t, c_ref, kappa, off, robot_radius, depl
         2 * robot_radius + gap,
         max_speed=deployed["max_speed"],
         grid_map=grid_map,
-        wall_distance=robot_radius + gap,
+        # the filter keeps the true distance; the rigorous clearance bound the run is
+        # judged by can be below it by the grid's error (√2 cells)
+        wall_distance=robot_radius + gap + SAFETY * grid_map.resolution,
     )
-    lead_ref = c_ref[:, None] + kappa[:, None] * off[None, :]
+    lead_ref = c_ref[:, None] + pose[:, None] * off[None, :]
 
     def leader_path(sigma):
         tt = min(max(sigma, t[0]), t[-1])

@@ -60,12 +60,15 @@ def test_corridor_is_passed_by_shrinking(corridor_run):
     assert run.reached and run.safe and not run.collisions
     assert run.min_clearance.min() >= 0
     t, rad = run.schedule
-    assert rad.max() == pytest.approx(5.0) and rad.min() <= 3.0 + 1e-9
-    # shrunk in the corridor, restored after it
+    assert rad.max() == pytest.approx(5.0) and rad.min() >= 2.6 - 1e-9
+    # shrunk in the corridor (the 5 m formation cannot pass the 6 m corridor at full
+    # size in any rotation), restored after it
     centre_x = np.interp(t, run.profile.timepts, run.profile.positions.real)
     inside = (centre_x > 28) & (centre_x < 32)
-    assert rad[inside].max() <= 3.0 + 1e-9
+    assert rad[inside].max() <= 3.6
     assert rad[-1] == pytest.approx(5.0)
+    # no slower retry: the reference slows only where the formation turns or shrinks
+    assert run.attempts == 1 and run.speed == 1.0
     assert run.final_error < 1e-3
     assert run.trajectory.scale()[-1] == pytest.approx(
         (5.0 - 0.2) / enclosing_circle(run.trajectory.formation.points)[1], rel=1e-3
@@ -157,3 +160,83 @@ def test_safety_needs_headroom_above_the_cruise_speed(six):
             safety=True,
             max_speed=1.0,
         )
+
+
+# --------------------------------------------------------------------------- footprint
+
+
+@pytest.fixture(scope="module")
+def long_team():
+    """Six robots in a 2:1 formation (4 m long along x, 2 m wide), leaders at the ends."""
+    shape = np.array([-2, 2, -1 + 1j, 1 + 1j, -1 - 1j, 1 - 1j])
+    edges = [(0, 2), (1, 2), (0, 3), (1, 3), (0, 4), (1, 4), (0, 5), (1, 5), (2, 3), (4, 5)]
+    lap = lapform.design_weights(edges, shape)
+    gains = lapform.design_gains(lap, bound=2.0, seed=0)
+    return lapform.FormationSystem(lap, gains, edges)
+
+
+def long_through(system, gap, **kw):
+    """Through a corridor ``gap`` metres wide, the formation preferring to go broadside."""
+    return navigate(
+        system,
+        corridor_map(gap),
+        8 + 20j,
+        52 + 20j,
+        radius=4.7,  # κ = 2.25: 9 m long, 4.5 m wide, with 0.2 m bodies
+        min_radius=2.7,
+        speed=1.0,
+        robot_radius=0.2,
+        heading=kw.pop("heading", np.pi / 2),
+        **kw,
+    )
+
+
+def test_a_long_formation_turns_end_on_instead_of_shrinking(long_team):
+    # 7 m: narrower than the 9.4 m disk, wider than the 4.9 m the formation is end-on
+    run = long_through(long_team, 7.0)
+    assert run.reached and run.safe and run.attempts == 1
+    rad = run.schedule[1]
+    assert rad.min() == pytest.approx(4.7)  # never shrinks
+    theta = run.rotation[1]
+    in_corridor = np.abs(run.profile.positions.real - 30) < 2
+    k = np.flatnonzero(in_corridor)
+    # broadside before, end-on (θ ≡ 0 mod π) in the corridor
+    assert abs(np.cos(theta[0])) < 0.1
+    assert np.all(np.abs(np.sin(theta[k])) < 0.2)
+    # every robot's rigorous clearance held along the run
+    assert run.min_clearance.min() > 0
+
+
+def test_without_rotation_the_long_formation_must_shrink(long_team):
+    run = long_through(long_team, 7.0, rotate=False)
+    assert run.reached and run.safe
+    assert run.schedule[1].min() < 4.0  # broadside, it shrinks to pass
+    np.testing.assert_allclose(run.rotation[1], np.pi / 2, rtol=1e-15)
+
+
+def test_a_corridor_narrower_than_its_end_on_width_still_needs_shrinking(long_team):
+    # 4 m: narrower than the 4.9 m end-on width at full size
+    run = long_through(long_team, 4.0)
+    assert run.reached and run.safe
+    assert run.schedule[1].min() < 4.7 - 0.5
+
+
+def test_a_corridor_too_narrow_even_end_on_is_refused_with_the_width(long_team):
+    with pytest.raises(NoPathError, match=r"needs passages about 3\.\d+ m wide"):
+        long_through(long_team, 2.5)
+
+
+def test_a_bare_matrix_system_navigates(six):
+    s = lapform.load_scenario("paper-six")
+    bare = lapform.FormationSystem(np.asarray(s.position_laplacian), s.gains, s.velocity_laplacian)
+    run = navigate(
+        bare,
+        GridMap.from_shapes(30, 20, resolution=0.25),
+        6 + 10j,
+        24 + 10j,
+        radius=4.0,
+        min_radius=3.0,
+        speed=1.0,
+        robot_radius=0.2,
+    )
+    assert run.reached and run.safe
