@@ -156,7 +156,13 @@ class NavigationRun:
                 else ""
             ),
             f"  formation radius {self.radius:g} m, shrinks to {r.min():.3g} m "
-            f"(smallest allowed {self.min_radius:g} m)",
+            f"(smallest allowed {self.min_radius:g} m)"
+            + (
+                ""
+                if self.rotation is None
+                else f"; turns between {np.degrees(self.rotation[1].min()):.0f}° and "
+                f"{np.degrees(self.rotation[1].max()):.0f}°"
+            ),
             f"  min clearance of any robot (minus robot radius {self.robot_radius:g} m): "
             f"{self.min_clearance.min():.3f} m; collisions: {len(self.collisions)}",
             f"  min distance between robots: {self.min_inter_robot_distance:.3f} m; final "
@@ -199,7 +205,17 @@ class NavigationRun:
             "min_inter_robot_distance": self.min_inter_robot_distance,
             "final_formation_error": self.final_error,
             "path": [[z.real, z.imag] for z in self.path.waypoints.tolist()],
-            "schedule": {"timepts": t[::step].tolist(), "radius": r[::step].tolist()},
+            "schedule": {
+                "timepts": t[::step].tolist(),
+                "radius": r[::step].tolist(),
+                "rotation": None if self.rotation is None else self.rotation[1][::step].tolist(),
+            },
+            "rotation_range_deg": None
+            if self.rotation is None
+            else [
+                float(np.degrees(self.rotation[1].min())),
+                float(np.degrees(self.rotation[1].max())),
+            ],
             "deployed": None if self.safety is None else self._safety_dict(),
         }
 

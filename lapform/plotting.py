@@ -894,23 +894,33 @@ def navigation_figures(run) -> list[tuple[str, Figure, str]]:
         )
     )
 
-    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
-    a1, a2 = fig.subplots(2, 1, sharex=True)
+    fig = Figure(figsize=(8.0, 6.0), layout="constrained")
+    a1, a3, a2 = fig.subplots(3, 1, sharex=True)
     ts, rad = run.schedule
     a1.plot(ts, rad, color="#1f77b4", label="commanded formation radius")
     a1.axhline(run.radius, color="grey", ls=":", lw=1, label="R")
     a1.axhline(run.min_radius, color="grey", ls="--", lw=1, label="R_min")
     a1.set_ylabel("radius (m)")
     a1.legend(loc="best", fontsize=8)
+    if run.rotation is not None:
+        tr_t, theta = run.rotation
+        a3.plot(tr_t, np.degrees(theta), color="#2ca02c", label="commanded rotation θ")
+    a3.set_ylabel("rotation (deg)")
+    a3.legend(loc="best", fontsize=8)
     clear = gm.clearance_at(pos) - run.robot_radius
     a2.plot(t, clear.min(axis=1), color="#d62728", label="min clearance over robots")
     a2.axhline(0, color="black", lw=0.8)
     a2.set_xlabel("t (s)")
     a2.set_ylabel("clearance (m)")
     a2.legend(loc="best", fontsize=8)
-    a1.set_title("shrink in narrow passages, restore after them")
+    a1.set_title("turn and shrink to fit narrow passages, restore after them")
     out.append(
-        ("navigation_radius", fig, "Radius schedule and the smallest robot clearance over time.")
+        (
+            "navigation_radius",
+            fig,
+            "Scale (as the formation's radius) and rotation commanded along the path, and "
+            "the smallest robot clearance over time.",
+        )
     )
     if run.safety is not None:
         sf = run.safety

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -55,10 +56,12 @@ def scaled5(five):
 
 @pytest.fixture(scope="module")
 def shapeless(five):
-    """A run of a system built from bare matrices: it knows no formation shape."""
+    """A run that knows no formation shape (a bare-matrix system's run gets ξ from ker L,
+    so the shape is taken away)."""
     s, _ = five
     sysm = lapform.FormationSystem(s.position_laplacian, s.gains, s.velocity_laplacian)
-    return lapform.simulate(sysm, s.initial_positions, timepts=np.linspace(0, 2, 21))
+    traj = lapform.simulate(sysm, s.initial_positions, timepts=np.linspace(0, 2, 21))
+    return dataclasses.replace(traj, formation=None)
 
 
 def _twin(ax: Axes) -> Axes:
