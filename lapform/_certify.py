@@ -90,7 +90,10 @@ class Certificate:
         belongs to.
     lyapunov : dict
         ``min_eig_P``, ``max_eig_AtP_PA`` (must be < 0), ``residual`` of
-        AᵀP + PA + I = 0, or ``None`` entries when unstable.
+        AᵀP + PA + I = 0, or ``None`` entries when unstable; ``method``: the whole
+        loop's equation (python-control, up to ``WHOLE_LOOP_MAX`` followers) or one per
+        block of the block-triangular loop (larger teams; the transient bound then comes
+        from a composite Lyapunov function, see ``_by_blocks``).
     dcgain_error : float or None
         max |dcgain − realify(−L_ff⁻¹L_fl)| over the position inputs.
     decay_rate : float
@@ -143,7 +146,12 @@ class Certificate:
         """What was shown, numerically and exactly."""
         verdict = "STABLE" if self.stable else "NOT STABLE"
         lines = [
-            f"certificate: {verdict} (numeric: {len(self.poles)} follower poles, python-control)",
+            f"certificate: {verdict} (numeric: {len(self.poles)} follower poles, "
+            + (
+                "python-control)"
+                if str(self.lyapunov.get("method", "whole")).startswith("whole")
+                else "from the two blocks of the block-triangular loop)"
+            ),
             f"  formation margin min Re λ(D_f L_ff) = {self.formation_margin:.6g}",
             f"  velocity margin  min Re λ(H_ff)     = {self.velocity_margin:.6g}",
         ]
@@ -161,8 +169,10 @@ class Certificate:
             lines.append(f"  unstable: λ = {lam:.4g} of {o['block']}")
         if self.lyapunov.get("min_eig_P") is not None:
             ly = self.lyapunov
+            how = ly.get("method", "whole loop (control.lyap)")
+            label = "control.lyap" if how.startswith("whole") else "per block, scipy"
             lines.append(
-                f"  Lyapunov (control.lyap): P ≻ 0 (min eig {ly['min_eig_P']:.3g}), "
+                f"  Lyapunov ({label}): P ≻ 0 (min eig {ly['min_eig_P']:.3g}), "
                 f"AᵀP + PA ≺ 0 (max eig {ly['max_eig_AtP_PA']:.3g}), residual {ly['residual']:.1e}"
             )
         if self.dcgain_error is not None:
@@ -234,15 +244,29 @@ class Certificate:
         }
 
 
-def _numeric(system) -> dict:
-    import control
+#: Largest follower count certified through the whole loop's state space (python-control
+#: poles, one Lyapunov equation of size 4k, DC gain); above it the two blocks of the
+#: block-triangular loop are certified on their own (a measured crossover: at k = 300 the
+#: whole loop takes about 10 s, the blocks under 1 s).
+WHOLE_LOOP_MAX = 120
 
+
+def _numeric(system) -> dict:
     b = system.blocks()
     m = b["D_f"][:, None] * b["L_ff"]
     lam_f = np.linalg.eigvals(m)
     lam_v = np.linalg.eigvals(b["H_ff"])
-    sys_ss = system.to_statespace()
-    poles = np.asarray(control.poles(sys_ss))
+    k = system.followers.size
+    whole = k <= WHOLE_LOOP_MAX
+    if whole:
+        import control
+
+        sys_ss = system.to_statespace()
+        poles = np.asarray(control.poles(sys_ss))
+    else:
+        # the real form of the block-triangular loop: −λ and its conjugate for every
+        # eigenvalue of D_f L_ff, and each eigenvalue of the real H_ff twice
+        poles = np.concatenate([-lam_f, -lam_f.conj(), -lam_v, -lam_v])
     stable = bool(np.all(poles.real < 0) and lam_f.real.min() > 0 and lam_v.real.min() > 0)
     offending = [
         {"eigenvalue": [float(z.real), float(z.imag)], "block": "D_f L_ff (formation)"}
@@ -258,7 +282,12 @@ def _numeric(system) -> dict:
         "poles": poles,
         "offending": tuple(offending),
         "decay_rate": float(-poles.real.max()),
-        "lyapunov": {"min_eig_P": None, "max_eig_AtP_PA": None, "residual": None},
+        "lyapunov": {
+            "min_eig_P": None,
+            "max_eig_AtP_PA": None,
+            "residual": None,
+            "method": "whole loop (control.lyap)" if whole else "per block (scipy)",
+        },
         "dcgain_error": None,
         "transient_bound": None,
     }
@@ -270,19 +299,32 @@ def _numeric(system) -> dict:
     out["max_sample_period"] = min(lim_f["max_sample_period"], lim_v["max_sample_period"])
     if not stable:
         return out
+    if whole:
+        out.update(_whole_loop(system, sys_ss))
+    else:
+        out.update(_by_blocks(system, m, b))
+    return out
+
+
+def _whole_loop(system, sys_ss) -> dict:
+    """Lyapunov matrix and DC gain of the follower loop's real state space."""
+    import control
+
     a = np.asarray(sys_ss.A)
     p = control.lyap(a.T, np.eye(a.shape[0]))
     p = (p + p.T) / 2
     q = a.T @ p + p @ a
     eig_p = np.linalg.eigvalsh(p)
-    out["lyapunov"] = {
-        "min_eig_P": float(eig_p[0]),
-        "max_eig_AtP_PA": float(np.linalg.eigvalsh((q + q.T) / 2)[-1]),
-        "residual": float(np.abs(q + np.eye(a.shape[0])).max()),
+    out = {
+        "lyapunov": {
+            "min_eig_P": float(eig_p[0]),
+            "max_eig_AtP_PA": float(np.linalg.eigvalsh((q + q.T) / 2)[-1]),
+            "residual": float(np.abs(q + np.eye(a.shape[0])).max()),
+            "method": "whole loop (control.lyap)",
+        }
     }
     # AᵀP + PA = −I  ⇒  d/dt xᵀPx = −|x|² <= −xᵀPx / λmax(P)
-    alpha = 1.0 / (2.0 * eig_p[-1])
-    out["transient_bound"] = (float(np.sqrt(eig_p[-1] / eig_p[0])), float(alpha))
+    out["transient_bound"] = (float(np.sqrt(eig_p[-1] / eig_p[0])), float(1.0 / (2 * eig_p[-1])))
     k = system.followers.size
     gain = np.asarray(control.dcgain(sys_ss))
     ssm = system.steady_state_map()
@@ -290,6 +332,46 @@ def _numeric(system) -> dict:
     pos_cols = [0, 1, 4, 5]  # Re p_l, Im p_l among [Re p, Re v, Im p, Im v]
     out["dcgain_error"] = float(np.abs(gain[:, pos_cols] - target).max()) if k else 0.0
     return out
+
+
+def _by_blocks(system, m, b) -> dict:
+    """Lyapunov matrices of the two blocks, a composite one for the loop, the DC gain.
+
+    With A_bᴴ P_b + P_b A_b = −I for A_1 = −D_f L_ff and A_2 = −H_ff (complex
+    Bartels-Stewart, k × k each instead of one 4k × 4k real equation), V = pᴴP_1p +
+    c·γᴴP_2γ with c = 2‖P_1‖² + 1/2 gives V̇ <= −(|p|² + |γ|²)/2 along
+    ṗ = −M p + γ, γ̇ = −H γ (Young's inequality on the coupling 2 Re pᴴP_1γ), so
+    ‖x(t)‖ <= K e^{−t / (4 λmax(P))} ‖x(0)‖ with P = diag(P_1, c P_2) and
+    K = sqrt(λmax(P) / λmin(P)). The DC gain from the leaders' positions is
+    −M⁻¹ D_f L_fl, solved through M and compared with −L_ff⁻¹ L_fl.
+    """
+    import scipy.linalg
+
+    mins, maxq, resid, tops = [], [], [], []
+    for a in (-m, -b["H_ff"].astype(complex)):
+        k = a.shape[0]
+        p = scipy.linalg.solve_continuous_lyapunov(a.conj().T, -np.eye(k))
+        p = (p + p.conj().T) / 2
+        q = a.conj().T @ p + p @ a
+        ev = np.linalg.eigvalsh(p)
+        mins.append(float(ev[0]))
+        tops.append(float(ev[-1]))
+        maxq.append(float(np.linalg.eigvalsh((q + q.conj().T) / 2)[-1]))
+        resid.append(float(np.abs(q + np.eye(k)).max()))
+    c = 2 * tops[0] ** 2 + 0.5
+    lo, hi = min(mins[0], c * mins[1]), max(tops[0], c * tops[1])
+    ssm = system.steady_state_map()
+    gain = -scipy.linalg.solve(m, b["D_f"][:, None] * b["L_fl"])
+    return {
+        "lyapunov": {
+            "min_eig_P": min(mins),
+            "max_eig_AtP_PA": max(maxq),
+            "residual": max(resid),
+            "method": "per block (scipy Bartels-Stewart on D_f L_ff and H_ff)",
+        },
+        "transient_bound": (float(np.sqrt(hi / lo)), float(1.0 / (4 * hi))),
+        "dcgain_error": float(np.abs(gain - ssm).max()),
+    }
 
 
 def certify(

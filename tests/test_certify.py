@@ -907,3 +907,34 @@ def test_an_enclosure_endpoint_with_a_huge_exponent_is_refused():
     assert _exact.to_fmpq(flint.arb(2) ** 1000) == flint.fmpq(2**1000)
     with pytest.raises(ValueError, match="binary exponent"):
         _exact.to_fmpq(flint.arb(2) ** -(2**40))
+
+
+def test_large_teams_are_certified_block_by_block(monkeypatch):
+    """The per-block certificate agrees with the whole loop's, and its bound holds."""
+    import scipy.linalg
+
+    from lapform import _certify
+
+    s = lapform.load_scenario("paper-six")
+    system = design(s)
+    whole = certify(system)
+    monkeypatch.setattr(_certify, "WHOLE_LOOP_MAX", 0)
+    blocks = certify(system)
+    assert blocks.stable and whole.stable
+    assert blocks.lyapunov["method"].startswith("per block")
+    np.testing.assert_allclose(
+        np.sort_complex(blocks.poles), np.sort_complex(whole.poles), atol=1e-9
+    )
+    assert blocks.decay_rate == pytest.approx(whole.decay_rate, rel=1e-9)
+    assert blocks.dcgain_error < 1e-12 and blocks.lyapunov["residual"] < 1e-9
+    assert blocks.lyapunov["max_eig_AtP_PA"] < 0 < blocks.lyapunov["min_eig_P"]
+    # the composite bound ‖x(t)‖ <= K e^{−αt} ‖x(0)‖ holds on the follower loop
+    k_bound, alpha = blocks.transient_bound
+    a, _ = system.follower_matrices()
+    rng = np.random.default_rng(0)
+    x0 = rng.normal(size=(a.shape[0], 20)) + 1j * rng.normal(size=(a.shape[0], 20))
+    for t in (0.1, 0.5, 1.0, 3.0, 10.0, 30.0):
+        xt = scipy.linalg.expm(a * t) @ x0
+        ratio = np.linalg.norm(xt, axis=0) / np.linalg.norm(x0, axis=0)
+        assert np.all(ratio <= k_bound * np.exp(-alpha * t) * (1 + 1e-9))
+    assert "per block" in blocks.summary()
