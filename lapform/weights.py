@@ -11,6 +11,7 @@ L·ξ = 0 and, checked afterwards, rank n − 2: ker L = S_ξ.
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -117,6 +118,8 @@ class LaplacianCheck:
         ]
         if self.sigma_ratio is not None and not self.exact:
             lines.append(f"  rank margin {self.sigma_ratio:.2e}")
+        if self.details.get("note"):
+            lines.append(f"  {self.details['note']}")
         lines.extend(f"  - {p}" for p in self.problems)
         return "\n".join(lines)
 
@@ -579,6 +582,7 @@ def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
     if shape_res > tol:
         k = int(np.argmax(np.abs(mat @ xi)))
         problems.append(f"L·ξ = 0 fails at row {k}: |(L·ξ)_{k}| = {shape_res:.3e}")
+    details = {}
     if n <= DENSE_MAX:
         sv = scipy.linalg.svdvals(mat.toarray())
         smax = float(sv[0]) if sv.size else 0.0
@@ -598,6 +602,21 @@ def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
         except RuntimeError:
             ratio = 0.0
         rank = n - 2 if ratio > rank_tol else n - 3
+        if rank < n - 2:
+            # ill-conditioned is not singular: prove L_ff nonsingular block by block
+            proof = _blockwise_nonsingular(sp.csc_array(ff), rank_tol)
+            if proof is not None:
+                rank, method = n - 2, "lu + " + proof
+                cond = 1.0 / ratio if ratio > 0 else math.inf
+                details = {
+                    "condition_estimate": cond,
+                    "note": (
+                        f"L_ff is nonsingular ({proof}) but ill-conditioned (cond₁ ≈ "
+                        f"{cond:.2g}): a relative error ε in the weights can move the "
+                        f"followers' settled positions by up to about cond·ε of the "
+                        f"formation's size"
+                    ),
+                }
     if rank != n - 2:
         problems.append(
             f"rank L = {rank}, need n − 2 = {n - 2} (kernel larger than the similar formations)"
@@ -614,6 +633,64 @@ def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
         rank_method=method,
         sigma_ratio=ratio,
         problems=tuple(problems),
+        details=details,
+    )
+
+
+#: Largest strongly connected block of L_ff whose determinant is proven nonzero exactly
+#: (rational arithmetic on the real embedding); larger blocks are judged by their
+#: singular values.
+EXACT_BLOCK = 40
+
+
+def _blockwise_nonsingular(ff: sp.csc_array, rank_tol: float) -> str | None:
+    """A proof that L_ff is nonsingular from its block-triangular structure, or None.
+
+    The strongly connected components of the follower graph order L_ff block
+    triangularly, so det L_ff is the product of the blocks' determinants. A 1 × 1 block
+    is its diagonal entry (the sum of the follower's weights), exactly nonzero when the
+    float is; blocks up to ``EXACT_BLOCK`` get an exact rational determinant; larger
+    ones must have σ_min/σ_max above ``rank_tol``. Cost: O(nnz) for the components plus
+    the blocks' own work, so a DAG of 10⁴ followers takes milliseconds.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    k = ff.shape[0]
+    ncomp, labels = connected_components(ff != 0, directed=True, connection="strong")
+    sizes = np.bincount(labels, minlength=ncomp)
+    diag = ff.diagonal()
+    single = sizes[labels] == 1
+    if np.any(diag[single] == 0):
+        return None
+    exact = numeric = 0
+    for comp in np.flatnonzero(sizes > 1).tolist():
+        idx = np.flatnonzero(labels == comp)
+        block = ff[np.ix_(idx, idx)].toarray()
+        if idx.size <= EXACT_BLOCK:
+            from . import _exact
+
+            # the floats' exact binary values: a proof about the matrix as computed
+            emb = _exact.embed(
+                [
+                    [(_exact.exact_float(z.real), _exact.exact_float(z.imag)) for z in row]
+                    for row in block
+                ]
+            )
+            if emb.det() == 0:
+                return None
+            exact += 1
+        else:
+            sv = scipy.linalg.svdvals(block)
+            if not (sv[-1] > rank_tol * sv[0]):
+                return None
+            numeric += 1
+    parts = [f"{int(np.sum(single))} one-follower blocks with nonzero diagonals"]
+    if exact:
+        parts.append(f"{exact} blocks with an exact nonzero determinant")
+    if numeric:
+        parts.append(f"{numeric} blocks numerically nonsingular")
+    return f"block-triangular over {ncomp} strongly connected blocks of {k} followers: " + (
+        ", ".join(parts)
     )
 
 

@@ -298,3 +298,42 @@ def test_socp_options_are_checked_before_cvxpy(kwargs, match):
         lapform.design_weights(
             s.position_graph, s.formation, leaders=s.leaders, method="socp", **kwargs
         )
+
+
+# --------------------------------------------------------------------------- rank at scale
+
+
+def test_ill_conditioned_is_not_singular():
+    """A large DAG team whose L_ff is badly conditioned keeps rank n − 2, proven by blocks."""
+    n = 450  # above DENSE_MAX: the sparse LU path
+    rng = np.random.default_rng(0)
+    edges = lapform.random_two_rooted(n, extra=0, seed=rng)
+    lap = lapform.design_weights(edges, rng.normal(size=n) + 1j * rng.normal(size=n))
+    # a rank tolerance no condition estimate passes: only the structural proof can
+    chk = lap.verify(rank_tol=0.5)
+    assert chk.ok and chk.rank == n - 2
+    assert "block-triangular over 448 strongly connected blocks" in chk.rank_method
+    assert "ill-conditioned" in chk.details["note"] and chk.details["condition_estimate"] > 2
+    assert "ill-conditioned" in chk.summary()
+
+
+def test_blockwise_rank_proof_finds_real_singularity():
+    from lapform.weights import EXACT_BLOCK, _blockwise_nonsingular
+
+    tri = sp.csc_array(np.array([[2.0, 0, 0], [-1, 1, 0], [0, -3, 3]], dtype=complex))
+    assert "3 one-follower blocks" in _blockwise_nonsingular(tri, 1e-10)
+    zero_diag = sp.csc_array(np.array([[1.0, 0], [-1, 0]], dtype=complex))
+    assert _blockwise_nonsingular(zero_diag, 1e-10) is None
+    # a 2-cycle whose block is exactly singular, below a nonsingular one
+    cyc = sp.csc_array(np.array([[1, -1, 0], [-1, 1, 0], [0, -1, 2]], dtype=complex))
+    assert _blockwise_nonsingular(cyc, 1e-10) is None
+    cyc_ok = sp.csc_array(np.array([[2, -1, 0], [-1, 2, 0], [0, -1, 2]], dtype=complex))
+    assert "1 blocks with an exact nonzero determinant" in _blockwise_nonsingular(cyc_ok, 1e-10)
+    # a strongly connected block too big for the exact determinant: singular values
+    k = EXACT_BLOCK + 5
+    ring = 2 * np.eye(k) - np.roll(np.eye(k), 1, axis=1)
+    assert "1 blocks numerically nonsingular" in _blockwise_nonsingular(
+        sp.csc_array(ring + 0j), 1e-10
+    )
+    ring_singular = np.eye(k) - np.roll(np.eye(k), 1, axis=1)
+    assert _blockwise_nonsingular(sp.csc_array(ring_singular + 0j), 1e-10) is None
