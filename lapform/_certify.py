@@ -244,6 +244,18 @@ class Certificate:
         }
 
 
+#: Exact proofs above this many followers are announced with their time estimate.
+EXACT_WARN_FOLLOWERS = 60
+#: Measured seconds of an exact certificate of 60 followers (random team, one core);
+#: the proof's exact LDLᵀ of two k × k Hermitian rationals grows like k⁴ in practice.
+EXACT_SECONDS_AT_60 = 90.0
+
+
+def exact_time_estimate(k: int) -> float:
+    """Seconds an exact certificate of k followers is expected to take (order of magnitude)."""
+    return EXACT_SECONDS_AT_60 * (k / 60) ** 4
+
+
 #: Largest follower count certified through the whole loop's state space (python-control
 #: poles, one Lyapunov equation of size 4k, DC gain); above it the two blocks of the
 #: block-triangular loop are certified on their own (a measured crossover: at k = 300 the
@@ -449,6 +461,20 @@ def certify(
     exact_cert = None
     exact_ok = None
     if exact:
+        k = system.followers.size
+        if k > EXACT_WARN_FOLLOWERS:
+            import warnings
+
+            from .exceptions import LapformWarning
+
+            minutes = exact_time_estimate(k) / 60
+            warnings.warn(
+                f"the exact proof of {k} followers is estimated at about {minutes:.0f} min "
+                f"(it grows like k⁴: about {EXACT_SECONDS_AT_60:g} s at 60 followers); the "
+                f"numeric certificate is already done",
+                LapformWarning,
+                stacklevel=2,
+            )
         exact_cert = _exact_certificate(system, num, gain_digits, sample_period, delay)
         exact_ok = all(step["ok"] for step in exact_cert["steps"])
     t2 = time.perf_counter()

@@ -938,3 +938,13 @@ def test_large_teams_are_certified_block_by_block(monkeypatch):
         ratio = np.linalg.norm(xt, axis=0) / np.linalg.norm(x0, axis=0)
         assert np.all(ratio <= k_bound * np.exp(-alpha * t) * (1 + 1e-9))
     assert "per block" in blocks.summary()
+
+
+def test_long_exact_proofs_are_announced_with_their_estimate(monkeypatch):
+    from lapform import _certify
+
+    assert _certify.exact_time_estimate(120) == pytest.approx(16 * _certify.EXACT_SECONDS_AT_60)
+    monkeypatch.setattr(_certify, "EXACT_WARN_FOLLOWERS", 3)
+    with pytest.warns(lapform.LapformWarning, match=r"exact proof of 4 followers is estimated"):
+        cert = certify(design("paper-six"), exact=True)
+    assert cert.exact_ok
