@@ -7,8 +7,9 @@ deployment limits (delay margin, largest sample period, damping, speed) and, whe
 scenario asks for one, the deployment region and whether the deployed gains keep to it,
 the numeric and exact certificate, the simulation, and the versions of lapform and its
 solvers. Every string that comes from a scenario file is HTML-escaped; figures are
-embedded as base64 PNG so the page needs no network. Files are written to a temporary
-folder first and moved into place at the end, so a failed run leaves nothing half-way.
+embedded as base64 PNG (the navigation's animation as a base64 GIF) so the page needs no
+network. Files are written to a temporary folder first and moved into place at the end,
+so a failed run leaves nothing half-way.
 """
 
 from __future__ import annotations
@@ -82,8 +83,9 @@ def _mark(ok: bool, yes: str = "yes", no: str = "no") -> str:
 
 def _figure_html(path: Path, caption: str) -> str:
     data = base64.b64encode(path.read_bytes()).decode("ascii")
+    kind = "gif" if path.suffix.lower() == ".gif" else "png"
     return (
-        f'<figure><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
+        f'<figure><img alt="{_e(caption)}" src="data:image/{kind};base64,{data}">'
         f"<figcaption>{_e(caption)}</figcaption></figure>"
     )
 
@@ -390,6 +392,18 @@ def _figures(analysis, folder: Path, region) -> list[tuple[Path, str]]:
         )
     nav = analysis.navigation
     if nav is not None and hasattr(nav, "figures"):
+        from .animation import FPS, FRAMES, save_animation
+
+        made.append(
+            (
+                save_animation(nav, folder / "navigation.gif"),
+                f"The run as an animation ({FRAMES / FPS:g} s, looping): the map with the "
+                f"planned path (dashed) and a close-up that follows the team, every robot a "
+                f"disc of its body radius; the formation's outline, its enclosing disk "
+                f"(dotted) and a trail behind every robot. Top: time, radius R and scale κ, "
+                f"rotation θ of the best similar formation.",
+            )
+        )
         made.extend(nav.figures(folder))
     return made
 
@@ -561,7 +575,13 @@ def _sections(analysis, data: dict, figs: dict[str, str]) -> list[str]:
                 )
                 + ".</p>"
             )
-        for key in ("navigation_path", "navigation_run", "navigation_radius", "navigation_safety"):
+        for key in (
+            "navigation",
+            "navigation_path",
+            "navigation_run",
+            "navigation_radius",
+            "navigation_safety",
+        ):
             out.append(figs.get(key, ""))
     # versions
     out.append("<h2>Versions</h2>")

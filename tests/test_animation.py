@@ -142,3 +142,17 @@ def test_only_a_navigation_run_is_animated(run):
     anim = NavigationAnimation(run, frames=3)
     with pytest.raises(InputError, match="outside"):
         anim.draw(3)
+
+
+def test_the_report_embeds_the_animation(run, tmp_path):
+    from lapform.pipeline import analyse
+    from lapform.report import build_report
+
+    s = lapform.load_scenario("paper-six")
+    a = analyse(s, run_simulation=False, run_navigation=False, exact=False, run_gain_design=False)
+    page = build_report(dataclasses.replace(a, navigation=run), tmp_path / "rep")
+    html = page.read_text(encoding="utf-8")
+    gif = (tmp_path / "rep" / "figures" / "navigation.gif").read_bytes()
+    assert gif[:6] == b"GIF89a" and Image.open(io.BytesIO(gif)).n_frames > 1
+    assert html.count("data:image/gif;base64,") == 1
+    assert "http" not in html.split("<body>")[1]
