@@ -1,8 +1,16 @@
 """Compiled A* on an occupancy grid (numba): a binary heap with lazy deletion.
 
 The search loop pops one cell at a time and relaxes its neighbours; that is inherently
-sequential, so it is compiled once with numba and cached on disk. Cells are flat indices
-``row * width + col``.
+sequential, so it is compiled once with numba and cached on disk. The grid is padded with
+one ring of blocked cells, so no move needs a bounds check; cells are flat indices
+``row * width + col`` of the padded grid (``width = cols + 2``).
+
+Costs are kept exact: a cell's cost from the start is stored as its numbers of moves per
+kind (axial and diagonal, into free or into narrow cells), and every cost or priority is
+one fixed formula of those counts (:func:`_cost`). Two routes of equal length therefore
+get bit-identical priorities, and the tie-break towards the goal (larger cost so far)
+really fires; float sums of ``1`` and ``sqrt(2)`` in different orders differ in the last
+bits, and then A* expanded open ground in bulk.
 """
 
 from __future__ import annotations
@@ -15,154 +23,247 @@ __all__: list[str] = []
 IDX = np.int32
 SQRT2 = np.sqrt(2.0)
 
-HEURISTICS = {"octile": 0, "manhattan": 1, "euclidean": 2}  # as planning._HEURISTICS
+#: Heuristic codes, as ``planning._HEURISTICS``.
+HEURISTICS = {"octile": 0, "manhattan": 1, "euclidean": 2}
+
+#: Cell classes in the padded grid: moves into NARROW cells cost ``m`` times their length.
+BLOCKED, FREE, NARROW = 0, 1, 2
+#: Bits of the per-cell search state.
+OPEN, CLOSED = 1, 2
 
 # Moves: the 4 axial ones first, then the 4 diagonals (used when connectivity == 8).
-MOVE_DR = np.array([0, 0, 1, -1, 1, 1, -1, -1], dtype=IDX)
-MOVE_DC = np.array([1, -1, 0, 0, 1, -1, 1, -1], dtype=IDX)
-MOVE_LEN = np.array([1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2])
+MOVE_DR = np.array([0, 0, 1, -1, 1, 1, -1, -1], dtype=np.int64)
+MOVE_DC = np.array([1, -1, 0, 0, 1, -1, 1, -1], dtype=np.int64)
+
+# --------------------------------------------------------------------------- helpers
 
 
-@njit(cache=True)
-def heuristic(r, c, gr, gc, code, res):  # pragma: no cover - compiled
-    """Lower bound on the cost from cell (r, c) to (gr, gc) in metres."""
+@njit(inline="always")
+def _cost(a1, b1, a2, b2, m):  # pragma: no cover - compiled
+    """Cost in cells of a1 axial and b1 diagonal moves into free cells, a2 and b2 into narrow."""
+    return (a1 + SQRT2 * b1) + m * (a2 + SQRT2 * b2)
+
+
+@njit(inline="always")
+def _heuristic(u, gr, gc, width, hcode):  # pragma: no cover - compiled
+    """Lower bound from flat cell u to (gr, gc) as (axial moves, diagonal moves, extra)."""
+    r = u // width
     dr = abs(r - gr)
-    dc = abs(c - gc)
-    if code == 0:
+    dc = abs(u - r * width - gc)
+    if hcode == 0:
         lo = min(dr, dc)
-        return res * ((max(dr, dc) - lo) + SQRT2 * lo)
-    if code == 1:
-        return res * (dr + dc)
-    return res * np.sqrt(dr * dr + dc * dc)
+        return max(dr, dc) - lo, lo, 0.0
+    if hcode == 1:
+        return dr + dc, 0, 0.0
+    return 0, 0, np.sqrt(float(dr * dr + dc * dc))
 
 
-@njit(cache=True)
+@njit(inline="always")
 def _before(fa, ga, fb, gb):  # pragma: no cover - compiled
-    # Ties on f go to the larger g (the cell closer to the goal): far fewer expansions
-    # on open ground, where many cells share one f value.
+    # Ties on f go to the larger g (the cell closer to the goal): on open ground many
+    # cells share one f value, and this follows one of them instead of all.
     return fa < fb or (fa == fb and ga > gb)
 
 
-@njit(cache=True)
-def astar(
-    passable, mult, height, width, start, goal, connectivity, hcode, res
-):  # pragma: no cover - compiled
-    """A* from flat cell ``start`` to ``goal``.
+@njit(inline="always")
+def _push(heap_f, heap_g, heap_v, size, f, g, v):  # pragma: no cover - compiled
+    if size == heap_f.size:
+        grown_f = np.empty(2 * size)
+        grown_f[:size] = heap_f
+        heap_f = grown_f
+        grown_g = np.empty(2 * size)
+        grown_g[:size] = heap_g
+        heap_g = grown_g
+        grown_v = np.empty(2 * size, IDX)
+        grown_v[:size] = heap_v
+        heap_v = grown_v
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if not _before(f, g, heap_f[p], heap_g[p]):
+            break
+        heap_f[i] = heap_f[p]
+        heap_g[i] = heap_g[p]
+        heap_v[i] = heap_v[p]
+        i = p
+    heap_f[i] = f
+    heap_g[i] = g
+    heap_v[i] = v
+    return heap_f, heap_g, heap_v, size + 1
 
-    ``passable`` (uint8, flat) marks the cells the search may enter; ``mult`` (float64,
-    flat) multiplies the length of every move into a cell. A diagonal move needs both
-    axial cells beside it passable (no corner cutting). Returns ``(found, cost, path,
-    closed, expanded)``: ``path`` holds the flat cells from start to goal (empty when not
-    found), ``closed`` (uint8, flat) the expanded cells.
+
+@njit(inline="always")
+def _pop(heap_f, heap_g, heap_v, size):  # pragma: no cover - compiled
+    """Remove the root; the last entry goes to the root and sifts down."""
+    size -= 1
+    if size > 0:
+        f0 = heap_f[size]
+        g0 = heap_g[size]
+        v0 = heap_v[size]
+        i = 0
+        while True:
+            c = 2 * i + 1
+            if c >= size:
+                break
+            if c + 1 < size and _before(heap_f[c + 1], heap_g[c + 1], heap_f[c], heap_g[c]):
+                c += 1
+            if not _before(heap_f[c], heap_g[c], f0, g0):
+                break
+            heap_f[i] = heap_f[c]
+            heap_g[i] = heap_g[c]
+            heap_v[i] = heap_v[c]
+            i = c
+        heap_f[i] = f0
+        heap_g[i] = g0
+        heap_v[i] = v0
+    return size
+
+
+@njit(inline="always")
+def _sign(x):  # pragma: no cover - compiled
+    return (x > 0) - (x < 0)
+
+
+@njit(inline="always")
+def _trace(parent, start, goal, width):  # pragma: no cover - compiled
+    """The cells from start to goal, following the parents back from the goal."""
+    count = 1
+    v = goal
+    while v != start:
+        p = parent[v]
+        vr = v // width
+        pr = p // width
+        count += max(abs(vr - pr), abs(v - vr * width - (p - pr * width)))
+        v = p
+    path = np.empty(count, IDX)
+    k = count - 1
+    v = goal
+    path[k] = v
+    while v != start:
+        p = parent[v]
+        vr = v // width
+        pr = p // width
+        step = _sign(pr - vr) * width + _sign(p - pr * width - (v - vr * width))
+        while v != p:
+            v += step
+            k -= 1
+            path[k] = v
+    return path
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@njit(cache=True)
+def grid_classes(clear, rows, cols, radius, preferred):  # pragma: no cover - compiled
+    """The padded grid of cell classes and the number of NARROW cells.
+
+    ``clear`` (float64, flat ``rows * cols``) is the clearance map; a cell is enterable
+    when its clearance is positive (not an obstacle) and at least ``radius``, NARROW when
+    it is also below ``preferred``.
+    """
+    width = cols + 2
+    out = np.zeros((rows + 2) * width, np.uint8)
+    narrow = 0
+    for r in range(rows):
+        base = (r + 1) * width + 1
+        for c in range(cols):
+            x = clear[r * cols + c]
+            if x > 0 and x >= radius:
+                if x < preferred:
+                    out[base + c] = NARROW
+                    narrow += 1
+                else:
+                    out[base + c] = FREE
+    return out, narrow
+
+
+@njit(cache=True)
+def astar(cls, height, width, start, goal, connectivity, hcode, m):  # pragma: no cover
+    """A* from flat cell ``start`` to ``goal`` on the padded class grid ``cls``.
+
+    A move costs its length (1 or sqrt(2) cells), times ``m`` into a NARROW cell. A
+    diagonal move needs both axial cells beside it enterable (no corner cutting).
+    Returns ``(found, counts, path, state, expanded)``: ``counts`` the goal's move counts
+    (see :func:`_cost`), ``path`` the flat cells from start to goal (empty when not
+    found), ``state`` the per-cell bits (CLOSED: expanded).
 
     The open list is a binary heap of ``(f, g, cell)`` entries kept in three parallel
     arrays (keys next to each other, no position index to maintain). An improved cell is
     pushed again rather than moved; the outdated entry is skipped when popped (its g is
-    larger than the cell's best). This measured about 30% faster than an indexed heap
-    with decrease-key on 1000 x 1000 block maps, and a 4-ary heap was no faster.
+    larger than the cell's). This measured about 30% faster than an indexed heap with
+    decrease-key on 1000 x 1000 block maps, and a 4-ary heap was no faster.
     """
     n = height * width
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, IDX)
-    closed = np.zeros(n, np.uint8)
-    cap = 1 << 12
-    heap_f = np.empty(cap)
-    heap_g = np.empty(cap)
-    heap_v = np.empty(cap, IDX)
+    counts = np.empty((n, 4), IDX)  # read only where state has OPEN set
+    parent = np.empty(n, IDX)
+    state = np.zeros(n, np.uint8)
+    heap_f = np.empty(1 << 12)
+    heap_g = np.empty(1 << 12)
+    heap_v = np.empty(1 << 12, IDX)
     gr = goal // width
-    gc = goal % width
+    gc = goal - gr * width
     nmoves = 8 if connectivity == 8 else 4
 
-    g[start] = 0.0
-    heap_f[0] = heuristic(start // width, start % width, gr, gc, hcode, res)
+    counts[start, :] = 0
+    parent[start] = start
+    state[start] = OPEN
+    p, q, e = _heuristic(start, gr, gc, width, hcode)
+    heap_f[0] = _cost(p, q, 0, 0, m) + e
     heap_g[0] = 0.0
     heap_v[0] = start
     size = 1
     expanded = 0
-    found = False
     while size > 0:
         u = heap_v[0]
         gu = heap_g[0]
-        size -= 1
-        if size > 0:  # the last entry goes to the root and sifts down
-            f0 = heap_f[size]
-            g0 = heap_g[size]
-            v0 = heap_v[size]
-            i = 0
-            while True:
-                c = 2 * i + 1
-                if c >= size:
-                    break
-                if c + 1 < size and _before(heap_f[c + 1], heap_g[c + 1], heap_f[c], heap_g[c]):
-                    c += 1
-                if not _before(heap_f[c], heap_g[c], f0, g0):
-                    break
-                heap_f[i] = heap_f[c]
-                heap_g[i] = heap_g[c]
-                heap_v[i] = heap_v[c]
-                i = c
-            heap_f[i] = f0
-            heap_g[i] = g0
-            heap_v[i] = v0
-        if closed[u] != 0 or gu > g[u]:
+        size = _pop(heap_f, heap_g, heap_v, size)
+        if state[u] & CLOSED:
+            continue
+        a1 = counts[u, 0]
+        b1 = counts[u, 1]
+        a2 = counts[u, 2]
+        b2 = counts[u, 3]
+        if gu > _cost(a1, b1, a2, b2, m):
             continue  # an outdated entry
-        closed[u] = 1
+        state[u] |= CLOSED
         expanded += 1
         if u == goal:
-            found = True
-            break
-        ur = u // width
-        uc = u - ur * width
+            return True, counts[goal].copy(), _trace(parent, start, goal, width), state, expanded
         for k in range(nmoves):
-            vr = ur + MOVE_DR[k]
-            vc = uc + MOVE_DC[k]
-            if vr < 0 or vr >= height or vc < 0 or vc >= width:
+            dr = MOVE_DR[k]
+            dc = MOVE_DC[k]
+            v = u + dr * width + dc
+            kind = cls[v]
+            if kind == BLOCKED or state[v] & CLOSED:
                 continue
-            v = vr * width + vc
-            if passable[v] == 0 or closed[v] != 0:
+            x1 = a1
+            y1 = b1
+            x2 = a2
+            y2 = b2
+            if k >= 4:
+                if cls[u + dc] == BLOCKED or cls[u + dr * width] == BLOCKED:
+                    continue
+                if kind == FREE:
+                    y1 += 1
+                else:
+                    y2 += 1
+            elif kind == FREE:
+                x1 += 1
+            else:
+                x2 += 1
+            ng = _cost(x1, y1, x2, y2, m)
+            if state[v] & OPEN and ng >= _cost(
+                counts[v, 0], counts[v, 1], counts[v, 2], counts[v, 3], m
+            ):
                 continue
-            if k >= 4 and (passable[ur * width + vc] == 0 or passable[vr * width + uc] == 0):
-                continue
-            ng = gu + MOVE_LEN[k] * res * mult[v]
-            if ng < g[v]:
-                g[v] = ng
-                parent[v] = u
-                nf = ng + heuristic(vr, vc, gr, gc, hcode, res)
-                if size == cap:
-                    cap *= 2
-                    grown_f = np.empty(cap)
-                    grown_f[:size] = heap_f[:size]
-                    heap_f = grown_f
-                    grown_g = np.empty(cap)
-                    grown_g[:size] = heap_g[:size]
-                    heap_g = grown_g
-                    grown_v = np.empty(cap, IDX)
-                    grown_v[:size] = heap_v[:size]
-                    heap_v = grown_v
-                i = size
-                size += 1
-                while i > 0:
-                    p = (i - 1) >> 1
-                    if not _before(nf, ng, heap_f[p], heap_g[p]):
-                        break
-                    heap_f[i] = heap_f[p]
-                    heap_g[i] = heap_g[p]
-                    heap_v[i] = heap_v[p]
-                    i = p
-                heap_f[i] = nf
-                heap_g[i] = ng
-                heap_v[i] = v
-
-    if not found:
-        return False, np.inf, np.empty(0, IDX), closed, expanded
-    count = 1
-    v = goal
-    while v != start:
-        v = parent[v]
-        count += 1
-    path = np.empty(count, IDX)
-    v = goal
-    for k in range(count - 1, -1, -1):
-        path[k] = v
-        v = parent[v]
-    return True, g[goal], path, closed, expanded
+            counts[v, 0] = x1
+            counts[v, 1] = y1
+            counts[v, 2] = x2
+            counts[v, 3] = y2
+            parent[v] = u
+            state[v] |= OPEN
+            p, q, e = _heuristic(v, gr, gc, width, hcode)
+            nf = _cost(x1 + p, y1 + q, x2, y2, m) + e
+            heap_f, heap_g, heap_v, size = _push(heap_f, heap_g, heap_v, size, nf, ng, v)
+    return False, np.zeros(4, IDX), np.empty(0, IDX), state, expanded

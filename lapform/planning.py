@@ -45,7 +45,7 @@ __all__ = [
 ]
 
 _CONNECTIVITY = (4, 8)
-#: Heuristic names and the codes the compiled search takes (``_astar.heuristic``).
+#: Heuristic names and the codes the compiled search takes (``_astar.HEURISTICS``).
 _HEURISTICS = {"octile": 0, "manhattan": 1, "euclidean": 2}
 _ASCII_OCCUPIED = "#"
 _ASCII_FREE = "."
@@ -513,7 +513,7 @@ class PlannedPath:
     length : float
         Sum of the Euclidean lengths of the segments, in metres.
     cost : float
-        The planner's cost: the A* cost for :func:`plan_path` (move lengths, moves into
+        The planner's cost: the search's cost for :func:`plan_path` (move lengths, moves into
         narrow cells weighted by ``1 + preferred_weight``); for :func:`shortcut` the line
         integral of the same weights along the polyline. Equals ``length`` when no
         preference is set.
@@ -683,9 +683,9 @@ def plan_path(
         8 allows diagonal moves, except across the corner of a blocked cell (both axial
         cells beside a diagonal step must be enterable).
     heuristic : {"octile", "manhattan", "euclidean"}
-        All are lower bounds of the cost, so the path is optimal; ``"manhattan"`` only
-        with ``connectivity=4``.
-
+        All are lower bounds of the cost, so the path is optimal whichever is used;
+        octile is the tightest for 8 moves. ``"manhattan"`` only with
+        ``connectivity=4``.
     Returns
     -------
     PlannedPath
@@ -700,14 +700,18 @@ def plan_path(
 
     Notes
     -----
-    A* with a binary heap and lazy deletion (ties broken towards the goal), compiled with
-    numba: O(V log V) for the V cells expanded, O(cells) memory. The clearance map is
-    computed on the first call for a map and cached on it. The step cost is
-    ``resolution`` (axial) or ``sqrt(2) * resolution`` (diagonal) times the penalty of
-    the cell entered; octile, manhattan (4-connected) and euclidean distances are
-    consistent for these costs, so the first time the goal is expanded its cost is
-    optimal. On failure the widest route is found by a binary search over the distinct
-    clearance values with a connected-component labelling per step: O(cells log cells).
+    A* with a binary heap and lazy deletion, compiled with numba: O(V log V) for the V
+    cells expanded, O(cells) memory. A move costs ``resolution`` (axial) or
+    ``sqrt(2) * resolution`` (diagonal) times the penalty of the cell entered. A cell's
+    cost is kept as its counts of moves of each kind and every priority is computed from
+    the counts by one formula, so routes of equal cost tie exactly, and ties go to the
+    cell nearer the goal (larger cost so far): on open ground A* then follows one of the
+    many equally short routes instead of expanding all of them. Octile, manhattan
+    (4-connected) and euclidean distances are consistent for these costs, so the first
+    time the goal is expanded its cost is optimal. The clearance map is computed on the
+    first call for a map and cached on it. On failure the widest route is found by a
+    binary search over the distinct clearance values with a connected-component
+    labelling per step: O(cells log cells).
 
     Examples
     --------
@@ -738,9 +742,8 @@ def plan_path(
     z_start, s = _endpoint_cell(gm, start, "start")
     z_goal, g = _endpoint_cell(gm, goal, "goal")
     clear = gm.clearance()
-    passable = ~gm.occupied & (clear >= radius)
     for what, z, cell in (("start", z_start, s), ("goal", z_goal, g)):
-        if not passable[cell]:
+        if not clear[cell] >= radius:
             r_max = _widest_radius(gm, s, g)
             raise NoPathError(
                 f"the formation of radius {radius:g} m does not fit at the {what} "
@@ -750,21 +753,31 @@ def plan_path(
             )
 
     rows, cols = gm.shape
-    if rows * cols >= 2**31:
-        raise InputError(f"the map has {rows * cols} cells; the planner handles up to 2**31 - 1")
-    mult = _weights(clear, preferred_radius, preferred_weight)
+    height, width = rows + 2, cols + 2  # the kernels' grid has a ring of blocked cells
+    if height * width >= 2**31:
+        raise InputError(
+            f"the map has {rows * cols} cells; the planner handles up to (rows + 2) x "
+            f"(cols + 2) < 2**31"
+        )
+    penalised = preferred_radius is not None and preferred_weight > 0
     from . import _astar  # numba: compiled (or loaded from its cache) on first use
 
-    found, cost, flat, closed, expanded = _astar.astar(
-        passable.astype(np.uint8).ravel(),
-        mult.ravel(),
+    cls, _ = _astar.grid_classes(
+        clear.ravel(),
         rows,
         cols,
-        s[0] * cols + s[1],
-        g[0] * cols + g[1],
+        radius,
+        preferred_radius if penalised else -math.inf,
+    )
+    found, counts, flat, state, expanded = _astar.astar(
+        cls,
+        height,
+        width,
+        (s[0] + 1) * width + s[1] + 1,
+        (g[0] + 1) * width + g[1] + 1,
         int(connectivity),
         _HEURISTICS[heuristic],
-        gm.resolution,
+        1.0 + preferred_weight,
     )
     if not found:
         r_max = _widest_radius(gm, s, g)
@@ -774,12 +787,18 @@ def plan_path(
             radius=radius,
             max_radius=r_max,
         )
-    cells = np.column_stack([flat // cols, flat % cols]).astype(np.int64)
+    cells = np.column_stack([flat // width - 1, flat % width - 1]).astype(np.int64)
     steps = np.abs(np.diff(cells, axis=0))
     n_diag = int(np.count_nonzero(steps.min(axis=1)))
     n_axial = int(steps.shape[0]) - n_diag
+    a1, b1, a2, b2 = (int(k) for k in counts)
+    # the kernels' own cost formula (_astar._cost), in metres
+    cost = gm.resolution * (
+        (a1 + math.sqrt(2.0) * b1) + (1.0 + preferred_weight) * (a2 + math.sqrt(2.0) * b2)
+    )
     waypoints = gm.to_world(cells)
-    seg_min, _ = _scan_segments(gm, clear, mult, waypoints[:-1], waypoints[1:])
+    seg_min, _ = _scan_segments(gm, clear, None, waypoints[:-1], waypoints[1:])
+    explored = (state.reshape(height, width)[1:-1, 1:-1] & _astar.CLOSED) != 0
     return PlannedPath(
         waypoints=waypoints,
         cells=cells,
@@ -787,7 +806,7 @@ def plan_path(
         cost=float(cost),
         clearance=clear[cells[:, 0], cells[:, 1]],
         min_clearance=float(min(seg_min.min(initial=np.inf), clear[s])),
-        explored=closed.reshape(rows, cols).view(bool),
+        explored=explored,
         expanded=int(expanded),
         radius=radius,
         preferred_radius=preferred_radius,
@@ -801,7 +820,11 @@ def plan_path(
 
 
 def _scan_segments(
-    gm: GridMap, clear: np.ndarray, mult: np.ndarray, starts: np.ndarray, ends: np.ndarray
+    gm: GridMap,
+    clear: np.ndarray,
+    mult: np.ndarray | None,
+    starts: np.ndarray,
+    ends: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per segment: the smallest clearance of the cells it meets, and its weighted length.
 
@@ -809,7 +832,8 @@ def _scan_segments(
     the same or neighbouring cells; when they are diagonal neighbours both cells beside
     the step are counted too (the segment crosses one of them or their shared corner).
     Cells off the map count as clearance 0. The weighted length is the midpoint rule on
-    the sample intervals with the weight of the containing cell.
+    the sample intervals with the weight of the containing cell (zeros when ``mult`` is
+    None: only the clearance is wanted).
     """
     m = starts.shape[0]
     if m == 0:
@@ -838,6 +862,8 @@ def _scan_segments(
             clear_of(rc[corner, 0], rc[corner + 1, 1]), clear_of(rc[corner + 1, 0], rc[corner, 1])
         )
         np.minimum.at(worst, seg[corner], side)
+    if mult is None:
+        return worst, np.zeros(m)
     sub = np.flatnonzero(same)
     mid_rc = gm.to_cell(0.5 * (pts[sub] + pts[sub + 1]))
     r = np.clip(mid_rc[:, 0], 0, rows - 1)

@@ -1,4 +1,7 @@
-"""Grid maps, A* planning, shortcutting and speed profiles: known answers and networkx agreement."""
+"""Grid maps, A* planning, shortcutting and speed profiles.
+
+Known answers, agreement with networkx on random maps, the tie-break and corner cutting.
+"""
 
 from __future__ import annotations
 
@@ -78,6 +81,15 @@ def reference_graph(gm: GridMap, radius, connectivity, preferred_radius=None, we
                 base = gm.resolution * (SQRT2 if dr and dc else 1.0)
                 g.add_edge((r, c), (vr, vc), weight=base * mult[vr, vc])
     return g
+
+
+def ref_lengths(ref: nx.DiGraph, gm: GridMap) -> nx.DiGraph:
+    """The reference graph with unweighted move lengths."""
+    out = nx.DiGraph()
+    for u, v in ref.edges:
+        diag = u[0] != v[0] and u[1] != v[1]
+        out.add_edge(u, v, weight=gm.resolution * (SQRT2 if diag else 1.0))
+    return out
 
 
 def reference_heuristic(name, res):
@@ -282,6 +294,39 @@ def test_no_corner_cutting():
         plan_path(gm, 0, 1 + 1j, radius=0)
     assert err.value.max_radius is None
     assert "not connected through free space" in str(err.value)
+    # A diagonal wall of single cells, open at its top end: cutting between two of its
+    # cells would save the detour round the end.
+    occ = np.zeros((9, 9), bool)
+    occ[np.arange(7), np.arange(7)] = True
+    gm = GridMap(occ)
+    s, g = (0, 3), (3, 0)
+    p = plan_path(gm, gm.to_world(np.array(s)), gm.to_world(np.array(g)), radius=0)
+    ok = ~occ
+    steps = np.diff(p.cells, axis=0)
+    diag = np.flatnonzero((steps[:, 0] != 0) & (steps[:, 1] != 0))
+    a, b = p.cells[diag], p.cells[diag + 1]
+    assert ok[a[:, 0], b[:, 1]].all() and ok[b[:, 0], a[:, 1]].all()
+    ref = nx.shortest_path_length(reference_graph(gm, 0, 8), s, g, weight="weight")
+    assert p.cost == pytest.approx(ref, rel=0, abs=1e-12)
+    cutting = 2 * SQRT2 + 1  # (0, 3) -> (1, 2) -> (2, 1) -> (3, 0) squeezes between corners
+    assert p.cost > cutting + 1  # the route goes round the wall's top end instead
+
+
+@pytest.mark.parametrize("goal", [200 + 80j, 67 + 200j, 200 + 200j, 7 + 150j])
+def test_ties_follow_one_route_on_open_ground(goal):
+    # Every cell of the parallelogram between start and goal lies on a shortest route and
+    # has the same f; breaking the ties towards the goal expands the cells of one route
+    # only. (With float sums of 1 and sqrt(2), equal f values differed in the last bits:
+    # A* expanded 6601 and 5359 cells for the first two 201-cell routes.)
+    gm = GridMap.from_array(np.zeros((201, 201), bool))
+    p = plan_path(gm, 0, goal, radius=0)
+    dr, dc = goal.imag, goal.real
+    octile = max(dr, dc) - min(dr, dc) + SQRT2 * min(dr, dc)
+    assert p.cost == pytest.approx(octile, rel=0, abs=1e-12) and p.cost == p.length
+    assert p.expanded == len(p)
+    # penalised cells along the border leave open ground inside, where ties still break
+    w = plan_path(gm, 1 + 1j, goal - 1 - 1j, radius=0, preferred_radius=1.5)
+    assert w.expanded == len(w) and w.cost == pytest.approx(w.length, rel=0, abs=1e-12)
 
 
 def test_preferred_radius_takes_the_wide_route():
@@ -384,7 +429,9 @@ def test_optimal_like_networkx(case):
     assert p.cost == pytest.approx(ref_cost, rel=0, abs=1e-9)
     ours = [tuple(c) for c in p.cells.tolist()]
     assert ours[0] == s and ours[-1] == g
+    # every move is an edge of the reference graph: no corner cut, no cell skipped
     assert nx.path_weight(ref, ours, "weight") == pytest.approx(p.cost, rel=0, abs=1e-9)
+    assert p.length == pytest.approx(nx.path_weight(ref_lengths(ref, gm), ours, "weight"))
     assert p.min_clearance >= radius
     assert dense_clearance(gm, p.waypoints, gm.resolution / 8) >= max(radius, 1e-12)
     short = shortcut(p, gm, radius=radius)
@@ -394,6 +441,35 @@ def test_optimal_like_networkx(case):
     assert dense_clearance(gm, short.waypoints, gm.resolution / 8) >= max(radius, 1e-12)
     if pref is None or weight == 0:
         assert short.cost == pytest.approx(short.length)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_cost_independent_of_direction_and_tie_choices(seed):
+    # Reversing the route or transposing the map changes which of the equally short routes
+    # the tie-break picks, never their cost. (Penalised moves pay for the cell they enter,
+    # so a weighted route reversed may cost more or less: not compared.)
+    rng = np.random.default_rng(seed)
+    occ = rng.random((40, 50)) < 0.3
+    for _ in range(6):
+        r, c = rng.integers(0, 40), rng.integers(0, 50)
+        occ[r : r + 8, c : c + 3] = True
+    occ[:3, :3] = occ[-3:, -3:] = False
+    gm, gt = GridMap(occ), GridMap(occ.T)
+    a, b = 1 + 1j, 48 + 38j
+    at, bt = a.imag + 1j * a.real, b.imag + 1j * b.real
+
+    def cost(grid, s, g, **kw):
+        try:
+            return plan_path(grid, s, g, radius=1.0, **kw).cost
+        except NoPathError:
+            return None
+
+    uniform = [cost(grid, s, g) for grid, s, g in ((gm, a, b), (gm, b, a), (gt, at, bt))]
+    weighted = [cost(gm, a, b, preferred_radius=2.0), cost(gt, at, bt, preferred_radius=2.0)]
+    assert len({c is None for c in uniform + weighted}) == 1  # all found, or none
+    if uniform[0] is not None:
+        assert np.ptp(uniform) <= 1e-9 and np.ptp(weighted) <= 1e-9
+        assert weighted[0] >= uniform[0] - 1e-9
 
 
 # ---------------------------------------------------------------------------- shortcut
