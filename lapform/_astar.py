@@ -1,4 +1,4 @@
-"""Compiled A* on an occupancy grid (numba): a binary heap with lazy deletion.
+"""Compiled searches on an occupancy grid (numba): A* and jump point search.
 
 The search loop pops one cell at a time and relaxes its neighbours; that is inherently
 sequential, so it is compiled once with numba and cached on disk. The grid is padded with
@@ -29,7 +29,7 @@ HEURISTICS = {"octile": 0, "manhattan": 1, "euclidean": 2}
 #: Cell classes in the padded grid: moves into NARROW cells cost ``m`` times their length.
 BLOCKED, FREE, NARROW = 0, 1, 2
 #: Bits of the per-cell search state.
-OPEN, CLOSED = 1, 2
+OPEN, CLOSED, SCANNED = 1, 2, 4
 
 # Moves: the 4 axial ones first, then the 4 diagonals (used when connectivity == 8).
 MOVE_DR = np.array([0, 0, 1, -1, 1, 1, -1, -1], dtype=np.int64)
@@ -126,7 +126,7 @@ def _sign(x):  # pragma: no cover - compiled
 
 @njit(inline="always")
 def _trace(parent, start, goal, width):  # pragma: no cover - compiled
-    """The cells from start to goal, following the parents back from the goal."""
+    """The cells from start to goal; consecutive parents may be a straight run apart."""
     count = 1
     v = goal
     while v != start:
@@ -266,4 +266,164 @@ def astar(cls, height, width, start, goal, connectivity, hcode, m):  # pragma: n
             p, q, e = _heuristic(v, gr, gc, width, hcode)
             nf = _cost(x1 + p, y1 + q, x2, y2, m) + e
             heap_f, heap_g, heap_v, size = _push(heap_f, heap_g, heap_v, size, nf, ng, v)
+    return False, np.zeros(4, IDX), np.empty(0, IDX), state, expanded
+
+
+@njit(inline="always")
+def _jump_straight(cls, state, x, step, side, goal):  # pragma: no cover - compiled
+    """Walk from x by ``step`` (axial) to the next jump point: ``(cell or -1, moves)``.
+
+    A cell is a jump point when it is the goal or has a forced neighbour: a cell beside
+    it (``side`` across the direction of travel) that is enterable while the cell behind
+    that one is blocked. Without corner cutting, such a neighbour cannot be reached from
+    the previous cell by one diagonal move, so an optimal route may turn here.
+    """
+    moves = 0
+    while True:
+        x += step
+        if cls[x] == BLOCKED:
+            return -1, moves
+        state[x] |= SCANNED
+        moves += 1
+        if x == goal:
+            return x, moves
+        if (cls[x + side] != BLOCKED and cls[x + side - step] == BLOCKED) or (
+            cls[x - side] != BLOCKED and cls[x - side - step] == BLOCKED
+        ):
+            return x, moves
+
+
+@njit(cache=True)
+def jps(cls, height, width, start, goal, hcode):  # pragma: no cover - compiled
+    """Jump point search from ``start`` to ``goal``: A* over jump points, uniform costs.
+
+    Same grid, moves and result as :func:`astar` for a grid without NARROW cells (the
+    symmetry argument needs every move of one kind to cost the same). Successors follow
+    Harabor and Grastien's pruning rules for grids without corner cutting: from a cell
+    reached by an axial move, go straight on, and turn only towards a forced neighbour;
+    reached diagonally, go on diagonally or along either axial component; diagonal jumps
+    stop where an axial scan from them finds a jump point. ``counts`` holds the goal's
+    axial and diagonal moves; ``state`` marks the jump points expanded (CLOSED) and every
+    cell the jumps walked over (SCANNED).
+    """
+    n = height * width
+    counts = np.empty((n, 2), IDX)  # read only where state has OPEN set
+    parent = np.empty(n, IDX)
+    state = np.zeros(n, np.uint8)
+    heap_f = np.empty(1 << 10)
+    heap_g = np.empty(1 << 10)
+    heap_v = np.empty(1 << 10, IDX)
+    turn_r = np.empty(8, np.int64)
+    turn_c = np.empty(8, np.int64)
+    gr = goal // width
+    gc = goal - gr * width
+
+    counts[start, 0] = 0
+    counts[start, 1] = 0
+    parent[start] = start
+    state[start] = OPEN
+    p, q, e = _heuristic(start, gr, gc, width, hcode)
+    heap_f[0] = _cost(p, q, 0, 0, 1.0) + e
+    heap_g[0] = 0.0
+    heap_v[0] = start
+    size = 1
+    expanded = 0
+    while size > 0:
+        u = heap_v[0]
+        gu = heap_g[0]
+        size = _pop(heap_f, heap_g, heap_v, size)
+        if state[u] & CLOSED:
+            continue
+        a = counts[u, 0]
+        b = counts[u, 1]
+        if gu > _cost(a, b, 0, 0, 1.0):
+            continue  # an outdated entry
+        state[u] |= CLOSED
+        expanded += 1
+        if u == goal:
+            found = np.zeros(4, IDX)
+            found[0] = a
+            found[1] = b
+            return True, found, _trace(parent, start, goal, width), state, expanded
+
+        # the directions to try from u
+        nd = 0
+        if u == start:
+            for k in range(8):
+                turn_r[nd] = MOVE_DR[k]
+                turn_c[nd] = MOVE_DC[k]
+                nd += 1
+        else:
+            ur = u // width
+            pu = parent[u]
+            pr = pu // width
+            dr = _sign(ur - pr)
+            dc = _sign(u - ur * width - (pu - pr * width))
+            if dr != 0 and dc != 0:
+                turn_r[0], turn_c[0] = dr, 0
+                turn_r[1], turn_c[1] = 0, dc
+                turn_r[2], turn_c[2] = dr, dc
+                nd = 3
+            elif dr == 0:
+                turn_r[0], turn_c[0] = 0, dc
+                nd = 1
+                for s in (-1, 1):
+                    if cls[u + s * width] != BLOCKED and cls[u + s * width - dc] == BLOCKED:
+                        turn_r[nd], turn_c[nd] = s, 0
+                        turn_r[nd + 1], turn_c[nd + 1] = s, dc
+                        nd += 2
+            else:
+                turn_r[0], turn_c[0] = dr, 0
+                nd = 1
+                for s in (-1, 1):
+                    if cls[u + s] != BLOCKED and cls[u + s - dr * width] == BLOCKED:
+                        turn_r[nd], turn_c[nd] = 0, s
+                        turn_r[nd + 1], turn_c[nd + 1] = dr, s
+                        nd += 2
+
+        for k in range(nd):
+            dr = turn_r[k]
+            dc = turn_c[k]
+            na = a
+            nb = b
+            if dr == 0 or dc == 0:
+                y, moves = _jump_straight(
+                    cls, state, u, dr * width + dc, 1 if dc == 0 else width, goal
+                )
+                na += moves
+            else:
+                y = -1
+                x = u
+                while True:
+                    # a diagonal move needs both axial cells beside it
+                    if (
+                        cls[x + dc] == BLOCKED
+                        or cls[x + dr * width] == BLOCKED
+                        or cls[x + dr * width + dc] == BLOCKED
+                    ):
+                        break
+                    x += dr * width + dc
+                    state[x] |= SCANNED
+                    nb += 1
+                    if x == goal:
+                        y = x
+                        break
+                    if _jump_straight(cls, state, x, dc, width, goal)[0] >= 0:
+                        y = x
+                        break
+                    if _jump_straight(cls, state, x, dr * width, 1, goal)[0] >= 0:
+                        y = x
+                        break
+            if y < 0 or state[y] & CLOSED:
+                continue
+            ng = _cost(na, nb, 0, 0, 1.0)
+            if state[y] & OPEN and ng >= _cost(counts[y, 0], counts[y, 1], 0, 0, 1.0):
+                continue
+            counts[y, 0] = na
+            counts[y, 1] = nb
+            parent[y] = u
+            state[y] |= OPEN
+            p, q, e = _heuristic(y, gr, gc, width, hcode)
+            nf = _cost(na + p, nb + q, 0, 0, 1.0) + e
+            heap_f, heap_g, heap_v, size = _push(heap_f, heap_g, heap_v, size, nf, ng, y)
     return False, np.zeros(4, IDX), np.empty(0, IDX), state, expanded

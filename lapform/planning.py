@@ -7,8 +7,8 @@ This module holds that first half of navigation:
 
 - :class:`GridMap`, an occupancy grid with world coordinates and a cached clearance map
   (distance to the nearest obstacle);
-- :func:`plan_path`, A* over the cells where a disk of radius R fits, optionally
-  preferring cells where a larger (the full) formation fits;
+- :func:`plan_path`, a shortest route over the cells where a disk of radius R fits (jump
+  point search, or A* when it prefers cells where a larger, the full, formation fits);
 - :func:`shortcut`, line-of-sight smoothing that keeps the clearance constraint;
 - :func:`speed_profile`, a timed, acceleration-limited trajectory along the waypoints,
   and :func:`node_velocities`, the paper's eq. 16 baseline.
@@ -47,6 +47,8 @@ __all__ = [
 _CONNECTIVITY = (4, 8)
 #: Heuristic names and the codes the compiled search takes (``_astar.HEURISTICS``).
 _HEURISTICS = {"octile": 0, "manhattan": 1, "euclidean": 2}
+#: Search methods of :func:`plan_path`.
+_METHODS = ("auto", "astar", "jps")
 _ASCII_OCCUPIED = "#"
 _ASCII_FREE = "."
 
@@ -523,9 +525,10 @@ class PlannedPath:
         Smallest clearance of any cell the polyline passes through or touches at a
         corner; at least ``radius``.
     explored : ndarray of bool, shape (rows, cols)
-        The cells A* expanded (closed), for plotting.
+        The cells the search looked at, for plotting: those A* expanded (closed), or
+        those jump point search expanded or walked over in its jumps.
     expanded : int
-        Their number.
+        The number of nodes expanded: cells for A*, jump points for jump point search.
     radius : float
         The formation radius the path was planned (or shortcut) for.
     preferred_radius : float or None
@@ -536,7 +539,8 @@ class PlannedPath:
         4 or 8.
     heuristic : str
     method : str
-        ``"astar"`` or ``"astar+shortcut"``.
+        The search, ``"astar"`` or ``"jps"``, with ``"+shortcut"`` after
+        :func:`shortcut`.
     """
 
     waypoints: np.ndarray = field(repr=False)
@@ -662,8 +666,9 @@ def plan_path(
     preferred_weight: float = 1.0,
     connectivity: int = 8,
     heuristic: str = "octile",
+    method: str = "auto",
 ) -> PlannedPath:
-    """Shortest route for a formation disk of radius ``radius`` (A*, Algorithm 1).
+    """Shortest route for a formation disk of radius ``radius`` (Algorithm 1).
 
     Parameters
     ----------
@@ -686,32 +691,52 @@ def plan_path(
         All are lower bounds of the cost, so the path is optimal whichever is used;
         octile is the tightest for 8 moves. ``"manhattan"`` only with
         ``connectivity=4``.
+    method : {"auto", "jps", "astar"}
+        The search. ``"jps"`` (jump point search) needs uniform costs: 8-connectivity
+        and no enterable cell penalised by the preference. ``"astar"`` handles every
+        case and marks the classic explored region (every cell it expanded).
+        ``"auto"`` takes jump point search when it applies, A* otherwise. All return a
+        route of the same, optimal, cost.
+
     Returns
     -------
     PlannedPath
+        ``method`` says which search ran.
 
     Raises
     ------
     InputError
-        Bad parameters, or start/goal outside the map or in an occupied cell.
+        Bad parameters, start/goal outside the map or in an occupied cell, or
+        ``method="jps"`` where costs are not uniform.
     NoPathError
         The formation does not fit at the start or the goal, or no route exists for this
         radius. ``error.max_radius`` is the largest radius for which a route exists.
 
     Notes
     -----
-    A* with a binary heap and lazy deletion, compiled with numba: O(V log V) for the V
-    cells expanded, O(cells) memory. A move costs ``resolution`` (axial) or
-    ``sqrt(2) * resolution`` (diagonal) times the penalty of the cell entered. A cell's
-    cost is kept as its counts of moves of each kind and every priority is computed from
-    the counts by one formula, so routes of equal cost tie exactly, and ties go to the
-    cell nearer the goal (larger cost so far): on open ground A* then follows one of the
-    many equally short routes instead of expanding all of them. Octile, manhattan
-    (4-connected) and euclidean distances are consistent for these costs, so the first
-    time the goal is expanded its cost is optimal. The clearance map is computed on the
-    first call for a map and cached on it. On failure the widest route is found by a
-    binary search over the distinct clearance values with a connected-component
-    labelling per step: O(cells log cells).
+    Both searches are compiled with numba and use a binary heap with lazy deletion; a
+    move costs ``resolution`` (axial) or ``sqrt(2) * resolution`` (diagonal) times the
+    penalty of the cell entered. A cell's cost is kept as its counts of moves of each
+    kind and every priority is computed from the counts by one formula, so routes of
+    equal cost tie exactly, and ties go to the cell nearer the goal (larger cost so far):
+    on open ground A* then follows one of the many equally short routes instead of
+    expanding all of them. The heuristics are consistent for these costs, so the first
+    time the goal is expanded its cost is optimal. A* is O(V log V) for the V cells
+    expanded. Jump point search [1]_ [2]_ runs A* over jump points only: it walks
+    straight and diagonal lines without pushing the cells on them, stopping where an
+    obstacle makes a turn necessary (the no-corner-cutting rules of [2]_); the cells it
+    walks dominate its time, typically far fewer operations than A* on open or
+    corridor maps. Both use O(cells) memory; the clearance map is computed on the first
+    call for a map and cached on it. On failure the widest route is found by a binary
+    search over the distinct clearance values with a connected-component labelling per
+    step: O(cells log cells).
+
+    References
+    ----------
+    .. [1] D. Harabor and A. Grastien, "Online graph pruning for pathfinding on grid
+       maps", Proc. AAAI Conference on Artificial Intelligence, 2011.
+    .. [2] D. Harabor and A. Grastien, "Improving jump point search", Proc. International
+       Conference on Automated Planning and Scheduling (ICAPS), 2014.
 
     Examples
     --------
@@ -722,8 +747,10 @@ def plan_path(
     ... ..........
     ... ''')
     >>> p = plan_path(m, 0 + 1j, 9 + 1j, radius=0.5)
-    >>> round(p.length, 6), len(p)
-    (9.828427, 10)
+    >>> round(p.length, 6), len(p), p.method
+    (9.828427, 10, 'jps')
+    >>> plan_path(m, 0 + 1j, 9 + 1j, radius=0.5, method="astar").cost == p.cost
+    True
     """
     gm = _as_grid_map(grid_map)
     radius = _real(radius, "radius", strict=False)
@@ -739,6 +766,10 @@ def plan_path(
             "the manhattan heuristic overestimates diagonal moves, so A* would not be "
             "optimal with connectivity=8; use 'octile' (or connectivity=4)"
         )
+    if method not in _METHODS:
+        raise InputError(f"method must be one of {list(_METHODS)}, got {method!r}")
+    if method == "jps" and connectivity != 8:
+        raise InputError("jump point search needs connectivity=8; use method='astar' or 'auto'")
     z_start, s = _endpoint_cell(gm, start, "start")
     z_goal, g = _endpoint_cell(gm, goal, "goal")
     clear = gm.clearance()
@@ -762,23 +793,32 @@ def plan_path(
     penalised = preferred_radius is not None and preferred_weight > 0
     from . import _astar  # numba: compiled (or loaded from its cache) on first use
 
-    cls, _ = _astar.grid_classes(
+    cls, narrow = _astar.grid_classes(
         clear.ravel(),
         rows,
         cols,
         radius,
         preferred_radius if penalised else -math.inf,
     )
-    found, counts, flat, state, expanded = _astar.astar(
-        cls,
-        height,
-        width,
-        (s[0] + 1) * width + s[1] + 1,
-        (g[0] + 1) * width + g[1] + 1,
-        int(connectivity),
-        _HEURISTICS[heuristic],
-        1.0 + preferred_weight,
-    )
+    uniform = int(narrow) == 0
+    if method == "jps" and not uniform:
+        raise InputError(
+            f"jump point search needs uniform costs, but {int(narrow)} enterable cells "
+            f"have clearance below preferred_radius={preferred_radius:g} m and cost "
+            f"{1 + preferred_weight:g}x; use method='auto' (A* here) or 'astar'"
+        )
+    use_jps = method == "jps" or (method == "auto" and uniform and connectivity == 8)
+    s_flat = (s[0] + 1) * width + s[1] + 1
+    g_flat = (g[0] + 1) * width + g[1] + 1
+    hcode = _HEURISTICS[heuristic]
+    if use_jps:
+        found, counts, flat, state, expanded = _astar.jps(cls, height, width, s_flat, g_flat, hcode)
+        seen = _astar.CLOSED | _astar.SCANNED
+    else:
+        found, counts, flat, state, expanded = _astar.astar(
+            cls, height, width, s_flat, g_flat, int(connectivity), hcode, 1.0 + preferred_weight
+        )
+        seen = _astar.CLOSED
     if not found:
         r_max = _widest_radius(gm, s, g)
         raise NoPathError(
@@ -798,7 +838,7 @@ def plan_path(
     )
     waypoints = gm.to_world(cells)
     seg_min, _ = _scan_segments(gm, clear, None, waypoints[:-1], waypoints[1:])
-    explored = (state.reshape(height, width)[1:-1, 1:-1] & _astar.CLOSED) != 0
+    explored = (state.reshape(height, width)[1:-1, 1:-1] & seen) != 0
     return PlannedPath(
         waypoints=waypoints,
         cells=cells,
@@ -813,6 +853,7 @@ def plan_path(
         preferred_weight=preferred_weight,
         connectivity=int(connectivity),
         heuristic=heuristic,
+        method="jps" if use_jps else "astar",
     )
 
 
@@ -894,8 +935,9 @@ def shortcut(path: PlannedPath, grid_map: GridMap, *, radius: float | None = Non
     Returns
     -------
     PlannedPath
-        ``method="astar+shortcut"``; ``explored`` and ``expanded`` are the original
-        search's; ``cost`` is the line integral of the planner's weights.
+        ``method`` the search's followed by ``"+shortcut"``; ``explored`` and
+        ``expanded`` are the original search's; ``cost`` is the line integral of the
+        planner's weights.
 
     Raises
     ------
@@ -980,7 +1022,7 @@ def shortcut(path: PlannedPath, grid_map: GridMap, *, radius: float | None = Non
         preferred_weight=path.preferred_weight,
         connectivity=path.connectivity,
         heuristic=path.heuristic,
-        method="astar+shortcut",
+        method=path.method.split("+")[0] + "+shortcut",
     )
 
 

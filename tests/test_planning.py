@@ -1,4 +1,4 @@
-"""Grid maps, A* planning, shortcutting and speed profiles.
+"""Grid maps, path planning (A*, jump point search), shortcutting and speed profiles.
 
 Known answers, agreement with networkx on random maps, the tie-break and corner cutting.
 """
@@ -256,9 +256,13 @@ def test_straight_corridor_length():
     p = plan_path(gm, 0.5 + 0.5j, 9 + 0.5j, radius=0.5)
     assert p.length == pytest.approx(8.5) and p.cost == pytest.approx(8.5)
     assert len(p) == 18 and np.all(p.cells[:, 0] == 1)
-    assert p.expanded == 18  # the heuristic is exact along the corridor
-    assert p.explored.sum() == p.expanded
+    assert p.method == "jps" and p.expanded == 2  # start and goal: one jump between them
+    assert p.explored.sum() == 19  # the corridor up to the goal, and the cell behind the start
     assert p.min_clearance == 0.5 and np.all(p.clearance == 0.5)
+    a = plan_path(gm, 0.5 + 0.5j, 9 + 0.5j, radius=0.5, method="astar")
+    assert a.method == "astar" and a.cost == p.cost and a.cells.tolist() == p.cells.tolist()
+    assert a.expanded == 18  # the heuristic is exact along the corridor
+    assert a.explored.sum() == a.expanded
     with pytest.raises(NoPathError, match="does not fit at the start"):
         plan_path(gm, 0.5 + 0.5j, 9 + 0.5j, radius=0.6)
     here = plan_path(gm, 2 + 0.5j, 2.1 + 0.6j, radius=0.5)  # both in one cell
@@ -288,10 +292,11 @@ def test_four_versus_eight_connectivity(heuristic):
     assert len(p8) == 10 and len(p4) == 19
 
 
-def test_no_corner_cutting():
+@pytest.mark.parametrize("method", ["jps", "astar"])
+def test_no_corner_cutting(method):
     gm = GridMap.from_ascii("#.\n.#")  # the two free cells touch only at a corner
     with pytest.raises(NoPathError) as err:
-        plan_path(gm, 0, 1 + 1j, radius=0)
+        plan_path(gm, 0, 1 + 1j, radius=0, method=method)
     assert err.value.max_radius is None
     assert "not connected through free space" in str(err.value)
     # A diagonal wall of single cells, open at its top end: cutting between two of its
@@ -300,7 +305,7 @@ def test_no_corner_cutting():
     occ[np.arange(7), np.arange(7)] = True
     gm = GridMap(occ)
     s, g = (0, 3), (3, 0)
-    p = plan_path(gm, gm.to_world(np.array(s)), gm.to_world(np.array(g)), radius=0)
+    p = plan_path(gm, gm.to_world(np.array(s)), gm.to_world(np.array(g)), radius=0, method=method)
     ok = ~occ
     steps = np.diff(p.cells, axis=0)
     diag = np.flatnonzero((steps[:, 0] != 0) & (steps[:, 1] != 0))
@@ -319,14 +324,33 @@ def test_ties_follow_one_route_on_open_ground(goal):
     # only. (With float sums of 1 and sqrt(2), equal f values differed in the last bits:
     # A* expanded 6601 and 5359 cells for the first two 201-cell routes.)
     gm = GridMap.from_array(np.zeros((201, 201), bool))
-    p = plan_path(gm, 0, goal, radius=0)
+    p = plan_path(gm, 0, goal, radius=0, method="astar")
     dr, dc = goal.imag, goal.real
     octile = max(dr, dc) - min(dr, dc) + SQRT2 * min(dr, dc)
     assert p.cost == pytest.approx(octile, rel=0, abs=1e-12) and p.cost == p.length
     assert p.expanded == len(p)
     # penalised cells along the border leave open ground inside, where ties still break
-    w = plan_path(gm, 1 + 1j, goal - 1 - 1j, radius=0, preferred_radius=1.5)
+    w = plan_path(gm, 1 + 1j, goal - 1 - 1j, radius=0, preferred_radius=1.5, method="astar")
     assert w.expanded == len(w) and w.cost == pytest.approx(w.length, rel=0, abs=1e-12)
+
+
+def test_method_choice():
+    gm = GridMap.from_ascii(SLOT)
+    s, g = 6 + 4j, 18 + 4j
+    assert plan_path(gm, s, g, radius=1.0).method == "jps"
+    assert plan_path(gm, s, g, radius=1.0, connectivity=4).method == "astar"
+    assert plan_path(gm, s, g, radius=1.0, method="astar").method == "astar"
+    narrow = {"radius": 1.0, "preferred_radius": 2.0}  # the slot's cells are narrow
+    assert plan_path(gm, s, g, **narrow).method == "astar"
+    assert plan_path(gm, s, g, **narrow, preferred_weight=0).method == "jps"
+    # nothing enterable is narrower than the preference: uniform costs after all
+    assert plan_path(gm, s, g, radius=1.0, preferred_radius=1.0).method == "jps"
+    with pytest.raises(InputError, match=r"uniform costs.*cells.*method='auto'"):
+        plan_path(gm, s, g, **narrow, method="jps")
+    with pytest.raises(InputError, match="connectivity=8"):
+        plan_path(gm, s, g, radius=1.0, connectivity=4, method="jps")
+    with pytest.raises(InputError, match="method must be one of"):
+        plan_path(gm, s, g, radius=1.0, method="dijkstra")
 
 
 def test_preferred_radius_takes_the_wide_route():
@@ -423,15 +447,26 @@ def test_optimal_like_networkx(case):
                 with pytest.raises(NoPathError):
                     plan_path(gm, start, goal, radius=above.min(), connectivity=connectivity)
         return
-    p = plan_path(
-        gm, start, goal, radius=radius, connectivity=connectivity, heuristic=heuristic, **kwargs
-    )
-    assert p.cost == pytest.approx(ref_cost, rel=0, abs=1e-9)
-    ours = [tuple(c) for c in p.cells.tolist()]
-    assert ours[0] == s and ours[-1] == g
-    # every move is an edge of the reference graph: no corner cut, no cell skipped
-    assert nx.path_weight(ref, ours, "weight") == pytest.approx(p.cost, rel=0, abs=1e-9)
-    assert p.length == pytest.approx(nx.path_weight(ref_lengths(ref, gm), ours, "weight"))
+    found = {}
+    for method in ("auto", "astar"):
+        found[method] = plan_path(
+            gm,
+            start,
+            goal,
+            radius=radius,
+            connectivity=connectivity,
+            heuristic=heuristic,
+            method=method,
+            **kwargs,
+        )
+    for p in found.values():
+        assert p.cost == pytest.approx(ref_cost, rel=0, abs=1e-9)
+        ours = [tuple(c) for c in p.cells.tolist()]
+        assert ours[0] == s and ours[-1] == g
+        # every move is an edge of the reference graph: no corner cut, no cell skipped
+        assert nx.path_weight(ref, ours, "weight") == pytest.approx(p.cost, rel=0, abs=1e-9)
+        assert p.length == pytest.approx(nx.path_weight(ref_lengths(ref, gm), ours, "weight"))
+    p = found["auto"]
     assert p.min_clearance >= radius
     assert dense_clearance(gm, p.waypoints, gm.resolution / 8) >= max(radius, 1e-12)
     short = shortcut(p, gm, radius=radius)
@@ -464,7 +499,11 @@ def test_cost_independent_of_direction_and_tie_choices(seed):
         except NoPathError:
             return None
 
-    uniform = [cost(grid, s, g) for grid, s, g in ((gm, a, b), (gm, b, a), (gt, at, bt))]
+    uniform = [
+        cost(grid, s, g, method=method)
+        for method in ("jps", "astar")
+        for grid, s, g in ((gm, a, b), (gm, b, a), (gt, at, bt))
+    ]
     weighted = [cost(gm, a, b, preferred_radius=2.0), cost(gt, at, bt, preferred_radius=2.0)]
     assert len({c is None for c in uniform + weighted}) == 1  # all found, or none
     if uniform[0] is not None:
@@ -477,12 +516,17 @@ def test_cost_independent_of_direction_and_tie_choices(seed):
 
 def test_shortcut_straightens_open_ground():
     gm = GridMap.from_ascii(BLOCK)
-    p = plan_path(gm, 0 + 3j, 8 + 3j, radius=1.0)
+    p = plan_path(gm, 0 + 3j, 8 + 3j, radius=1.0, method="astar")  # hugs the block's top
     s = shortcut(p, gm, radius=1.0)
     assert s.method == "astar+shortcut" and len(s) == 4  # taut already: only collinear cells go
     assert s.length == pytest.approx(p.length)
     assert s.min_clearance >= 1.0
     assert dense_clearance(gm, s.waypoints, 0.05) >= 1.0
+    assert shortcut(s, gm).method == "astar+shortcut"
+    j = plan_path(gm, 0 + 3j, 8 + 3j, radius=1.0)  # another route of the same cost
+    sj = shortcut(j, gm, radius=1.0)
+    assert j.cost == pytest.approx(p.cost) and sj.method == "jps+shortcut"
+    assert sj.length <= j.length + 1e-9 and dense_clearance(gm, sj.waypoints, 0.05) >= 1.0
     free = GridMap.from_array(np.zeros((20, 20), bool))
     line = shortcut(plan_path(free, 2 + 2j, 17 + 9j, radius=1.0), free)
     assert len(line) == 2 and line.length == pytest.approx(abs(15 + 7j))
