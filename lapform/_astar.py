@@ -15,8 +15,12 @@ bits, and then A* expanded open ground in bulk.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from numba import njit
+
+from .exceptions import LapformWarning
 
 __all__: list[str] = []
 
@@ -34,6 +38,34 @@ OPEN, CLOSED, SCANNED = 1, 2, 4
 # Moves: the 4 axial ones first, then the 4 diagonals (used when connectivity == 8).
 MOVE_DR = np.array([0, 0, 1, -1, 1, 1, -1, -1], dtype=np.int64)
 MOVE_DC = np.array([1, -1, 0, 0, 1, -1, 1, -1], dtype=np.int64)
+
+_no_cache_warned = False
+
+
+def _jit(fn):
+    """``njit(cache=True)``, or uncached with a warning when numba has nowhere to cache.
+
+    numba looks for a cache directory when a function is decorated: ``NUMBA_CACHE_DIR``
+    if set, else ``__pycache__`` beside this file if writable, else the user-wide cache
+    (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``), so a read-only install caches in
+    the user's directory. When none is writable numba raises ``RuntimeError`` at
+    decoration; the planner then still works, compiling in every process.
+    """
+    global _no_cache_warned
+    try:
+        return njit(cache=True)(fn)
+    except RuntimeError as err:
+        if not _no_cache_warned:
+            _no_cache_warned = True
+            warnings.warn(
+                f"numba cannot cache the path planner's compiled search ({err}); every "
+                f"process compiles it on its first plan_path call (a few seconds). Set "
+                f"NUMBA_CACHE_DIR to a writable directory to keep the compiled code",
+                LapformWarning,
+                stacklevel=3,
+            )
+        return njit(fn)
+
 
 # --------------------------------------------------------------------------- helpers
 
@@ -154,7 +186,7 @@ def _trace(parent, start, goal, width):  # pragma: no cover - compiled
 # --------------------------------------------------------------------------- kernels
 
 
-@njit(cache=True)
+@_jit
 def grid_classes(clear, rows, cols, radius, preferred):  # pragma: no cover - compiled
     """The padded grid of cell classes and the number of NARROW cells.
 
@@ -178,7 +210,7 @@ def grid_classes(clear, rows, cols, radius, preferred):  # pragma: no cover - co
     return out, narrow
 
 
-@njit(cache=True)
+@_jit
 def astar(cls, height, width, start, goal, connectivity, hcode, m):  # pragma: no cover
     """A* from flat cell ``start`` to ``goal`` on the padded class grid ``cls``.
 
@@ -293,7 +325,7 @@ def _jump_straight(cls, state, x, step, side, goal):  # pragma: no cover - compi
             return x, moves
 
 
-@njit(cache=True)
+@_jit
 def jps(cls, height, width, start, goal, hcode):  # pragma: no cover - compiled
     """Jump point search from ``start`` to ``goal``: A* over jump points, uniform costs.
 

@@ -1,13 +1,20 @@
 """Grid maps, path planning (A*, jump point search), shortcutting and speed profiles.
 
-Known answers, agreement with networkx on random maps, the tie-break and corner cutting.
+Known answers, agreement with networkx on random maps, the tie-break, corner cutting, and
+the compiled search's import and on-disk cache.
 """
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 import json
 import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import networkx as nx
 import numpy as np
@@ -15,6 +22,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import lapform
 from lapform import InputError, LapformError
 from lapform.exceptions import NoPathError
 from lapform.planning import (
@@ -601,3 +609,150 @@ def test_node_velocities_eq16():
     p = plan_path(gm, 0 + 1.5j, 4 + 1.5j, radius=0.5)
     vel = node_velocities(p, dt=1.0)
     assert set(np.round(np.abs(vel), 9)) <= {0.5, round(0.5 * SQRT2, 9)}
+
+
+# ---------------------------------------------------------- compiled search: import, cache
+
+#: The kernels' module and the package copy a child process imports.
+_PACKAGE = Path(lapform.__file__).parent
+
+_CHILD_KERNELS = """
+import json, sys, warnings
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    from lapform import _astar
+import numpy as np
+cls, narrow = _astar.grid_classes(np.array([0.0, 1.0, 2.0, 3.0]), 2, 2, 1.0, 2.5)
+stats = _astar.grid_classes.stats
+print(json.dumps({
+    "file": _astar.__file__,
+    "classes": cls.reshape(4, 4)[1:-1, 1:-1].tolist(),
+    "narrow": int(narrow),
+    "cache_path": stats.cache_path,
+    "hits": len(stats.cache_hits),
+    "misses": len(stats.cache_misses),
+    "warnings": [f"{w.category.__name__}: {w.message}" for w in caught],
+}))
+"""
+
+
+def _child_env(**extra: str) -> dict[str, str]:
+    """The environment without numba settings (a cache directory would bypass the test)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env.update(PYTHONDONTWRITEBYTECODE="1", **extra)
+    return env
+
+
+def _bound_by_file_modes():
+    """A ``preexec_fn`` that makes a root child respect chmod (None for other users).
+
+    Root ignores file modes through CAP_DAC_OVERRIDE; dropping it from the bounding set
+    before exec leaves the child root but unable to write where the modes forbid it.
+    """
+    if os.geteuid() != 0:
+        return None
+    if not sys.platform.startswith("linux"):
+        pytest.skip("running as root, where chmod does not stop writes, and not on Linux")
+    libc = ctypes.CDLL(None, use_errno=True)
+
+    def drop():
+        if libc.prctl(24, 1, 0, 0, 0) != 0:  # PR_CAPBSET_DROP, CAP_DAC_OVERRIDE
+            raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP, CAP_DAC_OVERRIDE)")
+
+    return drop
+
+
+def _run_child(code: str, env: dict[str, str], cwd: Path, preexec) -> dict:
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        preexec_fn=preexec,
+        timeout=300,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_import_does_not_load_numba_until_a_path_is_planned():
+    # Warm the cache here (compiled or loaded), so the fresh child below shows whether a
+    # first call loads every kernel instead of compiling it.
+    gm = GridMap.from_array(np.zeros((5, 5), bool))
+    plan_path(gm, 0, 4 + 4j, radius=0)
+    plan_path(gm, 0, 4 + 4j, radius=0, method="astar")
+    from lapform import _astar
+
+    if _astar.jps.stats.cache_path is None:
+        pytest.skip("numba has no writable cache directory here (see _astar._jit)")
+    code = """
+import json, sys
+import numpy as np
+import lapform
+lapform.plan_path, lapform.GridMap, lapform.PlannedPath
+import lapform.planning
+before = "numba" in sys.modules
+gm = lapform.GridMap(np.zeros((5, 5), bool))
+lapform.plan_path(gm, 0, 4 + 4j, radius=0)
+lapform.plan_path(gm, 0, 4 + 4j, radius=0, method="astar")
+from lapform import _astar
+kernels = (_astar.grid_classes, _astar.jps, _astar.astar)
+print(json.dumps({
+    "before": before,
+    "after": "numba" in sys.modules,
+    "misses": sum(len(k.stats.cache_misses) for k in kernels),
+    "hits": [len(k.stats.cache_hits) for k in kernels],
+}))
+"""
+    out = _run_child(code, _child_env(), Path.cwd(), None)
+    assert out["before"] is False and out["after"] is True
+    assert out["misses"] == 0 and out["hits"] == [1, 1, 1]  # loaded, none compiled
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(os.name != "posix", reason="file modes as on POSIX")
+def test_numba_cache_from_a_read_only_install(tmp_path):
+    # A copy of the package that nobody may write to, as a system-wide install: numba
+    # cannot use its __pycache__ and must fall back to the user-wide cache directory
+    # ($XDG_CACHE_HOME/numba); with that unwritable too, the planner warns and compiles.
+    # One kernel stands for all: numba picks the cache directory per source file.
+    preexec = _bound_by_file_modes()
+    site, cache, home = tmp_path / "site", tmp_path / "cache", tmp_path / "home"
+    shutil.copytree(_PACKAGE, site / "lapform", ignore=shutil.ignore_patterns("__pycache__"))
+    home.mkdir()
+    locked = [site, home, *(p for p in site.rglob("*"))]
+    try:
+        for p in locked:
+            p.chmod(0o555 if p.is_dir() else 0o444)
+        probe = "open(__import__('sys').argv[1] + '/probe', 'w')"
+        blocked = subprocess.run(
+            [sys.executable, "-c", probe, str(site / "lapform")],
+            capture_output=True,
+            preexec_fn=preexec,
+            check=False,
+        )
+        if blocked.returncode == 0:
+            pytest.skip("chmod does not stop this user writing (root without CAP_SETPCAP?)")
+        files = sorted(site.rglob("*"))
+        env = _child_env(PYTHONPATH=str(site), HOME=str(home), XDG_CACHE_HOME=str(cache))
+
+        first = _run_child(_CHILD_KERNELS, env, tmp_path, preexec)
+        assert Path(first["file"]).parent == site / "lapform"  # the copy, not the source tree
+        assert first["classes"] == [[0, 2], [2, 1]] and first["narrow"] == 2
+        assert Path(first["cache_path"]).parent == cache / "numba"
+        assert (first["misses"], first["hits"], first["warnings"]) == (1, 0, [])
+        assert sorted(site.rglob("*")) == files  # nothing written into the install
+        again = _run_child(_CHILD_KERNELS, env, tmp_path, preexec)
+        assert (again["misses"], again["hits"]) == (0, 1)  # loaded, not compiled
+
+        env["XDG_CACHE_HOME"] = str(home / "cache")  # inside the read-only home
+        nowhere = _run_child(_CHILD_KERNELS, env, tmp_path, preexec)
+        assert nowhere["cache_path"] is None and nowhere["classes"] == first["classes"]
+        assert len(nowhere["warnings"]) == 1
+        assert nowhere["warnings"][0].startswith("LapformWarning: numba cannot cache")
+        assert "NUMBA_CACHE_DIR" in nowhere["warnings"][0]
+    finally:
+        for p in locked:
+            p.chmod(0o755 if p.is_dir() else 0o644)
