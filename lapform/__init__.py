@@ -12,6 +12,7 @@ from importlib import import_module
 #: use (PEP 562), so ``import lapform`` and the command line's usage errors stay instant;
 #: numpy, scipy and the solvers load with the first function that needs them.
 _SOURCES = {
+    "_campaign": ("CampaignResult", "CampaignSpec", "campaign", "load_campaign"),
     "_certify": ("Certificate", "RecheckResult", "certify", "recheck"),
     "exceptions": (
         "DegenerateDesignError",
@@ -88,6 +89,8 @@ _SUBMODULES = frozenset(_SOURCES) | {"navigation", "pipeline", "plotting", "repo
 __all__ = [
     "Agent",
     "ArenaFit",
+    "CampaignResult",
+    "CampaignSpec",
     "Certificate",
     "ComplexLaplacian",
     "Controller",
@@ -128,6 +131,7 @@ __all__ = [
     "as_edge_list",
     "as_formation",
     "builtin_scenarios",
+    "campaign",
     "certify",
     "check_two_rooted",
     "deployment_limits",
@@ -141,6 +145,7 @@ __all__ = [
     "gain_spectrum",
     "laplacian_from_matrix",
     "laplacian_from_weights",
+    "load_campaign",
     "load_scenario",
     "node_velocities",
     "plan_path",
