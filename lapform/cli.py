@@ -49,6 +49,12 @@ EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 130, 141
 #: A scenario argument ``load_scenario`` reads as a built-in name rather than a path.
 _BUILTIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 
+#: A Dask scheduler address (``lapform._campaign.ADDRESS``, kept here so that checking it
+#: imports nothing): an optional protocol, a host, IPv4 or [IPv6] address, a port.
+_ADDRESS = re.compile(
+    r"(?:(?:tcp|tls|ws|wss|ucx)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):\d{1,5}"
+)
+
 #: The deployment-region options, as ``args`` attributes and ``[gains]`` keys.
 _REGION = ("delay", "sample_period", "damping", "max_modulus")
 
@@ -647,6 +653,67 @@ def _cmd_demo(args) -> int:
     return _report(args, "paper-six", output)
 
 
+def _cmd_campaign(args) -> int:
+    spec_path = _check_readable(args.spec, "campaign spec")
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise InputError(f"--workers must be between 1 and 1024, got {args.workers}")
+    if args.scheduler is not None and not _ADDRESS.fullmatch(args.scheduler):
+        raise InputError(
+            f"--scheduler {args.scheduler!r}: not a scheduler address; give one such as "
+            f"tcp://127.0.0.1:8786 (what 'dask scheduler' prints)"
+        )
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise InputError(f"--timeout must be positive and finite, got {args.timeout}")
+    if args.case is not None:
+        given = [
+            flag
+            for flag, value in (
+                ("-o", args.output),
+                ("--workers", args.workers),
+                ("--scheduler", args.scheduler),
+            )
+            if value is not None
+        ]
+        if given:
+            raise InputError(
+                f"--case runs one case in this process and prints its row; drop {', '.join(given)}"
+            )
+        from ._campaign import load_campaign
+
+        spec = load_campaign(spec_path)
+        row = spec.run_case(spec.case(args.case).id)
+        if args.json:
+            print(json.dumps(row, indent=1))
+        else:
+            verdict = "passes every check" if row["ok"] else f"FAILS: {row['cause']}"
+            print(f"case {row['case']}: {verdict}")
+            for key, value in row.items():
+                if key != "case" and value not in (None, ""):
+                    print(f"  {key}: {value}")
+        return EXIT_OK if row["ok"] else EXIT_FAILED
+    if args.output is None:
+        raise InputError("-o DIR is required: the folder for results.csv and the summary")
+    out = _check_output(args.output, folder=True)
+    from ._campaign import campaign, load_campaign
+
+    spec = load_campaign(spec_path)
+    result = campaign(
+        spec,
+        _target(out),
+        workers=args.workers,
+        scheduler=args.scheduler,
+        in_process=args.in_process,
+        progress=True,
+        connect_timeout=args.timeout,
+    )
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=1))
+    else:
+        print(result.summary())
+        print(f"\nwrote results.csv, summary.html and summary.json to {out}")
+    return EXIT_FAILED if result.errors else EXIT_OK
+
+
 def _cmd_scenarios(args) -> int:
     from .scenario import builtin_scenarios
 
@@ -793,6 +860,36 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("scenario", help=scen_help)
     r.add_argument("-o", "--output", required=True, help="report folder (created if missing)")
+
+    k = add(
+        "campaign",
+        _cmd_campaign,
+        "the pipeline over a grid of random teams, on Dask",
+        "Run every case of a campaign spec (graph family x n x bound x region x fault x "
+        "seed: two-rootedness, weights, gains, certificate, simulation) on a local Dask "
+        "cluster, an existing scheduler or in this process; results.csv grows as cases "
+        "finish, so an interrupted campaign resumes where it stopped; summary.html and "
+        "summary.json when every case has run. Exit 1 when a case raised (its error is "
+        "in the table).",
+    )
+    k.add_argument("spec", help="the campaign spec, a TOML file")
+    k.add_argument("-o", "--output", help="folder for the results (created if missing)")
+    where = k.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers", type=int, help="worker processes of the local cluster (default: all cores)"
+    )
+    where.add_argument("--scheduler", help="address of a running Dask scheduler to use instead")
+    where.add_argument(
+        "--in-process", dest="in_process", action="store_true", help="run here, without Dask"
+    )
+    k.add_argument("--case", help="run only this case here and print its row (writes nothing)")
+    k.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        help="seconds to wait for --scheduler and its first worker (default 5)",
+    )
+    k.add_argument("--json", action="store_true", help="print the summary (or the row) as JSON")
 
     add("scenarios", _cmd_scenarios, "list the built-in scenarios", "List the built-in scenarios.")
     return p
