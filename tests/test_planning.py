@@ -727,12 +727,15 @@ def test_numba_cache_from_a_read_only_install(tmp_path):
         for p in locked:
             p.chmod(0o555 if p.is_dir() else 0o444)
         probe = "open(__import__('sys').argv[1] + '/probe', 'w')"
-        blocked = subprocess.run(
-            [sys.executable, "-c", probe, str(site / "lapform")],
-            capture_output=True,
-            preexec_fn=preexec,
-            check=False,
-        )
+        try:
+            blocked = subprocess.run(
+                [sys.executable, "-c", probe, str(site / "lapform")],
+                capture_output=True,
+                preexec_fn=preexec,
+                check=False,
+            )
+        except (OSError, subprocess.SubprocessError) as err:  # prctl refused
+            pytest.skip(f"running as root, where chmod does not stop writes: {err}")
         if blocked.returncode == 0:
             pytest.skip("chmod does not stop this user writing (root without CAP_SETPCAP?)")
         files = sorted(site.rglob("*"))
