@@ -1,43 +1,61 @@
-"""Benchmark lapform's A* planner against the tools a user would reach for.
+"""Benchmark lapform's path planner against the tools a user would reach for.
 
 Run from the repository root::
 
-    python analysis/bench_planning.py            # 250x250, 500x500, 1000x1000 maps
-    python analysis/bench_planning.py --quick    # 100x100 and 250x250 only
+    python analysis/bench_planning.py            # three 1000 x 1000 maps
+    python analysis/bench_planning.py --quick    # the same families at 250 x 250
     python analysis/bench_planning.py --seed 7   # other random maps
 
-Maps: N x N cells at 1 m/cell with seeded random rectangular blocks (sides 2% to 8% of
-N, about 25% of the area), the start near one corner and the goal near the opposite one
-(both cleared so the formation fits), formation radius R = 3 m. A map whose start and
-goal are not connected at that radius is redrawn with the next seed.
+Maps: N x N cells at 1 m/cell, seeded, in three families, the start near one corner and
+the goal near the opposite one, formation radius R = 3 m:
+
+  open       empty ground crossed by 1 to 3 walls (1% of N thick) from alternating sides,
+             each leaving a gap of 10% to 25% of N: large open regions where many routes
+             tie, and a heuristic that ignores the walls.
+  cluttered  random rectangular blocks (sides 2% to 8% of N) covering about 25% of the
+             area.
+  maze       a perfect maze (randomised depth-first search) on a grid of 20-cell rooms
+             with 4-cell walls: corridors 16 cells wide, 10 where the formation fits.
+
+A map whose start and goal are not connected at radius R is redrawn with the next seed.
 
 Contenders, all on the same search graph (8-connected cells of clearance >= R, no corner
-cutting, moves of length 1 or sqrt(2) m) and, where they take one, the octile heuristic:
+cutting, moves of length 1 or sqrt(2) m) where they take one:
 
   lapform   ``lapform.planning.plan_path(grid_map, start, goal, radius=R)`` after a
-            warm-up call on a tiny map (numba's compile or on-disk cache load is reported
-            on its own line). "build" is ``GridMap(occ)`` plus its clearance map (the
+            warm-up call on a tiny map (the first call loads numba and the compiled
+            kernels, from numba's on-disk cache when present: the cache hits and misses
+            are reported). "build" is ``GridMap(occ)`` plus its clearance map (the
             distance transform, computed once per map and cached), "call" the planning
-            (A*, path extraction, clearance along the path). A second line with
-            ``preferred_radius=2R`` shows the narrow-cell penalty's effect (no contender
-            runs that variant).
+            (search, path extraction, clearance along the path). Rows: the default
+            ``method="auto"`` (jump point search here), ``method="astar"`` (A* with exact
+            ties), and ``preferred_radius=2R`` (narrow cells cost 2x, where only A*
+            applies).
   networkx  ``networkx.astar_path`` on a ``DiGraph`` of the passable cells (flat int nodes,
             the same weighted edges, built with one vectorised edge list) with the octile
             heuristic as a Python function. "build" is the graph construction (clearance
-            map, vectorised edge arrays, ``add_weighted_edges_from``), "call" the search.
-            When the estimate for a size (from the previous size, per edge for the build
-            and per cell lapform expanded for the search) exceeds 60 s, it is not run and
-            the estimate is shown with "~".
-  skimage   ``skimage.graph.route_through_array(costs, start, goal, geometric=True)``
-            (Dijkstra-style minimum-cost path on cell costs: 1 on passable cells, inf
-            elsewhere), when scikit-image is installed. Its cost model differs: a move
-            costs its length times the mean of the two cells' costs, and diagonal moves
-            may cut corners. Its path is re-scored under lapform's metric ("cost" column)
-            and checked against lapform's search graph ("valid").
+            map, edge arrays, ``add_edges_from``); it is not part of the ratio. The graph
+            carries the preferred-radius weights too, for the A* row with the preference.
+  skimage   ``skimage.graph.route_through_array(costs, start, goal, fully_connected=True,
+            geometric=True)`` (a minimum-cost path on cell costs: 1 on passable cells,
+            inf elsewhere), when scikit-image is installed. Its diagonal moves may squeeze
+            between two blocked cells (corner cutting), so its route can be shorter than
+            the optimum on lapform's graph; "cost" is its route's length and "valid" says
+            whether every move is one lapform allows.
 
-Times are wall-clock (time.perf_counter), best of 3 for anything under a second, one run
-otherwise. Ratios are contender time / lapform time. "same cost" compares path costs
-with lapform's to 1e-9.
+Measured and left out: bidirectional A* with the same exact ties (1.8x to 2.6x slower
+than one-way A* on these maps: both frontiers grow before they meet), and igraph as a
+baseline (its Dijkstra took 7.4 s after a 37 s graph build on the open map, and its A*
+with the octile heuristic as a Python callback crashed, igraph 1.0.0), which adds nothing
+networkx and scikit-image do not show.
+
+Times are wall-clock (time.perf_counter), best of 5 for lapform, best of 3 for anything
+else under a second, one run otherwise. "ratio" is contender time / the lapform time of
+the same costs ("auto" for the uniform rows, the preferred-radius row for networkx with
+the preference). "same cost" compares path costs with lapform's to 1e-9.
+
+Targets, on every family: lapform ``plan_path`` at least 10x faster than networkx
+``astar_path`` with the same path cost, and at least 2x faster than scikit-image.
 """
 
 from __future__ import annotations
@@ -53,11 +71,13 @@ from functools import partial
 import _common
 import numpy as np
 
-REPEAT_BELOW = 1.0  # seconds: repeat (best of 3) only what runs faster than this
+REPEAT_BELOW = 1.0  # seconds: repeat only what runs faster than this
 TOL = 1e-9
-NX_LIMIT = 60.0  # seconds: do not run networkx when the estimate is above this
 RADIUS = 3.0
+PREFERRED = 2 * RADIUS
 SQRT2 = math.sqrt(2.0)
+TARGET_NX = 10.0
+TARGET_SKIMAGE = 2.0
 
 
 def timed(fn, *, repeats: int = 3):
@@ -79,8 +99,32 @@ table = _common.table
 # ----------------------------------------------------------------------------- maps
 
 
-def block_map(n: int, seed: int) -> tuple[np.ndarray, tuple[int, int], tuple[int, int]]:
-    """Random blocks covering about 25% of an n x n grid; clear corners for start and goal."""
+def _clear_ends(occ: np.ndarray):
+    """Free boxes in two opposite corners; the start and goal at their centres."""
+    n = occ.shape[0]
+    k = int(RADIUS) + 2
+    box = 2 * k + 1
+    occ[:box, :box] = False
+    occ[-box:, -box:] = False
+    return occ, (k, k), (n - 1 - k, n - 1 - k)
+
+
+def open_map(n: int, seed: int):
+    """Empty ground with 1 to 3 walls from alternating sides, each with a gap at one end."""
+    rng = np.random.default_rng([seed, n, 0])
+    occ = np.zeros((n, n), dtype=bool)
+    walls = int(rng.integers(1, 4))
+    thick = max(2, n // 100)
+    for i in range(walls):
+        x = (i + 1) * n // (walls + 1) + int(rng.integers(-(n // 20), n // 20 + 1))
+        gap = int(n * rng.uniform(0.10, 0.25))
+        rows = slice(0, n - gap) if i % 2 == 0 else slice(gap, n)
+        occ[rows, x : x + thick] = True
+    return _clear_ends(occ)
+
+
+def cluttered_map(n: int, seed: int):
+    """Random blocks covering about 25% of an n x n grid."""
     rng = np.random.default_rng([seed, n])
     occ = np.zeros((n, n), dtype=bool)
     lo, hi = max(2, n // 50), max(3, n // 12)
@@ -89,40 +133,75 @@ def block_map(n: int, seed: int) -> tuple[np.ndarray, tuple[int, int], tuple[int
         h, w = rng.integers(lo, hi + 1, size=2)
         r, c = rng.integers(0, n - h + 1), rng.integers(0, n - w + 1)
         occ[r : r + h, c : c + w] = True
-    k = int(RADIUS) + 2
-    box = 2 * k + 1
-    occ[:box, :box] = False
-    occ[-box:, -box:] = False
-    return occ, (k, k), (n - 1 - k, n - 1 - k)
+    return _clear_ends(occ)
 
 
-def connected_map(n: int, seed: int):
+def maze_map(n: int, seed: int, pitch: int = 20, wall: int = 4):
+    """A perfect maze of ``pitch``-cell rooms with ``wall``-cell walls (depth-first)."""
+    rng = np.random.default_rng([seed, n, 2])
+    m = n // pitch
+    occ = np.ones((n, n), dtype=bool)
+
+    def carve(i0, j0, i1, j1):  # the rooms (i0, j0) and (i1, j1) and the wall between
+        occ[
+            min(i0, i1) * pitch + wall : (max(i0, i1) + 1) * pitch,
+            min(j0, j1) * pitch + wall : (max(j0, j1) + 1) * pitch,
+        ] = False
+
+    seen = np.zeros((m, m), dtype=bool)
+    seen[0, 0] = True
+    carve(0, 0, 0, 0)
+    stack = [(0, 0)]
+    while stack:
+        i, j = stack[-1]
+        nxt = [
+            (i + di, j + dj)
+            for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1))
+            if 0 <= i + di < m and 0 <= j + dj < m and not seen[i + di, j + dj]
+        ]
+        if not nxt:
+            stack.pop()
+            continue
+        a, b = nxt[int(rng.integers(len(nxt)))]
+        seen[a, b] = True
+        carve(i, j, a, b)
+        stack.append((a, b))
+    first = wall + (pitch - wall) // 2  # the centre of a room
+    last = (m - 1) * pitch + first
+    return occ, (first, first), (last, last)
+
+
+FAMILIES = {"open": open_map, "cluttered": cluttered_map, "maze": maze_map}
+
+
+def connected_map(family: str, n: int, seed: int):
     """The first map from seed, seed + 1, ... whose start and goal are connected at RADIUS."""
     from scipy import ndimage
 
     from lapform.planning import GridMap
 
     for s in range(seed, seed + 50):
-        occ, start, goal = block_map(n, s)
+        occ, start, goal = FAMILIES[family](n, s)
         ok = GridMap(occ).clearance() >= RADIUS
         labels, _ = ndimage.label(ok)
         if labels[start] and labels[start] == labels[goal]:
             return occ, start, goal, s
-    raise RuntimeError(f"no connected {n}x{n} map in 50 seeds")
+    raise RuntimeError(f"no connected {n}x{n} {family} map in 50 seeds")
 
 
 # ------------------------------------------------------------------------ contenders
 
 
 def passable_and_edges(occ: np.ndarray):
-    """The search graph as arrays: flat (u, v, weight) for every allowed move."""
+    """The search graph as arrays: flat (u, v), move length, and the preferred-radius weight."""
     from lapform.planning import GridMap
 
-    gm = GridMap(occ)
-    ok = ~occ & (gm.clearance() >= RADIUS)
+    clear = GridMap(occ).clearance()
+    ok = ~occ & (clear >= RADIUS)
+    mult = np.where(clear < PREFERRED, 2.0, 1.0)
     rows, cols = occ.shape
     idx = np.arange(rows * cols).reshape(rows, cols)
-    us, vs, ws = [], [], []
+    us, vs, lens, pref = [], [], [], []
     for dr in (-1, 0, 1):
         for dc in (-1, 0, 1):
             if dr == 0 and dc == 0:
@@ -135,22 +214,27 @@ def passable_and_edges(occ: np.ndarray):
             allowed = ok[rs, cs] & ok[rt, ct]
             if dr and dc:  # no corner cutting: both axial cells beside the step
                 allowed &= ok[rt, cs] & ok[rs, ct]
+            length = SQRT2 if dr and dc else 1.0
             us.append(idx[rs, cs][allowed])
             vs.append(idx[rt, ct][allowed])
-            ws.append(np.full(int(allowed.sum()), SQRT2 if dr and dc else 1.0))
-    return ok, np.concatenate(us), np.concatenate(vs), np.concatenate(ws)
+            lens.append(np.full(int(allowed.sum()), length))
+            pref.append(length * mult[rt, ct][allowed])  # a move pays for the cell entered
+    return ok, np.concatenate(us), np.concatenate(vs), np.concatenate(lens), np.concatenate(pref)
 
 
 def nx_build(occ: np.ndarray):
     import networkx as nx
 
-    _, u, v, w = passable_and_edges(occ)
+    _, u, v, w, p = passable_and_edges(occ)
     g = nx.DiGraph()
-    g.add_weighted_edges_from(zip(u.tolist(), v.tolist(), w.tolist(), strict=True))
+    g.add_edges_from(
+        (a, b, {"weight": x, "preferred": y})
+        for a, b, x, y in zip(u.tolist(), v.tolist(), w.tolist(), p.tolist(), strict=True)
+    )
     return g
 
 
-def nx_run(g, start: int, goal: int, cols: int):
+def nx_run(g, start: int, goal: int, cols: int, weight: str = "weight"):
     import networkx as nx
 
     def octile(a: int, b: int) -> float:
@@ -160,8 +244,8 @@ def nx_run(g, start: int, goal: int, cols: int):
         lo = min(dr, dc)
         return (max(dr, dc) - lo) + SQRT2 * lo
 
-    nodes = nx.astar_path(g, start, goal, heuristic=octile, weight="weight")
-    return nodes, nx.path_weight(g, nodes, "weight")
+    nodes = nx.astar_path(g, start, goal, heuristic=octile, weight=weight)
+    return nodes, nx.path_weight(g, nodes, weight)
 
 
 def map_with_clearance(occ: np.ndarray):
@@ -174,7 +258,7 @@ def map_with_clearance(occ: np.ndarray):
 
 
 def our_cost(cells: np.ndarray, ok: np.ndarray) -> tuple[float, bool]:
-    """Cost of a cell sequence under lapform's metric, and whether every move is allowed."""
+    """Length of a cell sequence, and whether every move is one lapform allows."""
     steps = np.diff(cells, axis=0)
     diag = (steps[:, 0] != 0) & (steps[:, 1] != 0)
     cost = float(np.where(diag, SQRT2, 1.0).sum())
@@ -184,15 +268,34 @@ def our_cost(cells: np.ndarray, ok: np.ndarray) -> tuple[float, bool]:
     return cost, valid
 
 
+def warm_up():
+    """Import lapform and plan on a tiny map with every kernel; time both and count compiles."""
+    t0 = time.perf_counter()
+    from lapform.planning import GridMap, plan_path
+
+    t_import = time.perf_counter() - t0
+    tiny = GridMap(np.zeros((8, 8), bool))
+    t0 = time.perf_counter()
+    plan_path(tiny, 1 + 1j, 6 + 6j, radius=1.0)
+    plan_path(tiny, 1 + 1j, 6 + 6j, radius=1.0, method="astar")
+    t_first = time.perf_counter() - t0
+    from lapform import _astar
+
+    kernels = (_astar.grid_classes, _astar.jps, _astar.astar)
+    hits = sum(len(k.stats.cache_hits) for k in kernels)
+    misses = sum(len(k.stats.cache_misses) for k in kernels)
+    return t_import, t_first, hits, misses
+
+
 # ---------------------------------------------------------------------------- driver
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="100x100 and 250x250 only")
+    ap.add_argument("--quick", action="store_true", help="250x250 maps instead of 1000x1000")
     ap.add_argument("--seed", type=int, default=2024)
     args = ap.parse_args(argv)
-    sizes = [100, 250] if args.quick else [250, 500, 1000]
+    n = 250 if args.quick else 1000
 
     import networkx as nx
     import numba
@@ -208,121 +311,108 @@ def main(argv=None) -> int:
         f"python {platform.python_version()}, numpy {np.__version__}, scipy "
         f"{scipy.__version__}, numba {numba.__version__}, networkx {nx.__version__}, "
         f"scikit-image {skimage.__version__ if skimage else 'not installed'}; "
-        f"{os.cpu_count()} cpus; seed {args.seed}; radius {RADIUS:g} m at 1 m/cell"
+        f"{os.cpu_count()} cpus; seed {args.seed}; {n}x{n} cells, radius {RADIUS:g} m at "
+        f"1 m/cell"
     )
-    t0 = time.perf_counter()
-    from lapform.planning import GridMap, plan_path
-
-    t_import = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    plan_path(GridMap(np.zeros((8, 8), bool)), 1 + 1j, 6 + 6j, radius=1.0)
-    t_warm = time.perf_counter() - t0
+    t_import, t_first, hits, misses = warm_up()
     print(
-        f"lapform import {t_import:.3f} s; first plan_path (numba compile or cache load) "
-        f"{t_warm:.3f} s\n"
+        f"lapform import {t_import:.3f} s; first plan_path calls (numba and the kernels) "
+        f"{t_first:.3f} s: {hits} kernels loaded from numba's cache, {misses} compiled\n"
     )
+    from lapform.planning import plan_path
 
     rows = []
     verdict = []
-    prev = None  # (edges, expanded, build time, call time) of the last networkx run
-    for n in sizes:
-        occ, s, g, seed_used = connected_map(n, args.seed)
+    for family in FAMILIES:
+        occ, s, g, seed_used = connected_map(family, n, args.seed)
         start, goal = complex(s[1], s[0]), complex(g[1], g[0])
-        label = f"{n}x{n}" + ("" if seed_used == args.seed else f" (seed {seed_used})")
+        label = family + ("" if seed_used == args.seed else f" (seed {seed_used})")
         t_map, gm = timed(partial(map_with_clearance, occ))
-        t_lap, path = timed(partial(plan_path, gm, start, goal, radius=RADIUS))
-        t_pref, ppath = timed(
-            partial(plan_path, gm, start, goal, radius=RADIUS, preferred_radius=2 * RADIUS)
-        )
-        rows.append(
-            [
-                label,
-                "lapform plan_path",
-                fmt_t(t_map),
-                fmt_t(t_lap),
-                "1.0",
-                f"{path.cost:.6f}",
-                str(path.expanded),
-                "yes",
-                "yes",
-            ]
-        )
-        rows.append(
-            [
-                "",
-                "lapform (preferred 2R)",
-                "",
-                fmt_t(t_pref),
-                fmt_r(t_pref / t_lap),
-                f"{ppath.cost:.6f}",
-                str(ppath.expanded),
-                "n/a",
-                "yes",
-            ]
-        )
-
-        ok, u, _, _ = passable_and_edges(occ)
-        m_edges = int(u.size)
-        est = None
-        if prev is not None:
-            e0, x0, b0, c0 = prev
-            est = (b0 * m_edges / e0, c0 * path.expanded / x0)
-        if est is not None and sum(est) > NX_LIMIT:
+        lap = {}
+        for name, kw in (
+            ("auto", {}),
+            ("astar", {"method": "astar"}),
+            ("preferred", {"preferred_radius": PREFERRED}),
+        ):
+            lap[name] = timed(partial(plan_path, gm, start, goal, radius=RADIUS, **kw), repeats=5)
+        t_auto, path = lap["auto"]
+        for name, title in (
+            ("auto", f"lapform plan_path ({path.method})"),
+            ("astar", "lapform method='astar'"),
+            ("preferred", f"lapform preferred {PREFERRED:g} m (astar)"),
+        ):
+            t, p = lap[name]
             rows.append(
                 [
-                    "",
-                    "networkx astar_path",
-                    fmt_t(est[0], True),
-                    fmt_t(est[1], True),
-                    fmt_r(est[1] / t_lap, True),
-                    "-",
-                    "-",
-                    "-",
-                    "-",
-                ]
-            )
-            nx_ratio = (est[1] / t_lap, True, None)
-        else:
-            t_build, graph = timed(partial(nx_build, occ), repeats=1)
-            t_call, (_, nx_cost) = timed(
-                partial(nx_run, graph, s[0] * n + s[1], g[0] * n + g[1], n)
-            )
-            same = abs(nx_cost - path.cost) <= TOL
-            rows.append(
-                [
-                    "",
-                    "networkx astar_path",
-                    fmt_t(t_build),
-                    fmt_t(t_call),
-                    fmt_r(t_call / t_lap),
-                    f"{nx_cost:.6f}",
-                    "-",
-                    "yes" if same else "NO",
+                    label if name == "auto" else "",
+                    title,
+                    fmt_t(t_map) if name == "auto" else "",
+                    fmt_t(t),
+                    "1.0" if name == "auto" else fmt_r(t / t_auto),
+                    f"{p.cost:.6f}",
+                    str(p.expanded),
+                    "yes" if abs(p.cost - path.cost) <= TOL else "n/a",
                     "yes",
                 ]
             )
-            prev = (m_edges, path.expanded, t_build, t_call)
-            nx_ratio = (t_call / t_lap, False, same)
-            del graph
 
+        ok = passable_and_edges(occ)[0]
+        t_build, graph = timed(partial(nx_build, occ), repeats=1)
+        s_flat, g_flat = s[0] * n + s[1], g[0] * n + g[1]
+        t_nx, (_, nx_cost) = timed(partial(nx_run, graph, s_flat, g_flat, n))
+        t_nxp, (_, nxp_cost) = timed(partial(nx_run, graph, s_flat, g_flat, n, "preferred"))
+        del graph
+        same = abs(nx_cost - path.cost) <= TOL
+        t_pref, ppath = lap["preferred"]
+        same_pref = abs(nxp_cost - ppath.cost) <= TOL
+        rows.append(
+            [
+                "",
+                "networkx astar_path",
+                fmt_t(t_build),
+                fmt_t(t_nx),
+                fmt_r(t_nx / t_auto),
+                f"{nx_cost:.6f}",
+                "-",
+                "yes" if same else "NO",
+                "yes",
+            ]
+        )
+        rows.append(
+            [
+                "",
+                f"networkx preferred {PREFERRED:g} m",
+                "(same)",
+                fmt_t(t_nxp),
+                fmt_r(t_nxp / t_pref),
+                f"{nxp_cost:.6f}",
+                "-",
+                "yes" if same_pref else "NO",
+                "yes",
+            ]
+        )
+        sk_ratio = None
         if route_through_array is not None:
             costs = np.where(ok, 1.0, np.inf)
-            t_sk, (sk_path, _) = timed(partial(route_through_array, costs, s, g, geometric=True))
+            t_sk, (sk_path, _) = timed(
+                partial(route_through_array, costs, s, g, fully_connected=True, geometric=True)
+            )
             sk_cost, valid = our_cost(np.array(sk_path), ok)
+            sk_ratio = t_sk / t_auto
             rows.append(
                 [
                     "",
                     "skimage route_through_array",
                     "-",
                     fmt_t(t_sk),
-                    fmt_r(t_sk / t_lap),
+                    fmt_r(sk_ratio),
                     f"{sk_cost:.6f}",
                     "-",
                     "yes" if abs(sk_cost - path.cost) <= TOL else "no",
                     "yes" if valid else "NO (cuts corners)",
                 ]
             )
-        verdict.append((n, nx_ratio))
+        verdict.append((family, t_nx / t_auto, same and same_pref, sk_ratio))
 
     print(
         table(
@@ -341,17 +431,24 @@ def main(argv=None) -> int:
             left=(0, 1),
         )
     )
-    n, (ratio, approx, same) = verdict[-1]
-    target_ok = ratio >= 10 and (same is None or same)
-    same_txt = (
-        "not run, estimated" if same is None else ("same path cost" if same else "DIFFERENT cost")
-    )
+    print()
+    met = True
+    for family, nx_ratio, same, sk_ratio in verdict:
+        ok_nx = nx_ratio >= TARGET_NX and same
+        ok_sk = sk_ratio is None or sk_ratio >= TARGET_SKIMAGE
+        met = met and ok_nx and ok_sk
+        sk_txt = "not installed" if sk_ratio is None else f"{fmt_r(sk_ratio)}x"
+        print(
+            f"target {family}: >= {TARGET_NX:g}x networkx with the same cost -> "
+            f"{fmt_r(nx_ratio)}x, {'same cost' if same else 'DIFFERENT cost'}; >= "
+            f"{TARGET_SKIMAGE:g}x scikit-image -> {sk_txt}: "
+            f"{'met' if ok_nx and ok_sk else 'NOT met'}"
+        )
     print(
-        f"\ntarget: at {n}x{n} lapform at least 10x faster than networkx with the same path "
-        f"cost -> {'met' if target_ok else 'NOT met'} ({fmt_r(ratio, approx)}x, {same_txt}; "
-        f"the ratio compares the searches, networkx's graph build comes on top)"
+        "(ratios compare the searches; networkx's graph build comes on top, and "
+        "scikit-image's route may cut corners)"
     )
-    return 0 if target_ok else 1
+    return 0 if met else 1
 
 
 if __name__ == "__main__":
