@@ -158,6 +158,8 @@ class NavigationAnimation:
     close_up : Axes or None
         The panel that follows the team (the same artists as on the map, prefixed
         ``close_``, and the map drawn again).
+    view : Rectangle or None
+        The close-up's window, drawn on the map.
     indices : ndarray of int, shape (frames,)
         The trajectory sample each frame shows.
     times : ndarray, shape (frames,)
@@ -223,7 +225,6 @@ class NavigationAnimation:
             self.rotation = np.angle(fit.c2)
             self.radius = self.scale * rho + body
             self._centres = fit.c1 + fit.c2 * centre
-            self._source = "best fit of ξ"
         else:
             ts, rad = run.schedule
             self.radius = np.interp(self.times, ts, rad)
@@ -231,7 +232,6 @@ class NavigationAnimation:
             rot = run.rotation
             self.rotation = None if rot is None else np.interp(self.times, rot[0], rot[1])
             self._centres = np.array([enclosing_circle(z)[0] for z in shown])
-            self._source = "commanded"
         self._order = _outline_order(shape, pos[0])
 
         gm = run.grid_map
@@ -248,7 +248,7 @@ class NavigationAnimation:
         self._panel(ax, "", static=True)
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
-        self.close_up = None
+        self.close_up = self.view = None
         if close_up:
             zx = (left + map_w + gap) / fig_w
             zc = fig.add_axes((zx, bottom / fig_h, height / fig_w, height / fig_h))
