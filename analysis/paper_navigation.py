@@ -12,9 +12,17 @@ Run from the repository root::
 - Figure 11: a corridor narrower than the formation: shrink, pass, restore.
 - Figure 12: global navigation through the built-in demo map (blocks and a corridor),
   with an animation (GIF) of the six-robot run.
+- Figure 13: an elongated formation (six robots, 2:1, leaders at the ends) through a
+  corridor 7 m wide: narrower than its 9.4 m enclosing disk, wider than its 4.9 m
+  end-on width. Allowed to turn, it passes end-on at full size; kept broadside, it has
+  to shrink. The two runs side by side, and an animation (GIF) of each.
 
 Prints, for every run: reached, path length, smallest radius used, minimum clearance
-of any robot and the number of collisions.
+of any robot and the number of collisions; then, for the elongated formation with and
+without rotation and for the paper-six demo navigation (its scenario's [navigation]
+options, deployed loop with the safety filter): time to goal, smallest scale used (as
+the formation's radius), rotation range, minimum clearance, minimum distance between
+robots and attempts.
 """
 
 from __future__ import annotations
@@ -24,11 +32,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _common import table
 from matplotlib.figure import Figure
 
 import lapform
 from lapform import plotting
-from lapform.navigation import grid_map_of, navigate
+from lapform.animation import save_animation
+from lapform.navigation import grid_map_of, navigate, navigate_scenario
 from lapform.planning import GridMap, plan_path
 
 ROBOT = 0.2
@@ -110,29 +120,102 @@ def run_and_save(system, gm, start, goal, radius, min_radius, name, out, rows, l
     return run
 
 
-def animate(run, gm, path: Path, frames: int = 80) -> Path:
-    from matplotlib.animation import FuncAnimation, PillowWriter
+def long_team():
+    """Six robots in a 2:1 formation (4 m long along x, 2 m wide), leaders at the ends."""
+    shape = np.array([-2, 2, -1 + 1j, 1 + 1j, -1 - 1j, 1 - 1j])
+    edges = [(0, 2), (1, 2), (0, 3), (1, 3), (0, 4), (1, 4), (0, 5), (1, 5), (2, 3), (4, 5)]
+    lap = lapform.design_weights(edges, shape)
+    gains = lapform.design_gains(lap, bound=2.0, seed=0)
+    return lapform.FormationSystem(lap, gains, edges)
 
-    fig = Figure(figsize=(8, 5), layout="constrained")
-    ax = fig.subplots()
-    plotting.plot_map(gm, ax=ax, inflate=(run.min_radius,))
-    pos = run.trajectory.positions
-    idx = np.linspace(0, pos.shape[0] - 1, frames).astype(int)
-    dots = ax.scatter(pos[0].real, pos[0].imag, s=25, c="#1f77b4", zorder=3)
-    (ring,) = ax.plot([], [], color="black", lw=0.8)
-    title = ax.set_title("")
 
-    def draw(k):
-        p = pos[idx[k]]
-        dots.set_offsets(np.column_stack([p.real, p.imag]))
-        closed = np.append(p, p[0])
-        ring.set_data(closed.real, closed.imag)
-        title.set_text(f"t = {run.trajectory.timepts[idx[k]]:.1f} s")
-        return dots, ring, title
+def long_corridor_map(gap: float = 7.0) -> GridMap:
+    """60 x 40 m split by a wall (x 28-32) with one corridor ``gap`` metres wide."""
+    lo, hi = 20 - gap / 2, 20 + gap / 2
+    return GridMap.from_shapes(
+        60, 40, rectangles=[(28, 0, 32, lo), (28, hi, 32, 40)], resolution=0.25
+    )
 
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(path, writer=PillowWriter(fps=12), dpi=70)
-    return path
+
+#: The elongated team: radius 4.7 m at full size (κ = 2.25: 9 m long, 4.5 m wide, with
+#: 0.2 m bodies), down to 2.7 m, preferring to go broadside (θ = 90°).
+LONG = {
+    "radius": 4.7,
+    "min_radius": 2.7,
+    "robot_radius": ROBOT,
+    "speed": 1.0,
+    "heading": np.pi / 2,
+}
+
+
+def fig13(out: Path, system, gm: GridMap) -> tuple[list, list[Path]]:
+    """The elongated formation with and without rotation: ``(runs, files written)``."""
+    runs = []
+    for rotate in (True, False):
+        t0 = time.perf_counter()
+        run = navigate(system, gm, 8 + 20j, 52 + 20j, rotate=rotate, **LONG)
+        runs.append(
+            (
+                f"2:1 formation, {'rotate' if rotate else 'no rotation'}",
+                run,
+                time.perf_counter() - t0,
+            )
+        )
+    fig = Figure(figsize=(13, 7.5), layout="constrained")
+    grid = fig.subplots(2, 2, height_ratios=(1.6, 1))
+    shape = system.shape().points
+    order = np.argsort(np.angle(shape - shape.mean()))  # the outline around the shape
+    degrees = np.concatenate([np.degrees(run.rotation[1]) for _, run, _ in runs])
+    rot_lim = (10 * np.floor(degrees.min() / 10) - 10, 10 * np.ceil(degrees.max() / 10) + 10)
+    for col, (label, run, _) in enumerate(runs):
+        ax = grid[0, col]
+        plotting.plot_map(gm, ax=ax)
+        pos = run.trajectory.positions
+        colors = plotting._agent_colors(pos.shape[1])
+        for i in range(pos.shape[1]):
+            ax.plot(pos[:, i].real, pos[:, i].imag, color=colors[i], lw=0.9)
+        for k in np.linspace(0, pos.shape[0] - 1, 9).astype(int):
+            ring = pos[k, np.append(order, order[0])]
+            ax.plot(ring.real, ring.imag, color="black", lw=0.7)
+        r = run.schedule[1]
+        ax.set_title(
+            f"{label}: smallest radius {r.min():.2f} m, min clearance "
+            f"{run.min_clearance.min():.2f} m",
+            fontsize=10,
+        )
+        a1 = grid[1, col]
+        a1.plot(run.schedule[0], r, color="#1f77b4")
+        a1.axhline(LONG["radius"], color="grey", ls=":", lw=1)
+        a1.axhline(LONG["min_radius"], color="grey", ls="--", lw=1)
+        a1.set_ylim(0, LONG["radius"] + 0.5)
+        a1.set_xlabel("t (s)")
+        a1.set_ylabel("commanded radius (m)", color="#1f77b4")
+        a2 = a1.twinx()
+        a2.plot(run.rotation[0], np.degrees(run.rotation[1]), color="#2ca02c")
+        a2.set_ylabel("commanded rotation θ (deg)", color="#2ca02c")
+        a2.set_ylim(*rot_lim)
+    p = out / "fig13_long_corridor.png"
+    fig.savefig(p, dpi=110)
+    written = [p]
+    for (_, run, _), tag in zip(runs, ("rotate", "no_rotation"), strict=True):
+        written.append(save_animation(run, out / f"fig13_long_corridor_{tag}.gif"))
+    return runs, written
+
+
+def fmt_run(label: str, run, seconds: float) -> list[str]:
+    """One row of the footprint table."""
+    theta = np.degrees(run.rotation[1])
+    return [
+        label,
+        "yes" if run.reached else "NO",
+        "never" if run.time_to_goal is None else f"{run.time_to_goal:.1f}",
+        f"{run.schedule[1].min():.2f}",
+        f"{theta.min():.0f} .. {theta.max():.0f}",
+        f"{run.min_clearance.min():.3f}",
+        f"{run.min_inter_robot_distance:.3f}",
+        str(run.attempts),
+        f"{seconds:.1f}",
+    ]
 
 
 def main(argv=None):
@@ -191,8 +274,13 @@ def main(argv=None):
             name,
         )
         if short == "six":
-            written.append(animate(run, demo_map, out / "fig12_demo_map_six.gif"))
+            written.append(save_animation(run, out / "fig12_demo_map_six.gif"))
     written += [out / f"{r[0]}.png" for r in rows]
+    footprint, files = fig13(out, long_team(), long_corridor_map(7.0))
+    written += files
+    t0 = time.perf_counter()
+    demo_run = navigate_scenario(systems["paper-six"], nav)
+    footprint.append(("paper-six demo (deployed, safety)", demo_run, time.perf_counter() - t0))
     print(
         f"{'figure':<26} {'system':<11} {'R':>5} {'reached':>8} {'path m':>7} "
         f"{'R used':>7} {'min clear m':>11} {'collisions':>10} {'s':>5}"
@@ -202,6 +290,21 @@ def main(argv=None):
             f"{name:<26} {label:<11} {radius:5g} {'yes' if reached else 'NO':>8} "
             f"{length:7.1f} {rmin:7.2f} {clear:11.3f} {coll:10d} {sec:5.1f}"
         )
+    print()
+    print("Elongated formation (2:1) through a 7 m corridor, and the paper-six demo navigation")
+    header = [
+        "run",
+        "reached",
+        "time to goal s",
+        "smallest radius m",
+        "rotation deg",
+        "min clearance m",
+        "min robot dist m",
+        "attempts",
+        "compute s",
+    ]
+    print(table(header, [fmt_run(*r) for r in footprint], left=(0,)))
+    print()
     for p in written:
         print(f"wrote {p}")
     print(f"total {time.perf_counter() - t_all:.1f} s")
