@@ -1356,7 +1356,9 @@ def campaign(
         workers=info["workers"],
     )
     object.__setattr__(result, "wall_time", time.perf_counter() - t0)
-    from ._campaign_report import write_summary
+    from ._campaign_report import summary_is_current, write_summary
 
-    write_summary(result)
+    # a rerun with nothing left to run keeps the summary of the run that finished the grid
+    if pending or not summary_is_current(result):
+        write_summary(result)
     return result

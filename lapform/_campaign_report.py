@@ -12,6 +12,7 @@ import io
 import json
 import math
 from collections import Counter
+from itertools import pairwise
 
 __all__: list[str] = []
 
@@ -81,6 +82,11 @@ def _g(value, digits: int = 4) -> str:
     return "–" if value is None else f"{value:.{digits}g}"
 
 
+def _how(result) -> str:
+    """Where the cases ran: ``local cluster, 2 workers``."""
+    return f"{result.where}, {result.workers} worker{'s' if result.workers != 1 else ''}"
+
+
 def text_summary(result) -> str:
     rows = result.rows
     spec = result.spec
@@ -88,8 +94,8 @@ def text_summary(result) -> str:
     rate = result.ran / result.wall_time if result.wall_time > 0 else 0.0
     lines = [
         f"campaign {spec.name}: {len(rows)} cases ({result.ran} run now, {result.resumed} "
-        f"already in the table) in {result.wall_time:.1f} s, {rate:.2f} cases/s "
-        f"({result.where}, {result.workers} worker{'s' if result.workers != 1 else ''})",
+        f"already in the table) in {result.wall_time:.1f} s"
+        + (f", {rate:.2f} cases/s ({_how(result)})" if result.ran else ""),
         f"  two-rooted {sum(1 for r in rows if r['two_rooted'])}, stable "
         f"{sum(1 for r in rows if r['stable'])}, passed every check {result.ok} of {len(rows)}",
         "",
@@ -118,8 +124,9 @@ def summary_dict(result) -> dict:
         "description": spec.description,
         "source": spec.source,
         "fingerprint": spec.fingerprint,
+        "grid": _grid_hash(rows),
         "settings": spec.settings(),
-        "grid": {
+        "axes": {
             "family": list(spec.families),
             "n": list(spec.sizes),
             "seeds": len(spec.seeds),
@@ -152,6 +159,12 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
+def _spacing(rows: list[dict]) -> float:
+    """The smallest gap between the team sizes (1 for a single size)."""
+    ns = sorted({r["n"] for r in rows})
+    return float(min((b - a for a, b in pairwise(ns)), default=1))
+
+
 def _per_family_axes(families, height=3.2):
     from matplotlib.figure import Figure
 
@@ -170,22 +183,11 @@ def _success_figure(gs: list[dict], families, faults) -> bytes:
                 continue
             ns = [p[0] for p in pts]
             colour = _FAULT_COLOURS.get(fault, "#444444")
-            ax.plot(
-                ns,
-                [100 * g["success_rate"] for _, g in pts],
-                "o-",
-                color=colour,
-                label=f"{fault}: passed",
-            )
-            ax.plot(
-                ns,
-                [100 * g["two_rooted"] / g["cases"] for _, g in pts],
-                "s--",
-                color=colour,
-                alpha=0.6,
-                ms=4,
-                label=f"{fault}: two-rooted",
-            )
+            passed = [100 * g["success_rate"] for _, g in pts]
+            rooted = [100 * g["two_rooted"] / g["cases"] for _, g in pts]
+            ax.plot(ns, passed, "o-", color=colour, label=f"{fault}: passed")
+            ax.plot(ns, rooted, "s--", color=colour, alpha=0.6, ms=4, label=f"{fault}: two-rooted")
+        ax.set_xticks(sorted({g["n"] for g in gs}))
         ax.set_title(family)
         ax.set_xlabel("team size n")
         ax.set_ylim(-5, 105)
@@ -197,7 +199,9 @@ def _success_figure(gs: list[dict], families, faults) -> bytes:
 
 def _margin_figure(rows: list[dict], gs: list[dict], families, faults) -> bytes:
     fig, axes = _per_family_axes(families)
-    offsets = {f: (k - (len(faults) - 1) / 2) * 0.12 for k, f in enumerate(faults)}
+    # each fault's dots beside the others at each n, a fifth of the gap between sizes apart
+    gap = _spacing(rows)
+    offsets = {f: (k - (len(faults) - 1) / 2) * 0.2 * gap for k, f in enumerate(faults)}
     for ax, family in zip(axes, families, strict=True):
         for fault in faults:
             colour = _FAULT_COLOURS.get(fault, "#444444")
@@ -207,15 +211,9 @@ def _margin_figure(rows: list[dict], gs: list[dict], families, faults) -> bytes:
                 if r["family"] == family and r["fault"] == fault and r["stable"]
             ]
             if pts:
-                span = max(1.0, 0.04 * (max(p[0] for p in pts) - min(p[0] for p in pts) + 1))
-                ax.scatter(
-                    [p[0] + offsets[fault] * span for p in pts],
-                    [p[1] for p in pts],
-                    s=9,
-                    color=colour,
-                    alpha=0.35,
-                    linewidths=0,
-                )
+                xs = [p[0] + offsets[fault] for p in pts]
+                ys = [p[1] for p in pts]
+                ax.scatter(xs, ys, s=9, color=colour, alpha=0.35, linewidths=0)
             med = sorted(
                 (g["n"], g["margin_median"], g["margin_q25"], g["margin_q75"])
                 for g in gs
@@ -224,9 +222,9 @@ def _margin_figure(rows: list[dict], gs: list[dict], families, faults) -> bytes:
             if med:
                 ns = [m[0] for m in med]
                 ax.plot(ns, [m[1] for m in med], "o-", color=colour, label=f"{fault} (median)")
-                ax.fill_between(
-                    ns, [m[2] for m in med], [m[3] for m in med], color=colour, alpha=0.15
-                )
+                lo, hi = [m[2] for m in med], [m[3] for m in med]
+                ax.fill_between(ns, lo, hi, color=colour, alpha=0.15)
+        ax.set_xticks(sorted({r["n"] for r in rows}))
         ax.set_title(family)
         ax.set_xlabel("team size n")
         ax.grid(alpha=0.3)
@@ -252,7 +250,7 @@ def _causes_figure(gs: list[dict], families, faults) -> bytes:
             labels.append(f"{family} / {fault}")
             counts.append(total)
     kinds = ["passed", *[c for c in _CAUSE_COLOURS if any(c in t for t in counts)]]
-    fig = Figure(figsize=(8.0, 0.45 * len(labels) + 1.4), layout="constrained")
+    fig = Figure(figsize=(8.0, 0.4 * len(labels) + 1.6), layout="constrained")
     ax = fig.add_subplot()
     left = [0] * len(labels)
     for kind in kinds:
@@ -262,8 +260,8 @@ def _causes_figure(gs: list[dict], families, faults) -> bytes:
         left = [a + b for a, b in zip(left, widths, strict=True)]
     ax.invert_yaxis()
     ax.set_xlabel("cases")
-    ax.legend(fontsize=7, loc="lower right", ncol=min(4, len(kinds)))
     ax.grid(axis="x", alpha=0.3)
+    fig.legend(fontsize=7, loc="outside lower center", ncol=min(5, len(kinds)))
     return _png(fig)
 
 
@@ -289,18 +287,19 @@ def summary_html(result) -> str:
     families = [f for f in spec.families if any(r["family"] == f for r in rows)]
     faults = [f for f in spec.faults if any(r["fault"] == f for r in rows)]
     data = summary_dict(result)
-    passed = result.ok == len(rows)
+    clean = not result.errors
     out = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
         f"<title>lapform campaign: {_e(spec.name)}</title><style>{_CSS}</style></head><body>",
         f"<h1>Campaign: {_e(spec.name)}</h1>",
         f"<p>{_e(spec.description)}</p>" if spec.description else "",
-        f"<p class='verdict {'ok' if passed else 'bad'}'>{result.ok} of {len(rows)} cases "
-        f"passed every check</p>",
+        f"<p class='verdict {'ok' if clean else 'bad'}'>{result.ok} of {len(rows)} cases "
+        f"passed every check, {len(result.errors)} raised an error</p>",
         f"<p>{len(rows)} cases: {data['two_rooted']} two-rooted, {data['stable']} stable, "
         f"{data['errors']} errors. {result.ran} ran in this run and {result.resumed} were "
-        f"already in the table; {result.wall_time:.1f} s ({_e(result.where)}, "
-        f"{result.workers} worker{'s' if result.workers != 1 else ''}).</p>",
+        f"already in the table; {result.wall_time:.1f} s"
+        + (f" ({_e(_how(result))})" if result.ran else "")
+        + ".</p>",
     ]
     if rows:
         out.append("<h2>Success rate</h2>")
@@ -397,6 +396,28 @@ def summary_html(result) -> str:
     )
     out.append("</body></html>")
     return "\n".join(out)
+
+
+def _grid_hash(rows: list[dict]) -> str:
+    """A hash of the case ids, in order: which grid a summary describes."""
+    import hashlib
+
+    text = "\n".join(r["case"] for r in rows)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def summary_is_current(result) -> bool:
+    """Whether the folder's summary already describes this grid, with these settings."""
+    try:
+        old = json.loads(result.summary_json.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    return (
+        isinstance(old, dict)
+        and result.summary_html.is_file()
+        and old.get("grid") == _grid_hash(result.rows)
+        and old.get("fingerprint") == result.spec.fingerprint
+    )
 
 
 def write_summary(result) -> None:

@@ -191,9 +191,13 @@ def test_a_rerun_resumes_and_adds_no_row(reference, spec_file, tmp_path):
     result = lapform.campaign(spec_file, out, in_process=True)
     assert result.resumed == 20 and result.ran == 4
     assert (out / "results.csv").read_bytes() == (ref / "results.csv").read_bytes()
+    summary = (out / "summary.json").read_text(encoding="utf-8")
+    assert json.loads(summary)["ran"] == 4 and json.loads(summary)["resumed"] == 20
     again = lapform.campaign(spec_file, out, in_process=True)
     assert again.ran == 0 and again.resumed == 24
     assert (out / "results.csv").read_bytes() == (ref / "results.csv").read_bytes()
+    # nothing ran: the summary of the run that finished the grid stays
+    assert (out / "summary.json").read_text(encoding="utf-8") == summary
 
 
 def test_duplicate_and_unreadable_lines_are_dropped(reference, spec_file, tmp_path):
