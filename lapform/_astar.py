@@ -15,12 +15,10 @@ bits, and then A* expanded open ground in bulk.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 from numba import njit
 
-from .exceptions import LapformWarning
+from ._numba import cached_jit
 
 __all__: list[str] = []
 
@@ -39,32 +37,9 @@ OPEN, CLOSED, SCANNED = 1, 2, 4
 MOVE_DR = np.array([0, 0, 1, -1, 1, 1, -1, -1], dtype=np.int64)
 MOVE_DC = np.array([1, -1, 0, 0, 1, -1, 1, -1], dtype=np.int64)
 
-_no_cache_warned = False
-
-
-def _jit(fn):
-    """``njit(cache=True)``, or uncached with a warning when numba has nowhere to cache.
-
-    numba looks for a cache directory when a function is decorated: ``NUMBA_CACHE_DIR``
-    if set, else ``__pycache__`` beside this file if writable, else the user-wide cache
-    (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``), so a read-only install caches in
-    the user's directory. When none is writable numba raises ``RuntimeError`` at
-    decoration; the planner then still works, compiling in every process.
-    """
-    global _no_cache_warned
-    try:
-        return njit(cache=True)(fn)
-    except RuntimeError as err:
-        if not _no_cache_warned:
-            _no_cache_warned = True
-            warnings.warn(
-                f"numba cannot cache the path planner's compiled search ({err}); every "
-                f"process compiles it on its first plan_path call (a few seconds). Set "
-                f"NUMBA_CACHE_DIR to a writable directory to keep the compiled code",
-                LapformWarning,
-                stacklevel=3,
-            )
-        return njit(fn)
+#: Compiled with an on-disk cache (a user cache for a read-only install; uncached, with a
+#: warning, when nothing is writable).
+_jit = cached_jit("the path planner's compiled search")
 
 
 # --------------------------------------------------------------------------- helpers

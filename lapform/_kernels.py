@@ -2,20 +2,23 @@
 
 These loops cannot be vectorised with numpy (a depth-first search and the
 Lengauer-Tarjan semidominator pass are inherently sequential), so they are compiled
-once with numba and cached on disk.
+once with numba and cached on disk (see :mod:`lapform._numba`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ._numba import cached_jit
 
 __all__: list[str] = []
 
 IDX = np.int32
 
+_jit = cached_jit("the graph kernels")
 
-@njit(cache=True)
+
+@_jit
 def csr_core(n, keys, values, with_ids):  # pragma: no cover - compiled
     """Counting sort of edges by ``keys``: ``(indptr, neighbours, edge_ids)`` in O(n + m).
 
@@ -51,7 +54,7 @@ def csr_ids(n, keys, values):
     return csr_core(n, keys, values, True)
 
 
-@njit(cache=True)
+@_jit
 def dominators(n, out_ptr, out_idx, in_ptr, in_idx, root):  # pragma: no cover - compiled
     """Immediate dominators from ``root`` (Lengauer-Tarjan semidominators + SNCA).
 
@@ -129,7 +132,7 @@ def dominators(n, out_ptr, out_idx, in_ptr, in_idx, root):  # pragma: no cover -
     return idom, preorder, vertex[:count].copy()
 
 
-@njit(cache=True)
+@_jit
 def subtree_sizes(n, idom, order):  # pragma: no cover - compiled
     """Size of every dominator subtree (reverse depth-first accumulation)."""
     size = np.zeros(n, IDX)

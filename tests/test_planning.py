@@ -686,7 +686,7 @@ def test_import_does_not_load_numba_until_a_path_is_planned():
     from lapform import _astar
 
     if _astar.jps.stats.cache_path is None:
-        pytest.skip("numba has no writable cache directory here (see _astar._jit)")
+        pytest.skip("numba has no writable cache directory here (see lapform._numba)")
     code = """
 import json, sys
 import numpy as np
