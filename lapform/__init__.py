@@ -84,7 +84,7 @@ _HOME = {name: module for module, names in _SOURCES.items() for name in names}
 
 #: Submodules reachable as attributes without an import statement (``lapform.gains``), as
 #: they were when ``import lapform`` loaded them all.
-_SUBMODULES = frozenset(_SOURCES) | {"navigation", "pipeline", "plotting", "report"}
+_SUBMODULES = frozenset(_SOURCES) | {"animation", "navigation", "pipeline", "plotting", "report"}
 
 __all__ = [
     "Agent",
