@@ -1123,6 +1123,13 @@ class _Bar:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.t0 = time.perf_counter()
         self.last = -1
+        self.open = False  # a line drawn on a terminal without its newline
+
+    def close(self) -> None:
+        """End a line left open on a terminal (an interrupted run)."""
+        if self.tty and self.open:
+            print(file=self.stream, flush=True)
+            self.open = False
 
     def __call__(self, done: int, total: int, row: dict) -> None:
         self.done = done
@@ -1143,6 +1150,7 @@ class _Bar:
         if self.tty:
             end = "\n" if done == total else ""
             print("\r" + text, end=end, file=self.stream, flush=True)
+            self.open = done < total
         else:
             step = int(10 * done / max(total, 1))
             if step != self.last or done == total:
@@ -1339,6 +1347,8 @@ def campaign(
                     progress(done, total, _typed(cells))
     finally:
         folder.close()
+        if isinstance(progress, _Bar):
+            progress.close()
     order = {c.id: k for k, c in enumerate(cases)}
     rows = sorted(folder.rows.values(), key=lambda r: (order.get(r[0], len(order)), r[0]))
     folder.rewrite(rows)

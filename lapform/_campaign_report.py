@@ -279,7 +279,7 @@ def _figure(data: bytes, caption: str) -> str:
 
 
 def summary_html(result) -> str:
-    from .report import _CSS, _e, _table, versions
+    from .report import _CSS, _e, _table
 
     rows = result.rows
     spec = result.spec
@@ -392,10 +392,27 @@ def summary_html(result) -> str:
     )
     out.append("<h2>Versions</h2>")
     out.append(
-        _table(["package", "version"], [[_e(k), _e(v)] for k, v in versions().items()], left=(0, 1))
+        _table(
+            ["package", "version"], [[_e(k), _e(v)] for k, v in _versions().items()], left=(0, 1)
+        )
     )
     out.append("</body></html>")
     return "\n".join(out)
+
+
+def _versions() -> dict[str, str]:
+    """The report's package versions, and Dask's."""
+    from importlib import metadata
+
+    from .report import versions
+
+    out = versions()
+    for name in ("dask", "distributed"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
 
 
 def _grid_hash(rows: list[dict]) -> str:

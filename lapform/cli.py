@@ -19,7 +19,9 @@ written under a temporary name beside their destination and renamed into place, 
 command that fails or is interrupted leaves no temporary file and no half-written output;
 with exit code 2 or 130 it writes nothing at all. A design that fails verification (exit
 1) still gets the report, certificate or trajectory that records why; ``design`` writes
-its scenario only for a verified design.
+its scenario only for a verified design. ``campaign`` is the one exception to "nothing
+at 130": its table keeps every case that finished, one whole line each, so that running
+it again resumes.
 """
 
 from __future__ import annotations
