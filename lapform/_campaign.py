@@ -901,6 +901,12 @@ class _Folder:
                 self.dropped += 1
                 continue
             self.rows.setdefault(cells[0], cells)  # a duplicate keeps the first row
+        if self.rows and not self.meta.is_file():
+            raise InputError(
+                f"{self.table}: has finished cases but {self.meta.name} is missing, so the "
+                f"settings they were computed with are unknown; restore it, or choose "
+                f"another folder"
+            )
 
     def open(self) -> None:
         """Create the folder, record the settings, mend the table and open it for rows."""

@@ -238,6 +238,18 @@ def test_a_folder_of_other_settings_is_refused(reference, tmp_path):
     assert (out / "results.csv").read_bytes() == before
 
 
+def test_a_table_without_its_settings_is_refused(reference, spec_file, tmp_path):
+    _, ref = reference
+    out = tmp_path / "bare"
+    out.mkdir()
+    shutil.copy(ref / "results.csv", out / "results.csv")
+    with pytest.raises(InputError, match=r"campaign\.json is missing"):
+        lapform.campaign(spec_file, out, in_process=True)
+    (out / "results.csv").write_text("case,family\n")
+    with pytest.raises(InputError, match="its columns are not those"):
+        lapform.campaign(spec_file, out, in_process=True)
+
+
 def test_a_case_that_raises_is_recorded_and_the_campaign_goes_on(monkeypatch, tmp_path):
     def boom(n, rng):
         raise RuntimeError(f"no team of {n}\nrobots today")
