@@ -546,6 +546,9 @@ def _cmd_navigate(args) -> int:
             text = json.dumps(run.to_dict(), indent=1)
             (folder / "navigation.json").write_text(text, encoding="utf-8")
             names.extend(p.name for p, _ in run.figures(folder))
+            from .animation import save_animation
+
+            names.append(save_animation(run, folder / "navigation.gif").name)
 
         _write_folder(out, write)
         extra.append(f"\nwrote navigation.json and {', '.join(names)} to {out}")

@@ -142,6 +142,7 @@ def test_navigate_with_an_ascii_map(tmp_path):
     nav = json.loads((tmp_path / "nav" / "navigation.json").read_text())
     assert nav["reached"] and nav["safe"] and not nav["collisions"]
     assert nav["smallest_radius_used"] < 5.0
+    assert (tmp_path / "nav" / "navigation.gif").read_bytes()[:6] == b"GIF89a"
     bad = run("navigate", "paper-six", "--map", str(tmp_path / "missing.txt"))
     assert bad.returncode == 2 and "map file not found" in bad.stderr
 
