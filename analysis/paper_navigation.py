@@ -65,7 +65,7 @@ def fig8(out: Path) -> Path:
     gm = blocks_map()
     fig = Figure(figsize=(13, 5), layout="constrained")
     for ax, radius in zip(fig.subplots(1, 2), (0.5, 5.0), strict=True):
-        path = plan_path(gm, START, GOAL, radius=radius)
+        path = plan_path(gm, START, GOAL, radius=radius, method="astar")  # the paper's search
         plotting.plot_map(gm, ax=ax, inflate=(radius,), explored=path.explored)
         wp = path.waypoints
         ax.plot(wp.real, wp.imag, color="#d62728", lw=2)
