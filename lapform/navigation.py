@@ -627,6 +627,22 @@ def navigate(
     # the followers lag a reference moving at u m/s by about u / λ; keep that lag from
     # turning and shrinking below a tenth of the smallest radius plus the grid's error
     lag_limit = margin * pad / rho
+    common = {
+        "system": system,
+        "grid_map": grid_map,
+        "path": path,
+        "sched": sched,
+        "centre": centre,
+        "rho": rho,
+        "lag_limit": lag_limit,
+        "dt": dt,
+        "settle": settle,
+        "k": k,
+        "radius": radius,
+        "min_radius": min_radius,
+        "robot_radius": robot_radius,
+        "positions": positions,
+    }
     if safety:
         from .deploy import sampled_limits
 
@@ -643,43 +659,17 @@ def navigate(
             control_period = min(0.05, float(np.floor(half / digits) * digits))
         period = as_float(control_period, "control_period", positive=True)
         return _drive(
-            system,
-            grid_map,
-            path,
-            sched,
-            centre,
-            rho,
-            lag_limit=lag_limit,
+            **common,
             speed=speed,
             accel=accel,
-            dt=dt,
-            settle=settle,
-            k=k,
-            radius=radius,
-            min_radius=min_radius,
-            robot_radius=robot_radius,
-            positions=positions,
             attempts=1,
             deployed={"dt": period, "max_speed": vmax, "clearance": clearance},
         )
     for attempt in range(retries + 1):
         run = _drive(
-            system,
-            grid_map,
-            path,
-            sched,
-            centre,
-            rho,
-            lag_limit=lag_limit,
+            **common,
             speed=speed * 0.5**attempt,
             accel=accel * 0.25**attempt,
-            dt=dt,
-            settle=settle,
-            k=k,
-            radius=radius,
-            min_radius=min_radius,
-            robot_radius=robot_radius,
-            positions=positions,
             attempts=attempt + 1,
         )
         if run.safe:

@@ -25,7 +25,7 @@ def corridor_map(gap: float) -> GridMap:
     )
 
 
-def through_corridor(system, gap, *, start=8 + 20j, goal=52 + 20j, min_radius=2.6):
+def through_corridor(system, gap, *, start=8 + 20j, goal=52 + 20j, min_radius=2.6, **kw):
     """Drive a 5 m formation across the room through a corridor ``gap`` metres wide."""
     return navigate(
         system,
@@ -36,6 +36,7 @@ def through_corridor(system, gap, *, start=8 + 20j, goal=52 + 20j, min_radius=2.
         min_radius=min_radius,
         speed=1.0,
         robot_radius=0.2,
+        **kw,
     )
 
 
@@ -114,18 +115,7 @@ def test_summary_and_dict(corridor_run):
 
 @pytest.fixture(scope="module")
 def filtered_run(six):
-    return navigate(
-        six,
-        corridor_map(6.0),
-        8 + 20j,
-        52 + 20j,
-        radius=5.0,
-        min_radius=2.6,
-        speed=1.0,
-        robot_radius=0.2,
-        safety=True,
-        clearance=0.1,
-    )
+    return through_corridor(six, 6.0, safety=True, clearance=0.1)
 
 
 def test_safety_filter_keeps_bodies_apart_at_cruise_speed(six, filtered_run, corridor_run):
@@ -148,18 +138,7 @@ def test_safety_filter_keeps_bodies_apart_at_cruise_speed(six, filtered_run, cor
 
 def test_safety_needs_headroom_above_the_cruise_speed(six):
     with pytest.raises(InputError, match="must exceed the cruise speed"):
-        navigate(
-            six,
-            corridor_map(6.0),
-            8 + 20j,
-            52 + 20j,
-            radius=5.0,
-            min_radius=2.6,
-            speed=1.0,
-            robot_radius=0.2,
-            safety=True,
-            max_speed=1.0,
-        )
+        through_corridor(six, 6.0, safety=True, max_speed=1.0)
 
 
 # --------------------------------------------------------------------------- footprint
