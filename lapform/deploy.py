@@ -38,6 +38,7 @@ import scipy.sparse as sp
 
 from ._validation import as_choice, as_complex_vector, as_float, as_int, as_leaders
 from .exceptions import InfeasibleError, InputError
+from .safety import limit_speed
 
 __all__ = [
     "CONTROLLER_FORMAT",
@@ -653,9 +654,7 @@ class Controller:
         if self.safety is not None:
             u, info = self.safety.filter(q, sent, dt=dt)
         elif vmax is not None:
-            speed = np.abs(sent)
-            over = speed > vmax
-            u = np.where(over, sent * (vmax / np.where(over, speed, 1.0)), sent)
+            u = limit_speed(sent, vmax)
         else:
             u = sent
         sat = (

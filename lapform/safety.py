@@ -47,6 +47,13 @@ _OCTAGON_HALF_WIDTH = math.cos(math.pi / 8)
 _RHO_INTERVAL = 50
 
 
+def limit_speed(u: np.ndarray, max_speed: float) -> np.ndarray:
+    """Each command scaled to |u_i| <= max_speed, its direction kept."""
+    speed = np.abs(u)
+    over = speed > max_speed
+    return np.where(over, u * (max_speed / np.where(over, speed, 1.0)), u)
+
+
 @dataclass(frozen=True)
 class SafetyStep:
     """What the filter did at one step.
@@ -283,10 +290,7 @@ class SafetyFilter:
         where the nominal command breaks a barrier.
         """
         z = np.asarray(positions, dtype=complex)
-        u0 = np.asarray(nominal, dtype=complex)
-        speed = np.abs(u0)
-        over = speed > self.max_speed
-        u0 = np.where(over, u0 * (self.max_speed / np.where(over, speed, 1.0)), u0)
+        u0 = limit_speed(np.asarray(nominal, dtype=complex), self.max_speed)
         gmat, b, h, barrier = self.constraints(z, dt)
         x0 = np.concatenate([u0.real, u0.imag])
         min_h = float(h.min()) if h.size else math.inf
