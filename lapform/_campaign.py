@@ -682,17 +682,7 @@ def _run_case(settings: dict, case: tuple) -> list[str]:
     from threadpoolctl import threadpool_limits
 
     case = Case(*case)
-    row = dict.fromkeys(NAMES)
-    row.update(
-        case=case.id,
-        family=case.family,
-        n=case.n,
-        seed=case.seed,
-        fault=case.fault,
-        bound=case.bound,
-        delay=case.delay,
-        sample_period=case.sample_period,
-    )
+    row = _case_row(case)
     try:
         with threadpool_limits(limits=1), warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -706,8 +696,8 @@ def _run_case(settings: dict, case: tuple) -> list[str]:
     return [_text(row[name]) for name in NAMES]
 
 
-def _error_cells(case: Case, err: BaseException) -> list[str]:
-    """The row of a case whose task failed outside the pipeline (a worker that died)."""
+def _case_row(case: Case) -> dict:
+    """A result row holding the case's coordinates, every other column empty."""
     row = dict.fromkeys(NAMES)
     row.update(
         case=case.id,
@@ -718,6 +708,14 @@ def _error_cells(case: Case, err: BaseException) -> list[str]:
         bound=case.bound,
         delay=case.delay,
         sample_period=case.sample_period,
+    )
+    return row
+
+
+def _error_cells(case: Case, err: BaseException) -> list[str]:
+    """The row of a case whose task failed outside the pipeline (a worker that died)."""
+    row = _case_row(case)
+    row.update(
         ok=False,
         cause="error",
         error=f"{type(err).__name__}: {err}",
