@@ -564,8 +564,11 @@ def navigate(
     pad = SAFETY * grid_map.resolution
     offsets = xi - centre
     kappa_full = (radius - robot_radius) / rho
+    # the formation's half-width across every direction (1° apart): its narrowest is
+    # end-on; without rotation only the two axes of the fixed heading count
+    widths = half_widths(offsets, np.linspace(0, np.pi, 180, endpoint=False))
     if rotate:
-        narrow = float(half_widths(offsets, np.linspace(0, np.pi, 180, endpoint=False)).min())
+        narrow = float(widths.min())
     else:
         narrow = float(half_widths(offsets, [heading + np.pi / 2, heading]).min())
     footprint = {
@@ -581,7 +584,6 @@ def navigate(
     }
     sched = None
     # the narrowest the formation can be (end-on, smallest scale) first, then the disk
-    widths = half_widths(offsets, np.linspace(0, np.pi, 180, endpoint=False))
     end_on = 2 * (kappa_min * float(widths.min()) + robot_radius + pad)
     for r_plan in dict.fromkeys([kappa_min * narrow + robot_radius + pad, min_radius + pad]):
         try:
