@@ -264,7 +264,7 @@ WHOLE_LOOP_MAX = 120
 
 
 def _numeric(system) -> dict:
-    b = system.blocks()
+    b = system.blocks(sparse=False)
     m = b["D_f"][:, None] * b["L_ff"]
     lam_f = np.linalg.eigvals(m)
     lam_v = np.linalg.eigvals(b["H_ff"])
@@ -422,7 +422,7 @@ def certify(
     ------
     InputError
         ``sample_period`` or ``delay`` not a positive finite number, or given without
-        ``exact=True``.
+        ``exact=True``; a team of more than ``DENSE_SYSTEM_MAX`` followers.
 
     Notes
     -----
@@ -442,7 +442,7 @@ def certify(
     ('1/50', True)
     """
     from .gains._region import _positive
-    from .system import FormationSystem, design
+    from .system import DENSE_SYSTEM_MAX, FormationSystem, design
 
     sample_period = _positive(sample_period, "sample_period")
     delay = _positive(delay, "delay")
@@ -455,6 +455,13 @@ def certify(
             )
     if not isinstance(system, FormationSystem):
         system = design(system)
+    if system.followers.size > DENSE_SYSTEM_MAX:
+        raise InputError(
+            f"the certificate works on dense {system.followers.size} x "
+            f"{system.followers.size} follower blocks (O(k³) time, 16·k² bytes each), more "
+            f"than its limit of {DENSE_SYSTEM_MAX} followers; use system.margins() for the "
+            f"block-wise spectrum of a team this large"
+        )
     t0 = time.perf_counter()
     num = _numeric(system)
     t1 = time.perf_counter()
@@ -615,7 +622,7 @@ def _exact_certificate(
     data["gain_digits"] = gain_digits
 
     rounded = np.array([_exact.to_complex(q) for q in gains])
-    b = system.blocks()
+    b = system.blocks(sparse=False)
     m_num = rounded[f][:, None] * b["L_ff"]
     lam_rounded = np.linalg.eigvals(m_num)
     margin_rounded = float(lam_rounded.real.min())

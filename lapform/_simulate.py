@@ -227,8 +227,8 @@ def _linear_model(system):
     k = f.size
     lmat = sp.csr_array(system.L)
     dl = sp.diags_array(system.d) @ lmat
-    hff = sp.csr_array(system.H[np.ix_(f, f)])
-    hfl = sp.csr_array(system.H[np.ix_(f, lead)])
+    blocks = system.blocks(sparse=True)
+    hff, hfl = blocks["H_ff"], blocks["H_fl"]
     sel_f = sp.csr_array((np.ones(k), (f, np.arange(k))), shape=(n, k))
     top = sp.hstack([-dl, sel_f])
     bottom = sp.hstack([sp.csr_array((k, n)), -hff])

@@ -33,6 +33,13 @@ def _is_bool(value) -> bool:
     return isinstance(value, (bool, np.bool_))
 
 
+def as_bool(value, name: str) -> bool:
+    """``value`` as a bool; only ``True``/``False`` (or numpy's) are accepted."""
+    if not _is_bool(value):
+        raise InputError(f"{name} must be True or False, got {_given(value)}")
+    return bool(value)
+
+
 def _given(value) -> str:
     """``value`` as the message shows it: its repr and, when that is ambiguous, its type."""
     text = repr(value)

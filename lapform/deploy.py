@@ -136,7 +136,7 @@ def sampled_limits(system) -> dict[str, float]:
     """
     from .gains._region import spectrum_limits
 
-    b = system.blocks()
+    b = system.blocks(sparse=False)
     m = b["D_f"][:, None] * b["L_ff"]
     h_m = spectrum_limits(np.linalg.eigvals(m))["max_sample_period"]
     h_h = spectrum_limits(np.linalg.eigvals(b["H_ff"]))["max_sample_period"]

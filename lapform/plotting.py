@@ -699,7 +699,7 @@ def plot_eigenvalues(
             )
         if leaders is not None and tuple(leaders) != tuple(sysm.leaders):
             raise InputError(f"leaders={tuple(leaders)} but the system's are {sysm.leaders}")
-        b = sysm.blocks()
+        b = sysm.blocks(sparse=False)
         lam = np.linalg.eigvals(b["D_f"][:, None] * b["L_ff"])
         if velocity is None or velocity:
             hff = np.linalg.eigvals(b["H_ff"])

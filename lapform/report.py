@@ -186,7 +186,7 @@ def _deployment(analysis, region) -> dict | None:
     if not region.active:
         return out
 
-    b = sysm.blocks()
+    b = sysm.blocks(sparse=False)
     spectra = {
         "formation": np.linalg.eigvals(b["D_f"][:, None] * b["L_ff"]),
         "velocity": np.linalg.eigvals(b["H_ff"]),

@@ -21,7 +21,7 @@ import scipy.sparse as sp
 from ._validation import as_complex_vector, as_leaders, followers_of
 from .exceptions import InputError
 
-__all__ = ["FormationSystem", "design", "realify"]
+__all__ = ["DENSE_SYSTEM_MAX", "FormationSystem", "design", "realify"]
 
 
 def realify(mat: np.ndarray) -> np.ndarray:
@@ -37,28 +37,91 @@ def _dense(mat) -> np.ndarray:
     return mat.toarray() if sp.issparse(mat) else np.asarray(mat)
 
 
+#: Largest team held as dense arrays; above it ``FormationSystem`` asks for ``sparse=True``.
+DENSE_SYSTEM_MAX = 5000
+#: Largest strongly connected block of a sparse loop whose eigenvalues are computed
+#: densely; larger blocks get a bounded ARPACK search.
+EIG_DENSE_BLOCK = 2000
+
+
+def _min_real_eig(mat, dense_block: int = EIG_DENSE_BLOCK) -> float | None:
+    """min Re λ of a square matrix, block by block over its strongly connected parts.
+
+    Permuted to block-triangular form by the strongly connected components of its
+    sparsity graph, a matrix has the union of its diagonal blocks' eigenvalues: single
+    vertices give their diagonal entry, blocks up to ``dense_block`` dense eigenvalues,
+    larger ones ARPACK (``None`` when it does not converge).
+    """
+    from scipy.sparse.csgraph import connected_components
+    from scipy.sparse.linalg import ArpackNoConvergence, eigs
+
+    m = sp.csr_array(mat)
+    k = m.shape[0]
+    if k == 0:
+        return np.inf
+    ncomp, labels = connected_components(m != 0, directed=True, connection="strong")
+    sizes = np.bincount(labels, minlength=ncomp)
+    single = sizes[labels] == 1
+    diag = m.diagonal()
+    best = float(diag[single].real.min()) if single.any() else np.inf
+    order = np.argsort(labels, kind="stable")
+    ends = np.cumsum(sizes)
+    for c in np.flatnonzero(sizes > 1):
+        idx = order[ends[c] - sizes[c] : ends[c]]
+        block = m[idx][:, idx]
+        if idx.size <= dense_block:
+            low = float(np.linalg.eigvals(block.toarray()).real.min())
+        else:
+            try:
+                low = float(
+                    eigs(block, k=1, which="SR", maxiter=300, tol=1e-8, return_eigenvectors=False)[
+                        0
+                    ].real
+                )
+            except ArpackNoConvergence:
+                return None
+        best = min(best, low)
+    return best
+
+
+def _row_nonzero(mat, r: int) -> bool:
+    if sp.issparse(mat):
+        mat = sp.csr_array(mat)
+        return bool(np.any(mat.data[mat.indptr[r] : mat.indptr[r + 1]] != 0))
+    return bool(np.any(mat[r] != 0))
+
+
+def _finite(mat) -> bool:
+    return bool(np.all(np.isfinite(mat.data if sp.issparse(mat) else mat)))
+
+
 @dataclass(frozen=True, eq=False)
 class FormationSystem:
     """A team's closed loop: complex Laplacian L, gains D and velocity Laplacian H.
 
     Parameters
     ----------
-    laplacian : ComplexLaplacian or (n, n) array_like
+    laplacian : ComplexLaplacian or (n, n) array_like or scipy.sparse matrix
         The position Laplacian L (leader rows zero).
     gains : GainDesign or array_like of complex, shape (n,)
         The gains d; leaders' entries are 1.
-    velocity_laplacian : (n, n) array_like or graph-like
+    velocity_laplacian : (n, n) array_like, scipy.sparse matrix or graph-like
         The real Laplacian H of the velocity graph, or the velocity graph itself (unit
         weights).
     leaders : pair of int, optional
         Default: the Laplacian's leaders, or (0, 1).
+    sparse : bool
+        Hold L and H as ``scipy.sparse`` CSR arrays (and return sparse blocks) instead of
+        dense arrays. Needed above :data:`DENSE_SYSTEM_MAX` agents; simulation and
+        margins then work block by block without ever forming an n × n dense array.
 
     Attributes
     ----------
-    L : ndarray of complex
+    L : ndarray of complex or scipy.sparse.csr_array
     d : ndarray of complex
-    H : ndarray of float
+    H : ndarray of float or scipy.sparse.csr_array
     leaders : tuple of int
+    sparse : bool
     formation : Formation or None
         The shape (from the Laplacian object), when known.
     laplacian : ComplexLaplacian or None
@@ -71,38 +134,56 @@ class FormationSystem:
     d: np.ndarray = field(repr=False)
     H: np.ndarray = field(repr=False)
     leaders: tuple[int, int]
+    sparse: bool = False
     formation: object = field(default=None, repr=False)
     laplacian: object = field(default=None, repr=False)
     gain_design: object = field(default=None, repr=False)
 
-    def __init__(self, laplacian, gains, velocity_laplacian, leaders=None):
+    def __init__(self, laplacian, gains, velocity_laplacian, leaders=None, *, sparse=False):
+        from ._validation import _format_bytes, as_bool
         from .gains import GainDesign
         from .weights import ComplexLaplacian
         from .weights import velocity_laplacian as build_h
 
+        sparse = as_bool(sparse, "sparse")
         lap_obj = laplacian if isinstance(laplacian, ComplexLaplacian) else None
         if lap_obj is not None:
-            mat = lap_obj.dense()
-            if leaders is not None and as_leaders(leaders, lap_obj.n) != lap_obj.leaders:
+            n = lap_obj.n
+            if leaders is not None and as_leaders(leaders, n) != lap_obj.leaders:
                 raise InputError(
                     f"leaders={tuple(leaders)} but the Laplacian was designed for leaders "
                     f"{lap_obj.leaders}"
                 )
             lead = lap_obj.leaders
         else:
-            mat = _dense(laplacian)
+            shape = getattr(laplacian, "shape", None)
+            if not sp.issparse(laplacian):
+                laplacian = np.asarray(laplacian)
+                shape = laplacian.shape
+            if len(shape) != 2 or shape[0] != shape[1] or shape[0] < 3:
+                raise InputError(f"the Laplacian must be square (n, n), n >= 3; got {shape}")
+            n = shape[0]
+            lead = as_leaders((0, 1) if leaders is None else leaders, n)
+        if not sparse and n > DENSE_SYSTEM_MAX:
+            raise InputError(
+                f"a dense system of {n} agents holds L and H in "
+                f"{_format_bytes(24.0 * n * n)}; pass sparse=True"
+            )
+        if lap_obj is not None:
+            mat = lap_obj.sparse() if sparse else lap_obj.dense()
+        else:
             try:
-                mat = np.asarray(mat, dtype=complex)
+                if sp.issparse(laplacian):
+                    mat = sp.csr_array(laplacian, dtype=complex)
+                else:
+                    mat = np.asarray(laplacian, dtype=complex)
             except (TypeError, ValueError):
                 raise InputError("the Laplacian must be a numeric (complex) matrix") from None
-            if mat.ndim != 2 or mat.shape[0] != mat.shape[1] or mat.shape[0] < 3:
-                raise InputError(f"the Laplacian must be square (n, n), n >= 3; got {mat.shape}")
-            if not np.all(np.isfinite(mat)):
+            mat = sp.csr_array(mat) if sparse else _dense(mat)
+            if not _finite(mat):
                 raise InputError("the Laplacian has non-finite entries")
-            lead = as_leaders((0, 1) if leaders is None else leaders, mat.shape[0])
-        n = mat.shape[0]
         for r in lead:
-            if np.any(mat[r] != 0):
+            if _row_nonzero(mat, r):
                 raise InputError(f"row {r} of L is nonzero, but {r} is a leader; zero it")
 
         design = gains if isinstance(gains, GainDesign) else None
@@ -111,25 +192,27 @@ class FormationSystem:
         if bad:
             raise InputError(f"the gain of leader {bad[0]} is {d[bad[0]]}; leaders' gains are 1")
 
-        if isinstance(velocity_laplacian, np.ndarray) and velocity_laplacian.shape == (n, n):
-            h = velocity_laplacian
-        elif sp.issparse(velocity_laplacian) and velocity_laplacian.shape == (n, n):
-            h = velocity_laplacian.toarray()
+        given = velocity_laplacian
+        if (isinstance(given, np.ndarray) or sp.issparse(given)) and given.shape == (n, n):
+            h = given
         else:
-            h = _dense(build_h(velocity_laplacian, n=n, leaders=lead))
-        h = np.asarray(h)
-        if np.iscomplexobj(h):
-            if np.any(h.imag != 0):
+            h = build_h(given, n=n, leaders=lead, sparse=sparse)
+        h = h if sp.issparse(h) else np.asarray(h)
+        values = h.data if sp.issparse(h) else h
+        if np.iscomplexobj(values):
+            if np.any(values.imag != 0):
                 raise InputError("the velocity Laplacian H must be real")
             h = h.real
-        h = h.astype(float)
-        if not np.all(np.isfinite(h)):
+        h = sp.csr_array(h, dtype=float) if sparse else _dense(h).astype(float)
+        if not _finite(h):
             raise InputError("the velocity Laplacian has non-finite entries")
         for r in lead:
-            if np.any(h[r] != 0):
+            if _row_nonzero(h, r):
                 raise InputError(f"row {r} of H is nonzero, but {r} is a leader; zero it")
-        if np.max(np.abs(h.sum(axis=1))) > 1e-9 * max(1.0, np.abs(h).max()):
-            i = int(np.argmax(np.abs(h.sum(axis=1))))
+        sums = np.abs(np.asarray(h.sum(axis=1)).ravel())
+        scale = float(np.abs(h.data).max()) if sparse and h.nnz else float(np.abs(h).max())
+        if sums.max() > 1e-9 * max(1.0, scale):
+            i = int(np.argmax(sums))
             raise InputError(f"row {i} of H does not sum to zero; H must be a Laplacian")
 
         for name, value in (
@@ -137,6 +220,7 @@ class FormationSystem:
             ("d", d),
             ("H", h),
             ("leaders", lead),
+            ("sparse", sparse),
             ("formation", None if lap_obj is None else lap_obj.formation),
             ("laplacian", lap_obj),
             ("gain_design", design),
@@ -193,88 +277,138 @@ class FormationSystem:
                 cache[exact] = lap.formation
         return cache[exact]
 
-    def closed_loop_matrix(self) -> np.ndarray:
-        """The whole team's matrix [[−D L, I], [0, −H]] of eq. 11 (complex, 2n × 2n)."""
+    def closed_loop_matrix(self):
+        """The whole team's matrix [[−D L, I], [0, −H]] of eq. 11 (complex, 2n × 2n).
+
+        Dense, or CSR for a sparse system.
+        """
         n = self.n
+        if self.sparse:
+            dl = sp.diags_array(self.d) @ self.L
+            return sp.csr_array(sp.bmat([[-dl, sp.eye_array(n)], [None, -self.H]]))
         top = np.hstack([-self.d[:, None] * self.L, np.eye(n)])
         bottom = np.hstack([np.zeros((n, n)), -self.H])
         return np.vstack([top, bottom])
 
-    def blocks(self) -> dict[str, np.ndarray]:
-        """The follower blocks ``L_ff, L_fl, H_ff, H_fl`` and ``D_f``."""
+    def blocks(self, *, sparse: bool | None = None) -> dict:
+        """The follower blocks ``L_ff, L_fl, H_ff, H_fl`` and ``D_f``.
+
+        Parameters
+        ----------
+        sparse : bool, optional
+            CSR (True) or dense (False) blocks; default: the system's own type.
+        """
         f, lead = self.followers, list(self.leaders)
-        return {
-            "L_ff": self.L[np.ix_(f, f)],
-            "L_fl": self.L[np.ix_(f, lead)],
-            "H_ff": self.H[np.ix_(f, f)],
-            "H_fl": self.H[np.ix_(f, lead)],
-            "D_f": self.d[f],
-        }
+        sparse = self.sparse if sparse is None else sparse
+        if self.sparse:
+            rows_l, rows_h = self.L[f], self.H[f]
+            out = {
+                "L_ff": rows_l[:, f],
+                "L_fl": rows_l[:, lead],
+                "H_ff": rows_h[:, f],
+                "H_fl": rows_h[:, lead],
+            }
+            out = {k: sp.csr_array(v) if sparse else v.toarray() for k, v in out.items()}
+        else:
+            out = {
+                "L_ff": self.L[np.ix_(f, f)],
+                "L_fl": self.L[np.ix_(f, lead)],
+                "H_ff": self.H[np.ix_(f, f)],
+                "H_fl": self.H[np.ix_(f, lead)],
+            }
+            if sparse:
+                out = {k: sp.csr_array(v) for k, v in out.items()}
+        out["D_f"] = self.d[f]
+        return out
 
     def follower_matrices(self):
         """Complex ``(A, B)`` of the follower loop: ẋ = A x + B u.
 
         State ``x = [p_f; γ_f]``, input ``u = [p_l; γ_l]`` (the leaders' positions and
         velocities): ``A = [[−D_f L_ff, I], [0, −H_ff]]``,
-        ``B = [[−D_f L_fl, 0], [0, −H_fl]]``.
+        ``B = [[−D_f L_fl, 0], [0, −H_fl]]``. Dense, or CSR for a sparse system.
         """
         b = self.blocks()
         k = self.followers.size
+        if self.sparse:
+            dl = sp.diags_array(b["D_f"])
+            a = sp.bmat([[-dl @ b["L_ff"], sp.eye_array(k)], [None, -b["H_ff"]]])
+            z = sp.csr_array((k, 2))
+            bm = sp.bmat([[-dl @ b["L_fl"], z], [z, -b["H_fl"]]])
+            return sp.csr_array(a, dtype=complex), sp.csr_array(bm, dtype=complex)
         dl = b["D_f"][:, None]
         a = np.block([[-dl * b["L_ff"], np.eye(k)], [np.zeros((k, k)), -b["H_ff"]]])
         bm = np.block([[-dl * b["L_fl"], np.zeros((k, 2))], [np.zeros((k, 2)), -b["H_fl"]]])
         return a, bm
 
-    def formation_margin(self) -> float:
-        """min Re λ(D_f L_ff)."""
+    def _gain_block(self):
+        """D_f L_ff in the system's own matrix type."""
         b = self.blocks()
-        return float(np.linalg.eigvals(b["D_f"][:, None] * b["L_ff"]).real.min())
+        if self.sparse:
+            return sp.csr_array(sp.diags_array(b["D_f"]) @ b["L_ff"]), b["H_ff"]
+        return b["D_f"][:, None] * b["L_ff"], b["H_ff"]
+
+    def formation_margin(self) -> float:
+        """min Re λ(D_f L_ff).
+
+        Raises
+        ------
+        NumericalError
+            A sparse system's eigenvalue search did not converge.
+        """
+        return self._margin_of(0)
 
     def velocity_margin(self) -> float:
-        """min Re λ(H_ff)."""
-        return float(np.linalg.eigvals(self.blocks()["H_ff"]).real.min())
+        """min Re λ(H_ff) (see :meth:`formation_margin`)."""
+        return self._margin_of(1)
+
+    def _margin_of(self, which: int) -> float:
+        if not self.sparse:
+            return float(np.linalg.eigvals(self._gain_block()[which]).real.min())
+        out = self.margins()
+        if out is None:
+            from .exceptions import NumericalError
+
+            raise NumericalError(
+                "the eigenvalue search of a large strongly connected block did not converge"
+            )
+        return out[which]
 
     def margins(self, max_dense: int = 500) -> tuple[float, float] | None:
         """``(formation margin, velocity margin)``, cached.
 
-        Dense eigenvalues up to ``max_dense`` followers; above, a bounded ARPACK search
-        for the eigenvalue of smallest real part, ``None`` when it does not converge.
+        Dense eigenvalues for a dense system of up to ``max_dense`` followers. Otherwise
+        block by block over the strongly connected components of the follower graph
+        (the loop is block triangular in their order): dense eigenvalues per block up to
+        ``EIG_DENSE_BLOCK``, a bounded ARPACK search above, ``None`` when that does
+        not converge.
         """
         cache = self.__dict__.setdefault("_margins", {})
         if max_dense in cache:
             return cache[max_dense]
-        b = self.blocks()
-        m = b["D_f"][:, None] * b["L_ff"]
-        if self.followers.size <= max_dense:
+        m, hff = self._gain_block()
+        if not self.sparse and self.followers.size <= max_dense:
             out = (
                 float(np.linalg.eigvals(m).real.min()),
-                float(np.linalg.eigvals(b["H_ff"]).real.min()),
+                float(np.linalg.eigvals(hff).real.min()),
             )
         else:
-            from scipy.sparse.linalg import ArpackNoConvergence, eigs
-
-            try:
-                out = tuple(
-                    float(
-                        eigs(
-                            sp.csr_array(x),
-                            k=1,
-                            which="SR",
-                            maxiter=300,
-                            tol=1e-8,
-                            return_eigenvectors=False,
-                        )[0].real
-                    )
-                    for x in (m, b["H_ff"])
-                )
-            except ArpackNoConvergence:
-                out = None
+            found = [_min_real_eig(x) for x in (m, hff)]
+            out = None if None in found else (float(found[0]), float(found[1]))
         cache[max_dense] = out
         return out
 
     def steady_state_map(self) -> np.ndarray:
-        """``−L_ff⁻¹ L_fl``: where followers settle for given leader positions (eq. 12-13)."""
+        """``−L_ff⁻¹ L_fl``: where followers settle for given leader positions (eq. 12-13).
+
+        A dense (k, 2) array (a sparse LU for a sparse system).
+        """
         b = self.blocks()
+        if self.sparse:
+            import scipy.sparse.linalg as spla
+
+            lu = spla.splu(sp.csc_array(b["L_ff"]))
+            return -lu.solve(b["L_fl"].toarray())
         return -scipy.linalg.solve(b["L_ff"], b["L_fl"])
 
     def to_statespace(self, output: str = "positions"):
@@ -296,7 +430,7 @@ class FormationSystem:
 
         if output not in ("positions", "error"):
             raise InputError(f"output must be 'positions' or 'error', got {output!r}")
-        a, b = self.follower_matrices()
+        a, b = (_dense(x) for x in self.follower_matrices())
         k = self.followers.size
         c = np.hstack([np.eye(k), np.zeros((k, k))])
         dmat = np.zeros((k, 4), dtype=complex)
@@ -322,17 +456,34 @@ class FormationSystem:
         )
 
     def to_dict(self) -> dict:
-        """JSON-safe form."""
+        """JSON-safe form.
+
+        Dense matrices as nested lists (complex entries as ``[re, im]``); a sparse
+        system writes L and H as ``{"shape", "row", "col", "value"}`` triplets.
+        """
 
         def pairs(mat):
             return [[[float(z.real), float(z.imag)] for z in row] for row in np.atleast_2d(mat)]
 
+        def triplets(mat, complex_values):
+            coo = sp.coo_array(mat)
+            vals = coo.data
+            return {
+                "shape": list(coo.shape),
+                "row": coo.row.tolist(),
+                "col": coo.col.tolist(),
+                "value": [[float(z.real), float(z.imag)] for z in vals]
+                if complex_values
+                else vals.astype(float).tolist(),
+            }
+
         return {
             "n": self.n,
             "leaders": list(self.leaders),
-            "L": pairs(self.L),
+            "sparse": self.sparse,
+            "L": triplets(self.L, True) if self.sparse else pairs(self.L),
             "d": [[float(z.real), float(z.imag)] for z in self.d],
-            "H": self.H.tolist(),
+            "H": triplets(self.H, False) if self.sparse else self.H.tolist(),
         }
 
 

@@ -46,7 +46,7 @@ __all__ = [
     "velocity_laplacian",
 ]
 
-#: Largest team for which ``ComplexLaplacian.matrix`` is a dense array (CSR above).
+#: Largest team whose rank is checked by a dense SVD of L (a sparse LU of L_ff above).
 DENSE_MAX = 400
 
 #: Relative tolerance below which a singular value counts as zero in rank checks.
@@ -199,9 +199,9 @@ class ComplexLaplacian:
         return sp.csr_array((data, (rows, cols)), shape=(self.n, self.n))
 
     @property
-    def matrix(self) -> np.ndarray | sp.csr_array:
-        """L itself: a dense complex array for ``n <= DENSE_MAX``, CSR above."""
-        return self.dense() if self.n <= DENSE_MAX else self._csr
+    def matrix(self) -> sp.csr_array:
+        """L itself, as a ``scipy.sparse`` CSR array (:meth:`dense` gives an array)."""
+        return self._csr
 
     def dense(self) -> np.ndarray:
         """L as a dense complex array (whatever the size)."""
@@ -211,18 +211,21 @@ class ComplexLaplacian:
         """L as a ``scipy.sparse`` CSR array (whatever the size)."""
         return self._csr.copy()
 
-    def blocks(self):
+    def blocks(self, *, sparse: bool = False):
         """``(L_ff, L_fl)``: the follower rows split into follower and leader columns.
 
-        Dense for ``n <= DENSE_MAX``, CSR above.
+        Parameters
+        ----------
+        sparse : bool
+            CSR arrays instead of dense ones.
         """
         f = self.followers
         lead = list(self.leaders)
         rows = self._csr[f]
         ff, fl = rows[:, f], rows[:, lead]
-        if self.n <= DENSE_MAX:
-            return ff.toarray(), fl.toarray()
-        return sp.csr_array(ff), sp.csr_array(fl)
+        if sparse:
+            return sp.csr_array(ff), sp.csr_array(fl)
+        return ff.toarray(), fl.toarray()
 
     @property
     def weights(self) -> dict[tuple[int, int], complex]:
@@ -550,9 +553,8 @@ def _raise_if_degenerate(lap: ComplexLaplacian) -> None:
     if chk.ok:
         return
     if chk.rank < lap.n - 2:
-        ff, _ = lap.blocks()
-        ff = ff.toarray() if sp.issparse(ff) else ff
-        if ff.shape[0] <= 2000:
+        if lap.n - 2 <= 2000:
+            ff, _ = lap.blocks()
             _, _, vh = scipy.linalg.svd(ff)
             null = np.abs(vh[-1])
             agents = lap.followers[np.argsort(-null)[: min(4, null.size)]]
@@ -565,6 +567,26 @@ def _raise_if_degenerate(lap: ComplexLaplacian) -> None:
             f"followers from elsewhere in the shape, or perturb ξ slightly"
         )
     raise NumericalError("the designed Laplacian fails verification:\n" + chk.summary())
+
+
+def _sparse_lu(ff) -> spla.SuperLU:
+    """A sparse LU of L_ff (permuted alike, which changes neither rank nor condition).
+
+    When every strongly connected component of the follower graph is one follower (an
+    acyclic graph), L_ff in the components' topological order is triangular and is its
+    own LU: it is factorised in that order without pivoting, with no fill-in. Otherwise
+    SuperLU with its default column ordering (COLAMD) and partial pivoting.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    ncomp, labels = connected_components(ff != 0, directed=True, connection="strong")
+    if ncomp == ff.shape[0]:
+        order = np.argsort(labels)
+        tri = sp.csc_array(ff[order][:, order])
+        for part in (sp.triu(tri, 1), sp.tril(tri, -1)):
+            if part.nnz == 0:
+                return spla.splu(tri, permc_spec="NATURAL", diag_pivot_thresh=0.0)
+    return spla.splu(sp.csc_array(ff))
 
 
 def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
@@ -590,10 +612,10 @@ def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
         ratio = float(sv[n - 3] / smax) if n >= 3 and smax > 0 else None
         method = "svd"
     else:
-        ff, _ = lap.blocks()
+        ff, _ = lap.blocks(sparse=True)
         method = "lu"
         try:
-            lu = spla.splu(sp.csc_array(ff))
+            lu = _sparse_lu(ff)
             inv = spla.LinearOperator(
                 ff.shape, matvec=lu.solve, rmatvec=lambda x: lu.solve(x, "H"), dtype=complex
             )
@@ -803,7 +825,7 @@ def _exact_failure(lap: ComplexLaplacian, why: str) -> LaplacianCheck:
 
 def _kernel_shape(lap: ComplexLaplacian) -> Formation:
     """ξ with ξ_r1 = 0, ξ_r2 = 1 solving L_ff ξ_f = −L_fl ξ_l."""
-    ff, fl = lap.blocks()
+    ff, fl = lap.blocks(sparse=lap.n > DENSE_MAX)
     rhs = -(fl @ np.array([0.0, 1.0]))
     try:
         if sp.issparse(ff):
@@ -925,7 +947,9 @@ def laplacian_from_weights(weights, formation=None, *, n=None, leaders=(0, 1)) -
     return laplacian_from_matrix(mat, formation, leaders=leaders)
 
 
-def velocity_laplacian(graph, *, n: int | None = None, leaders=(0, 1), weights=None):
+def velocity_laplacian(
+    graph, *, n: int | None = None, leaders=(0, 1), weights=None, sparse: bool = False
+):
     """The real Laplacian H of the velocity graph (:ref:`concepts-velocity`).
 
     Parameters
@@ -936,11 +960,12 @@ def velocity_laplacian(graph, *, n: int | None = None, leaders=(0, 1), weights=N
     leaders : pair of int
     weights : array_like or dict, optional
         Positive h_ij, aligned with the edges or as ``{(j, i): h_ij}``; default 1.
+    sparse : bool
+        Return a ``scipy.sparse`` CSR array instead of a dense one.
 
     Returns
     -------
     ndarray or scipy.sparse.csr_array
-        Dense for ``n <= DENSE_MAX``.
 
     Raises
     ------
@@ -982,7 +1007,7 @@ def velocity_laplacian(graph, *, n: int | None = None, leaders=(0, 1), weights=N
     mat = sp.csr_array((-h, (dst, src)), shape=(g.n, g.n))
     diag = np.bincount(dst, weights=h, minlength=g.n)
     mat = sp.csr_array(mat + sp.diags_array(diag))
-    return mat.toarray() if g.n <= DENSE_MAX else mat
+    return mat if sparse else mat.toarray()
 
 
 def _reached_from(g: EdgeList, leaders) -> np.ndarray:
