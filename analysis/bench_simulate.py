@@ -22,12 +22,20 @@ Reported: wall time, the ratio to the baseline, and the maximum difference of th
 positions from the most accurate contender (ZOH where it runs, else Taylor). Also a
 200-second run of the six-robot paper system with the scaling term (shrink at 50 s,
 restore at 120 s), which must take under 0.5 s.
+
+Large teams (``--scale``, part of the full run): acyclic random teams of 10^4 and 10^5
+robots held as sparse systems (``FormationSystem(..., sparse=True)``), 10^3 output
+samples over 20 s, with the peak memory the run allocates (tracemalloc) beside the wall
+time; the baseline is solve_ivp at the same 1e-12 tolerances (at 1e-6 above
+``--baseline-max``, to save time).
+Target: 10^5 robots in <= 30 s and <= 4 GiB.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import tracemalloc
 
 import numpy as np
 import scipy.sparse as sp
@@ -47,13 +55,13 @@ def team(n: int, seed: int):
         gains = np.ones(n)
     else:
         gains = lapform.design_gains(lap, method="ballantine", bound=3.0)
-    system = lapform.FormationSystem(lap, gains, edges)
+    system = lapform.FormationSystem(lap, gains, edges, sparse=n > 2000)
     p0 = rng.normal(size=n) * 3 + 1j * rng.normal(size=n) * 3
     return system, p0
 
 
-def baseline(system, p0, timepts, velocity):
-    """solve_ivp DOP853 at rtol = atol = 1e-12 on the real split of ẋ = A x + B u."""
+def baseline(system, p0, timepts, velocity, tol=1e-12):
+    """solve_ivp DOP853 at rtol = atol = ``tol`` on the real split of ẋ = A x + B u."""
     a, b = _linear_model(system)
     size = a.shape[0]
     ar = sp.bmat([[a.real, -a.imag], [a.imag, a.real]]).tocsr()
@@ -71,8 +79,8 @@ def baseline(system, p0, timepts, velocity):
         np.concatenate([x0.real, x0.imag]),
         method="DOP853",
         t_eval=timepts,
-        rtol=1e-12,
-        atol=1e-12,
+        rtol=tol,
+        atol=tol,
     )
     return (sol.y[:size].T + 1j * sol.y[size:].T)[:, : system.n]
 
@@ -86,11 +94,76 @@ def timed(fn, repeats=1):
     return best, out
 
 
+def traced(fn):
+    """(seconds, peak bytes allocated while fn runs, result)."""
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    out = fn()
+    seconds = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return seconds, peak, out
+
+
+def scale_rows(sizes, baseline_max: int, seed: int) -> list[str]:
+    """Sparse teams of 10^4-10^5 robots, 10^3 samples: time and peak memory."""
+    timepts = np.linspace(0.0, 20.0, 1001)
+    velocity = 0.3 + 0.1j
+    head = (
+        f"{'n':>7}  {'contender':<26}  {'build s':>7}  {'time s':>7}  {'peak GiB':>8}  "
+        f"{'/solve_ivp':>10}  {'max |dp|':>9}"
+    )
+    lines = [head, "-" * len(head)]
+    verdicts = []
+    for n in sizes:
+        t_build, system, p0 = _build(n, seed)
+        t_l, m_l, traj = traced(
+            lambda system=system, p0=p0: lapform.simulate(
+                system, p0, timepts=timepts, leader_velocity=velocity
+            )
+        )
+        tol = 1e-12 if n <= baseline_max else 1e-6
+        t_b, m_b, p_b = traced(
+            lambda system=system, p0=p0, tol=tol: baseline(system, p0, timepts, velocity, tol)
+        )
+        diff = float(np.abs(p_b - traj.positions).max())
+        gib = 2.0**30
+        lines.append(
+            f"{n:>7}  {'lapform auto (' + traj.method + ')':<26}  {t_build:7.2f}  {t_l:7.2f}  "
+            f"{m_l / gib:8.2f}  {t_l / t_b:10.3f}  {'':>9}"
+        )
+        lines.append(
+            f"{n:>7}  {f'solve_ivp DOP853 {tol:.0e}':<26}  {'':>7}  {t_b:7.2f}  "
+            f"{m_b / gib:8.2f}  {1.0:10.3f}  {diff:9.1e}"
+        )
+        verdicts.append((n, t_l, m_l / gib))
+        del traj, p_b
+    return lines, verdicts
+
+
+def _build(n: int, seed: int):
+    t0 = time.perf_counter()
+    system, p0 = team(n, seed)
+    return time.perf_counter() - t0, system, p0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--scale", action="store_true", help="only the large-team rows (10^4, 10^5 robots)"
+    )
+    parser.add_argument(
+        "--baseline-max",
+        type=int,
+        default=100_000,
+        help="largest team the baseline runs at 1e-12 (above: 1e-6, to save time)",
+    )
     args = parser.parse_args(argv)
+    if args.scale:
+        _print_scale(args)
+        return
     sizes = (10, 100) if args.quick else (10, 100, 1000)
     timepts = np.linspace(0.0, 20.0, 10_001)
     velocity = 0.3 + 0.1j
@@ -173,6 +246,23 @@ def main(argv=None):
             f"  n={n}: agreement with solve_ivp {agree:.1e}  {'PASS' if agree < 1e-9 else 'FAIL'}"
         )
     print(f"  scaling run under 0.5 s: {t_sc:.3f} s  {'PASS' if t_sc < 0.5 else 'FAIL'}")
+    if not args.quick:
+        print()
+        _print_scale(args)
+
+
+def _print_scale(args) -> None:
+    lines, verdicts = scale_rows((10_000, 100_000), args.baseline_max, args.seed)
+    print("large teams: sparse systems, 10^3 samples over 20 s, peak memory by tracemalloc")
+    print("\n".join(lines))
+    print("max |dp| = largest position difference between solve_ivp and lapform.")
+    for n, t_l, gib in verdicts:
+        if n >= 100_000:
+            ok = t_l <= 30 and gib <= 4
+            print(
+                f"  n={n}: {t_l:.2f} s, {gib:.2f} GiB  {'PASS' if ok else 'FAIL'} "
+                f"(<= 30 s and <= 4 GiB)"
+            )
 
 
 if __name__ == "__main__":
