@@ -12,6 +12,7 @@ from importlib import import_module
 #: use (PEP 562), so ``import lapform`` and the command line's usage errors stay instant;
 #: numpy, scipy and the solvers load with the first function that needs them.
 _SOURCES = {
+    "_build": ("SystemBuild", "build_system"),
     "_campaign": ("CampaignResult", "CampaignSpec", "campaign", "load_campaign"),
     "_certify": ("Certificate", "RecheckResult", "certify", "recheck"),
     "exceptions": (
@@ -123,6 +124,7 @@ __all__ = [
     "SimilarityFit",
     "SolverStats",
     "SpeedProfile",
+    "SystemBuild",
     "Trajectory",
     "TwoRootedResult",
     "Unicycle",
@@ -130,6 +132,7 @@ __all__ = [
     "__version__",
     "as_edge_list",
     "as_formation",
+    "build_system",
     "builtin_scenarios",
     "campaign",
     "certify",

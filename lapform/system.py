@@ -339,37 +339,13 @@ class FormationSystem:
 def design(scenario) -> FormationSystem:
     """Build the closed loop of a scenario, designing what the scenario does not give.
 
-    Weights: the scenario's explicit Laplacian, else :func:`~lapform.design_weights` with
-    its ``[weights]`` options. Gains: its explicit ``d``, else
-    :func:`~lapform.design_gains` with its ``[gains]`` options. H: its explicit velocity
-    Laplacian, else unit weights on the velocity graph.
+    Weights: the scenario's explicit Laplacian (or the least-norm design it equals, see
+    :func:`~lapform.build_system`), else :func:`~lapform.design_weights` with its
+    ``[weights]`` options. Gains: its explicit ``d``, else :func:`~lapform.design_gains`
+    with its ``[gains]`` options. H: its explicit velocity Laplacian, else unit weights on
+    the velocity graph. The system of ``build_system(scenario)``, which also returns the
+    pieces.
     """
-    from .gains import design_gains
-    from .scenario import Scenario, load_scenario
-    from .weights import design_weights, laplacian_from_matrix, velocity_laplacian
+    from ._build import build_system
 
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
-    if scenario.position_laplacian is not None:
-        lap = laplacian_from_matrix(
-            scenario.position_laplacian, scenario.formation, leaders=scenario.leaders
-        )
-    else:
-        lap = design_weights(
-            scenario.position_graph,
-            scenario.formation,
-            leaders=scenario.leaders,
-            **scenario.weight_options,
-        )
-    if scenario.gains is not None:
-        gains = scenario.gains
-    else:
-        opts = {k: v for k, v in scenario.gain_options.items()}
-        gains = design_gains(lap, **opts)
-    if scenario.velocity_laplacian is not None:
-        h = scenario.velocity_laplacian
-    else:
-        h = _dense(
-            velocity_laplacian(scenario.velocity_graph, n=scenario.n, leaders=scenario.leaders)
-        )
-    return FormationSystem(lap, gains, h)
+    return build_system(scenario).system
