@@ -170,16 +170,13 @@ def analyse(
     -------
     Analysis
     """
+    from . import _build
     from . import gains as gains_mod
     from ._certify import certify
     from ._simulate import simulate
     from .graph import check_two_rooted
-    from .scenario import Scenario, load_scenario
-    from .system import FormationSystem
-    from .weights import design_weights, laplacian_from_matrix, velocity_laplacian
 
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario)
+    scenario = _build._scenario(scenario)
     report = progress or _progress_noop
     timings: dict[str, float] = {}
     failures: list[str] = []
@@ -217,31 +214,14 @@ def analyse(
     checks = {}
     with step("weights"):
         try:
-            designed = design_weights(
-                scenario.position_graph,
-                scenario.formation,
-                leaders=scenario.leaders,
-                **scenario.weight_options,
-            )
+            lap, designed, weight_notes = _build._weights(scenario)
         except (DegenerateDesignError, GraphConditionError, InfeasibleError) as err:
             failures.append(f"weight design: {err}")
             return finish()
+        notes.extend(weight_notes)
         res["designed"] = designed
-        lap = designed
-        if scenario.position_laplacian is not None:
-            given = laplacian_from_matrix(
-                scenario.position_laplacian, scenario.formation, leaders=scenario.leaders
-            )
-            dev = float(np.abs(given.dense() - designed.dense()).max())
-            if dev <= 1e-12 * max(1.0, float(np.abs(designed.values).max())):
-                # a file written by `lapform design`: its floats are the least-norm weights
-                notes.append(
-                    f"the scenario's weights are the least-norm design to {dev:.1e}; the "
-                    f"exact least-norm weights are used for the proofs"
-                )
-            else:
-                lap = given
-                checks["given"] = lap.verify()
+        if lap is not designed:
+            checks["given"] = lap.verify()
         checks["designed"] = designed.verify()
         res["laplacian"] = lap
     with step("weights (exact)" if exact else "weights (numeric only)"):
@@ -254,23 +234,17 @@ def analyse(
         if not chk.ok:
             failures.append(f"the {label} Laplacian fails verification: {'; '.join(chk.problems)}")
 
-    h = scenario.velocity_laplacian
-    if h is None:
-        try:
-            h = velocity_laplacian(scenario.velocity_graph, n=scenario.n, leaders=scenario.leaders)
-        except GraphConditionError as err:
-            failures.append(f"velocity graph: {err}")
-            return finish()
-        h = h.toarray() if hasattr(h, "toarray") else np.asarray(h)
+    try:
+        h = _build._velocity(scenario)
+    except GraphConditionError as err:
+        failures.append(f"velocity graph: {err}")
+        return finish()
 
     gain_design = None
-    if scenario.gains is None or run_gain_design:
+    if _build._wants_gain_design(scenario, True if run_gain_design else None):
         with step("gains"):
-            opts = dict(scenario.gain_options)
-            if scenario.gains is not None and "bound" not in opts:
-                opts["bound"] = float(np.abs(scenario.gains).max())
             try:
-                gain_design = gains_mod.design_gains(lap, **opts)
+                gain_design = gains_mod.design_gains(lap, **_build._gain_options(scenario))
             except (DegenerateDesignError, InfeasibleError) as err:
                 failures.append(f"gain design: {err}")
                 if scenario.gains is None:
@@ -302,7 +276,7 @@ def analyse(
                 "the velocity loop H_ff (not changed by D) leaves the deployment region: "
                 + "; ".join(hbad)
             )
-    system = FormationSystem(lap, d, h)
+    system = _build._system(scenario, lap, gain_design, h)
     res["system"] = system
 
     # the exact proof also covers the sampled and the delayed loop the region names
