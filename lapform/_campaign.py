@@ -723,16 +723,47 @@ def _error_cells(case: Case, err: BaseException) -> list[str]:
     return [_text(row[name]) for name in NAMES]
 
 
+def _scenario(settings: dict, case: Case, edges, shape, gain_seed: int):
+    """The case's team as a scenario: its graph senses positions and velocities alike."""
+    from .formation import Formation
+    from .graph import as_edge_list
+    from .scenario import Scenario
+
+    n = shape.size
+    g = settings["gains"]
+    graph = as_edge_list(edges, n=n)
+    return Scenario(
+        name=case.id,
+        leaders=(0, 1),
+        formation=Formation(shape),
+        position_graph=graph,
+        velocity_graph=graph,
+        # verified below, so that a failed check is a recorded verdict with its residual
+        weight_options={"check": False},
+        gain_options={
+            "bound": case.bound,
+            "seed": gain_seed,
+            "method": g["method"],
+            "starts": g["starts"],
+            "effort": g["effort"],
+            "slack": g["slack"],
+            "time_budget": g["time_budget"],
+            "delay": case.delay or None,
+            "sample_period": case.sample_period or None,
+        },
+        source=f"case {case.id}",
+    )
+
+
 def _pipeline(settings: dict, case: Case, row: dict) -> None:
     import numpy as np
 
+    from . import _build
     from ._certify import certify
     from ._simulate import simulate
     from .exceptions import DegenerateDesignError, GraphConditionError, InfeasibleError
     from .gains import design_gains
     from .graph import check_two_rooted
-    from .system import FormationSystem
-    from .weights import design_weights, velocity_laplacian
 
     edges, shape, positions, gain_seed = _team(settings, case)
     edges, shape, positions, detail = _apply_fault(settings, case, edges, shape, positions)
@@ -747,8 +778,10 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         row["cause"] = "not two-rooted"
         row["reason"] = tr.witness.explain(tr.roots)
         return
+    # the steps of build_system one by one, each failure recorded with its cause
+    scenario = _scenario(settings, case, edges, shape, gain_seed)
     try:
-        lap = design_weights(edges, shape, leaders=(0, 1), check=False)
+        lap, _, _ = _build._weights(scenario)
     except (DegenerateDesignError, GraphConditionError, InfeasibleError) as err:
         row.update(weights_ok=False, cause="weights", reason=str(err))
         return
@@ -759,26 +792,13 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         row.update(cause="weights", reason="; ".join(check.problems))
         return
     try:
-        h = velocity_laplacian(edges, n=n, leaders=(0, 1))
+        h = _build._velocity(scenario)
     except GraphConditionError as err:
         row.update(cause="velocity graph", reason=str(err))
         return
-    h = h.toarray() if hasattr(h, "toarray") else np.asarray(h)
 
-    g = settings["gains"]
     try:
-        gains = design_gains(
-            lap,
-            bound=case.bound,
-            seed=gain_seed,
-            method=g["method"],
-            starts=g["starts"],
-            effort=g["effort"],
-            slack=g["slack"],
-            time_budget=g["time_budget"],
-            delay=case.delay or None,
-            sample_period=case.sample_period or None,
-        )
+        gains = design_gains(lap, **_build._gain_options(scenario))
     except (DegenerateDesignError, InfeasibleError) as err:
         row.update(cause="gains", reason=str(err))
         return
@@ -786,7 +806,7 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         gain_method=gains.method, margin=float(gains.margin), time_capped=gains.stats.time_capped
     )
 
-    system = FormationSystem(lap, gains, h)
+    system = _build._system(scenario, lap, gains, h)
     cert = certify(system)
     row.update(
         stable=bool(cert.stable),
