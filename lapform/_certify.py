@@ -59,7 +59,6 @@ import hashlib
 import json
 import math
 import time
-import warnings
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -543,14 +542,31 @@ def _lyapunov_rational(m: np.ndarray, gamma: float) -> list:
     return _hermitian_rational((p + p.conj().T) / 2)
 
 
+def _stein(a: np.ndarray) -> np.ndarray:
+    """The X with AᴴXA − X = −I, from the complex Schur form A = U T Uᴴ.
+
+    With Y = UᴴXU the equation reads TᴴYT − Y = −I, and T is upper triangular, so column
+    j of Y solves the lower-triangular (t_jj Tᴴ − I) y_j = −e_j − Tᴴ Σ_{l<j} t_lj y_l:
+    O(k³) in all. Close to the period limit the equation is ill-conditioned and the
+    result may be inaccurate (the exact check judges it); unlike
+    ``scipy.linalg.solve_discrete_lyapunov``, no step warns about that, so no
+    process-wide warnings filter (which is not thread-safe) is needed to keep it quiet.
+    LinAlgError when some t_ii·conj(t_jj) = 1 (no unique solution).
+    """
+    t, u = scipy.linalg.schur(np.asarray(a, dtype=complex), output="complex")
+    k = t.shape[0]
+    th = t.conj().T
+    eye = np.eye(k)
+    y = np.zeros((k, k), dtype=complex)
+    for j in range(k):
+        rhs = -eye[:, j] - th @ (y[:, :j] @ t[:j, j])
+        y[:, j] = scipy.linalg.solve_triangular(t[j, j] * th - eye, rhs, lower=True)
+    return u @ y @ u.conj().T
+
+
 def _discrete_lyapunov_rational(a: np.ndarray) -> list | None:
     """A rational Hermitian P with P − AᴴPA ≈ I, or ``None`` when none is found."""
-    k = a.shape[0]
-    # solve_discrete_lyapunov(B, Q) solves B X Bᴴ − X + Q = 0; B = Aᴴ gives AᴴXA − X = −I.
-    # Close to the period limit the solve is ill-conditioned; the exact check judges it.
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
-        p = scipy.linalg.solve_discrete_lyapunov(a.conj().T, np.eye(k))
+    p = _stein(a)
     if not np.all(np.isfinite(p)):
         return None
     return _hermitian_rational((p + p.conj().T) / 2)
