@@ -676,16 +676,21 @@ def _apply_fault(settings: dict, case: Case, edges, shape, positions):
 
 
 def _run_case(settings: dict, case: tuple) -> list[str]:
-    """One case's row as table cells; never raises for an error inside the pipeline."""
-    import warnings
+    """One case's row as table cells; never raises for an error inside the pipeline.
 
+    It runs on Dask worker threads, so it touches no process-wide state: numpy's
+    floating-point warnings are turned off with ``np.errstate`` (per thread), and the
+    warnings module's filters are left alone (``catch_warnings`` swaps them for the
+    whole process). The local cluster's workers ignore warnings from the start instead
+    (``_quiet_warnings_plugin``); a scheduler's own workers log them.
+    """
+    import numpy as np
     from threadpoolctl import threadpool_limits
 
     case = Case(*case)
     row = _case_row(case)
     try:
-        with threadpool_limits(limits=1), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with threadpool_limits(limits=1), np.errstate(all="ignore"):
             _pipeline(settings, case, row)
     except Exception as err:
         row["cause"] = "error"
@@ -1022,6 +1027,23 @@ def _quiet_logs() -> Iterator[None]:
             lg.setLevel(level)
 
 
+def _quiet_warnings_plugin():
+    """A Dask worker plugin that ignores every warning in the worker's process.
+
+    Set once when the worker starts, before it runs a case, and never restored: the
+    process belongs to the campaign's local cluster and ends with it.
+    """
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class QuietWarnings(WorkerPlugin):
+        def setup(self, worker):
+            import warnings
+
+            warnings.simplefilter("ignore")
+
+    return QuietWarnings()
+
+
 @contextlib.contextmanager
 def _dask_client(workers, scheduler, timeout, info: dict) -> Iterator[object]:
     """A Dask client: on a new LocalCluster, or connected to ``scheduler``.
@@ -1066,6 +1088,9 @@ def _dask_client(workers, scheduler, timeout, info: dict) -> Iterator[object]:
                     silence_logs=logging.CRITICAL,
                 )
             client = Client(cluster, set_as_default=False)
+            # the campaign's own worker processes: warnings off once, for every worker
+            # (a restarted one too), so no case has to swap the warnings filters
+            client.register_plugin(_quiet_warnings_plugin(), name="lapform-quiet-warnings")
             info.update(where="local cluster", workers=count)
         try:
             yield client

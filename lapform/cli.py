@@ -928,6 +928,12 @@ def main(argv: list[str] | None = None) -> int:
         except SystemExit:
             sys.stdout.flush()  # --help into a closed pipe fails here, not at exit
             raise
+        # catch_warnings swaps the process-wide filters and showwarning, which is not
+        # thread-safe. It is safe here: main() is the command's outermost frame, in the
+        # main thread, entered before and left after everything the command runs (a Dask
+        # client's threads included), and no library code it calls swaps them again
+        # (lapform avoids its warnings at their source; campaign cases run in Dask worker
+        # processes or in this thread).
         with warnings.catch_warnings():
             warnings.simplefilter("always", LapformWarning)
             warnings.showwarning = _show_warning
