@@ -436,10 +436,12 @@ def _design(
         else:
             from . import _ipopt
 
-            d_n, _, iters, statuses, capped = _ipopt.design(
+            d_n, _, iters, statuses, capped, evals, ipopt_notes = _ipopt.design(
                 a, bound, pts[: 2 + starts], deadline=deadline
             )
             iterations += iters
+            evaluations += evals
+            notes += ipopt_notes
             timed_out |= capped
             counts = {s: statuses.count(s) for s in dict.fromkeys(statuses)}
             status = "IPOPT " + ", ".join(f"{s} x{c}" for s, c in counts.items())

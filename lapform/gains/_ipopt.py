@@ -3,6 +3,13 @@
 IPOPT (L-BFGS Hessian) sees the soft-min and its gradient through CasADi callbacks; the
 disk constraints |d_i|² <= bound² are explicit. Every run stops on an iteration count;
 the wall-time cap is only a safety net.
+
+The gradient comes from each weighted eigenvalue's own left and right eigenvectors
+(LAPACK computes both), not from the inverse of the whole eigenvector matrix: on a large
+team with long sensing chains D_f L_ff is so far from normal that its eigenvectors span
+hundreds of orders of magnitude, and that inverse overflows (∞ · 0 = NaN in the
+gradient, which CasADi reported as "NaN detected for output grad_f_x") or is singular in
+floating point although every eigenvalue is simple.
 """
 
 from __future__ import annotations
@@ -10,6 +17,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import scipy.linalg
 
 from ._slp import slp_polish
 from ._spectrum import margin as _margin
@@ -17,10 +25,16 @@ from ._spectrum import margin as _margin
 __all__: list[str] = []
 
 
+#: Eigenvalues whose soft-min weight is below this fraction of the largest are left out of
+#: the gradient (together they change it by less than a rounding error).
+WEIGHT_FLOOR = float(np.finfo(float).eps)
+
+
 class _SoftMin:
     """Soft-min of the real parts of λ(diag(d) A) with its gradient in (Re d, Im d).
 
-    Keeps the best true margin seen among feasible points (|d_i| <= bound).
+    Keeps the best true margin seen among feasible points (|d_i| <= bound), and counts
+    the evaluations whose gradient is not a finite number (``unrepresentable``).
     """
 
     def __init__(self, a: np.ndarray, bound: float):
@@ -31,6 +45,7 @@ class _SoftMin:
         self.best_x = None
         self.best_margin = -np.inf
         self.evals = 0
+        self.unrepresentable = 0
         self._cache = (None, None)
 
     def __call__(self, x: np.ndarray):
@@ -41,8 +56,9 @@ class _SoftMin:
         m = d[:, None] * self.a
         self.evals += 1
         try:
-            lam, right = np.linalg.eig(m)
-            left_h = np.linalg.inv(right)  # rows are left eigenvectors with yᴴx = 1
+            if not np.all(np.isfinite(m)):
+                raise np.linalg.LinAlgError("non-finite trial point")
+            lam, left, right = scipy.linalg.eig(m, left=True, right=True, check_finite=False)
         except np.linalg.LinAlgError:
             out = (1e6, np.zeros(2 * k))
             self._cache = (x.copy(), out)
@@ -56,13 +72,34 @@ class _SoftMin:
         w = np.exp(z)
         w /= w.sum()
         value = margin - self.tau * np.log(np.sum(np.exp(z)))
-        # dλ_j/dd_i = conj(y_ij)·(A x_j)_i with yᴴx = 1
-        g = left_h.T * (self.a @ right)
-        gw = g @ w
+        on = np.flatnonzero(w >= WEIGHT_FLOOR * w.max())
+        gw = _derivatives(self.a, left[:, on], right[:, on]) @ w[on]
+        if not np.all(np.isfinite(gw)):
+            # the vectors of a weighted eigenvalue do not overlap in floating point: its
+            # derivative is not representable, and IPOPT is told so by a NaN
+            self.unrepresentable += 1
+            gw = np.full(k, np.nan)
         grad = np.concatenate([gw.real, -gw.imag])
         out = (-value, -grad)
         self._cache = (x.copy(), out)
         return out
+
+
+def _derivatives(a: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """G[i, j] = ∂λ_j/∂d_i = conj(y_ij)·(A x_j)_i / (y_jᴴ x_j) for eigenvectors x_j, y_j.
+
+    Each column is scaled in logarithms by its largest |y_ij x_ij|, so that a small overlap
+    yᴴx (an ill-conditioned eigenvalue, whose vectors live on different agents) neither
+    underflows nor overflows the quotient. A column whose vectors have no overlap at all
+    in floating point is NaN.
+    """
+    r = a @ right
+    with np.errstate(divide="ignore", over="ignore", under="ignore", invalid="ignore"):
+        log_y, log_x, log_r = (np.log(np.abs(v)) for v in (left, right, r))
+        top = np.max(log_y + log_x, axis=0)
+        phase_y = np.exp(-1j * np.angle(left))
+        overlap = np.sum(np.exp(log_y + log_x - top) * phase_y * np.exp(1j * np.angle(right)), 0)
+        return np.exp(log_y + log_r - top) * phase_y * np.exp(1j * np.angle(r)) / overlap
 
 
 def _casadi_objective(soft: _SoftMin):
@@ -137,7 +174,11 @@ def _ipopt_run(solver_cache, soft, a, bound, x0, rel, max_iter, deadline):
         {"x": x, "f": solver_cache["objective"](x), "g": x[:k] ** 2 + x[k:] ** 2},
         {
             "ipopt.print_level": 0,
-            "print_time": 0,
+            "print_time": False,
+            # an unrepresentable gradient (a NaN, see _SoftMin) ends the run with status
+            # Invalid_Number_Detected, and design() counts it in its notes; CasADi would
+            # also print "NaN detected for output grad_f_x" on stderr
+            "show_eval_warnings": False,
             "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory",
             "ipopt.max_iter": max_iter,
@@ -161,7 +202,8 @@ def design(a, bound, starts, *, deadline, screen_iter=30, polish_iter=200):
     The temperature falls from 0.1 to 0.001 of the spectrum's scale, so that eigenvalues
     about to cross are all pushed before the objective sharpens to the min; a
     sequential-LP polish on the active eigenvalues finishes the best point. Returns
-    ``(d, margin, iterations, statuses, timed_out)``.
+    ``(d, margin, iterations, statuses, timed_out, evaluations, notes)``: evaluations of
+    the soft-min, and what to report about them.
     """
     k = a.shape[0]
     soft = _SoftMin(a, bound)
@@ -186,8 +228,16 @@ def design(a, bound, starts, *, deadline, screen_iter=30, polish_iter=200):
             iters += it
             statuses.append(st)
     timed_out = time.perf_counter() > deadline
+    notes = []
+    if soft.unrepresentable:
+        notes.append(
+            f"IPOPT: {soft.unrepresentable} of {soft.evals} soft-min gradients were not "
+            f"representable in floating point (left and right eigenvectors too close to "
+            f"orthogonal) and ended their runs (Invalid_Number_Detected)"
+        )
     if soft.best_x is None:
-        return None, -np.inf, iters, statuses, timed_out
+        return None, -np.inf, iters, statuses, timed_out, soft.evals, notes
     d = soft.best_x[:k] + 1j * soft.best_x[k:]
     d, margin, steps = slp_polish(a, bound, d, deadline=deadline)
-    return d, margin, iters + steps, statuses, timed_out or time.perf_counter() > deadline
+    timed_out = timed_out or time.perf_counter() > deadline
+    return d, margin, iters + steps, statuses, timed_out, soft.evals, notes

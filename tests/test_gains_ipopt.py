@@ -1,0 +1,104 @@
+"""The IPOPT gain design's soft-min gradient on far-from-normal follower loops.
+
+A long sensing chain makes D_f L_ff so far from normal that its eigenvectors span
+hundreds of orders of magnitude: the inverse of the eigenvector matrix overflows (its
+∞ · 0 gave NaN gradients, which CasADi printed as "NaN detected for output grad_f_x") or
+is singular in floating point although every eigenvalue is simple. Here a bidiagonal
+"chain" (eigenvalues 1..k, coupling ``sub``) stands in for such a team.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+import lapform
+from lapform.gains import _ipopt
+
+
+def chain(k: int, sub: float) -> np.ndarray:
+    return np.diag(1.0 + np.arange(k)).astype(complex) + np.diag(np.full(k - 1, sub), -1)
+
+
+def chain_laplacian(k: int, sub: float) -> np.ndarray:
+    """A complex Laplacian (leaders 0, 1) whose follower block is ``chain(k, sub)``."""
+    n = k + 2
+    lap = np.zeros((n, n), dtype=complex)
+    lap[2:, 2:] = chain(k, sub)
+    lap[2:, 0] = lap[2:, 1] = -lap[2:, 2:].sum(axis=1) / 2
+    return lap
+
+
+def exact_gradient(k: int, tau: float) -> np.ndarray:
+    """−∇ soft-min at d = 1: λ_j = d_j (1 + j), so ∂λ_j/∂d_i = δ_ij (1 + j)."""
+    lam = 1.0 + np.arange(k)
+    w = np.exp(-(lam - 1.0) / tau)
+    w /= w.sum()
+    return -np.concatenate([w * lam, np.zeros(k)])
+
+
+def test_the_gradient_survives_an_overflowing_eigenvector_inverse():
+    k, tau = 40, 0.1
+    a = chain(k, 1e9)
+    # the premise: the inverse of the eigenvector matrix gives a NaN gradient
+    lam, right = np.linalg.eig(a)
+    w = np.exp(-(lam.real - lam.real.min()) / tau)
+    with np.errstate(all="ignore"):
+        old = (np.linalg.inv(right).T * (a @ right)) @ (w / w.sum())
+    assert not np.all(np.isfinite(old))
+
+    soft = _ipopt._SoftMin(a, 10.0)
+    soft.tau = tau
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        value, grad = soft(np.concatenate([np.ones(k), np.zeros(k)]))
+    assert value == pytest.approx(-1.0, abs=1e-4)
+    np.testing.assert_allclose(grad, exact_gradient(k, tau), rtol=0, atol=1e-12)
+    assert soft.unrepresentable == 0
+
+
+def test_the_gradient_matches_finite_differences_on_a_random_team():
+    rng = np.random.default_rng(1)
+    edges = lapform.random_two_rooted(30, extra=30, seed=1)
+    lap = lapform.design_weights(edges, rng.normal(size=30) + 1j * rng.normal(size=30))
+    a = lap.dense()[2:, 2:]
+    k = a.shape[0]
+    d = rng.uniform(1, 10, k) * np.exp(2j * np.pi * rng.random(k))
+    x = np.concatenate([d.real, d.imag])
+    soft = _ipopt._SoftMin(a, 10.0)
+    soft.tau = 0.02 * float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a))))
+    _, grad = soft(x)
+    for _ in range(3):
+        p = rng.normal(size=2 * k)
+        p /= np.linalg.norm(p)
+        soft._cache = (None, None)
+        up = soft(x + 1e-6 * p)[0]
+        soft._cache = (None, None)
+        down = soft(x - 1e-6 * p)[0]
+        assert grad @ p == pytest.approx((up - down) / 2e-6, rel=1e-5, abs=1e-9)
+
+
+def test_ipopt_reaches_the_chains_best_margin():
+    # with the overflowing inverse every run ended at once (Invalid_Number_Detected)
+    k = 40
+    starts = [np.ones(k, dtype=complex), np.full(k, 2.0 + 1j)]
+    d, margin, *_ = _ipopt.design(chain(k, 1e9), 10.0, starts, deadline=time.perf_counter() + 60)
+    assert margin == pytest.approx(10.0, rel=1e-6)  # λ_1 = d_1 · 1 with |d_1| <= 10
+    assert np.abs(d).max() <= 10.0 * (1 + 1e-9)
+
+
+def test_an_unrepresentable_gradient_is_counted_not_printed(capfd):
+    # sub = 1e9 over 50 robots: the vectors of the weighed eigenvalues no longer overlap
+    # in floating point, so some gradients are NaN on purpose and end their IPOPT runs
+    g = lapform.design_gains(
+        chain_laplacian(50, 1e9), method="nlp", nlp_solver="ipopt", bound=10, starts=1
+    )
+    err = capfd.readouterr().err
+    assert "NaN detected" not in err
+    assert any("not representable" in note for note in g.notes), g.notes
+    assert "Invalid_Number_Detected" in g.stats.status
+    assert g.stats.evaluations > 0
+    assert g.margin > 0
