@@ -676,16 +676,21 @@ def _apply_fault(settings: dict, case: Case, edges, shape, positions):
 
 
 def _run_case(settings: dict, case: tuple) -> list[str]:
-    """One case's row as table cells; never raises for an error inside the pipeline."""
-    import warnings
+    """One case's row as table cells; never raises for an error inside the pipeline.
 
+    It runs on Dask worker threads, so it touches no process-wide state: numpy's
+    floating-point warnings are turned off with ``np.errstate`` (per thread), and the
+    warnings module's filters are left alone (``catch_warnings`` swaps them for the
+    whole process). The local cluster's workers ignore warnings from the start instead
+    (``_quiet_warnings_plugin``); a scheduler's own workers log them.
+    """
+    import numpy as np
     from threadpoolctl import threadpool_limits
 
     case = Case(*case)
     row = _case_row(case)
     try:
-        with threadpool_limits(limits=1), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with threadpool_limits(limits=1), np.errstate(all="ignore"):
             _pipeline(settings, case, row)
     except Exception as err:
         row["cause"] = "error"
@@ -723,16 +728,47 @@ def _error_cells(case: Case, err: BaseException) -> list[str]:
     return [_text(row[name]) for name in NAMES]
 
 
+def _scenario(settings: dict, case: Case, edges, shape, gain_seed: int):
+    """The case's team as a scenario: its graph senses positions and velocities alike."""
+    from .formation import Formation
+    from .graph import as_edge_list
+    from .scenario import Scenario
+
+    n = shape.size
+    g = settings["gains"]
+    graph = as_edge_list(edges, n=n)
+    return Scenario(
+        name=case.id,
+        leaders=(0, 1),
+        formation=Formation(shape),
+        position_graph=graph,
+        velocity_graph=graph,
+        # verified below, so that a failed check is a recorded verdict with its residual
+        weight_options={"check": False},
+        gain_options={
+            "bound": case.bound,
+            "seed": gain_seed,
+            "method": g["method"],
+            "starts": g["starts"],
+            "effort": g["effort"],
+            "slack": g["slack"],
+            "time_budget": g["time_budget"],
+            "delay": case.delay or None,
+            "sample_period": case.sample_period or None,
+        },
+        source=f"case {case.id}",
+    )
+
+
 def _pipeline(settings: dict, case: Case, row: dict) -> None:
     import numpy as np
 
+    from . import _build
     from ._certify import certify
     from ._simulate import simulate
     from .exceptions import DegenerateDesignError, GraphConditionError, InfeasibleError
     from .gains import design_gains
     from .graph import check_two_rooted
-    from .system import FormationSystem
-    from .weights import design_weights, velocity_laplacian
 
     edges, shape, positions, gain_seed = _team(settings, case)
     edges, shape, positions, detail = _apply_fault(settings, case, edges, shape, positions)
@@ -747,8 +783,10 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         row["cause"] = "not two-rooted"
         row["reason"] = tr.witness.explain(tr.roots)
         return
+    # the steps of build_system one by one, each failure recorded with its cause
+    scenario = _scenario(settings, case, edges, shape, gain_seed)
     try:
-        lap = design_weights(edges, shape, leaders=(0, 1), check=False)
+        lap, _, _ = _build._weights(scenario)
     except (DegenerateDesignError, GraphConditionError, InfeasibleError) as err:
         row.update(weights_ok=False, cause="weights", reason=str(err))
         return
@@ -759,26 +797,13 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         row.update(cause="weights", reason="; ".join(check.problems))
         return
     try:
-        h = velocity_laplacian(edges, n=n, leaders=(0, 1))
+        h = _build._velocity(scenario)
     except GraphConditionError as err:
         row.update(cause="velocity graph", reason=str(err))
         return
-    h = h.toarray() if hasattr(h, "toarray") else np.asarray(h)
 
-    g = settings["gains"]
     try:
-        gains = design_gains(
-            lap,
-            bound=case.bound,
-            seed=gain_seed,
-            method=g["method"],
-            starts=g["starts"],
-            effort=g["effort"],
-            slack=g["slack"],
-            time_budget=g["time_budget"],
-            delay=case.delay or None,
-            sample_period=case.sample_period or None,
-        )
+        gains = design_gains(lap, **_build._gain_options(scenario))
     except (DegenerateDesignError, InfeasibleError) as err:
         row.update(cause="gains", reason=str(err))
         return
@@ -786,7 +811,7 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         gain_method=gains.method, margin=float(gains.margin), time_capped=gains.stats.time_capped
     )
 
-    system = FormationSystem(lap, gains, h)
+    system = _build._system(scenario, lap, gains, h)
     cert = certify(system)
     row.update(
         stable=bool(cert.stable),
@@ -1002,6 +1027,23 @@ def _quiet_logs() -> Iterator[None]:
             lg.setLevel(level)
 
 
+def _quiet_warnings_plugin():
+    """A Dask worker plugin that ignores every warning in the worker's process.
+
+    Set once when the worker starts, before it runs a case, and never restored: the
+    process belongs to the campaign's local cluster and ends with it.
+    """
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class QuietWarnings(WorkerPlugin):
+        def setup(self, worker):
+            import warnings
+
+            warnings.simplefilter("ignore")
+
+    return QuietWarnings()
+
+
 @contextlib.contextmanager
 def _dask_client(workers, scheduler, timeout, info: dict) -> Iterator[object]:
     """A Dask client: on a new LocalCluster, or connected to ``scheduler``.
@@ -1046,6 +1088,9 @@ def _dask_client(workers, scheduler, timeout, info: dict) -> Iterator[object]:
                     silence_logs=logging.CRITICAL,
                 )
             client = Client(cluster, set_as_default=False)
+            # the campaign's own worker processes: warnings off once, for every worker
+            # (a restarted one too), so no case has to swap the warnings filters
+            client.register_plugin(_quiet_warnings_plugin(), name="lapform-quiet-warnings")
             info.update(where="local cluster", workers=count)
         try:
             yield client
