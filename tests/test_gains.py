@@ -299,3 +299,45 @@ def test_large_dense_design_warns_of_its_memory(monkeypatch):
     lap = lapform.load_scenario("paper-six").position_laplacian
     with pytest.warns(lapform.LapformWarning, match=r"dense 4 x 4 follower block: about"):
         lapform.design_gains(lap, method="ballantine", bound=4)
+
+
+def test_block_triangular_teams_are_designed_block_by_block():
+    # two strongly connected blocks of 4 and 5 followers and single followers between
+    rng = np.random.default_rng(11)
+    n = 16
+    lap = np.zeros((n, n), dtype=complex)
+    for i in range(2, n):
+        src = rng.choice(i, size=2, replace=False)  # hears two earlier agents
+        lap[i, src] = -(rng.normal(size=2) + 1j * rng.normal(size=2))
+    for lo, hi in ((3, 7), (9, 14)):  # back edges close each block into a cycle
+        lap[lo, hi - 1] = -(rng.normal() + 1j * rng.normal())
+    np.fill_diagonal(lap, 0)
+    lap[np.arange(2, n), np.arange(2, n)] = -lap[2:].sum(axis=1)
+    g = lapform.design_gains(lap, bound=5.0)
+    a = lap[2:, 2:]
+    lam = np.linalg.eigvals(g.d[2:, None] * a)
+    assert g.margin == pytest.approx(lam.real.min(), rel=1e-12)
+    assert np.abs(g.d).max() <= 5.0 * (1 + 1e-12)
+    assert any("block by block" in note for note in g.notes)
+    # the single followers get the exactly optimal gain: eigenvalue 5·|a_ii|
+    singles = [i for i in range(2, n) if not (3 <= i < 7 or 9 <= i < 14)]
+    for i in singles:
+        assert g.d[i] * lap[i, i] == pytest.approx(5.0 * abs(lap[i, i]), rel=1e-12)
+    # each block is designed as it would be alone
+    for lo, hi in ((3, 7), (9, 14)):
+        sub = lap[np.ix_([0, 1, *range(lo, hi)], [0, 1, *range(lo, hi)])].copy()
+        np.fill_diagonal(sub, 0)
+        sub[2:, 2:] = lap[lo:hi, lo:hi] - np.diag(np.diag(lap[lo:hi, lo:hi]))
+        sub[2:, 0] = -np.diag(lap[lo:hi, lo:hi]) - sub[2:, 2:].sum(axis=1)
+        sub[np.arange(2, sub.shape[0]), np.arange(2, sub.shape[0])] = np.diag(lap[lo:hi, lo:hi])
+        alone = lapform.design_gains(sub, bound=5.0)
+        np.testing.assert_array_equal(g.d[lo:hi], alone.d[2:])
+
+
+def test_a_region_holds_on_every_block_of_an_acyclic_team():
+    rng = np.random.default_rng(2)
+    edges = lapform.random_two_rooted(30, extra=0, seed=rng)
+    lap = lapform.design_weights(edges, rng.normal(size=30) + 1j * rng.normal(size=30))
+    g = lapform.design_gains(lap, bound=10.0, sample_period=0.05)
+    assert g.max_sample_period >= 0.05 * 1.1 * (1 - 1e-9)
+    assert g.margin > 0 and not g.region.violations(g.eigenvalues)

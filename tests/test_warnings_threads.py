@@ -37,10 +37,10 @@ def lapform_swaps(monkeypatch) -> list[str]:
 
 
 def inaccurate_team():
-    """A 12-robot team whose Hermitian-part SDP ends OPTIMAL_INACCURATE in Clarabel."""
+    """A 16-robot team whose Hermitian-part SDP ends OPTIMAL_INACCURATE in Clarabel."""
     rng = np.random.default_rng(3)
-    edges = lapform.random_two_rooted(12, extra=12, seed=3)
-    return lapform.design_weights(edges, rng.normal(size=12) + 1j * rng.normal(size=12))
+    edges = lapform.random_two_rooted(16, extra=16, seed=3)
+    return lapform.design_weights(edges, rng.normal(size=16) + 1j * rng.normal(size=16))
 
 
 def test_the_sdp_design_neither_warns_nor_swaps_filters(lapform_swaps):

@@ -56,33 +56,80 @@ def pivot_order(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return order, pivots
 
 
+#: Followers above which the constructions check stability once per chunk of followers
+#: instead of after each one (each check is an eigenvalue problem of the leading block,
+#: so per-follower checks cost O(k⁴)).
+CHUNKED_ABOVE = 200
+#: Number of chunks (so of checks, when every chunk passes) of a chunked construction.
+CHUNKS = 32
+
+
+def chunk_size(k: int) -> int:
+    """Followers added between two stability checks: 1 up to CHUNKED_ABOVE, then k/CHUNKS."""
+    return 1 if k <= CHUNKED_ABOVE else -(-k // CHUNKS)
+
+
+def _induction(block_of, k: int, first, propose, tries: int, what: str):
+    """Ballantine's induction with one stability check per chunk of followers.
+
+    ``propose(m, mu)`` gives follower m's gain and its halving factor from the current
+    margin estimate; ``block_of(m)`` the leading (m+1)-block. A chunk is accepted when the
+    leading block at its end is stable; otherwise it is redone one follower at a time,
+    halving each gain until its leading block is stable. Returns ``(d, margin, solves)``.
+    """
+    d = np.zeros(k, dtype=complex)
+    solves = 0
+    d[0], mu = first
+    size = chunk_size(k)
+    m = 1
+    while m < k:
+        end = min(k, m + size)
+        if end - m > 1:
+            for j in range(m, end):
+                d[j] = propose(j, mu)
+            new = _margin(block_of(end - 1), d[:end])
+            solves += 1
+            if new > 0:
+                mu, m = new, end
+                continue
+        for j in range(m, end):
+            g = propose(j, mu)
+            for _ in range(tries):
+                d[j] = g
+                new = _margin(block_of(j), d[: j + 1])
+                solves += 1
+                if new > 0:
+                    break
+                g *= 0.5
+            else:
+                raise InfeasibleError(
+                    f"{what} could not stabilise the leading {j + 1}×{j + 1} block of L_ff "
+                    f"even with a gain of {abs(g):.1e}; L_ff is numerically ill-conditioned"
+                )
+            mu = new
+        m = end
+    return d, mu, solves
+
+
 def pivoted(a: np.ndarray, bound: float) -> tuple[np.ndarray, np.ndarray, int]:
     """Follower gains by Ballantine's induction; returns (d_f, order, eigen-solves)."""
     k = a.shape[0]
     order, pivots = pivot_order(a)
     b = a[np.ix_(order, order)]
-    d = np.empty(k, dtype=complex)
-    d[0] = np.conj(pivots[0]) / abs(pivots[0])
-    mu = abs(pivots[0])
-    solves = 0
-    for m in range(1, k):
-        phase = np.conj(pivots[m]) / abs(pivots[m])
-        t = mu / abs(pivots[m])  # the new eigenvalue ≈ t·|pivot|: balance it with the rest
-        block = b[: m + 1, : m + 1]
-        for _ in range(80):
-            d[m] = t * phase
-            new = _margin(block, d[: m + 1])
-            solves += 1
-            if new > 0:
-                break
-            t *= 0.5
-        else:
-            raise InfeasibleError(
-                f"Ballantine's construction could not stabilise the leading {m + 1}×{m + 1} "
-                f"block (follower order {order[: m + 1].tolist()}) even with a gain of {t:.1e}; "
-                f"L_ff is numerically ill-conditioned"
-            )
-        mu = new
+    phases = np.conj(pivots) / np.abs(pivots)
+
+    def propose(m, mu):
+        # the new eigenvalue ≈ t·|pivot|: balance it with the rest
+        return (mu / abs(pivots[m])) * phases[m]
+
+    d, _, solves = _induction(
+        lambda m: b[: m + 1, : m + 1],
+        k,
+        (phases[0], abs(pivots[0])),
+        propose,
+        80,
+        f"Ballantine's construction (follower order {order[:8].tolist()}...)",
+    )
     out = np.empty(k, dtype=complex)
     out[order] = d
     return out * (bound / np.abs(out).max()), order, solves
@@ -105,20 +152,14 @@ def plain(a: np.ndarray, bound: float) -> tuple[np.ndarray, int]:
                 f"natural follower order; use the pivoted construction"
             )
         m[s + 1 :, s + 1 :] -= np.outer(m[s + 1 :, s], m[s, s + 1 :]) / pivots[s]
-    d = np.zeros(k, dtype=complex)
-    solves = 0
-    for s in range(k):
-        e = 1.0
-        phase = np.conj(pivots[s]) / abs(pivots[s])
-        for _ in range(200):
-            d[s] = e * phase
-            solves += 1
-            if _margin(a[: s + 1, : s + 1], d[: s + 1]) > 0:
-                break
-            e *= 0.5
-        else:
-            raise InfeasibleError(
-                f"the plain Ballantine construction could not stabilise the leading "
-                f"{s + 1}x{s + 1} block of L_ff; L_ff is numerically ill-conditioned"
-            )
+    phases = np.conj(pivots) / np.abs(pivots)
+    # the first gain is stable as it is: d_0·a_00 = |a_00| > 0
+    d, _, solves = _induction(
+        lambda s: a[: s + 1, : s + 1],
+        k,
+        (phases[0], 1.0),
+        lambda s, mu: phases[s],
+        200,
+        "the plain Ballantine construction",
+    )
     return d * (bound / np.abs(d).max()), solves

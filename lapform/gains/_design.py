@@ -42,10 +42,28 @@ DENSE_BYTES_PER_ENTRY = 96
 def default_effort(k: int) -> int:
     """Eigen-decompositions ``"nlp"`` may spend on k followers by default.
 
-    4000 up to k = 64, then 4000·64/k (at least 800), so the default design of a
-    60-robot team takes a few seconds and a 120-robot team about 20 s on one core.
+    4000 up to k = 64, then 4000·64/k up to k = 128 (so the default design of a 60-robot
+    team takes a few seconds and a 120-robot team about 20 s on one core), then
+    2000·(128/k)³, at least 24: each evaluation costs O(k³), so the default design of a
+    strongly connected block of 250 followers stays under half a minute.
     """
-    return 4000 if k <= 64 else max(800, int(4000 * 64 / k))
+    if k <= 64:
+        return 4000
+    if k <= 128:
+        return int(4000 * 64 / k)
+    return max(24, int(2000 * (128 / k) ** 3))
+
+
+def default_starts(k: int) -> int:
+    """Random starting points of ``"nlp"`` by default: DEFAULT_STARTS, none above 200
+    followers (where the budget of :func:`default_effort` is better spent on the
+    constructive starts)."""
+    return DEFAULT_STARTS if k <= 200 else 0
+
+
+def polish_steps(budget: int) -> int:
+    """Trust-region LP steps after BFGS: 100, fewer when the evaluation budget is small."""
+    return min(100, max(10, budget // 8))
 
 
 @dataclass(frozen=True, eq=False)
@@ -187,7 +205,7 @@ def design_gains(
     bound: float = 10.0,
     seed: int = 0,
     effort: int | None = None,
-    starts: int = DEFAULT_STARTS,
+    starts: int | None = None,
     delay: float | None = None,
     sample_period: float | None = None,
     damping: float | None = None,
@@ -225,8 +243,9 @@ def design_gains(
         Seed of the random starting points; the same inputs and seed give the same D.
     effort : int, optional
         Eigen-decompositions ``"nlp"`` may spend (default :func:`default_effort`).
-    starts : int
-        Random starting points of ``"nlp"`` besides the constructive candidates.
+    starts : int, optional
+        Random starting points of ``"nlp"`` besides the constructive candidates (default
+        6, none above 200 followers).
     delay, sample_period, damping, max_modulus : float, optional
         The deployment region (see :class:`~lapform.gains.Region`).
     slack : float
@@ -294,7 +313,8 @@ def design_gains(
     nlp_solver = as_choice(nlp_solver, "nlp_solver", NLP_SOLVERS)
     bound = as_float(bound, "bound", positive=True)
     seed = as_int(seed, "seed", minimum=0)
-    starts = as_int(starts, "starts", minimum=0, maximum=MAX_STARTS)
+    if starts is not None:
+        starts = as_int(starts, "starts", minimum=0, maximum=MAX_STARTS)
     sdp_iterations = as_int(sdp_iterations, "sdp_iterations", minimum=0)
     if effort is not None:
         effort = as_int(effort, "effort", minimum=1)
@@ -334,7 +354,7 @@ def design_gains(
             float(bound),
             int(seed),
             effort,
-            int(starts),
+            starts,
             region,
             velocity_laplacian,
             nlp_solver,
@@ -344,7 +364,182 @@ def design_gains(
         )
 
 
+def _components(a: np.ndarray) -> list[np.ndarray]:
+    """The strongly connected components of L_ff's graph, as follower positions."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    ncomp, labels = connected_components(sp.csr_array(a != 0), directed=True, connection="strong")
+    order = np.argsort(labels, kind="stable")
+    return np.split(order, np.cumsum(np.bincount(labels, minlength=ncomp))[:-1])
+
+
 def _design(
+    a,
+    f,
+    leaders,
+    method,
+    bound,
+    seed,
+    effort,
+    starts,
+    region,
+    velocity_laplacian,
+    nlp_solver,
+    sdp_iterations,
+    solver,
+    time_cap,
+):
+    args = (method, bound, seed, effort, starts, region, velocity_laplacian, nlp_solver)
+    parts = _components(a)
+    if len(parts) > 1:
+        return _design_by_blocks(a, f, leaders, parts, *args, sdp_iterations, solver, time_cap)
+    return _design_block(a, f, leaders, *args, sdp_iterations, solver, time_cap)
+
+
+def _design_by_blocks(
+    a,
+    f,
+    leaders,
+    parts,
+    method,
+    bound,
+    seed,
+    effort,
+    starts,
+    region,
+    velocity_laplacian,
+    nlp_solver,
+    sdp_iterations,
+    solver,
+    time_cap,
+):
+    """Design each strongly connected block of L_ff on its own.
+
+    In the components' order L_ff is block triangular, so the spectrum of D_f L_ff is
+    the union of the spectra of its diagonal blocks D_b L_bb, and each depends only on
+    that block's gains: the margin is the least of the blocks' margins, and a region
+    holds for the whole when it holds for each block. A one-follower block has the
+    eigenvalue d_i·a_ii, largest in real part at d_i = bound·conj(a_ii)/|a_ii| (exactly
+    optimal), scaled down into the region when it needs. Larger blocks get the whole
+    design (``method``) on their own, with the default effort of their size (or
+    ``effort`` split in proportion to size³).
+    """
+    t0 = time.perf_counter()
+    k = a.shape[0]
+    d_f = np.empty(k, dtype=complex)
+    singles = np.concatenate([p for p in parts if p.size == 1] or [np.zeros(0, dtype=int)])
+    diag = a[singles, singles]
+    if np.any(diag == 0):
+        i = int(f[singles[np.flatnonzero(diag == 0)[0]]])
+        raise DegenerateDesignError(
+            f"follower {i} hears no follower that hears it back and its diagonal entry of "
+            f"L_ff is zero, so L_ff is singular (check rank L = n − 2)"
+        )
+    d1 = bound * np.conj(diag) / np.abs(diag)
+    if region.active and singles.size:
+        caps = region.scale_caps(bound * np.abs(diag) + 0j, each=True)
+        if caps:
+            low = np.minimum.reduce([np.asarray(c, dtype=float) for c in caps.values()])
+            d1 = d1 * np.minimum(1.0, low * (1 - SCALE_SAFETY))
+    d_f[singles] = d1
+    blocks = [p for p in parts if p.size > 1]
+    cubes = np.array([p.size**3 for p in blocks], dtype=float)
+    designs = []
+    notes: list[str] = []
+    deadline = t0 + time_cap
+    for p, cube in zip(blocks, cubes, strict=True):
+        share = None if effort is None else max(1, round(effort * cube / cubes.sum()))
+        sub = a[np.ix_(p, p)]
+        try:
+            g = _design_block(
+                sub,
+                np.arange(2, p.size + 2),
+                (0, 1),
+                method,
+                bound,
+                seed,
+                share,
+                starts,
+                region,
+                None,
+                nlp_solver,
+                sdp_iterations,
+                solver,
+                max(deadline - time.perf_counter(), 0.0),
+            )
+        except LapformError as err:
+            agents = f[p]
+            raise type(err)(
+                f"in the strongly connected block of {p.size} followers "
+                f"{agents[:8].tolist()}{'...' if p.size > 8 else ''}: {err}"
+            ) from None
+        d_f[p] = g.d[2:]
+        designs.append((p, g))
+        notes.extend(n for n in g.notes if n not in notes)
+    lam = np.linalg.eigvals(d_f[:, None] * a)
+    lam = lam[np.argsort(lam.real)]
+    if not lam[0].real > 0:  # pragma: no cover - each block was verified
+        raise InfeasibleError("the block-wise design is not stable; numerical trouble")
+    bad = region.violations(lam)
+    if bad:
+        raise InfeasibleError(
+            f"the design's recomputed spectrum leaves the region ({'; '.join(bad)}); "
+            f"numerical trouble, result discarded"
+        )
+    single_margin = float((d1 * diag).real.min()) if singles.size else math.inf
+    worst = min(designs, key=lambda pg: pg[1].margin, default=None)
+    binding = worst[1] if worst is not None and worst[1].margin < single_margin else None
+    sizes = sorted((p.size for p in blocks), reverse=True)
+    notes.insert(
+        0,
+        f"designed block by block over the {len(parts)} strongly connected components of "
+        f"the follower graph ({singles.size} single followers"
+        + (
+            f", blocks of {', '.join(map(str, sizes[:5]))}{'...' if len(sizes) > 5 else ''}"
+            if sizes
+            else ""
+        )
+        + "); the margin is set by "
+        + ("a single follower" if binding is None else f"the block of {worst[0].size}"),
+    )
+    if velocity_laplacian is not None:
+        notes += _velocity_notes(velocity_laplacian, leaders, region)
+    d = np.ones(k + 2, dtype=complex)
+    d[f] = d_f
+    subs = [g.stats for _, g in designs]
+    timed_out = any(st.time_capped for st in subs)
+    stats = SolverStats(
+        solver="constructive" if binding is None else binding.stats.solver,
+        status="; ".join(dict.fromkeys(st.status for st in subs)) or "closed form",
+        solve_time=time.perf_counter() - t0,
+        iterations=sum(st.iterations for st in subs),
+        problems=sum(st.problems for st in subs) + (1 if singles.size else 0),
+        evaluations=sum(st.evaluations for st in subs),
+        time_capped=timed_out,
+    )
+    return GainDesign(
+        d=d,
+        margin=float(lam[0].real),
+        method=(
+            binding.method
+            if binding is not None
+            else ("conjugate-phase" if method == "auto" else method)
+        ),
+        bound=bound,
+        leaders=leaders,
+        eigenvalues=lam,
+        stats=stats,
+        region=region,
+        lower_bound=None,
+        candidates={} if binding is None else dict(binding.candidates),
+        order=None,
+        notes=tuple(notes),
+        **spectrum_limits(lam),
+    )
+
+
+def _design_block(
     a,
     f,
     leaders,
@@ -420,7 +615,11 @@ def _design(
         rng = np.random.default_rng(seed)
         order_names = [c for c in candidates if math.isfinite(candidates[c])]
         order_names.sort(key=lambda c: -candidates[c])  # best first; ties keep order
-        pts = [points[c] for c in order_names]
+        pts = []
+        for c in order_names:  # a candidate equal to a better one adds no start
+            if not any(np.array_equal(points[c], q) for q in pts):
+                pts.append(points[c])
+        starts = default_starts(k) if starts is None else starts
         pts += [0.5 * bound * np.exp(2j * np.pi * rng.random(k)) for _ in range(starts)]
         budget = default_effort(k) if effort is None else effort
         if nlp_solver == "bfgs":
@@ -430,7 +629,9 @@ def _design(
             evaluations += obj.evals
             timed_out |= obj.timed_out
             if d_n is not None and not region.active:
-                d_n, _, steps = _slp.slp_polish(a, bound, d_n, deadline=deadline, max_iter=100)
+                d_n, _, steps = _slp.slp_polish(
+                    a, bound, d_n, deadline=deadline, max_iter=polish_steps(budget)
+                )
                 iterations += steps
             status = "BFGS: effort spent" if obj.evals >= budget else "BFGS: converged"
         else:

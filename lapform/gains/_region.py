@@ -92,21 +92,25 @@ class Region:
             v is not None for v in (self.delay, self.sample_period, self.damping, self.max_modulus)
         )
 
-    def scale_caps(self, lam: np.ndarray) -> dict[str, float]:
+    def scale_caps(self, lam: np.ndarray, *, each: bool = False) -> dict:
         """For each scaling condition, the largest factor s with s·λ inside it.
 
-        Assumes every Re λ > 0. Conditions not set are left out.
+        Assumes every Re λ > 0. Conditions not set are left out. With ``each``, arrays
+        of the factor for every eigenvalue on its own instead of the spectrum's minimum.
         """
         r = np.abs(lam)
+        low = (lambda v: v) if each else (lambda v: float(np.min(v)))
         caps = {}
         if self.delay is not None:
             tau = self.delay * (1 + self.slack)
-            caps["delay"] = float(np.min((HALF_PI - np.abs(np.angle(lam))) / (tau * r)))
+            caps["delay"] = low((HALF_PI - np.abs(np.angle(lam))) / (tau * r))
         if self.sample_period is not None:
             h = self.sample_period * (1 + self.slack)
-            caps["sample_period"] = float(np.min(2 * lam.real / (h * r**2)))
+            caps["sample_period"] = low(2 * lam.real / (h * r**2))
         if self.max_modulus is not None:
-            caps["max_modulus"] = float(self.max_modulus / r.max())
+            caps["max_modulus"] = (
+                self.max_modulus / r if each else float(self.max_modulus / r.max())
+            )
         return caps
 
     def scale_factor(self, lam: np.ndarray, *, safety: float = 0.0) -> float | None:
