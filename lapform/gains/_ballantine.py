@@ -64,6 +64,11 @@ CHUNKED_ABOVE = 200
 CHUNKS = 32
 
 
+#: Smallest gain, relative to the largest so far, the induction tries before giving up:
+#: below it the eigenvalues it adds are lost in the others' roundoff.
+TINY_GAIN = 1e-13
+
+
 def chunk_size(k: int) -> int:
     """Followers added between two stability checks: 1 up to CHUNKED_ABOVE, then k/CHUNKS."""
     return 1 if k <= CHUNKED_ABOVE else -(-k // CHUNKS)
@@ -95,6 +100,12 @@ def _induction(block_of, k: int, first, propose, tries: int, what: str):
         for j in range(m, end):
             g = propose(j, mu)
             for _ in range(tries):
+                if abs(g) < TINY_GAIN * float(np.abs(d[:j]).max()):
+                    raise InfeasibleError(
+                        f"{what} needs a gain below {TINY_GAIN:.0e} of the largest one at "
+                        f"follower {j + 1} of {k}: its margins have decayed below roundoff, "
+                        f"so the construction cannot continue in floating point"
+                    )
                 d[j] = g
                 new = _margin(block_of(j), d[: j + 1])
                 solves += 1
