@@ -693,3 +693,30 @@ def random_two_rooted(n: int, *, extra: int = 0, seed=None) -> np.ndarray:
     src, dst = np.concatenate(src), np.concatenate(dst)
     key = np.unique(src * np.int64(n) + dst)
     return np.column_stack([key // n, key % n])
+
+
+def strong_blocks(mat) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The strongly connected components of a square matrix's sparsity graph.
+
+    Edge i → j for every nonzero ``mat[i, j]``; in the components' order the matrix is
+    block triangular, so its spectrum and determinant are its diagonal blocks'.
+
+    Returns
+    -------
+    singles : ndarray of int
+        The indices that are a component of their own (1 × 1 blocks).
+    order : ndarray of int
+        Every index, grouped by component in scipy's label order.
+    blocks : list of ndarray of int
+        The components of two or more indices.
+    """
+    ncomp, labels = csgraph.connected_components(
+        sp.csr_array(mat != 0), directed=True, connection="strong"
+    )
+    sizes = np.bincount(labels, minlength=ncomp)
+    order = np.argsort(labels, kind="stable")
+    ends = np.cumsum(sizes)
+    big = np.flatnonzero(sizes > 1)
+    blocks = [order[ends[c] - sizes[c] : ends[c]] for c in big]
+    singles = order[np.repeat(sizes == 1, sizes)]
+    return singles, order, blocks

@@ -52,22 +52,17 @@ def _min_real_eig(mat, dense_block: int = EIG_DENSE_BLOCK) -> float | None:
     vertices give their diagonal entry, blocks up to ``dense_block`` dense eigenvalues,
     larger ones ARPACK (``None`` when it does not converge).
     """
-    from scipy.sparse.csgraph import connected_components
     from scipy.sparse.linalg import ArpackNoConvergence, eigs
 
+    from .graph import strong_blocks
+
     m = sp.csr_array(mat)
-    k = m.shape[0]
-    if k == 0:
+    if m.shape[0] == 0:
         return np.inf
-    ncomp, labels = connected_components(m != 0, directed=True, connection="strong")
-    sizes = np.bincount(labels, minlength=ncomp)
-    single = sizes[labels] == 1
+    singles, _, blocks = strong_blocks(m)
     diag = m.diagonal()
-    best = float(diag[single].real.min()) if single.any() else np.inf
-    order = np.argsort(labels, kind="stable")
-    ends = np.cumsum(sizes)
-    for c in np.flatnonzero(sizes > 1):
-        idx = order[ends[c] - sizes[c] : ends[c]]
+    best = float(diag[singles].real.min()) if singles.size else np.inf
+    for idx in blocks:
         block = m[idx][:, idx]
         if idx.size <= dense_block:
             low = float(np.linalg.eigvals(block.toarray()).real.min())

@@ -577,11 +577,10 @@ def _sparse_lu(ff) -> spla.SuperLU:
     own LU: it is factorised in that order without pivoting, with no fill-in. Otherwise
     SuperLU with its default column ordering (COLAMD) and partial pivoting.
     """
-    from scipy.sparse.csgraph import connected_components
+    from .graph import strong_blocks
 
-    ncomp, labels = connected_components(ff != 0, directed=True, connection="strong")
-    if ncomp == ff.shape[0]:
-        order = np.argsort(labels)
+    _, order, blocks = strong_blocks(ff)
+    if not blocks:
         tri = sp.csc_array(ff[order][:, order])
         for part in (sp.triu(tri, 1), sp.tril(tri, -1)):
             if part.nnz == 0:
@@ -675,18 +674,15 @@ def _blockwise_nonsingular(ff: sp.csc_array, rank_tol: float) -> str | None:
     ones must have σ_min/σ_max above ``rank_tol``. Cost: O(nnz) for the components plus
     the blocks' own work, so a DAG of 10⁴ followers takes milliseconds.
     """
-    from scipy.sparse.csgraph import connected_components
+    from .graph import strong_blocks
 
     k = ff.shape[0]
-    ncomp, labels = connected_components(ff != 0, directed=True, connection="strong")
-    sizes = np.bincount(labels, minlength=ncomp)
-    diag = ff.diagonal()
-    single = sizes[labels] == 1
-    if np.any(diag[single] == 0):
+    singles, _, blocks = strong_blocks(ff)
+    ncomp = singles.size + len(blocks)
+    if np.any(ff.diagonal()[singles] == 0):
         return None
     exact = numeric = 0
-    for comp in np.flatnonzero(sizes > 1).tolist():
-        idx = np.flatnonzero(labels == comp)
+    for idx in blocks:
         block = ff[np.ix_(idx, idx)].toarray()
         if idx.size <= EXACT_BLOCK:
             from . import _exact
@@ -706,7 +702,7 @@ def _blockwise_nonsingular(ff: sp.csc_array, rank_tol: float) -> str | None:
             if not (sv[-1] > rank_tol * sv[0]):
                 return None
             numeric += 1
-    parts = [f"{int(np.sum(single))} one-follower blocks with nonzero diagonals"]
+    parts = [f"{singles.size} one-follower blocks with nonzero diagonals"]
     if exact:
         parts.append(f"{exact} blocks with an exact nonzero determinant")
     if numeric:

@@ -364,16 +364,6 @@ def design_gains(
         )
 
 
-def _components(a: np.ndarray) -> list[np.ndarray]:
-    """The strongly connected components of L_ff's graph, as follower positions."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    ncomp, labels = connected_components(sp.csr_array(a != 0), directed=True, connection="strong")
-    order = np.argsort(labels, kind="stable")
-    return np.split(order, np.cumsum(np.bincount(labels, minlength=ncomp))[:-1])
-
-
 def _design(
     a,
     f,
@@ -391,8 +381,11 @@ def _design(
     time_cap,
 ):
     args = (method, bound, seed, effort, starts, region, velocity_laplacian, nlp_solver)
-    parts = _components(a)
-    if len(parts) > 1:
+    from ..graph import strong_blocks
+
+    singles, _, blocks = strong_blocks(a)
+    if singles.size + len(blocks) > 1:
+        parts = (singles, blocks)
         return _design_by_blocks(a, f, leaders, parts, *args, sdp_iterations, solver, time_cap)
     return _design_block(a, f, leaders, *args, sdp_iterations, solver, time_cap)
 
@@ -428,7 +421,7 @@ def _design_by_blocks(
     t0 = time.perf_counter()
     k = a.shape[0]
     d_f = np.empty(k, dtype=complex)
-    singles = np.concatenate([p for p in parts if p.size == 1] or [np.zeros(0, dtype=int)])
+    singles, blocks = parts
     diag = a[singles, singles]
     if np.any(diag == 0):
         i = int(f[singles[np.flatnonzero(diag == 0)[0]]])
@@ -443,7 +436,6 @@ def _design_by_blocks(
             low = np.minimum.reduce([np.asarray(c, dtype=float) for c in caps.values()])
             d1 = d1 * np.minimum(1.0, low * (1 - SCALE_SAFETY))
     d_f[singles] = d1
-    blocks = [p for p in parts if p.size > 1]
     cubes = np.array([p.size**3 for p in blocks], dtype=float)
     designs = []
     notes: list[str] = []
@@ -493,7 +485,8 @@ def _design_by_blocks(
     sizes = sorted((p.size for p in blocks), reverse=True)
     notes.insert(
         0,
-        f"designed block by block over the {len(parts)} strongly connected components of "
+        f"designed block by block over the {singles.size + len(blocks)} strongly connected "
+        f"components of "
         f"the follower graph ({singles.size} single followers"
         + (
             f", blocks of {', '.join(map(str, sizes[:5]))}{'...' if len(sizes) > 5 else ''}"
