@@ -16,6 +16,8 @@ References
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ..exceptions import DegenerateDesignError, InfeasibleError
@@ -68,13 +70,20 @@ CHUNKS = 32
 #: below it the eigenvalues it adds are lost in the others' roundoff.
 TINY_GAIN = 1e-13
 
+#: Eigen-solve budget of a chunked construction (above CHUNKED_ABOVE followers), in units
+#: of one eigenvalue problem of the whole block: a check of the leading m-block costs
+#: (m/k)³ units. 32 chunk checks cost about 8 units; a construction whose chunks keep
+#: failing (its margins decaying towards roundoff) is stopped at this count instead of
+#: redoing hundreds of followers one eigen-solve at a time.
+CHUNKED_BUDGET = 24.0
+
 
 def chunk_size(k: int) -> int:
     """Followers added between two stability checks: 1 up to CHUNKED_ABOVE, then k/CHUNKS."""
     return 1 if k <= CHUNKED_ABOVE else -(-k // CHUNKS)
 
 
-def _induction(block_of, k: int, first, propose, tries: int, what: str):
+def _induction(block_of, k: int, first, propose, tries: int, what: str, deadline: float):
     """Ballantine's induction with one stability check per chunk of followers.
 
     ``propose(m, mu)`` gives follower m's gain and its halving factor from the current
@@ -86,12 +95,28 @@ def _induction(block_of, k: int, first, propose, tries: int, what: str):
     solves = 0
     d[0], mu = first
     size = chunk_size(k)
+    cost = 0.0  # in whole-block eigen-solves; only counted for chunked constructions
+
+    def spend(m):
+        nonlocal cost
+        if time.perf_counter() > deadline:
+            raise InfeasibleError(f"{what} stopped at follower {m + 1} of {k} by the time cap")
+        if size == 1:
+            return
+        cost += ((m + 1) / k) ** 3
+        if cost > CHUNKED_BUDGET:
+            raise InfeasibleError(
+                f"{what} stopped at follower {m + 1} of {k}: its chunk checks kept failing "
+                f"and it spent its budget of {CHUNKED_BUDGET:g} whole-block eigen-solves"
+            )
+
     m = 1
     while m < k:
         end = min(k, m + size)
         if end - m > 1:
             for j in range(m, end):
                 d[j] = propose(j, mu)
+            spend(end - 1)
             new = _margin(block_of(end - 1), d[:end])
             solves += 1
             if new > 0:
@@ -107,6 +132,7 @@ def _induction(block_of, k: int, first, propose, tries: int, what: str):
                         f"so the construction cannot continue in floating point"
                     )
                 d[j] = g
+                spend(j)
                 new = _margin(block_of(j), d[: j + 1])
                 solves += 1
                 if new > 0:
@@ -122,7 +148,9 @@ def _induction(block_of, k: int, first, propose, tries: int, what: str):
     return d, mu, solves
 
 
-def pivoted(a: np.ndarray, bound: float) -> tuple[np.ndarray, np.ndarray, int]:
+def pivoted(
+    a: np.ndarray, bound: float, *, deadline: float = float("inf")
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Follower gains by Ballantine's induction; returns (d_f, order, eigen-solves)."""
     k = a.shape[0]
     order, pivots = pivot_order(a)
@@ -140,13 +168,14 @@ def pivoted(a: np.ndarray, bound: float) -> tuple[np.ndarray, np.ndarray, int]:
         propose,
         80,
         f"Ballantine's construction (follower order {order[:8].tolist()}...)",
+        deadline,
     )
     out = np.empty(k, dtype=complex)
     out[order] = d
     return out * (bound / np.abs(out).max()), order, solves
 
 
-def plain(a: np.ndarray, bound: float) -> tuple[np.ndarray, int]:
+def plain(a: np.ndarray, bound: float, *, deadline: float = float("inf")) -> tuple[np.ndarray, int]:
     """The textbook construction: natural order, d_m = e·phase, e = 1 halved until stable.
 
     Returns ``(d_f, eigen-solves)``; raises DegenerateDesignError on a zero leading minor.
@@ -172,5 +201,87 @@ def plain(a: np.ndarray, bound: float) -> tuple[np.ndarray, int]:
         lambda s, mu: phases[s],
         200,
         "the plain Ballantine construction",
+        deadline,
     )
     return d * (bound / np.abs(d).max()), solves
+
+
+#: Largest block the nested construction polishes after joining its two halves.
+NESTED_POLISH_MAX = 256
+#: Eigen-decompositions of each such polish (BFGS on the margin, see ``_bfgs``).
+NESTED_POLISH_EVALS = 100
+
+
+def nested(a: np.ndarray, bound: float, *, deadline: float) -> tuple[np.ndarray, int, int]:
+    """Ballantine's induction by halves over Schur complements; for large blocks.
+
+    Splits the followers into a leading half S and the rest T. With gains
+    diag(D_S, ε·D_T) the spectrum of DA tends, as ε → 0, to that of D_S A_SS together
+    with ε times that of D_T (A_TT − A_TS A_SS⁻¹ A_ST); so D_S stabilising A_SS and D_T
+    stabilising the Schur complement give a stable whole for ε small enough, found by
+    halving from min(1, margin_S / margin_T). Each half is made stable the same way
+    unless its conjugate-phase diagonal already is, and every joined block up to
+    NESTED_POLISH_MAX followers is polished by a counted BFGS run, so the gains do not
+    decay follower by follower as in the one-at-a-time induction. Returns
+    ``(d_f, eigen-solves, polish evaluations)``; raises DegenerateDesignError on a
+    singular leading block and InfeasibleError when the scales fall below roundoff.
+    """
+    from ._bfgs import optimise
+    from ._region import Region
+
+    counts = [0, 0]
+    free = Region()
+
+    def margin(m, d):
+        if time.perf_counter() > deadline:
+            raise InfeasibleError("the nested Ballantine construction was stopped by the time cap")
+        counts[0] += 1
+        return _margin(m, d)
+
+    def rec(m: np.ndarray) -> tuple[np.ndarray, float]:
+        n = m.shape[0]
+        dg = np.diagonal(m)
+        if np.all(np.abs(dg) > 0):
+            d = np.conj(dg) / np.abs(dg)
+            val = margin(m, d)
+            if val > 0:
+                return d, val
+        if n == 1:
+            raise DegenerateDesignError(
+                "a Schur complement of L_ff is zero, so a leading principal minor vanishes "
+                "(check rank L = n − 2)"
+            )
+        h = n // 2
+        d_s, m_s = rec(m[:h, :h])
+        try:
+            sch = m[h:, h:] - m[h:, :h] @ np.linalg.solve(m[:h, :h], m[:h, h:])
+        except np.linalg.LinAlgError:
+            raise DegenerateDesignError(
+                f"a leading {h}×{h} block of L_ff is singular (check rank L = n − 2)"
+            ) from None
+        d_t, m_t = rec(sch)
+        eps = min(1.0, m_s / m_t)
+        top = float(np.abs(d_s).max())
+        while True:
+            if eps * float(np.abs(d_t).max()) < TINY_GAIN * top:
+                raise InfeasibleError(
+                    f"the nested Ballantine construction needs a gain scale below "
+                    f"{TINY_GAIN:.0e} to join two halves of {h} and {n - h} followers: the "
+                    f"margins have decayed below roundoff"
+                )
+            d = np.concatenate([d_s, eps * d_t])
+            val = margin(m, d)
+            if val > 0:
+                break
+            eps *= 0.5
+        if n <= NESTED_POLISH_MAX:
+            scale = float(np.abs(d).max())
+            d, val = d / scale, val / scale
+            d_p, v_p, f = optimise(m, 1.0, free, [d], evals=NESTED_POLISH_EVALS, deadline=deadline)
+            counts[1] += f.evals
+            if d_p is not None and v_p > val:
+                d, val = d_p, v_p
+        return d, val
+
+    d, _ = rec(np.asarray(a, dtype=complex))
+    return d * (bound / np.abs(d).max()), counts[0], counts[1]

@@ -61,8 +61,21 @@ def default_starts(k: int) -> int:
     return DEFAULT_STARTS if k <= 200 else 0
 
 
-def polish_steps(budget: int) -> int:
-    """Trust-region LP steps after BFGS: 100, fewer when the evaluation budget is small."""
+#: Margins below this fraction of the spectrum's radius are compared with the rounding
+#: error of their eigenvalue (and the design is refused when they do not exceed it).
+FRAGILE_MARGIN = 1e-8
+
+#: Followers above which the trust-region LP polish is skipped: each of its steps is an
+#: LP of 8k + 1 rows in 2k variables, 3 s at k = 816 from D = bound·I (and over 20 s from
+#: a nested Ballantine design, whose gains span many decades), for no measured gain.
+SLP_MAX_FOLLOWERS = 300
+
+
+def polish_steps(budget: int, k: int = 0) -> int:
+    """Trust-region LP steps after BFGS: 100, fewer when the evaluation budget is small,
+    none above SLP_MAX_FOLLOWERS followers."""
+    if k > SLP_MAX_FOLLOWERS:
+        return 0
     return min(100, max(10, budget // 8))
 
 
@@ -572,7 +585,7 @@ def _design_block(
 
     # constructive candidates: cheap, always evaluated (they also start "nlp")
     try:
-        d_b, order_b, solves = _ballantine.pivoted(a, bound)
+        d_b, order_b, solves = _ballantine.pivoted(a, bound, deadline=deadline)
         order = tuple(int(v) for v in f[order_b])
         iterations += solves
         offer("ballantine", d_b)
@@ -580,7 +593,7 @@ def _design_block(
         degenerate = err
         notes.append(f"pivoted Ballantine: {err}")
     try:
-        d_p, solves = _ballantine.plain(a, bound)
+        d_p, solves = _ballantine.plain(a, bound, deadline=deadline)
         iterations += solves
         offer("ballantine-plain", d_p)
     except (DegenerateDesignError, InfeasibleError):
@@ -590,6 +603,16 @@ def _design_block(
         diag = np.diagonal(a)
         if np.all(np.abs(diag) > 0):
             offer("conjugate-phase", bound * np.conj(diag) / np.abs(diag))
+    if not any(v > 0 for v in candidates.values()):
+        # nothing simple is stable (large blocks, where the one-at-a-time inductions
+        # lose their margins in roundoff): the induction by halves
+        try:
+            d_h, solves, evals = _ballantine.nested(a, bound, deadline=deadline)
+            iterations += solves
+            evaluations += evals
+            offer("ballantine-nested", d_h)
+        except (DegenerateDesignError, InfeasibleError) as err:
+            notes.append(f"nested Ballantine: {err}")
 
     if method == "sdp":
         from . import _sdp
@@ -621,9 +644,9 @@ def _design_block(
             d_n, _, obj = _bfgs.optimise(a, bound, region, pts, evals=budget, deadline=deadline)
             evaluations += obj.evals
             timed_out |= obj.timed_out
-            if d_n is not None and not region.active:
+            if d_n is not None and not region.active and polish_steps(budget, k):
                 d_n, _, steps = _slp.slp_polish(
-                    a, bound, d_n, deadline=deadline, max_iter=polish_steps(budget)
+                    a, bound, d_n, deadline=deadline, max_iter=polish_steps(budget, k)
                 )
                 iterations += steps
             status = "BFGS: effort spent" if obj.evals >= budget else "BFGS: converged"
@@ -641,24 +664,25 @@ def _design_block(
             status = "IPOPT " + ", ".join(f"{s} x{c}" for s, c in counts.items())
         if d_n is not None:
             offer("nlp", d_n)
-        if time.perf_counter() > deadline:
-            timed_out = True
-
+    if time.perf_counter() > deadline:
+        timed_out = True
     if timed_out:
         notes.append(
             f"the wall-time safety cap ({time_cap:g} s) stopped the design before its "
             f"counts ran out: this result depends on the machine's speed; raise "
             f"time_budget or lower effort"
         )
-    pool = {"ballantine": ("ballantine", "ballantine-plain"), "sdp": ("sdp",), "nlp": ("nlp",)}.get(
-        method, tuple(candidates)
-    )
+    pool = {
+        "ballantine": ("ballantine", "ballantine-plain", "ballantine-nested"),
+        "sdp": ("sdp",),
+        "nlp": ("nlp",),
+    }.get(method, tuple(candidates))
     pool = [c for c in pool if c in candidates]
     if not pool and method == "nlp":
         pool = [c for c in candidates]
     best = max(pool, key=lambda c: candidates[c], default=None)
     if best is None or not candidates[best] > 0:
-        _raise_infeasible(a, points, candidates, region, bound, degenerate)
+        _raise_infeasible(a, points, candidates, region, bound, degenerate, notes)
     d_f = points[best]
     over = float(np.abs(d_f).max()) / bound
     if over > 1:
@@ -671,6 +695,8 @@ def _design_block(
             f"the design's recomputed spectrum leaves the region ({'; '.join(bad)}); "
             f"numerical trouble, result discarded"
         )
+    if lam[0].real < FRAGILE_MARGIN * float(np.abs(lam).max()):
+        notes.append(_fragility_note(a, d_f, lam[0]))
     if velocity_laplacian is not None:
         notes += _velocity_notes(velocity_laplacian, leaders, region)
     d = np.ones(n, dtype=complex)
@@ -704,15 +730,46 @@ def _design_block(
     )
 
 
-def _raise_infeasible(a, points, candidates, region, bound, degenerate):
+def _fragility_note(a, d_f, lam0) -> str:
+    """Compare a tiny margin with the rounding error of its eigenvalue; raise if below."""
+    import scipy.linalg
+
+    m = d_f[:, None] * a
+    w, vl, vr = scipy.linalg.eig(m, left=True, right=True)
+    j = int(np.argmin(np.abs(w - lam0)))
+    x, y = vr[:, j], vl[:, j]
+    kappa = float(np.linalg.norm(x) * np.linalg.norm(y) / max(abs(np.vdot(y, x)), 1e-300))
+    err = kappa * np.finfo(float).eps * float(np.linalg.norm(m))
+    mags = np.abs(d_f)
+    if not lam0.real > err:
+        raise InfeasibleError(
+            f"the best design's margin {lam0.real:.3g} is within the rounding error "
+            f"{err:.2g} of its eigenvalue (condition {kappa:.3g}): stability cannot be "
+            f"decided in floating point; design weights whose L_ff is better conditioned"
+        )
+    return (
+        f"numerically fragile: the margin {lam0.real:.3g} is only {lam0.real / err:.3g} "
+        f"times the rounding-error bound κ·ε·‖D L_ff‖ = {err:.2g} of its eigenvalue "
+        f"(κ = {kappa:.3g}), and the gains span |d| = {mags.min():.2g} to "
+        f"{mags.max():.2g}: stable, but too slow to use; better-conditioned weights help"
+    )
+
+
+def _raise_infeasible(a, points, candidates, region, bound, degenerate, notes=()):
     finite = {c: v for c, v in candidates.items() if math.isfinite(v)}
     if not region.active or not finite:
         if degenerate is not None and isinstance(degenerate, DegenerateDesignError):
             raise degenerate
         best = max(finite.values(), default=-math.inf)
+        why = "; ".join(notes)
         raise InfeasibleError(
-            f"no stabilising gains found with |d| <= {bound:g} (best margin {best:.3g}); "
-            f"the Laplacian may not be diagonally stabilisable, check rank L = n − 2"
+            f"no stabilising gains found with |d| <= {bound:g} (best margin {best:.3g}). "
+            f"Every leading principal minor of L_ff is nonzero in the pivot order, so a "
+            f"stabilising D exists in exact arithmetic (Ballantine 1970), but the "
+            f"constructions lost it in floating point"
+            + (f" ({why})" if why else "")
+            + "; raise time_budget or effort, or design weights whose L_ff is better "
+            "conditioned"
         )
     # name the binding condition at the best stable point before region scaling
     raw = {c: _margin(a, points[c]) for c in points}

@@ -1,0 +1,153 @@
+"""The whole pipeline on large random teams with follower cycles: gains, certificate, run.
+
+Each team is ``lapform.random_two_rooted(n, extra=n)`` (about one extra follower edge
+per robot, so the followers form one large strongly connected block plus single
+followers), least-norm weights for a random shape, bound 10, default settings. Per team:
+
+- the margin of the uniform gains D = bound·I, the baseline a user would try first;
+- ``design_gains``: wall time, margin, its ratio to the uniform margin when that is
+  stable, the peak memory (tracemalloc) and the method that won;
+- the same design under ``time_budget=CAP`` (default 30 s): the wall time it took
+  against the cap (the cap must hold within 10 %);
+- numeric ``certify`` of the designed system: time and verdict;
+- ``simulate`` of 10^3 samples over 20 s.
+
+Targets (issue "large teams"): n = 300 designed in <= 30 s with >= 1.5x the uniform
+margin where that is stable; n = 1000 stabilised in <= 120 s where the uniform D is not;
+certify n = 300 in <= 5 s and n = 1000 in <= 60 s; the time cap respected within 10 %.
+
+Run ``python analysis/bench_scale.py`` (about 8 minutes on 2 cores); ``--sizes 300``
+for one size, ``--cap 0`` to skip the time-cap runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+import warnings
+
+import numpy as np
+
+import lapform
+from lapform.graph import strong_blocks
+
+BOUND = 10.0
+
+
+def team(n: int, seed: int):
+    rng = np.random.default_rng([seed, n])
+    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
+    shape = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+    lap = lapform.design_weights(edges, shape, leaders=(0, 1))
+    p0 = 3 * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
+    return edges, lap, p0
+
+
+def structure(lap) -> str:
+    ff, _ = lap.blocks()
+    singles, _, blocks = strong_blocks(ff)
+    sizes = sorted((b.size for b in blocks), reverse=True)
+    return f"{singles.size} single + {'/'.join(map(str, sizes)) or '-'}"
+
+
+def row(n: int, seed: int, cap: float) -> dict:
+    edges, lap, p0 = team(n, seed)
+    out = {"n": n, "seed": seed, "blocks": structure(lap)}
+    uniform = lapform.formation_margin(lap, np.full(n, BOUND))
+    out["uniform"] = uniform
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", lapform.LapformWarning)
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        try:
+            g = lapform.design_gains(lap, bound=BOUND, seed=0)
+        except lapform.LapformError as err:
+            g = None
+            out["error"] = str(err)[:120]
+        out["gains_s"] = time.perf_counter() - t0
+        out["gains_gib"] = tracemalloc.get_traced_memory()[1] / 2**30
+        tracemalloc.stop()
+        if cap > 0:
+            t0 = time.perf_counter()
+            try:
+                lapform.design_gains(lap, bound=BOUND, seed=0, time_budget=cap)
+            except lapform.LapformError:
+                pass
+            out["capped_s"] = time.perf_counter() - t0
+    if g is None:
+        return out
+    out["margin"] = g.margin
+    out["method"] = g.method
+    out["fragile"] = any(note.startswith("numerically fragile") for note in g.notes)
+    out["ratio"] = g.margin / uniform if uniform > 0 else None
+    system = lapform.FormationSystem(lap, g, edges)
+    t0 = time.perf_counter()
+    cert = lapform.certify(system)
+    out["certify_s"] = time.perf_counter() - t0
+    out["certified"] = bool(cert.stable)
+    t0 = time.perf_counter()
+    lapform.simulate(system, p0, timepts=np.linspace(0.0, 20.0, 1001))
+    out["simulate_s"] = time.perf_counter() - t0
+    return out
+
+
+def fmt(v, spec):
+    return "-" if v is None else format(v, spec)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[300, 1000])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--cap", type=float, default=30.0, help="time_budget of the cap runs (s)")
+    args = ap.parse_args(argv)
+    rows = [row(n, s, args.cap) for n in args.sizes for s in args.seeds]
+    head = (
+        f"{'n':>5} {'seed':>4}  {'SCC structure':<18} {'uniform D':>9}  {'gains s':>7} "
+        f"{'margin':>9} {'x uniform':>9} {'method':<18} {'GiB':>5}  {'cap s':>11}  "
+        f"{'certify s':>9} {'verdict':<8} {'simulate s':>10}"
+    )
+    print(head)
+    print("-" * len(head))
+    verdicts = []
+    for r in rows:
+        cap = f"{r['capped_s']:.1f}/{args.cap:g}" if "capped_s" in r else "-"
+        margin = r.get("margin")
+        print(
+            f"{r['n']:>5} {r['seed']:>4}  {r['blocks']:<18} {r['uniform']:9.3g}  "
+            f"{r['gains_s']:7.1f} {fmt(margin, '9.3g')} {fmt(r.get('ratio'), '9.2f')} "
+            f"{(r.get('method', 'FAILED') + (' (fragile)' if r.get('fragile') else '')):<18} "
+            f"{r['gains_gib']:5.2f}  {cap:>11}  {fmt(r.get('certify_s'), '9.2f')} "
+            f"{('stable' if r.get('certified') else 'UNSTABLE') if margin else '-':<8} "
+            f"{fmt(r.get('simulate_s'), '10.2f')}"
+        )
+        if "error" in r:
+            print(f"      error: {r['error']}")
+        ok = margin is not None and margin > 0
+        if r["n"] <= 300 and r["uniform"] > 0:
+            good = ok and r["ratio"] >= 1.5 and r["gains_s"] <= 30
+            verdicts.append((f"n={r['n']} seed {r['seed']}: >= 1.5x uniform in <= 30 s", good))
+        if r["n"] >= 1000 and r["uniform"] <= 0:
+            good = ok and r["gains_s"] <= 120
+            verdicts.append((f"n={r['n']} seed {r['seed']}: stabilised in <= 120 s", good))
+        if "certify_s" in r:
+            limit = 5.0 if r["n"] <= 300 else 60.0
+            verdicts.append(
+                (f"n={r['n']} seed {r['seed']}: certify <= {limit:g} s", r["certify_s"] <= limit)
+            )
+        if "capped_s" in r:
+            verdicts.append(
+                (
+                    f"n={r['n']} seed {r['seed']}: time_budget {args.cap:g} s held within 10 %",
+                    r["capped_s"] <= 1.1 * args.cap,
+                )
+            )
+    print()
+    for text, good in verdicts:
+        print(f"  {text:<60} {'PASS' if good else 'FAIL'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""The large-block constructions: Ballantine by halves, the chunk budget, fragile margins."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+import lapform
+from lapform.gains import _ballantine, _design
+from lapform.graph import strong_blocks
+
+BOUND = 10.0
+
+
+def _block(n: int, seed: int) -> np.ndarray:
+    """The largest strongly connected follower block of a seeded random team."""
+    rng = np.random.default_rng([seed, n])
+    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
+    shape = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+    a, _, _ = lapform.follower_block(lapform.design_weights(edges, shape, leaders=(0, 1)))
+    _, _, blocks = strong_blocks(a)
+    big = max(blocks, key=len)
+    return a[np.ix_(big, big)]
+
+
+@pytest.fixture(scope="module")
+def unstable_block():
+    a = _block(40, 18)  # 27 followers; D = bound·I leaves an eigenvalue at Re −7.8
+    assert np.linalg.eigvals(BOUND * a).real.min() < -1.0
+    return a
+
+
+def test_nested_construction_stabilises_within_the_bound(unstable_block):
+    a = unstable_block
+    d, solves, evals = _ballantine.nested(a, BOUND, deadline=time.perf_counter() + 60)
+    assert np.abs(d).max() == pytest.approx(BOUND, rel=1e-12)
+    margin = np.linalg.eigvals(d[:, None] * a).real.min()  # recomputed, not trusted
+    assert margin > 0
+    assert solves > 1 and evals > 0
+    again, _, _ = _ballantine.nested(a, BOUND, deadline=time.perf_counter() + 60)
+    assert np.array_equal(d, again)  # counts only: the same D to the last bit
+
+
+def test_nested_construction_stops_at_the_time_cap(unstable_block):
+    with pytest.raises(lapform.InfeasibleError, match="time cap"):
+        _ballantine.nested(unstable_block, BOUND, deadline=time.perf_counter() - 1)
+
+
+def test_nested_candidate_is_used_when_the_inductions_fail(unstable_block, monkeypatch):
+    def fail(*args, **kwargs):
+        raise lapform.InfeasibleError("stopped for the test")
+
+    monkeypatch.setattr(_ballantine, "pivoted", fail)
+    monkeypatch.setattr(_ballantine, "plain", fail)
+    g = lapform.design_gains(unstable_block, leaders=None, method="ballantine", bound=BOUND)
+    assert g.method == "ballantine-nested"
+    assert g.margin > 0
+    lam = np.linalg.eigvals(g.d[2:, None] * np.asarray(unstable_block)[2:, 2:])
+    assert lam.real.min() == pytest.approx(g.margin, rel=1e-9)
+
+
+def test_chunked_induction_stops_at_its_eigen_solve_budget(unstable_block, monkeypatch):
+    monkeypatch.setattr(_ballantine, "CHUNKED_ABOVE", 4)
+    monkeypatch.setattr(_ballantine, "CHUNKS", 4)
+    monkeypatch.setattr(_ballantine, "CHUNKED_BUDGET", 1e-9)
+    with pytest.raises(lapform.InfeasibleError, match="budget of 1e-09 whole-block"):
+        _ballantine.plain(unstable_block, BOUND)
+
+
+def test_no_stabilising_gains_message_says_why(unstable_block):
+    # with no time, only D = bound·I is tried, and it is unstable: the message must not
+    # blame the Laplacian, whose leading minors are nonzero
+    with pytest.raises(lapform.InfeasibleError) as err:
+        lapform.design_gains(unstable_block, leaders=None, bound=BOUND, time_budget=1e-9)
+    text = str(err.value)
+    assert "exists in exact arithmetic" in text and "time cap" in text
+    assert "may not be diagonally stabilisable" not in text
+
+
+def test_slp_polish_is_skipped_above_its_size():
+    assert _design.polish_steps(4000, 10) == 100
+    assert _design.polish_steps(4000, _design.SLP_MAX_FOLLOWERS + 1) == 0
+
+
+class TestFragileMargin:
+    def test_a_margin_a_few_roundoffs_wide_is_flagged(self):
+        a = np.diag([1.0, 1e-14]).astype(complex)
+        note = _design._fragility_note(a, np.ones(2, complex), 1e-14 + 0j)
+        assert note.startswith("numerically fragile") and "span" in note
+
+    def test_a_margin_inside_roundoff_is_refused(self):
+        a = np.diag([1.0, 1e-18]).astype(complex)
+        with pytest.raises(lapform.InfeasibleError, match="rounding error"):
+            _design._fragility_note(a, np.ones(2, complex), 1e-18 + 0j)
