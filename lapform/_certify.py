@@ -138,6 +138,16 @@ class Certificate:
     max_sample_period: float = 0.0
     limits: dict = field(default_factory=dict, repr=False)
 
+    @property
+    def lyapunov_ok(self) -> bool | None:
+        """Whether the numeric Lyapunov matrix shows P ≻ 0 and AᴴP + PA ≺ 0 (``None``
+        when none was computed). False on a stable but very ill-conditioned loop, whose
+        P is lost in roundoff: the verdict then rests on the eigenvalues alone."""
+        lo, top = self.lyapunov.get("min_eig_P"), self.lyapunov.get("max_eig_AtP_PA")
+        if lo is None or top is None:
+            return None
+        return bool(lo > 0 and top < 0)
+
     def __bool__(self) -> bool:
         return self.stable and self.exact_ok is not False
 
@@ -170,10 +180,18 @@ class Certificate:
             ly = self.lyapunov
             how = ly.get("method", "whole loop (control.lyap)")
             label = "control.lyap" if how.startswith("whole") else "per block, scipy"
-            lines.append(
-                f"  Lyapunov ({label}): P ≻ 0 (min eig {ly['min_eig_P']:.3g}), "
-                f"AᵀP + PA ≺ 0 (max eig {ly['max_eig_AtP_PA']:.3g}), residual {ly['residual']:.1e}"
-            )
+            if self.lyapunov_ok:
+                lines.append(
+                    f"  Lyapunov ({label}): P ≻ 0 (min eig {ly['min_eig_P']:.3g}), AᵀP + PA ≺ 0 "
+                    f"(max eig {ly['max_eig_AtP_PA']:.3g}), residual {ly['residual']:.1e}"
+                )
+            else:
+                lines.append(
+                    f"  Lyapunov ({label}) FAILED in floating point: min eig P "
+                    f"{ly['min_eig_P']:.3g}, max eig AᵀP + PA {ly['max_eig_AtP_PA']:.3g}, "
+                    f"residual {ly['residual']:.1e}; the loop is too ill-conditioned for a "
+                    f"numeric Lyapunov proof, the verdict rests on the eigenvalues"
+                )
         if self.dcgain_error is not None:
             lines.append(
                 f"  DC gain equals −L_ff⁻¹L_fl to {self.dcgain_error:.1e}: followers settle on "
@@ -335,7 +353,11 @@ def _whole_loop(system, sys_ss) -> dict:
         }
     }
     # AᵀP + PA = −I  ⇒  d/dt xᵀPx = −|x|² <= −xᵀPx / λmax(P)
-    out["transient_bound"] = (float(np.sqrt(eig_p[-1] / eig_p[0])), float(1.0 / (2 * eig_p[-1])))
+    if eig_p[0] > 0:
+        out["transient_bound"] = (
+            float(np.sqrt(eig_p[-1] / eig_p[0])),
+            float(1.0 / (2 * eig_p[-1])),
+        )
     k = system.followers.size
     gain = np.asarray(control.dcgain(sys_ss))
     ssm = system.steady_state_map()
@@ -372,7 +394,9 @@ def _by_blocks(system, m, b) -> dict:
     c = 2 * tops[0] ** 2 + 0.5
     lo, hi = min(mins[0], c * mins[1]), max(tops[0], c * tops[1])
     ssm = system.steady_state_map()
-    gain = -scipy.linalg.solve(m, b["D_f"][:, None] * b["L_fl"])
+    # an LU solve: an ill-conditioned M shows in dcgain_error, not as a LinAlgWarning
+    lu = scipy.linalg.lu_factor(m, check_finite=False)
+    gain = -scipy.linalg.lu_solve(lu, b["D_f"][:, None] * b["L_fl"], check_finite=False)
     return {
         "lyapunov": {
             "min_eig_P": min(mins),
@@ -380,7 +404,7 @@ def _by_blocks(system, m, b) -> dict:
             "residual": max(resid),
             "method": "per block (scipy Bartels-Stewart on D_f L_ff and H_ff)",
         },
-        "transient_bound": (float(np.sqrt(hi / lo)), float(1.0 / (4 * hi))),
+        "transient_bound": (float(np.sqrt(hi / lo)), float(1.0 / (4 * hi))) if lo > 0 else None,
         "dcgain_error": float(np.abs(gain - ssm).max()),
     }
 

@@ -521,7 +521,15 @@ def _sections(analysis, data: dict, figs: dict[str, str]) -> list[str]:
             f"; formation margin {cert.formation_margin:.6g}, velocity margin "
             f"{cert.velocity_margin:.6g}, decay rate {cert.decay_rate:.4g}.</p>"
         )
-        if cert.lyapunov.get("min_eig_P") is not None:
+        if cert.lyapunov_ok is False:
+            ly = cert.lyapunov
+            out.append(
+                f"<p>Lyapunov matrix: <b>failed in floating point</b> (min eig P = "
+                f"{ly['min_eig_P']:.3g}, max eig(AᵀP + PA) = {ly['max_eig_AtP_PA']:.3g}, "
+                f"residual {ly['residual']:.1e}): the loop is too ill-conditioned for a "
+                f"numeric Lyapunov proof; the verdict rests on the eigenvalues.</p>"
+            )
+        elif cert.lyapunov.get("min_eig_P") is not None:
             ly = cert.lyapunov
             out.append(
                 f"<p>Lyapunov matrix from <code>control.lyap</code>: min eig P = "

@@ -65,7 +65,7 @@ def test_chunked_induction_stops_at_its_eigen_solve_budget(unstable_block, monke
     monkeypatch.setattr(_ballantine, "CHUNKED_ABOVE", 4)
     monkeypatch.setattr(_ballantine, "CHUNKS", 4)
     monkeypatch.setattr(_ballantine, "CHUNKED_BUDGET", 1e-9)
-    with pytest.raises(lapform.InfeasibleError, match="budget of 1e-09 whole-block"):
+    with pytest.raises(lapform.InfeasibleError, match=r"spent its budget of .* whole-block"):
         _ballantine.plain(unstable_block, BOUND)
 
 
@@ -94,3 +94,20 @@ class TestFragileMargin:
         a = np.diag([1.0, 1e-18]).astype(complex)
         with pytest.raises(lapform.InfeasibleError, match="rounding error"):
             _design._fragility_note(a, np.ones(2, complex), 1e-18 + 0j)
+
+
+def test_a_lyapunov_matrix_lost_in_roundoff_is_not_reported_as_a_proof():
+    from lapform._certify import Certificate
+
+    ly = {"min_eig_P": -2e-3, "max_eig_AtP_PA": -0.5, "residual": 3e-2, "method": "per block"}
+    lim = {"delay_margin": 1.0, "max_sample_period": 1.0}
+    limits = {"formation": lim, "velocity": lim}
+    cert = Certificate(
+        True, 1e-11, 0.5, np.array([-1.0 + 0j]), lyapunov=ly, decay_rate=1e-11, limits=limits
+    )
+    assert cert.lyapunov_ok is False
+    text = cert.summary()
+    assert "FAILED in floating point" in text and "P ≻ 0" not in text
+    good = dict(ly, min_eig_P=0.1)
+    assert Certificate(True, 1.0, 0.5, np.array([-1.0 + 0j]), lyapunov=good).lyapunov_ok
+    assert Certificate(True, 1.0, 0.5, np.array([-1.0 + 0j])).lyapunov_ok is None

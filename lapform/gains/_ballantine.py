@@ -70,12 +70,17 @@ CHUNKS = 32
 #: below it the eigenvalues it adds are lost in the others' roundoff.
 TINY_GAIN = 1e-13
 
-#: Eigen-solve budget of a chunked construction (above CHUNKED_ABOVE followers), in units
-#: of one eigenvalue problem of the whole block: a check of the leading m-block costs
-#: (m/k)³ units. 32 chunk checks cost about 8 units; a construction whose chunks keep
-#: failing (its margins decaying towards roundoff) is stopped at this count instead of
-#: redoing hundreds of followers one eigen-solve at a time.
-CHUNKED_BUDGET = 24.0
+#: Eigen-solve budget of a chunked construction (above CHUNKED_ABOVE followers), in
+#: eigenvalue problems of a block of BUDGET_REFERENCE followers (a check of the leading
+#: m-block of k costs (m/k)³ of k's own). 32 chunk checks cost about 8 whole-block
+#: solves; a construction whose chunks keep failing (its margins decaying towards
+#: roundoff) is stopped at this count instead of redoing hundreds of followers one
+#: eigen-solve at a time. Measured: the plain construction on blocks of 229 and 249
+#: followers needs 190 and 139 of their own solves (about 2 and 1.5 at the reference
+#: size, 10 s); on 816 followers it ran for over ten minutes before this budget.
+CHUNKED_BUDGET = 16.0
+#: The block size CHUNKED_BUDGET is counted in.
+BUDGET_REFERENCE = 1000
 
 
 def chunk_size(k: int) -> int:
@@ -96,6 +101,7 @@ def _induction(block_of, k: int, first, propose, tries: int, what: str, deadline
     d[0], mu = first
     size = chunk_size(k)
     cost = 0.0  # in whole-block eigen-solves; only counted for chunked constructions
+    budget = CHUNKED_BUDGET * max(1.0, (BUDGET_REFERENCE / k) ** 3)
 
     def spend(m):
         nonlocal cost
@@ -104,10 +110,10 @@ def _induction(block_of, k: int, first, propose, tries: int, what: str, deadline
         if size == 1:
             return
         cost += ((m + 1) / k) ** 3
-        if cost > CHUNKED_BUDGET:
+        if cost > budget:
             raise InfeasibleError(
                 f"{what} stopped at follower {m + 1} of {k}: its chunk checks kept failing "
-                f"and it spent its budget of {CHUNKED_BUDGET:g} whole-block eigen-solves"
+                f"and it spent its budget of {budget:.3g} whole-block eigen-solves"
             )
 
     m = 1

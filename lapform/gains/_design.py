@@ -245,7 +245,8 @@ def design_gains(
     leaders : pair of int, optional
         Default: the Laplacian's own leaders, or (0, 1) for a plain matrix.
     method : {"auto", "ballantine", "nlp", "sdp"}
-        ``"ballantine"``: the better of the plain and the pivoted construction;
+        ``"ballantine"``: the better of the plain and the pivoted construction (and,
+        when neither stabilises, the nested construction by halves);
         ``"nlp"``: multi-start nonsmooth optimisation (``nlp_solver``) from the
         constructive candidates and ``starts`` random points; ``"sdp"``: the convex
         relaxation and Lyapunov iterations (small teams); ``"auto"``: every constructive
@@ -298,10 +299,12 @@ def design_gains(
     Notes
     -----
     Ballantine: O(k³) elimination plus one eigenvalue problem per follower and halving
-    step. Each ``"nlp"`` evaluation is one O(k³) eigen-decomposition with left and right
-    vectors, so the default effort costs O(k³·effort). BLAS runs on one thread inside
-    the design (threadpoolctl): small eigenproblems gain nothing from threads and a busy
-    machine would slow them many times over.
+    step (per chunk of k/32 followers above 200, within a counted budget). The nested
+    construction costs O(k³ log k) plus its short polishes. Each ``"nlp"`` evaluation
+    is one O(k³) eigen-decomposition with left and right vectors, so the default effort
+    costs O(k³·effort). BLAS runs on one thread inside the design (threadpoolctl): small
+    eigenproblems gain nothing from threads and a busy machine would slow them many
+    times over.
 
     References
     ----------
