@@ -2,11 +2,15 @@
 
 Each team is ``lapform.random_two_rooted(n, extra=n)`` (about one extra follower edge
 per robot, so the followers form one large strongly connected block plus single
-followers), least-norm weights for a random shape, bound 10, default settings. Per team:
+followers), least-norm weights for a random shape, bound 10, default settings. With
+that many cycles D = bound·I is unstable on every seed tried (30 at n = 300, 8 at
+n = 1000), so teams with one extra edge per ten robots (``extra = n/10``,
+``--sparse-seeds``), where it can be stable, are added for the "x uniform" target; for
+those the 10x-effort reference shows what 1.5x would need. Per team:
 
 - the margin of the uniform gains D = bound·I, the baseline a user would try first;
 - ``design_gains``: wall time, margin, its ratio to the uniform margin when that is
-  stable, the peak memory (tracemalloc) and the method that won;
+  stable, the method that won and the process's peak resident memory so far (GiB);
 - the same design under ``time_budget=CAP`` (default 30 s): the wall time it took
   against the cap (the cap must hold within 10 %);
 - numeric ``certify`` of the designed system: time and verdict;
@@ -23,21 +27,22 @@ for one size, ``--cap 0`` to skip the time-cap runs.
 from __future__ import annotations
 
 import argparse
+import resource
 import time
-import tracemalloc
 import warnings
 
 import numpy as np
 
 import lapform
+from lapform.gains import default_effort
 from lapform.graph import strong_blocks
 
 BOUND = 10.0
 
 
-def team(n: int, seed: int):
+def team(n: int, seed: int, extra: int | None = None):
     rng = np.random.default_rng([seed, n])
-    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
+    edges = lapform.random_two_rooted(n, extra=n if extra is None else extra, seed=rng)
     shape = rng.standard_normal(n) + 1j * rng.standard_normal(n)
     lap = lapform.design_weights(edges, shape, leaders=(0, 1))
     p0 = 3 * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
@@ -51,14 +56,13 @@ def structure(lap) -> str:
     return f"{singles.size} single + {'/'.join(map(str, sizes)) or '-'}"
 
 
-def row(n: int, seed: int, cap: float) -> dict:
-    edges, lap, p0 = team(n, seed)
-    out = {"n": n, "seed": seed, "blocks": structure(lap)}
+def row(n: int, seed: int, cap: float, extra: int) -> dict:
+    edges, lap, p0 = team(n, seed, extra)
+    out = {"n": n, "seed": seed, "extra": extra, "blocks": structure(lap)}
     uniform = lapform.formation_margin(lap, np.full(n, BOUND))
     out["uniform"] = uniform
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", lapform.LapformWarning)
-        tracemalloc.start()
         t0 = time.perf_counter()
         try:
             g = lapform.design_gains(lap, bound=BOUND, seed=0)
@@ -66,8 +70,8 @@ def row(n: int, seed: int, cap: float) -> dict:
             g = None
             out["error"] = str(err)[:120]
         out["gains_s"] = time.perf_counter() - t0
-        out["gains_gib"] = tracemalloc.get_traced_memory()[1] / 2**30
-        tracemalloc.stop()
+        # the process's peak resident memory so far (tracemalloc would slow the design)
+        out["gains_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
         if cap > 0:
             t0 = time.perf_counter()
             try:
@@ -81,6 +85,12 @@ def row(n: int, seed: int, cap: float) -> dict:
     out["method"] = g.method
     out["fragile"] = any(note.startswith("numerically fragile") for note in g.notes)
     out["ratio"] = g.margin / uniform if uniform > 0 else None
+    if uniform > 0 and n <= 300:  # is 1.5x reachable at all? the 10x-effort reference
+        ff, _ = lap.blocks()
+        _, _, blocks = strong_blocks(ff)
+        effort = 10 * sum(default_effort(b.size) for b in blocks)
+        ref = lapform.design_gains(lap, bound=BOUND, seed=0, effort=effort, starts=60)
+        out["reference"] = ref.margin
     system = lapform.FormationSystem(lap, g, edges)
     t0 = time.perf_counter()
     cert = lapform.certify(system)
@@ -100,13 +110,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[300, 1000])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument(
+        "--sparse-seeds", type=int, nargs="*", default=[0, 1, 2], help="seeds of extra = n/10"
+    )
     ap.add_argument("--cap", type=float, default=30.0, help="time_budget of the cap runs (s)")
     args = ap.parse_args(argv)
-    rows = [row(n, s, args.cap) for n in args.sizes for s in args.seeds]
+    cases = [(n, s, n) for n in args.sizes for s in args.seeds]
+    cases += [(n, s, n // 10) for n in args.sizes for s in args.sparse_seeds]
+    rows = [row(n, s, args.cap, extra) for n, s, extra in cases]
     head = (
-        f"{'n':>5} {'seed':>4}  {'SCC structure':<18} {'uniform D':>9}  {'gains s':>7} "
-        f"{'margin':>9} {'x uniform':>9} {'method':<18} {'GiB':>5}  {'cap s':>11}  "
-        f"{'certify s':>9} {'verdict':<8} {'simulate s':>10}"
+        f"{'n':>5} {'extra':>5} {'seed':>4}  {'SCC structure':<18} {'uniform D':>9}  "
+        f"{'gains s':>7} {'margin':>9} {'x uniform':>9} {'method':<18} {'RSS GiB':>7}  "
+        f"{'cap s':>11}  {'certify s':>9} {'verdict':<8} {'simulate s':>10}"
     )
     print(head)
     print("-" * len(head))
@@ -115,31 +130,39 @@ def main(argv=None) -> int:
         cap = f"{r['capped_s']:.1f}/{args.cap:g}" if "capped_s" in r else "-"
         margin = r.get("margin")
         print(
-            f"{r['n']:>5} {r['seed']:>4}  {r['blocks']:<18} {r['uniform']:9.3g}  "
+            f"{r['n']:>5} {r['extra']:>5} {r['seed']:>4}  {r['blocks']:<18} {r['uniform']:9.3g}  "
             f"{r['gains_s']:7.1f} {fmt(margin, '9.3g')} {fmt(r.get('ratio'), '9.2f')} "
             f"{(r.get('method', 'FAILED') + (' (fragile)' if r.get('fragile') else '')):<18} "
-            f"{r['gains_gib']:5.2f}  {cap:>11}  {fmt(r.get('certify_s'), '9.2f')} "
+            f"{r['gains_gib']:7.2f}  {cap:>11}  {fmt(r.get('certify_s'), '9.2f')} "
             f"{('stable' if r.get('certified') else 'UNSTABLE') if margin else '-':<8} "
             f"{fmt(r.get('simulate_s'), '10.2f')}"
         )
         if "error" in r:
             print(f"      error: {r['error']}")
+        if "reference" in r:
+            print(
+                f"      reference (10x effort, 60 starts): margin {r['reference']:.4g} = "
+                f"{r['reference'] / r['uniform']:.2f}x uniform; default reaches "
+                f"{r['margin'] / r['reference']:.1%} of it"
+            )
         ok = margin is not None and margin > 0
-        if r["n"] <= 300 and r["uniform"] > 0:
-            good = ok and r["ratio"] >= 1.5 and r["gains_s"] <= 30
-            verdicts.append((f"n={r['n']} seed {r['seed']}: >= 1.5x uniform in <= 30 s", good))
+        name = f"n={r['n']} extra {r['extra']} seed {r['seed']}"
+        if r["n"] <= 300:
+            if r["uniform"] > 0:
+                good = ok and r["ratio"] >= 1.5 and r["gains_s"] <= 30
+                verdicts.append((f"{name}: >= 1.5x uniform in <= 30 s", good))
+            else:
+                verdicts.append((f"{name}: stabilised in <= 30 s", ok and r["gains_s"] <= 30))
         if r["n"] >= 1000 and r["uniform"] <= 0:
             good = ok and r["gains_s"] <= 120
-            verdicts.append((f"n={r['n']} seed {r['seed']}: stabilised in <= 120 s", good))
+            verdicts.append((f"{name}: stabilised in <= 120 s", good))
         if "certify_s" in r:
             limit = 5.0 if r["n"] <= 300 else 60.0
-            verdicts.append(
-                (f"n={r['n']} seed {r['seed']}: certify <= {limit:g} s", r["certify_s"] <= limit)
-            )
+            verdicts.append((f"{name}: certify <= {limit:g} s", r["certify_s"] <= limit))
         if "capped_s" in r:
             verdicts.append(
                 (
-                    f"n={r['n']} seed {r['seed']}: time_budget {args.cap:g} s held within 10 %",
+                    f"{name}: time_budget {args.cap:g} s held within 10 %",
                     r["capped_s"] <= 1.1 * args.cap,
                 )
             )

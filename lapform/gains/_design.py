@@ -44,14 +44,16 @@ def default_effort(k: int) -> int:
 
     4000 up to k = 64, then 4000·64/k up to k = 128 (so the default design of a 60-robot
     team takes a few seconds and a 120-robot team about 20 s on one core), then
-    2000·(128/k)^3.5, at least 24: each evaluation costs O(k³), so the default design of
-    a strongly connected block of 250 followers stays under half a minute.
+    2000·(128/k)^3.75, at least 24: each evaluation costs O(k³), so the evaluations'
+    total falls like k^-0.75; a strongly connected block of 250 followers spends about
+    15 s in them, and a 300-robot team with one extra edge per robot designs in 21-24 s
+    on one core (with ^3.5 it took 30-32 s, over the half-minute target).
     """
     if k <= 64:
         return 4000
     if k <= 128:
         return int(4000 * 64 / k)
-    return max(24, int(2000 * (128 / k) ** 3.5))
+    return max(24, int(2000 * (128 / k) ** 3.75))
 
 
 def default_starts(k: int) -> int:
