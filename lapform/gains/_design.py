@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -364,67 +364,48 @@ def design_gains(
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
-        return _design(
-            a,
-            f,
-            leaders,
-            method,
-            float(bound),
-            int(seed),
-            effort,
-            starts,
-            region,
-            velocity_laplacian,
-            nlp_solver,
-            int(sdp_iterations),
-            solver,
-            math.inf if time_budget is None else float(time_budget),
+        options = _Options(
+            method=method,
+            bound=float(bound),
+            seed=int(seed),
+            effort=effort,
+            starts=starts,
+            region=region,
+            nlp_solver=nlp_solver,
+            sdp_iterations=int(sdp_iterations),
+            solver=solver,
+            time_cap=math.inf if time_budget is None else float(time_budget),
         )
+        return _design(a, f, leaders, options, velocity_laplacian)
 
 
-def _design(
-    a,
-    f,
-    leaders,
-    method,
-    bound,
-    seed,
-    effort,
-    starts,
-    region,
-    velocity_laplacian,
-    nlp_solver,
-    sdp_iterations,
-    solver,
-    time_cap,
-):
-    args = (method, bound, seed, effort, starts, region, velocity_laplacian, nlp_solver)
+@dataclass(frozen=True)
+class _Options:
+    """The checked settings of one design, shared by the whole and block-wise paths."""
+
+    method: str
+    bound: float
+    seed: int
+    effort: int | None
+    starts: int | None
+    region: Region
+    nlp_solver: str
+    sdp_iterations: int
+    solver: str
+    time_cap: float
+
+
+def _design(a, f, leaders, options: _Options, velocity_laplacian):
     from ..graph import strong_blocks
 
     singles, _, blocks = strong_blocks(a)
     if singles.size + len(blocks) > 1:
         parts = (singles, blocks)
-        return _design_by_blocks(a, f, leaders, parts, *args, sdp_iterations, solver, time_cap)
-    return _design_block(a, f, leaders, *args, sdp_iterations, solver, time_cap)
+        return _design_by_blocks(a, f, leaders, parts, options, velocity_laplacian)
+    return _design_block(a, f, leaders, options, velocity_laplacian)
 
 
-def _design_by_blocks(
-    a,
-    f,
-    leaders,
-    parts,
-    method,
-    bound,
-    seed,
-    effort,
-    starts,
-    region,
-    velocity_laplacian,
-    nlp_solver,
-    sdp_iterations,
-    solver,
-    time_cap,
-):
+def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacian):
     """Design each strongly connected block of L_ff on its own.
 
     In the components' order L_ff is block triangular, so the spectrum of D_f L_ff is
@@ -436,6 +417,7 @@ def _design_by_blocks(
     design (``method``) on their own, with the default effort of their size (or
     ``effort`` split in proportion to size³).
     """
+    method, bound, effort, region = options.method, options.bound, options.effort, options.region
     t0 = time.perf_counter()
     k = a.shape[0]
     d_f = np.empty(k, dtype=complex)
@@ -457,7 +439,7 @@ def _design_by_blocks(
     cubes = np.array([p.size**3 for p in blocks], dtype=float)
     designs = []
     notes: list[str] = []
-    deadline = t0 + time_cap
+    deadline = t0 + options.time_cap
     for p, cube in zip(blocks, cubes, strict=True):
         share = None if effort is None else max(1, round(effort * cube / cubes.sum()))
         sub = a[np.ix_(p, p)]
@@ -466,17 +448,8 @@ def _design_by_blocks(
                 sub,
                 np.arange(2, p.size + 2),
                 (0, 1),
-                method,
-                bound,
-                seed,
-                share,
-                starts,
-                region,
+                replace(options, effort=share, time_cap=max(deadline - time.perf_counter(), 0.0)),
                 None,
-                nlp_solver,
-                sdp_iterations,
-                solver,
-                max(deadline - time.perf_counter(), 0.0),
             )
         except LapformError as err:
             agents = f[p]
@@ -550,23 +523,18 @@ def _design_by_blocks(
     )
 
 
-def _design_block(
-    a,
-    f,
-    leaders,
-    method,
-    bound,
-    seed,
-    effort,
-    starts,
-    region,
-    velocity_laplacian,
-    nlp_solver,
-    sdp_iterations,
-    solver,
-    time_cap,
-):
+def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
     from . import _ballantine
+
+    method, bound, seed, effort, starts, region = (
+        options.method,
+        options.bound,
+        options.seed,
+        options.effort,
+        options.starts,
+        options.region,
+    )
+    nlp_solver, solver, time_cap = options.nlp_solver, options.solver, options.time_cap
 
     k = f.size
     n = k + 2
@@ -624,7 +592,7 @@ def _design_block(
 
         start = points.get("ballantine", np.full(k, bound, dtype=complex))
         d_s, _, lb, calls, st, sdp_notes = _sdp.design(
-            a, bound, start, iterations=sdp_iterations, deadline=deadline, solver=solver
+            a, bound, start, iterations=options.sdp_iterations, deadline=deadline, solver=solver
         )
         notes += sdp_notes
         iterations += calls
@@ -649,10 +617,9 @@ def _design_block(
             d_n, _, obj = _bfgs.optimise(a, bound, region, pts, evals=budget, deadline=deadline)
             evaluations += obj.evals
             timed_out |= obj.timed_out
-            if d_n is not None and not region.active and polish_steps(budget, k):
-                d_n, _, steps = _slp.slp_polish(
-                    a, bound, d_n, deadline=deadline, max_iter=polish_steps(budget, k)
-                )
+            lp_steps = polish_steps(budget, k)
+            if d_n is not None and not region.active and lp_steps:
+                d_n, _, steps = _slp.slp_polish(a, bound, d_n, deadline=deadline, max_iter=lp_steps)
                 iterations += steps
             status = "BFGS: effort spent" if obj.evals >= budget else "BFGS: converged"
         else:
