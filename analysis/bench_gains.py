@@ -26,14 +26,17 @@ Contenders (all with lapform's default counts, seed 0):
   nelder-mead       ``scipy.optimize.minimize(method="Nelder-Mead")`` on the negative
                     margin from the Ballantine point, radial projection onto the bound,
                     maxfev set to take about as long as nlp (bfgs)
-  reference         ``method="nlp"`` with 10x the effort and 10x the random starts
+  reference         ``method="nlp"`` with 10x the effort and 10x the random starts;
+                    with --reference-seeds R (default 3) also nlp seeds 1..R-1 at
+                    n <= 60 ("reference s1", ...), to show how far 10x-effort runs
+                    differ among themselves
 
 B = the better of plain Ballantine and the uniform D (the baseline a user has without
 optimisation); ratio = margin / B. check = the margin recomputed with
 numpy.linalg.eigvals matches, is > 0 and the bound holds. BLAS runs on one thread inside
 design_gains (threadpoolctl); the script also sets OPENBLAS_NUM_THREADS=1 for the
 baselines. Targets (issue "gains a user can trust"): n = 60: auto >= 2.5x B within 10 s;
-n = 120: auto >= 2x B within 30 s; auto within 3 % of the reference.
+n = 120: auto >= 2x B within 30 s; auto within 3 % of the best reference run.
 """
 
 from __future__ import annotations
@@ -67,6 +70,8 @@ SIZES = (10, 30, 60, 120)
 QUICK_SIZES = (10, 30)
 METHODS = ("ballantine", "sdp", "nlp", "nlp-ipopt", "auto")
 REFERENCE_FACTOR = 10
+REFERENCE_SEEDS = 3  # nlp seeds of the reference at n <= REFERENCE_SEEDS_MAX_N
+REFERENCE_SEEDS_MAX_N = 60  # above: seed 0 only (each run takes minutes)
 SDP_MAX_N = 30  # largest n for method="sdp" unless --sdp-max says otherwise
 NLP_SEED = 0
 MARGIN_RTOL = 1e-9
@@ -142,10 +147,11 @@ def run_lapform(prob: Problem, method: str, **kwargs) -> tuple[Row, object]:
     opts = {"method": method, "bound": BOUND, "seed": NLP_SEED, **kwargs}
     if method == "nlp-ipopt":
         opts.update(method="nlp", nlp_solver="ipopt")
-    if method == "reference":
+    if method.startswith("reference"):
         k = prob.n - 2
         opts.update(
             method="nlp",
+            seed=int(method[len("reference s") :]) if method != "reference" else NLP_SEED,
             effort=REFERENCE_FACTOR * lapform.gains.default_effort(k),
             starts=REFERENCE_FACTOR * lapform.gains._design.DEFAULT_STARTS,
         )
@@ -276,18 +282,29 @@ def target_lines(results: dict[tuple[int, str], Row], base: dict[int, float]) ->
         verdict(
             f"auto >= {ratio:g}x B within {seconds:g} s at n={n}", f"{r:.2f}x, {row.time:.1f} s", ok
         )
-    for (n, method), row in sorted(results.items()):
-        if method != "reference" or row.margin is None:
-            continue
+    for n in sorted({n for n, _ in results}):
+        refs = [
+            row.margin
+            for (m, method), row in results.items()
+            if m == n and method.startswith("reference") and row.margin is not None
+        ]
         auto = results.get((n, "auto"))
-        if auto is None or auto.margin is None:
+        if not refs or auto is None or auto.margin is None:
             continue
-        r = auto.margin / row.margin
+        r = auto.margin / max(refs)
+        label = "the reference" if len(refs) == 1 else f"the best of {len(refs)} reference runs"
         verdict(
-            f"auto within {100 * (1 - TARGET_REFERENCE):.0f} % of the reference at n={n}",
+            f"auto within {100 * (1 - TARGET_REFERENCE):.0f} % of {label} at n={n}",
             f"{100 * r:.1f} %",
             r >= TARGET_REFERENCE,
         )
+        if len(refs) > 1:
+            spread = f"{min(refs):.4g}..{max(refs):.4g}"
+            out.append(
+                f"    (the reference runs themselves span {spread}: the worst is "
+                f"{100 * min(refs) / max(refs):.1f} % of the best; auto is "
+                f"{100 * auto.margin / float(np.median(refs)):.1f} % of their median)"
+            )
     return out
 
 
@@ -304,6 +321,13 @@ def main(argv=None) -> int:
         type=int,
         default=SDP_MAX_N,
         help=f"largest n for method='sdp' (default {SDP_MAX_N})",
+    )
+    parser.add_argument(
+        "--reference-seeds",
+        type=int,
+        default=REFERENCE_SEEDS,
+        help=f"nlp seeds of the reference at n <= {REFERENCE_SEEDS_MAX_N} (default "
+        f"{REFERENCE_SEEDS}; above, seed 0 only)",
     )
     args = parser.parse_args(argv)
     sizes = sorted(set(args.sizes or (QUICK_SIZES if args.quick else SIZES)))
@@ -354,6 +378,10 @@ def main(argv=None) -> int:
             rows.append(nelder_mead(prob, ball.d_f, nlp.time or 1.0))
         if not args.quick:
             rows.append(run_lapform(prob, "reference")[0])
+            if n <= REFERENCE_SEEDS_MAX_N:
+                rows += [
+                    run_lapform(prob, f"reference s{s}")[0] for s in range(1, args.reference_seeds)
+                ]
         base[n] = max(
             (r.margin for r in rows[1:3] if r.margin is not None and r.margin > 0), default=0
         )
@@ -387,7 +415,8 @@ def main(argv=None) -> int:
         "margin  = min Re eig(diag(d_f) L_ff) as the method reports it, bound |d_i| <= 10;",
         "ratio   = margin / B, B = the better of plain Ballantine and D = 10·I at the same n;",
         "check   = margin recomputed with numpy.linalg.eigvals matches (rel. 1e-9), > 0, bound",
-        f"reference = method='nlp' with {REFERENCE_FACTOR}x the default effort and starts.",
+        f"reference = method='nlp' with {REFERENCE_FACTOR}x the default effort and starts "
+        f"(reference sK: nlp seed K).",
     ]
     print("\n".join(footnotes))
     print(

@@ -803,7 +803,8 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         return
 
     try:
-        gains = design_gains(lap, **_build._gain_options(scenario))
+        # one design per worker thread already: its starts run on this thread only
+        gains = design_gains(lap, workers=1, **_build._gain_options(scenario))
     except (DegenerateDesignError, InfeasibleError) as err:
         row.update(cause="gains", reason=str(err))
         return

@@ -134,6 +134,8 @@ class TestErrors:
             ({"slack": -1}, "slack must be a finite number >= 0"),
             ({"nlp_solver": "magic"}, "nlp_solver must be one of"),
             ({"region": {"delay": 0.1, "lag": 1}}, "unknown key"),
+            ({"workers": 0}, "workers must be >= 1"),
+            ({"workers": 99}, "workers must be <= 4"),
         ],
     )
     def test_bad_arguments(self, l2, kwargs, match):
@@ -290,6 +292,28 @@ def test_same_seed_same_gains_in_two_processes_one_under_load():
         [sys.executable, "-c", REPRO], capture_output=True, text=True, check=True
     ).stdout
     assert runs[0] == runs[1] == quiet and len(quiet) > 100
+
+
+@pytest.mark.parametrize("region", [{}, {"delay": 0.02}])
+def test_workers_do_not_change_the_gains(region):
+    # a strongly connected block above PARALLEL_MIN_FOLLOWERS, so the screenings run
+    # side by side and the polish computes line-search trials ahead
+    from lapform.gains import _bfgs
+    from lapform.graph import strong_blocks
+
+    rng = np.random.default_rng(11)
+    edges = lapform.random_two_rooted(44, extra=44, seed=rng)
+    lap = lapform.design_weights(edges, rng.normal(size=44) + 1j * rng.normal(size=44))
+    _, _, blocks = strong_blocks(np.asarray(lap.dense())[2:, 2:])
+    assert max(b.size for b in blocks) >= _bfgs.PARALLEL_MIN_FOLLOWERS
+    runs = [
+        design_gains(lap, method="nlp", effort=400, workers=w, time_budget=None, **region)
+        for w in (1, 2, 3)
+    ]
+    assert runs[0].stats.evaluations > 100
+    for g in runs[1:]:
+        assert g.d.tobytes() == runs[0].d.tobytes()
+        assert g.stats.evaluations == runs[0].stats.evaluations
 
 
 def test_large_dense_design_warns_of_its_memory(monkeypatch):

@@ -89,12 +89,36 @@ class Objective:
         return -math.inf if s is None else m * s
 
     def __call__(self, x: np.ndarray):
+        self._admit()
+        return self._record(self.evaluate(x))
+
+    def take(self, result):
+        """Count one evaluation computed ahead by :meth:`evaluate`; keep its best value.
+
+        Raises BudgetExhausted when the count or the time cap is spent, so a result
+        computed ahead of need (a speculative line-search trial) is never counted.
+        """
+        self._admit()
+        return self._record(result)
+
+    def _admit(self) -> None:
         if self.evals >= self.max_evals:
             raise BudgetExhausted
         if time.perf_counter() > self.deadline:
             self.timed_out = True
             raise BudgetExhausted
+
+    def _record(self, result):
         self.evals += 1
+        neg_v, neg_g, value, d = result
+        if value > self.run_value:
+            self.run_value, self.run_d = value, d
+            if value > self.best_value:
+                self.best_value, self.best_d = value, d
+        return neg_v, neg_g
+
+    def evaluate(self, x: np.ndarray):
+        """(−V, −∇V, true value, d) at x: no side effects, safe on any thread."""
         k = self.k
         e = np.exp(1j * x[k:])
         rho = self.bound * np.sin(x[:k])
@@ -103,14 +127,10 @@ class Objective:
             lam, right = np.linalg.eig(d[:, None] * self.a)
             left_h = np.linalg.inv(right)
         except np.linalg.LinAlgError:
-            return math.inf, np.zeros(2 * k)
+            return math.inf, np.zeros(2 * k), -math.inf, d
         if not np.all(np.isfinite(lam)):
-            return math.inf, np.zeros(2 * k)
+            return math.inf, np.zeros(2 * k), -math.inf, d
         value = self.true_value(d, lam)
-        if value > self.run_value:
-            self.run_value, self.run_d = value, d
-            if value > self.best_value:
-                self.best_value, self.best_d = value, d
         grads = left_h.T * (self.a @ right)  # G[i, j] = ∂λ_j/∂d_i
         re = lam.real
         m_soft, w = _softmin(re, self.tau)
@@ -125,7 +145,7 @@ class Objective:
             v = m_soft
         gu = self.bound * np.cos(x[:k]) * (g * e).real
         gp = -(g * d).imag
-        return -v, -np.concatenate([gu, gp])
+        return -v, -np.concatenate([gu, gp]), value, d
 
     # each region term is a smooth function of one eigenvalue: values and their
     # conjugate gradients c = ∂φ/∂a − j ∂φ/∂b, stacked over the terms
@@ -174,11 +194,17 @@ def _softmin(values: np.ndarray, tau: float) -> tuple[float, np.ndarray]:
     return m - tau * math.log(s), z / s
 
 
-def bfgs(f: Objective, x: np.ndarray, max_evals: int) -> np.ndarray:
+def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0) -> np.ndarray:
     """BFGS with the Lewis-Overton weak-Wolfe bisection line search, ``max_evals`` calls.
 
     Stops at the count, when the line search cannot find a step (a nonsmooth point), or
     when a step no longer moves x. Returns the last accepted point.
+
+    With a thread ``pool``, each line-search trial is computed together with the next
+    ``ahead`` trials the bisection would try if the sufficient decrease failed again
+    (almost every rejection on these objectives is one: 1996 of 2006 over a 43-follower
+    design, 5.2 trials per line search). Only the trials the sequential search uses are
+    counted and taken, so the result is the same bit for bit; the others cost CPU only.
     """
     stop_at = f.evals + max_evals
     fx, gx = f(x)
@@ -195,11 +221,21 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int) -> np.ndarray:
                 break
         lo, hi, t = 0.0, math.inf, 1.0
         found = False
+        ahead_of = {}
         for _ in range(30):
             if f.evals >= stop_at:
                 break
             xn = x + t * p
-            fn, gn = f(xn)
+            if pool is None:
+                fn, gn = f(xn)
+            else:
+                job = ahead_of.pop(t, None) or pool.submit(f.evaluate, xn)
+                nxt = t
+                for _ in range(ahead):
+                    nxt = 0.5 * (lo + nxt)  # the trial after a failed decrease
+                    if nxt not in ahead_of:
+                        ahead_of[nxt] = pool.submit(f.evaluate, x + nxt * p)
+                fn, gn = f.take(job.result())
             if not fn <= fx + 1e-4 * t * slope:
                 hi = t
             elif float(gn @ p) < 0.9 * slope:
@@ -208,6 +244,8 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int) -> np.ndarray:
                 found = True
                 break
             t = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * lo
+        for job in ahead_of.values():
+            job.cancel()
         if not found:
             if lo > 0:  # a point with sufficient decrease exists: take it and restart
                 xn = x + lo * p
@@ -238,7 +276,7 @@ SCREEN_TEMPERATURES = (0.1, 0.02)
 POLISH_TEMPERATURES = (0.004, 0.001, 0.0)
 
 
-def optimise(a, bound, region, starts, *, evals, survivors=1, deadline):
+def optimise(a, bound, region, starts, *, evals, survivors=1, deadline, workers=1):
     """Screen every start, polish the best ``survivors``; returns (d, value, f).
 
     ``evals`` is split by count: 40 % for the screening (equally among the starts and
@@ -247,30 +285,87 @@ def optimise(a, bound, region, starts, *, evals, survivors=1, deadline):
     One survivor is the default: on seeded random teams with cycles (n = 60, three
     graphs) polishing only the best screened start gave a larger margin on every graph
     (+3 % to +6 %) than splitting the polish between the best two, in fewer evaluations.
+
+    The screenings are independent, each with its own count, so they run on ``workers``
+    threads (LAPACK releases the GIL) and give bit for bit what one thread gives: the
+    best value is the first one reached in start order, as in a sequential run. When the
+    screenings could together exceed ``evals`` (tiny budgets) they run one after the
+    other under the shared count instead.
     """
-    f = Objective(a, bound, region, max_evals=evals, deadline=deadline)
     screen = max(4, int(0.4 * evals / max(len(starts), 1) / len(SCREEN_TEMPERATURES)))
     ends = []
+    if workers > 1 and len(starts) > 1 and len(starts) * screen * 2 <= evals:
+        from concurrent.futures import ThreadPoolExecutor
+
+        def run(d0):
+            g = Objective(a, bound, region, max_evals=evals, deadline=deadline)
+            try:
+                x = _stages(g, a, g.x_of(d0), SCREEN_TEMPERATURES, screen)
+            except BudgetExhausted:  # the time cap
+                x = None
+            return g, x
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            runs = list(pool.map(run, starts))
+        f = Objective(a, bound, region, max_evals=evals, deadline=deadline)
+        for i, (g, x) in enumerate(runs):
+            f.evals += g.evals
+            f.timed_out |= g.timed_out
+            if g.best_value > f.best_value:
+                f.best_value, f.best_d = g.best_value, g.best_d
+            ends.append((g.best_value, i, x))
+        if f.timed_out:
+            return f.best_d, f.best_value, f
+    else:
+        f = Objective(a, bound, region, max_evals=evals, deadline=deadline)
+    pool = None
+    if workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(max_workers=workers)
     try:
-        for i, d0 in enumerate(starts):
-            f.reset_run()
-            x = _stages(f, a, f.x_of(d0), SCREEN_TEMPERATURES, screen)
-            ends.append((f.run_value, i, x))
+        if not ends:
+            for i, d0 in enumerate(starts):
+                f.reset_run()
+                x = _stages(f, a, f.x_of(d0), SCREEN_TEMPERATURES, screen, pool, workers - 1)
+                ends.append((f.run_value, i, x))
         # stable sort on the value, ties by start order: deterministic
         ends.sort(key=lambda e: (-e[0], e[1]))
         for _, _, x in ends[:survivors]:
             polish = max(4, int((evals - f.evals) / len(POLISH_TEMPERATURES)))
-            _stages(f, a, x, POLISH_TEMPERATURES, polish)
+            _stages(f, a, x, POLISH_TEMPERATURES, polish, pool, workers - 1)
     except BudgetExhausted:
         pass
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     return f.best_d, f.best_value, f
 
 
-def _stages(f: Objective, a, x, temperatures, evals_each):
+#: Most threads for the screening of the starts (each start runs on one thread).
+MAX_WORKERS = 4
+#: Followers below which the design stays on one thread: at 19 followers the threads
+#: cost more than they save (1.59 s against 1.39 s for a 30-robot team), at 43 they
+#: save a fifth (5.5 s against 7.1 s) and at 93 a third (25.3 s against 36.2 s).
+PARALLEL_MIN_FOLLOWERS = 32
+
+
+def default_workers() -> int:
+    """Threads for independent starts: the CPUs this process may use, at most 4."""
+    import os
+
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(MAX_WORKERS, cpus))
+
+
+def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0):
     for rel in temperatures:
         d = f.d_of(x)
         scale = float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a)))) or 1.0
         f.tau = rel * scale
         f.rel = rel
-        x = bfgs(f, x, evals_each)
+        x = bfgs(f, x, evals_each, pool, ahead)
     return x

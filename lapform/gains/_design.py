@@ -232,6 +232,7 @@ def design_gains(
     sdp_iterations: int = 5,
     solver: str = "CLARABEL",
     time_budget: float | None = DEFAULT_TIME_CAP,
+    workers: int | None = None,
 ) -> GainDesign:
     """Choose diagonal gains D that stabilise the follower loop with the largest margin.
 
@@ -282,6 +283,11 @@ def design_gains(
     time_budget : float or None
         A wall-time safety cap in seconds (default 300). Results depend only on the
         counts above; if the cap fires, ``notes`` and ``stats.time_capped`` say so.
+    workers : int, optional
+        Threads that run ``"nlp"``'s independent starts side by side (default: the CPUs
+        this process may use, at most 4). Each start counts its own evaluations, so the
+        result is the same for any number of workers; pass 1 where the caller already
+        runs one design per core (a campaign).
 
     Returns
     -------
@@ -306,7 +312,10 @@ def design_gains(
     is one O(k³) eigen-decomposition with left and right vectors, so the default effort
     costs O(k³·effort). BLAS runs on one thread inside the design (threadpoolctl): small
     eigenproblems gain nothing from threads and a busy machine would slow them many
-    times over.
+    times over. From 32 followers the starts are screened on ``workers`` threads and the
+    polish computes each line-search trial together with the next one, counting only
+    the trials a one-thread search uses: the same D, in about two thirds of the time on
+    two cores.
 
     References
     ----------
@@ -338,6 +347,8 @@ def design_gains(
         effort = as_int(effort, "effort", minimum=1)
     if time_budget is not None:
         time_budget = as_float(time_budget, "time_budget", positive=True)
+    if workers is not None:
+        workers = as_int(workers, "workers", minimum=1, maximum=_bfgs_max_workers())
     region = as_region(
         region,
         delay=delay,
@@ -375,8 +386,21 @@ def design_gains(
             sdp_iterations=int(sdp_iterations),
             solver=solver,
             time_cap=math.inf if time_budget is None else float(time_budget),
+            workers=_default_workers() if workers is None else int(workers),
         )
         return _design(a, f, leaders, options, velocity_laplacian)
+
+
+def _bfgs_max_workers() -> int:
+    from ._bfgs import MAX_WORKERS
+
+    return MAX_WORKERS
+
+
+def _default_workers() -> int:
+    from ._bfgs import default_workers
+
+    return default_workers()
 
 
 @dataclass(frozen=True)
@@ -393,6 +417,7 @@ class _Options:
     sdp_iterations: int
     solver: str
     time_cap: float
+    workers: int = 1
 
 
 def _design(a, f, leaders, options: _Options, velocity_laplacian):
@@ -614,14 +639,18 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
         if nlp_solver == "bfgs":
             from . import _bfgs, _slp
 
-            d_n, _, obj = _bfgs.optimise(a, bound, region, pts, evals=budget, deadline=deadline)
-            evaluations += obj.evals
+            workers = options.workers if k >= _bfgs.PARALLEL_MIN_FOLLOWERS else 1
+            d_n, _, obj = _bfgs.optimise(
+                a, bound, region, pts, evals=budget, deadline=deadline, workers=workers
+            )
+            spent = obj.evals
             timed_out |= obj.timed_out
+            evaluations += spent
             lp_steps = polish_steps(budget, k)
             if d_n is not None and not region.active and lp_steps:
                 d_n, _, steps = _slp.slp_polish(a, bound, d_n, deadline=deadline, max_iter=lp_steps)
                 iterations += steps
-            status = "BFGS: effort spent" if obj.evals >= budget else "BFGS: converged"
+            status = "BFGS: effort spent" if spent >= budget else "BFGS: converged"
         else:
             from . import _ipopt
 
