@@ -73,6 +73,15 @@ FRAGILE_MARGIN = 1e-8
 SLP_MAX_FOLLOWERS = 300
 
 
+#: Screened starts polished on blocks below PARALLEL_MIN_FOLLOWERS followers: the second
+#: polish runs only on the evaluations the first leaves (a BFGS run that stops at a
+#: nonsmooth point), so it never lowers the margin. On eight seeded 30-robot teams it
+#: raised it on four (mean +3.3 %, up to +16 %) for 0.2-0.9 s; a third polish found
+#: nothing more. On five 60-robot teams a second polish gained nothing and took the
+#: design from 3.5-6.5 s to 5.2-9.9 s, so larger blocks polish one start.
+SMALL_BLOCK_SURVIVORS = 2
+
+
 def polish_steps(budget: int, k: int = 0) -> int:
     """Trust-region LP steps after BFGS: 100, fewer when the evaluation budget is small,
     none above SLP_MAX_FOLLOWERS followers."""
@@ -639,9 +648,16 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
         if nlp_solver == "bfgs":
             from . import _bfgs, _slp
 
-            workers = options.workers if k >= _bfgs.PARALLEL_MIN_FOLLOWERS else 1
+            small = k < _bfgs.PARALLEL_MIN_FOLLOWERS
             d_n, _, obj = _bfgs.optimise(
-                a, bound, region, pts, evals=budget, deadline=deadline, workers=workers
+                a,
+                bound,
+                region,
+                pts,
+                evals=budget,
+                deadline=deadline,
+                survivors=SMALL_BLOCK_SURVIVORS if small else 1,
+                workers=1 if small else options.workers,
             )
             spent = obj.evals
             timed_out |= obj.timed_out
