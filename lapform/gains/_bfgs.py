@@ -276,12 +276,26 @@ SCREEN_TEMPERATURES = (0.1, 0.02)
 POLISH_TEMPERATURES = (0.004, 0.001, 0.0)
 
 
-def optimise(a, bound, region, starts, *, evals, survivors=1, deadline, workers=1):
+def optimise(
+    a,
+    bound,
+    region,
+    starts,
+    *,
+    evals,
+    survivors=1,
+    deadline,
+    workers=1,
+    screen_share=0.4,
+    polish_shares=None,
+):
     """Screen every start, polish the best ``survivors``; returns (d, value, f).
 
-    ``evals`` is split by count: 40 % for the screening (equally among the starts and
-    its two temperatures), the rest for the polish, the best screened start first; a
-    polish that stops early (a nonsmooth point) leaves its share to the next survivor.
+    ``evals`` is split by count: ``screen_share`` for the screening (equally among the
+    starts and its two temperatures), the rest for the polish, the best screened start
+    first; a polish that stops early (a nonsmooth point) leaves its share to the next
+    survivor. The polish temperatures share it equally, or by ``polish_shares`` with
+    what a stage leaves passed on to the next (see :func:`_stages`).
     One survivor is the default: on seeded random teams with cycles (n = 60, three
     graphs) polishing only the best screened start gave a larger margin on every graph
     (+3 % to +6 %) than splitting the polish between the best two, in fewer evaluations.
@@ -292,7 +306,7 @@ def optimise(a, bound, region, starts, *, evals, survivors=1, deadline, workers=
     screenings could together exceed ``evals`` (tiny budgets) they run one after the
     other under the shared count instead.
     """
-    screen = max(4, int(0.4 * evals / max(len(starts), 1) / len(SCREEN_TEMPERATURES)))
+    screen = max(4, int(screen_share * evals / max(len(starts), 1) / len(SCREEN_TEMPERATURES)))
     ends = []
     if workers > 1 and len(starts) > 1 and len(starts) * screen * 2 <= evals:
         from concurrent.futures import ThreadPoolExecutor
@@ -332,8 +346,11 @@ def optimise(a, bound, region, starts, *, evals, survivors=1, deadline, workers=
         # stable sort on the value, ties by start order: deterministic
         ends.sort(key=lambda e: (-e[0], e[1]))
         for _, _, x in ends[:survivors]:
-            polish = max(4, int((evals - f.evals) / len(POLISH_TEMPERATURES)))
-            _stages(f, a, x, POLISH_TEMPERATURES, polish, pool, workers - 1)
+            if polish_shares is None:
+                polish = max(4, int((evals - f.evals) / len(POLISH_TEMPERATURES)))
+            else:
+                polish = evals - f.evals
+            _stages(f, a, x, POLISH_TEMPERATURES, polish, pool, workers - 1, polish_shares)
     except BudgetExhausted:
         pass
     finally:
@@ -361,11 +378,19 @@ def default_workers() -> int:
     return max(1, min(MAX_WORKERS, cpus))
 
 
-def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0):
-    for rel in temperatures:
+def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0, shares=None):
+    """BFGS at each temperature in turn: ``evals_each`` evaluations per stage, or, with
+    ``shares``, stage j gets shares[j] / sum(shares[j:]) of what is left of
+    ``evals_each``, so a stage that stops early leaves its evaluations to the next."""
+    total = f.evals + evals_each
+    for j, rel in enumerate(temperatures):
+        if shares is None:
+            cap = evals_each
+        else:
+            cap = max(4, int((total - f.evals) * shares[j] / sum(shares[j:])))
         d = f.d_of(x)
         scale = float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a)))) or 1.0
         f.tau = rel * scale
         f.rel = rel
-        x = bfgs(f, x, evals_each, pool, ahead)
+        x = bfgs(f, x, cap, pool, ahead)
     return x

@@ -11,6 +11,7 @@ import numpy as np
 from .._validation import as_choice, as_float, as_int
 from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, LapformError
 from ..solver import SolverStats
+from ._bfgs import MAX_WORKERS, default_workers
 from ._region import Region, as_region, spectrum_limits
 from ._spectrum import follower_block
 from ._spectrum import margin as _margin
@@ -80,6 +81,18 @@ SLP_MAX_FOLLOWERS = 300
 #: nothing more. On five 60-robot teams a second polish gained nothing and took the
 #: design from 3.5-6.5 s to 5.2-9.9 s, so larger blocks polish one start.
 SMALL_BLOCK_SURVIVORS = 2
+#: Share of the nlp evaluations spent screening the starts, on blocks of at least
+#: PARALLEL_MIN_FOLLOWERS followers and below. The polish temperatures (0.004, 0.001,
+#: 0) of the median |λ| take POLISH_SHARES of the rest, each passing on what it leaves.
+#: On four seeded 60-robot teams (a 43-follower block) the first polish temperature
+#: was still improving when an equal third of the polish ran out; with these shares the
+#: default margins rose by 16 % on average (3.654 to 4.234; seed 0: 3.433 to 3.799) and
+#: on three 120-robot teams by 7 % (2.301 to 2.454). On 30-robot teams (19-follower
+#: blocks, whose first polish stage ends by itself) a 25 % screening lost 5 % against
+#: 40 %, so small blocks keep 40 %.
+SCREEN_SHARE = 0.25
+SCREEN_SHARE_SMALL = 0.4
+POLISH_SHARES = (0.85, 0.10, 0.05)
 
 
 def polish_steps(budget: int, k: int = 0) -> int:
@@ -357,7 +370,7 @@ def design_gains(
     if time_budget is not None:
         time_budget = as_float(time_budget, "time_budget", positive=True)
     if workers is not None:
-        workers = as_int(workers, "workers", minimum=1, maximum=_bfgs_max_workers())
+        workers = as_int(workers, "workers", minimum=1, maximum=MAX_WORKERS)
     region = as_region(
         region,
         delay=delay,
@@ -395,21 +408,9 @@ def design_gains(
             sdp_iterations=int(sdp_iterations),
             solver=solver,
             time_cap=math.inf if time_budget is None else float(time_budget),
-            workers=_default_workers() if workers is None else int(workers),
+            workers=default_workers() if workers is None else int(workers),
         )
         return _design(a, f, leaders, options, velocity_laplacian)
-
-
-def _bfgs_max_workers() -> int:
-    from ._bfgs import MAX_WORKERS
-
-    return MAX_WORKERS
-
-
-def _default_workers() -> int:
-    from ._bfgs import default_workers
-
-    return default_workers()
 
 
 @dataclass(frozen=True)
@@ -658,6 +659,8 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
                 deadline=deadline,
                 survivors=SMALL_BLOCK_SURVIVORS if small else 1,
                 workers=1 if small else options.workers,
+                screen_share=SCREEN_SHARE_SMALL if small else SCREEN_SHARE,
+                polish_shares=POLISH_SHARES,
             )
             spent = obj.evals
             timed_out |= obj.timed_out
