@@ -365,3 +365,43 @@ def test_a_region_holds_on_every_block_of_an_acyclic_team():
     g = lapform.design_gains(lap, bound=10.0, sample_period=0.05)
     assert g.max_sample_period >= 0.05 * 1.1 * (1 - 1e-9)
     assert g.margin > 0 and not g.region.violations(g.eigenvalues)
+
+
+def _random_block(k, seed):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(k, k)) + 1j * rng.normal(size=(k, k))
+    return a * (rng.random((k, k)) < 0.4) + np.diag(rng.normal(size=k) + 1j * rng.normal(size=k))
+
+
+@pytest.mark.parametrize("shares", [None, (0.85, 0.10, 0.05)])
+def test_polish_keeps_to_the_count_and_reports_a_true_margin(shares):
+    import math
+
+    from lapform.gains import _bfgs
+    from lapform.gains._region import Region
+
+    a = _random_block(10, 3)
+    rng = np.random.default_rng(0)
+    starts = [5 * np.exp(2j * np.pi * rng.random(10)) for _ in range(4)]
+    d, value, f = _bfgs.optimise(
+        a, 10.0, Region(), starts, evals=300, deadline=math.inf, polish_shares=shares
+    )
+    assert 0 < f.evals <= 300
+    assert value == pytest.approx(np.linalg.eigvals(d[:, None] * a).real.min(), rel=1e-12)
+    assert np.abs(d).max() <= 10 * (1 + 1e-12)
+
+
+def test_a_second_survivor_never_lowers_the_margin():
+    import math
+
+    from lapform.gains import _bfgs
+    from lapform.gains._region import Region
+
+    for seed in range(3):
+        a = _random_block(8, seed)
+        rng = np.random.default_rng(seed)
+        starts = [5 * np.exp(2j * np.pi * rng.random(8)) for _ in range(5)]
+        kw = {"evals": 2000, "deadline": math.inf, "polish_shares": (0.85, 0.10, 0.05)}
+        _, one, f1 = _bfgs.optimise(a, 10.0, Region(), starts, survivors=1, **kw)
+        _, two, f2 = _bfgs.optimise(a, 10.0, Region(), starts, survivors=2, **kw)
+        assert two >= one and f2.evals >= f1.evals
