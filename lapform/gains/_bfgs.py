@@ -295,10 +295,10 @@ def optimise(
     starts and its two temperatures), the rest for the polish, the best screened start
     first; a polish that stops early (a nonsmooth point) leaves its share to the next
     survivor. The polish temperatures share it equally, or by ``polish_shares`` with
-    what a stage leaves passed on to the next (see :func:`_stages`).
-    One survivor is the default: on seeded random teams with cycles (n = 60, three
-    graphs) polishing only the best screened start gave a larger margin on every graph
-    (+3 % to +6 %) than splitting the polish between the best two, in fewer evaluations.
+    what a stage leaves passed on to the next (see :func:`_stages`). A second survivor
+    therefore only gets what the first leaves: on seeded random teams with cycles (n =
+    60, three graphs) polishing only the best screened start gave a larger margin on
+    every graph (+3 % to +6 %) than splitting the polish evenly between the best two.
 
     The screenings are independent, each with its own count, so they run on ``workers``
     threads (LAPACK releases the GIL) and give bit for bit what one thread gives: the
@@ -307,38 +307,33 @@ def optimise(
     other under the shared count instead.
     """
     screen = max(4, int(screen_share * evals / max(len(starts), 1) / len(SCREEN_TEMPERATURES)))
-    ends = []
-    if workers > 1 and len(starts) > 1 and len(starts) * screen * 2 <= evals:
-        from concurrent.futures import ThreadPoolExecutor
-
-        def run(d0):
-            g = Objective(a, bound, region, max_evals=evals, deadline=deadline)
-            try:
-                x = _stages(g, a, g.x_of(d0), SCREEN_TEMPERATURES, screen)
-            except BudgetExhausted:  # the time cap
-                x = None
-            return g, x
-
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            runs = list(pool.map(run, starts))
-        f = Objective(a, bound, region, max_evals=evals, deadline=deadline)
-        for i, (g, x) in enumerate(runs):
-            f.evals += g.evals
-            f.timed_out |= g.timed_out
-            if g.best_value > f.best_value:
-                f.best_value, f.best_d = g.best_value, g.best_d
-            ends.append((g.best_value, i, x))
-        if f.timed_out:
-            return f.best_d, f.best_value, f
-    else:
-        f = Objective(a, bound, region, max_evals=evals, deadline=deadline)
     pool = None
     if workers > 1:
         from concurrent.futures import ThreadPoolExecutor
 
         pool = ThreadPoolExecutor(max_workers=workers)
+    f = Objective(a, bound, region, max_evals=evals, deadline=deadline)
+    ends = []
     try:
-        if not ends:
+        if pool is not None and len(starts) > 1 and len(starts) * screen * 2 <= evals:
+
+            def run(d0):
+                g = Objective(a, bound, region, max_evals=evals, deadline=deadline)
+                try:
+                    x = _stages(g, a, g.x_of(d0), SCREEN_TEMPERATURES, screen)
+                except BudgetExhausted:  # the time cap
+                    x = None
+                return g, x
+
+            for i, (g, x) in enumerate(pool.map(run, starts)):
+                f.evals += g.evals
+                f.timed_out |= g.timed_out
+                if g.best_value > f.best_value:
+                    f.best_value, f.best_d = g.best_value, g.best_d
+                ends.append((g.best_value, i, x))
+            if f.timed_out:
+                return f.best_d, f.best_value, f
+        else:
             for i, d0 in enumerate(starts):
                 f.reset_run()
                 x = _stages(f, a, f.x_of(d0), SCREEN_TEMPERATURES, screen, pool, workers - 1)
