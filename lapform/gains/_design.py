@@ -77,7 +77,7 @@ SLP_MAX_FOLLOWERS = 300
 #: Screened starts polished on blocks below PARALLEL_MIN_FOLLOWERS followers: the second
 #: polish runs only on the evaluations the first leaves (a BFGS run that stops at a
 #: nonsmooth point), so it never lowers the margin. On eight seeded 30-robot teams it
-#: raised it on four (mean +3.3 %, up to +16 %) for 0.2-0.9 s; a third polish found
+#: raised it on four (mean +2.3 %, up to +16 %) for 0.2-0.9 s; a third polish found
 #: nothing more. On five 60-robot teams a second polish gained nothing and took the
 #: design from 3.5-6.5 s to 5.2-9.9 s, so larger blocks polish one start.
 SMALL_BLOCK_SURVIVORS = 2
