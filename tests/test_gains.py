@@ -267,29 +267,32 @@ class TestDeployment:
 REPRO = """
 import numpy as np, lapform
 rng = np.random.default_rng(5)
-edges = lapform.random_two_rooted(16, extra=16, seed=rng)
-lap = lapform.design_weights(edges, rng.normal(size=16) + 1j * rng.normal(size=16))
-g = lapform.design_gains(lap, bound=10, seed=3, effort=1500)
+edges = lapform.random_two_rooted({n}, extra={n}, seed=rng)
+lap = lapform.design_weights(edges, rng.normal(size={n}) + 1j * rng.normal(size={n}))
+g = lapform.design_gains(lap, bound=10, seed=3, effort={effort})
 print(g.d.tobytes().hex())
 """
 
 
-def test_same_seed_same_gains_in_two_processes_one_under_load():
+# 16 robots: one thread; 44 robots: a block of 32+ followers, designed on worker threads
+@pytest.mark.parametrize("n, effort", [(16, 1500), (44, 400)])
+def test_same_seed_same_gains_in_two_processes_one_under_load(n, effort):
     import subprocess
     import sys
 
+    script = REPRO.format(n=n, effort=effort)
     busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
         runs = [
             subprocess.run(
-                [sys.executable, "-c", REPRO], capture_output=True, text=True, check=True
+                [sys.executable, "-c", script], capture_output=True, text=True, check=True
             ).stdout
             for _ in range(2)
         ]
     finally:
         busy.kill()
     quiet = subprocess.run(
-        [sys.executable, "-c", REPRO], capture_output=True, text=True, check=True
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True
     ).stdout
     assert runs[0] == runs[1] == quiet and len(quiet) > 100
 
