@@ -408,3 +408,26 @@ def test_a_second_survivor_never_lowers_the_margin():
         _, one, f1 = _bfgs.optimise(a, 10.0, Region(), starts, survivors=1, **kw)
         _, two, f2 = _bfgs.optimise(a, 10.0, Region(), starts, survivors=2, **kw)
         assert two >= one and f2.evals >= f1.evals
+
+
+def test_off_the_damping_sector_a_larger_margin_is_not_penalised():
+    # m·s with s < 0 would reward shrinking the margin, so stable designs outside the
+    # sector sat below their unstable neighbours; the objective must not fall when D
+    # is scaled up (which keeps every |Im λ|/Re λ) and must rise towards the sector
+    from lapform.gains import _bfgs
+    from lapform.gains._region import Region
+
+    a = _random_block(6, 1)
+    a = 0.3 * a + np.diag(np.diagonal(a))  # conjugate-phase gains stabilise it
+    diag = np.diagonal(a)
+    d = 4 * np.conj(diag) / np.abs(diag)
+    lam = np.linalg.eigvals(d[:, None] * a)
+    ratio = float(np.max(np.abs(lam.imag) / lam.real))
+    assert lam.real.min() > 0 and ratio > 0.1
+    f = _bfgs.Objective(a, 10.0, Region(damping=ratio / 4), max_evals=100, deadline=np.inf)
+    f.scale = float(np.median(np.abs(lam)))
+    value = [-f.evaluate(f.x_of(s * d))[0] for s in (1.0, 1.5, 2.0)]
+    assert value[0] < 0 and value[1] >= value[0] - 1e-12 and value[2] >= value[1] - 1e-12
+    wider = _bfgs.Objective(a, 10.0, Region(damping=ratio / 2), max_evals=100, deadline=np.inf)
+    wider.scale = f.scale
+    assert -wider.evaluate(wider.x_of(d))[0] > value[0]

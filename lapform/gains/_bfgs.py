@@ -9,9 +9,12 @@ about to cross are all pushed), ending on the exact (nonsmooth) objective.
 With a deployment region (delay, sample period, speed; see ``_region``) the objective is
 the margin the design keeps once D is scaled down into the region,
 V(D) = min Re λ · min(1, caps(λ)), and a damping sector enters as the factor
-min(1, 1 + β·q(λ)) with q the normalised distance of λ inside the sector. Every quantity
-is a smooth function of one eigenvalue, so its gradient follows from the eigenvalue
-derivatives ∂λ_j/∂d_i = (X⁻¹)_{ji}(A X)_{ij}.
+min(1, 1 + β·q(λ)) with q the normalised distance of λ inside the sector. Where that
+factor s is negative (outside the sector) or the spectrum unstable, the objective is
+min(m, 0.1·|λ|_med·s) instead: continuous across both boundaries, and rising towards the
+sector rather than towards a smaller margin, which the product m·s would reward. Every
+quantity is a smooth function of one eigenvalue, so its gradient follows from the
+eigenvalue derivatives ∂λ_j/∂d_i = (X⁻¹)_{ji}(A X)_{ij}.
 
 The bound |d_i| <= bound is built into the variables, d_i = bound·sin(u_i)·e^{jφ_i}, so
 the problem is unconstrained and the bound holds exactly.
@@ -41,6 +44,9 @@ __all__: list[str] = []
 DAMPING_WEIGHT = 10.0
 #: The sector is aimed at c·(1 − DAMPING_TIGHTEN) so the result lies inside c.
 DAMPING_TIGHTEN = 0.01
+#: Outside the damping sector the objective is min(m, SECTOR_PULL·scale·s), with s the
+#: (negative) region factor and scale the spectrum's median |λ|.
+SECTOR_PULL = 0.1
 
 
 class BudgetExhausted(Exception):
@@ -63,6 +69,7 @@ class Objective:
         self.timed_out = False
         self.tau = 0.0  # soft-min temperature of the margin (absolute)
         self.rel = 0.0  # soft-min temperature of the scale factor (relative)
+        self.scale = 1.0  # the spectrum's scale (median |λ|) at the start of the stage
         self.best_value = -math.inf  # over every evaluation
         self.best_d = None
         self.run_value = -math.inf  # since the last reset_run()
@@ -135,12 +142,22 @@ class Objective:
         re = lam.real
         m_soft, w = _softmin(re, self.tau)
         g = grads @ w
-        if self.region.active and re.min() > 0:
+        sector = self.region.damping is not None
+        if self.region.active and (re.min() > 0 or sector):
             vals, conj = self._scale_terms(lam)
             s_soft, ws = _softmin(np.concatenate([[1.0], vals]), self.rel)
             gs = grads @ (ws[1:] * conj).reshape(-1, k).sum(axis=0)
-            g = s_soft * g + m_soft * gs
-            v = m_soft * s_soft
+            if not sector or (m_soft > 0 and s_soft >= 0):
+                g = s_soft * g + m_soft * gs
+                v = m_soft * s_soft
+            elif m_soft <= SECTOR_PULL * self.scale * s_soft:
+                v = m_soft  # unstable and no further outside the region
+            else:
+                # outside the damping sector: m·s would reward a smaller margin, and
+                # stable points off the sector would sit below the unstable ones next
+                # to them; min(m, c·s) is continuous and pulls into the sector first
+                g = SECTOR_PULL * self.scale * gs
+                v = SECTOR_PULL * self.scale * s_soft
         else:
             v = m_soft
         gu = self.bound * np.cos(x[:k]) * (g * e).real
@@ -387,5 +404,6 @@ def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0, sh
         scale = float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a)))) or 1.0
         f.tau = rel * scale
         f.rel = rel
+        f.scale = scale
         x = bfgs(f, x, cap, pool, ahead)
     return x
