@@ -431,3 +431,23 @@ def test_off_the_damping_sector_a_larger_margin_is_not_penalised():
     wider = _bfgs.Objective(a, 10.0, Region(damping=ratio / 2), max_evals=100, deadline=np.inf)
     wider.scale = f.scale
     assert -wider.evaluate(wider.x_of(d))[0] > value[0]
+
+
+def test_derivatives_of_numerically_dependent_eigenvectors_are_refused():
+    # a matrix whose eigenvectors are dependent to the last bit: the derivatives
+    # (X⁻¹)ᵀ ∘ (A X) are not finite; they must not reach the LP or BFGS as NaN
+    import warnings
+
+    from lapform.gains import _bfgs
+    from lapform.gains._region import Region
+    from lapform.gains._spectrum import eig_gradients
+
+    a = np.array([[1.0, 1e300], [0.0, 1.0]], dtype=complex)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(np.linalg.LinAlgError, match="numerically singular"):
+            eig_gradients(a, np.ones(2, dtype=complex))
+        f = _bfgs.Objective(a, 2.0, Region(), max_evals=10, deadline=np.inf)
+        neg_v, neg_g, value, _ = f.evaluate(f.x_of(np.ones(2, dtype=complex)))
+    assert neg_v == np.inf and np.all(neg_g == 0)
+    assert value == pytest.approx(1.0)  # the eigenvalues themselves stand

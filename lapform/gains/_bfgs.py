@@ -138,7 +138,12 @@ class Objective:
         if not np.all(np.isfinite(lam)):
             return math.inf, np.zeros(2 * k), -math.inf, d
         value = self.true_value(d, lam)
-        grads = left_h.T * (self.a @ right)  # G[i, j] = ∂λ_j/∂d_i
+        with np.errstate(all="ignore"):
+            grads = left_h.T * (self.a @ right)  # G[i, j] = ∂λ_j/∂d_i
+        if not np.all(np.isfinite(grads)):
+            # eigenvectors numerically dependent (eigenvalues about to coalesce): the
+            # value stands, the derivatives do not; a line search steps back from here
+            return math.inf, np.zeros(2 * k), value, d
         re = lam.real
         m_soft, w = _softmin(re, self.tau)
         g = grads @ w

@@ -640,9 +640,7 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
         order_names = [c for c in candidates if math.isfinite(candidates[c])]
         order_names.sort(key=lambda c: -candidates[c])  # best first; ties keep order
         # stable candidates off the damping sector start the search too (after the rest)
-        order_names += [
-            c for c in candidates if c not in order_names and _margin(a, points[c]) > 0
-        ]
+        order_names += [c for c in candidates if c not in order_names and _margin(a, points[c]) > 0]
         pts = []
         for c in order_names:  # a candidate equal to a better one adds no start
             if not any(np.array_equal(points[c], q) for q in pts):

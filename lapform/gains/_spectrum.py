@@ -114,8 +114,11 @@ def eig_gradients(a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
     From the right eigenvectors X and the left ones Y = X⁻ᴴ (so yⱼᴴxⱼ = 1):
     ∂λ_j/∂d_i = (X⁻¹)_{ji} (A X)_{ij}. Raises ``numpy.linalg.LinAlgError`` when X is
-    singular (a defective matrix).
+    singular (a defective matrix) or so close to it that the derivatives overflow.
     """
     lam, right = np.linalg.eig(d[:, None] * a)
-    left_h = np.linalg.inv(right)
-    return lam, left_h.T * (a @ right)
+    with np.errstate(all="ignore"):
+        grads = np.linalg.inv(right).T * (a @ right)
+    if not np.all(np.isfinite(grads)):
+        raise np.linalg.LinAlgError("the eigenvector matrix is numerically singular")
+    return lam, grads
