@@ -804,7 +804,7 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
 
     try:
         # one design per worker thread already: its starts run on this thread only
-        gains = design_gains(lap, workers=1, **_build._gain_options(scenario))
+        gains = design_gains(lap, **{**_build._gain_options(scenario), "workers": 1})
     except (DegenerateDesignError, InfeasibleError) as err:
         row.update(cause="gains", reason=str(err))
         return

@@ -59,6 +59,8 @@ _ADDRESS = re.compile(
 
 #: The deployment-region options, as ``args`` attributes and ``[gains]`` keys.
 _REGION = ("delay", "sample_period", "damping", "max_modulus")
+#: lapform.gains._bfgs.MAX_WORKERS, kept here so that an argument error loads no numerics
+_MAX_WORKERS = 4
 
 
 def _fmt(z) -> str:
@@ -399,11 +401,17 @@ def _write_folder(out: Path, write: Callable[[Path], None]) -> None:
 
 
 def _load(args, name: str):
-    """The scenario ``name`` with the region options of ``args``; inputs checked first."""
+    """The scenario ``name`` with the region (and ``--workers``) options of ``args``;
+    inputs checked first."""
     region = {key: getattr(args, key) for key in _REGION if getattr(args, key, None) is not None}
     for key, value in region.items():
         if not (math.isfinite(value) and value > 0):
             raise InputError(f"--{key.replace('_', '-')} must be positive and finite, got {value}")
+    workers = getattr(args, "workers", None)
+    if workers is not None:
+        if not 1 <= workers <= _MAX_WORKERS:
+            raise InputError(f"--workers must be between 1 and {_MAX_WORKERS}, got {workers}")
+        region["workers"] = workers
     _check_scenario(name)
     from .scenario import load_scenario
 
@@ -433,6 +441,16 @@ def _region_options(parser) -> None:
     group.add_argument("--damping", type=float, help="sector |Im λ| <= DAMPING · Re λ")
     group.add_argument(
         "--max-modulus", dest="max_modulus", type=float, help="speed limit |λ| <= MAX_MODULUS"
+    )
+
+
+def _workers_option(parser) -> None:
+    """``--workers``: threads of the gain design; the gains do not depend on it."""
+    parser.add_argument(
+        "--workers",
+        type=int,
+        help="threads for designing the gains (default: the CPUs, at most 4); the "
+        "designed gains are the same for any number",
     )
 
 
@@ -761,6 +779,7 @@ def _parser() -> argparse.ArgumentParser:
         "its stability report (default folder reports/demo).",
     )
     d.add_argument("-o", "--output", help="report folder (default reports/demo)")
+    _workers_option(d)
 
     c = add(
         "check",
@@ -771,6 +790,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("scenario", help=scen_help)
     c.add_argument("--json", action="store_true", help="print every result as JSON")
     c.add_argument("--no-exact", action="store_true", help="skip the exact proofs")
+    _workers_option(c)
 
     g = add(
         "design",
@@ -783,6 +803,7 @@ def _parser() -> argparse.ArgumentParser:
         "-o", "--output", required=True, help="the .toml file to write (replaced if it exists)"
     )
     _region_options(g)
+    _workers_option(g)
 
     f = add(
         "certify",
@@ -799,6 +820,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     f.add_argument("-o", "--output", help="write the certificate as JSON to this file")
     _region_options(f)
+    _workers_option(f)
 
     m = add(
         "simulate",
@@ -807,6 +829,7 @@ def _parser() -> argparse.ArgumentParser:
         "Simulate the closed loop from the scenario's initial positions.",
     )
     m.add_argument("scenario", help=scen_help)
+    _workers_option(m)
     m.add_argument(
         "-o", "--output", help="folder for trajectory.json and figures (created if missing)"
     )
@@ -819,6 +842,7 @@ def _parser() -> argparse.ArgumentParser:
         "restore after them (Algorithm 2), and check every robot's clearance.",
     )
     n.add_argument("scenario", help=scen_help)
+    _workers_option(n)
     n.add_argument(
         "--map", help="an ASCII map ('#' obstacle, '.' free) replacing the scenario's own"
     )
@@ -843,6 +867,7 @@ def _parser() -> argparse.ArgumentParser:
         "--dt", type=float, help="sample period in seconds (default: half the largest stable)"
     )
     y.add_argument("--max-speed", dest="max_speed", type=float, help="speed limit in m/s")
+    _workers_option(y)
     y.add_argument(
         "--lookahead", type=float, help="unicycle robots: look-ahead distance l in metres"
     )
@@ -865,6 +890,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("scenario", help=scen_help)
     r.add_argument("-o", "--output", required=True, help="report folder (created if missing)")
+    _workers_option(r)
 
     k = add(
         "campaign",

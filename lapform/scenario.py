@@ -30,6 +30,7 @@ Schema (every key outside this list is an error)::
     effort = 4000                    # eigen-decompositions of the NLP (default by size)
     starts = 6                       # random NLP starts besides the constructive ones
     time_budget = 300.0              # wall-time safety cap (s); results never depend on it
+    workers = 2                      # threads of the NLP (default: CPUs, at most 4); same D
     delay = 0.05                     # deployment region: uniform feedback delay (s)
     sample_period = 0.033            # forward-Euler / ZOH loop period (s)
     damping = 2.0                    # |Im λ| <= damping · Re λ
@@ -100,6 +101,7 @@ from ._validation import (
 )
 from .exceptions import InputError, ScenarioError
 from .formation import Formation
+from .gains._bfgs import MAX_WORKERS
 from .gains._design import MAX_STARTS, METHODS
 from .graph import EdgeList, as_edge_list
 from .weights import laplacian_from_matrix
@@ -177,6 +179,7 @@ _SCHEMA: dict[str, dict[str, _Check] | _Check] = {
         "time_budget": _positive,
         "starts": _count(0, MAX_STARTS),
         "effort": _count(1),
+        "workers": _count(1, MAX_WORKERS),
         "delay": _positive,
         "sample_period": _positive,
         "damping": _positive,

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 
+import numpy as np
 import pytest
 from conftest import SQUARE_TEAM
 from hypothesis import HealthCheck, given, settings
@@ -300,6 +301,7 @@ def test_usage_errors_are_found_before_the_numerics_load(tmp_path):
         ["report", "paper-six", "-o", str(tmp_path / "taken")],
         ["certify", "paper-six", "-o", str(tmp_path)],
         ["certify", "paper-six", "--delay", "-1"],
+        ["design", "paper-six", "-o", str(tmp_path / "t.toml"), "--workers", "5"],
         ["navigate", "paper-six", "--map", str(tmp_path / "missing.txt")],
     ]
     code = (
@@ -486,3 +488,34 @@ def test_fuzzed_argument_lists(tmp_path, capsys, cheap_analyses, case):
     finally:
         os.chmod(os.path.join(box, "ro"), 0o755)
         shutil.rmtree(box)
+
+
+def test_workers_option_reaches_the_design_and_is_checked(tmp_path, capsys, monkeypatch):
+    from lapform import gains
+
+    seen = []
+    real = gains.design_gains
+
+    def spy(lap, **kw):
+        seen.append(kw.get("workers"))
+        return real(lap, **kw)
+
+    monkeypatch.setattr(gains, "design_gains", spy)
+    out = tmp_path / "team.toml"
+    code, _, err = cli(capsys, "design", "paper-six", "-o", out, "--workers", "1")
+    assert code == 0, err
+    assert seen == [1] and lapform.load_scenario(out).gain_options["workers"] == 1
+    # the same gains as the default number of threads
+    code, _, err = cli(capsys, "design", "paper-six", "-o", tmp_path / "default.toml")
+    assert code == 0 and seen == [1, None]
+    one = lapform.load_scenario(out).gains
+    assert np.array_equal(one, lapform.load_scenario(tmp_path / "default.toml").gains)
+    bad = tmp_path / "bad.toml"
+    code, _, err = cli(capsys, "design", "paper-six", "-o", bad, "--workers", "0")
+    assert code == 2 and "--workers must be between 1 and 4, got 0" in err
+    assert cli_module._MAX_WORKERS == gains._bfgs.MAX_WORKERS
+    assert not bad.exists() and "Traceback" not in err
+    many = tmp_path / "many.toml"
+    many.write_text(out.read_text().replace("workers = 1", "workers = 9"))
+    code, _, err = cli(capsys, "check", many)
+    assert code == 2 and "workers" in err and "Traceback" not in err
