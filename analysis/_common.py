@@ -46,3 +46,27 @@ def timed(fn, *, repeats: int = 3, repeat_below: float = 1.0):
             out = fn()
             best = min(best, time.perf_counter() - t0)
     return best, out
+
+
+def speed_probe(k: int = 93, repeats: int = 30) -> float:
+    """Median ms of one ``numpy.linalg.eig`` plus the inverse of its eigenvectors of a
+    fixed k×k complex matrix on one BLAS thread: the unit of work of the gain design.
+
+    Printed beside wall times so that they can be read against the machine's speed at
+    the time (a shared machine's speed varies: the same design took 17.6 s and 30.2 s
+    on one machine within an hour, with this probe at 12.6 ms and 21.9 ms).
+    """
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((k, k)) + 1j * rng.standard_normal((k, k))
+    times = []
+    with threadpool_limits(1):
+        np.linalg.eig(a)
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            np.linalg.inv(np.linalg.eig(a)[1])
+            times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
