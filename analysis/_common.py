@@ -69,4 +69,3 @@ def speed_probe(k: int = 93, repeats: int = 30) -> float:
             np.linalg.inv(np.linalg.eig(a)[1])
             times.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(times))
-
