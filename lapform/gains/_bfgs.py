@@ -37,6 +37,7 @@ import time
 import numpy as np
 
 from ._region import HALF_PI, Region
+from ._spectrum import eig_and_gradients
 
 __all__: list[str] = []
 
@@ -131,16 +132,13 @@ class Objective:
         rho = self.bound * np.sin(x[:k])
         d = rho * e
         try:
-            lam, right = np.linalg.eig(d[:, None] * self.a)
-            left_h = np.linalg.inv(right)
+            lam, grads = eig_and_gradients(self.a, d)  # G[i, j] = ∂λ_j/∂d_i
         except np.linalg.LinAlgError:
             return math.inf, np.zeros(2 * k), -math.inf, d
         if not np.all(np.isfinite(lam)):
             return math.inf, np.zeros(2 * k), -math.inf, d
         value = self.true_value(d, lam)
-        with np.errstate(all="ignore"):
-            grads = left_h.T * (self.a @ right)  # G[i, j] = ∂λ_j/∂d_i
-        if not np.all(np.isfinite(grads)):
+        if grads is None:
             # eigenvectors numerically dependent (eigenvalues about to coalesce): the
             # value stands, the derivatives do not; a line search steps back from here
             return math.inf, np.zeros(2 * k), value, d

@@ -116,9 +116,17 @@ def eig_gradients(a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     ∂λ_j/∂d_i = (X⁻¹)_{ji} (A X)_{ij}. Raises ``numpy.linalg.LinAlgError`` when X is
     singular (a defective matrix) or so close to it that the derivatives overflow.
     """
+    lam, grads = eig_and_gradients(a, d)
+    if grads is None:
+        raise np.linalg.LinAlgError("the eigenvector matrix is numerically singular")
+    return lam, grads
+
+
+def eig_and_gradients(a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`eig_gradients`, with G None where X is so close to singular that the
+    derivatives overflow (the eigenvalues still stand); raises ``LinAlgError`` when the
+    eigensolver fails or X is singular."""
     lam, right = np.linalg.eig(d[:, None] * a)
     with np.errstate(all="ignore"):
         grads = np.linalg.inv(right).T * (a @ right)
-    if not np.all(np.isfinite(grads)):
-        raise np.linalg.LinAlgError("the eigenvector matrix is numerically singular")
-    return lam, grads
+    return lam, grads if np.all(np.isfinite(grads)) else None
