@@ -433,6 +433,33 @@ def test_off_the_damping_sector_a_larger_margin_is_not_penalised():
     assert -wider.evaluate(wider.x_of(d))[0] > value[0]
 
 
+def test_a_sector_that_does_not_bind_leaves_unstable_points_to_the_margin():
+    # every unstable eigenvalue lies outside any sector, but only by what instability
+    # alone accounts for when the sector is wide: the objective there must be the plain
+    # margin's (an angular pull would send the search elsewhere; on five 60-robot teams
+    # with c = 1000 it lost 13 % against the design without a sector)
+    from lapform.gains import _bfgs
+    from lapform.gains._region import Region
+
+    a = _random_block(6, 2)
+    rng = np.random.default_rng(5)
+    plain = _bfgs.Objective(a, 10.0, Region(), max_evals=100, deadline=np.inf)
+    wide = _bfgs.Objective(a, 10.0, Region(damping=1e6), max_evals=100, deadline=np.inf)
+    seen = 0
+    for _ in range(20):
+        x = np.concatenate([rng.uniform(0.2, 1.4, 6), rng.uniform(-np.pi, np.pi, 6)])
+        if np.linalg.eigvals(plain.d_of(x)[:, None] * a).real.min() >= 0:
+            continue
+        seen += 1
+        for f in (plain, wide):
+            f.scale, f.tau, f.rel = 3.0, 0.3, 0.1
+        v0, g0, _, _ = plain.evaluate(x)
+        v1, g1, _, _ = wide.evaluate(x)
+        assert v1 == pytest.approx(v0, rel=1e-12)
+        np.testing.assert_allclose(g1, g0, rtol=1e-12, atol=1e-12 * np.abs(g0).max())
+    assert seen >= 5
+
+
 def test_derivatives_of_numerically_dependent_eigenvectors_are_refused():
     # a matrix whose eigenvectors are dependent to the last bit: the derivatives
     # (X⁻¹)ᵀ ∘ (A X) are not finite; they must not reach the LP or BFGS as NaN

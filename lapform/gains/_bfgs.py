@@ -9,7 +9,9 @@ about to cross are all pushed), ending on the exact (nonsmooth) objective.
 With a deployment region (delay, sample period, speed; see ``_region``) the objective is
 the margin the design keeps once D is scaled down into the region,
 V(D) = min Re λ · min(1, caps(λ)), and a damping sector enters as the factor
-min(1, 1 + β·q(λ)) with q the normalised distance of λ inside the sector. Where that
+min(1, 1 + β·q(λ)), with q the sine of the angle by which λ lies inside the sector's
+edge less min(0, Re λ)/|λ| (the part of it that instability alone accounts for, so that
+a sector wide enough not to bind leaves the search as it is without one). Where that
 factor s is negative (outside the sector) or the spectrum unstable, the objective is
 min(m, 0.1·|λ|_med·s) instead: continuous across both boundaries, and rising towards the
 sector rather than towards a smaller margin, which the product m·s would reward. Every
@@ -194,9 +196,19 @@ class Objective:
             conj.append((-rho * a + 1j * rho * b) / (r2 * r))
         if reg.damping is not None:
             c = reg.damping * (1 - DAMPING_TIGHTEN)
-            q = (c * a - np.abs(b)) / r
-            qa = c / r - (c * a - np.abs(b)) * a / (r2 * r)
-            qb = -np.sign(b) / r - (c * a - np.abs(b)) * b / (r2 * r)
+            e = math.sqrt(1 + c * c)
+            u = c * a - np.abs(b)
+            r3 = r2 * r
+            q = u / (e * r)
+            qa = c / (e * r) - u * a / (e * r3)
+            qb = -np.sign(b) / (e * r) - u * b / (e * r3)
+            # q: the sine of the angle by which λ lies inside the sector's edge, less
+            # min(0, Re λ)/|λ|, the part of it instability alone accounts for: a wide
+            # sector then leaves unstable points to the margin term, as without it
+            neg = a < 0
+            q = q - np.where(neg, a / r, 0.0)
+            qa = qa - np.where(neg, b * b / r3, 0.0)
+            qb = qb + np.where(neg, a * b / r3, 0.0)
             vals.append(1 + DAMPING_WEIGHT * q)
             conj.append(DAMPING_WEIGHT * (qa - 1j * qb))
         return np.concatenate(vals), np.concatenate(conj)
