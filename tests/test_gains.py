@@ -460,6 +460,25 @@ def test_a_sector_that_does_not_bind_leaves_unstable_points_to_the_margin():
     assert seen >= 5
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_sector_the_design_already_meets_gives_that_design(seed):
+    # the sector is unchanged by scaling, so the design without it is searched first and
+    # kept when it lies inside: a wider sector than needed must not cost margin (it
+    # cost 5-20 % on seeded 30- and 60-robot teams when the sector shaped the search)
+    rng = np.random.default_rng(seed)
+    edges = lapform.random_two_rooted(16, extra=16, seed=rng)
+    lap = design_weights(edges, rng.normal(size=16) + 1j * rng.normal(size=16))
+    free = design_gains(lap, bound=10, effort=800)
+    assert free.damping > 0.1
+    kept = design_gains(lap, bound=10, effort=800, damping=1.2 * free.damping)
+    np.testing.assert_array_equal(kept.d, free.d)
+    tight = design_gains(lap, bound=10, effort=800, damping=0.7 * free.damping)
+    assert_verified(tight, lap, 10)
+    assert tight.damping <= 0.7 * free.damping * (1 + 1e-9)
+    assert any("leaves it" in note for note in tight.notes)
+    assert tight.stats.evaluations > free.stats.evaluations
+
+
 def test_derivatives_of_numerically_dependent_eigenvectors_are_refused():
     # a matrix whose eigenvectors are dependent to the last bit: the derivatives
     # (X⁻¹)ᵀ ∘ (A X) are not finite; they must not reach the LP or BFGS as NaN

@@ -281,7 +281,8 @@ def design_gains(
     seed : int
         Seed of the random starting points; the same inputs and seed give the same D.
     effort : int, optional
-        Eigen-decompositions ``"nlp"`` may spend (default :func:`default_effort`).
+        Eigen-decompositions ``"nlp"`` may spend (default :func:`default_effort`); twice
+        that with a damping sector the design without it does not meet (see Notes).
     starts : int, optional
         Random starting points of ``"nlp"`` besides the constructive candidates (default
         6, none above 200 followers).
@@ -332,7 +333,11 @@ def design_gains(
     step (per chunk of k/32 followers above 200, within a counted budget). The nested
     construction costs O(k³ log k) plus its short polishes. Each ``"nlp"`` evaluation
     is one O(k³) eigen-decomposition with left and right vectors, so the default effort
-    costs O(k³·effort). BLAS runs on one thread inside the design (threadpoolctl): small
+    costs O(k³·effort). A damping sector is not changed by scaling D, so ``"nlp"`` first
+    searches without it and keeps that design when it lies inside the sector (a sector
+    that does not bind costs nothing); otherwise it searches again inside the sector,
+    from that design and the other starts, with the same effort once more (the notes
+    say so). BLAS runs on one thread inside the design (threadpoolctl): small
     eigenproblems gain nothing from threads and a busy machine would slow them many
     times over. From 32 followers the starts are screened on ``workers`` threads and the
     polish computes each line-search trial together with the next one, counting only
@@ -611,7 +616,7 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
         diag = np.diagonal(a)
         if np.all(np.abs(diag) > 0):
             offer("conjugate-phase", bound * np.conj(diag) / np.abs(diag))
-    if not any(v > 0 for v in candidates.values()):
+    if not any(v > 0 or _margin(a, points[c]) > 0 for c, v in candidates.items()):
         # nothing simple is stable (large blocks, where the one-at-a-time inductions
         # lose their margins in roundoff): the induction by halves
         try:
@@ -637,37 +642,54 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
 
     if method in ("nlp", "auto"):
         rng = np.random.default_rng(seed)
-        order_names = [c for c in candidates if math.isfinite(candidates[c])]
-        order_names.sort(key=lambda c: -candidates[c])  # best first; ties keep order
-        # stable candidates off the damping sector start the search too (after the rest)
-        order_names += [c for c in candidates if c not in order_names and _margin(a, points[c]) > 0]
-        pts = []
-        for c in order_names:  # a candidate equal to a better one adds no start
-            if not any(np.array_equal(points[c], q) for q in pts):
-                pts.append(points[c])
         starts = default_starts(k) if starts is None else starts
-        pts += [0.5 * bound * np.exp(2j * np.pi * rng.random(k)) for _ in range(starts)]
+        randoms = [0.5 * bound * np.exp(2j * np.pi * rng.random(k)) for _ in range(starts)]
+        pts = _start_points(a, points, candidates) + randoms
         budget = default_effort(k) if effort is None else effort
         if nlp_solver == "bfgs":
             from . import _bfgs, _slp
 
             small = k < _bfgs.PARALLEL_MIN_FOLLOWERS
-            d_n, _, obj = _bfgs.optimise(
-                a,
-                bound,
-                region,
-                pts,
-                evals=budget,
-                deadline=deadline,
-                survivors=SMALL_BLOCK_SURVIVORS if small else 1,
-                workers=1 if small else options.workers,
-                screen_share=SCREEN_SHARE_SMALL if small else SCREEN_SHARE,
-                polish_shares=POLISH_SHARES,
-            )
-            spent = obj.evals
-            timed_out |= obj.timed_out
-            evaluations += spent
+            run = {
+                "evals": budget,
+                "deadline": deadline,
+                "survivors": SMALL_BLOCK_SURVIVORS if small else 1,
+                "workers": 1 if small else options.workers,
+                "screen_share": SCREEN_SHARE_SMALL if small else SCREEN_SHARE,
+                "polish_shares": POLISH_SHARES,
+            }
             lp_steps = polish_steps(budget, k)
+            spent = 0
+            d_n = None
+            if region.damping is not None:
+                # the sector does not change with scale: search without it first, and
+                # keep that design when it lies inside (a sector that does not bind
+                # then costs nothing); otherwise it starts the search in the sector
+                loose = replace(region, damping=None)
+                values = {c: _in_region(a, points[c], loose)[1] for c in points}
+                d_n, _, obj = _bfgs.optimise(
+                    a, bound, loose, _start_points(a, points, values) + randoms, **run
+                )
+                spent, timed_out = obj.evals, timed_out or obj.timed_out
+                if d_n is not None and not loose.active and lp_steps:
+                    d_p, _, steps = _slp.slp_polish(
+                        a, bound, d_n, deadline=deadline, max_iter=lp_steps
+                    )
+                    iterations += steps
+                    if _in_region(a, d_p, region)[1] > 0:
+                        d_n = d_p
+                if d_n is not None and not _in_region(a, d_n, region)[1] > 0:
+                    pts, d_n = [d_n, *pts], None
+                    notes.append(
+                        f"the design without the damping sector leaves it: searched again "
+                        f"inside the sector, from that design and the other starts "
+                        f"({budget} more evaluations)"
+                    )
+            if d_n is None and not timed_out:
+                d_n, _, obj = _bfgs.optimise(a, bound, region, pts, **run)
+                spent += obj.evals
+                timed_out |= obj.timed_out
+            evaluations += spent
             if d_n is not None and not region.active and lp_steps:
                 d_n, _, steps = _slp.slp_polish(a, bound, d_n, deadline=deadline, max_iter=lp_steps)
                 iterations += steps
@@ -750,6 +772,20 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
         notes=tuple(notes),
         **limits,
     )
+
+
+def _start_points(a, points, values) -> list:
+    """The constructive candidates as starts of ``"nlp"``: best ``values`` first (ties
+    keep their order), then the stable ones with no finite value (off a damping
+    sector); a candidate equal to an earlier one adds no start."""
+    names = [c for c in values if math.isfinite(values[c])]
+    names.sort(key=lambda c: -values[c])
+    names += [c for c in values if c not in names and _margin(a, points[c]) > 0]
+    pts: list = []
+    for c in names:
+        if not any(np.array_equal(points[c], q) for q in pts):
+            pts.append(points[c])
+    return pts
 
 
 def _fragility_note(a, d_f, lam0) -> str:

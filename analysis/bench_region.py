@@ -1,0 +1,173 @@
+"""Benchmark region-aware gain design against designing without the region, then scaling.
+
+Run from the repository root::
+
+    python analysis/bench_region.py                # n = 10, 30, 60 (about two minutes)
+    python analysis/bench_region.py --quick        # n = 10, 30
+    python analysis/bench_region.py --seed 3 --sizes 20 40
+
+Problems: the seeded random teams of ``bench_gains.py`` (two-rooted sensing graph with
+cycles among the followers, random generic shape, least-norm weights), bound 10.
+
+For each team, U is the default design without a region (``method="auto"``, seed 0).
+The regions are set from U's own limits so that each one binds: a delay twice U's delay
+margin, a sample period twice U's largest one, a speed limit half U's largest |λ|, and a
+damping sector 0.7 times U's damping. A sector 1.2 times U's damping (which U already
+meets, so it binds nothing) checks that a region that does not bind costs little.
+
+Contenders:
+
+  U scaled     the baseline a user has without region-aware design: U's gains scaled by
+               the largest s <= 1 that puts its spectrum in the region
+               (``Region.scale_factor``), margin s·m(U). A damping sector is not
+               changed by scaling: U counts there only if it already lies in the sector.
+  region       ``design_gains(..., delay=/sample_period=/max_modulus=/damping=)`` with
+               the default counts: the margin kept inside the region is maximised.
+
+ratio = region / U scaled. check = the region design's spectrum, recomputed with
+numpy.linalg.eigvals, is stable, inside the region (``Region.violations``) and has the
+reported margin; the bound holds.
+"""
+
+from __future__ import annotations
+
+import os
+
+THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+for _var in THREAD_VARS:
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import _common  # noqa: E402
+import numpy as np  # noqa: E402
+from bench_gains import BOUND, make_problem  # noqa: E402
+
+import lapform  # noqa: E402
+from lapform.gains import Region  # noqa: E402
+
+SIZES = (10, 30, 60)
+QUICK_SIZES = (10, 30)
+MARGIN_RTOL = 1e-9
+
+
+def regions_from(u: lapform.GainDesign) -> list[tuple[str, Region]]:
+    """The regions of one team, each set from U's limits so that it binds (but one)."""
+    slack = 0.1
+    return [
+        (
+            f"delay 2x U ({2 * u.delay_margin / (1 + slack):.3g} s)",
+            Region(delay=2 * u.delay_margin / (1 + slack), slack=slack),
+        ),
+        (
+            f"sample 2x U ({2 * u.max_sample_period / (1 + slack):.3g} s)",
+            Region(sample_period=2 * u.max_sample_period / (1 + slack), slack=slack),
+        ),
+        (
+            f"speed 0.5x U (|λ| <= {0.5 * u.max_modulus:.3g})",
+            Region(max_modulus=0.5 * u.max_modulus),
+        ),
+        (f"damping 0.7x U (c = {0.7 * u.damping:.3g})", Region(damping=0.7 * u.damping)),
+        (f"damping 1.2x U (c = {1.2 * u.damping:.3g}, U inside)", Region(damping=1.2 * u.damping)),
+    ]
+
+
+def scaled_baseline(u: lapform.GainDesign, region: Region) -> float | None:
+    """s·m(U) with s the largest factor <= 1 putting U's spectrum in the region."""
+    s = region.scale_factor(u.eigenvalues)
+    return None if s is None else s * u.margin
+
+
+def check(prob, g: lapform.GainDesign, region: Region) -> str:
+    d_f = g.d[prob.followers]
+    lam = np.linalg.eigvals(d_f[:, None] * prob.l_ff)
+    m = float(lam.real.min())
+    fine = (
+        abs(m - g.margin) <= MARGIN_RTOL * max(1.0, abs(m))
+        and m > 0
+        and not region.violations(lam)
+        and float(np.abs(d_f).max()) <= BOUND * (1 + 1e-9)
+    )
+    return "ok" if fine else "FAIL"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="n = 10, 30 only")
+    parser.add_argument("--seed", type=int, default=0, help="graph and shape seed (default 0)")
+    parser.add_argument("--sizes", type=int, nargs="+", help="team sizes n (default 10 30 60)")
+    args = parser.parse_args(argv)
+    sizes = sorted(set(args.sizes or (QUICK_SIZES if args.quick else SIZES)))
+    if sizes[0] < 4:
+        parser.error("sizes must be at least 4 (two leaders and two followers)")
+
+    print("lapform region-aware gain design benchmark")
+    print(
+        f"lapform {lapform.__version__}, numpy {np.__version__}, "
+        f"Python {platform.python_version()}, {platform.machine()}; seed {args.seed}, "
+        f"bound {BOUND:g}, default counts, nlp seed 0"
+    )
+    print(
+        f"speed probe (eig + inverse of the eigenvectors, 93x93 complex, one thread): "
+        f"{_common.speed_probe():.1f} ms; wall times scale with it"
+    )
+    lapform.design_gains(make_problem(8, 12345).lap, effort=50, starts=1, delay=0.01)  # warm-up
+    print(flush=True)
+
+    rows = []
+    ratios = []
+    fails = 0
+    for n in sizes:
+        prob = make_problem(n, args.seed)
+        t0 = time.perf_counter()
+        u = lapform.design_gains(prob.lap, bound=BOUND, seed=0)
+        t_u = time.perf_counter() - t0
+        rows.append([str(n), "none (U)", "-", f"{u.margin:.5g}", "-", _common.fmt_t(t_u), "ok"])
+        for label, region in regions_from(u):
+            base = scaled_baseline(u, region)
+            t0 = time.perf_counter()
+            try:
+                g = lapform.design_gains(prob.lap, bound=BOUND, seed=0, region=region)
+            except lapform.LapformError as err:
+                rows.append([str(n), label, _fmt(base), "ERR", "-", "-", type(err).__name__])
+                fails += 1
+                continue
+            t = time.perf_counter() - t0
+            ok = check(prob, g, region)
+            fails += ok != "ok"
+            ratio = None if not base else g.margin / base
+            if ratio is not None:
+                ratios.append(ratio)
+            rows.append(
+                [
+                    str(n),
+                    label,
+                    _fmt(base),
+                    f"{g.margin:.5g}",
+                    _common.fmt_r(ratio),
+                    _common.fmt_t(t),
+                    ok,
+                ]
+            )
+            print(f"  n={n}: {label}: {g.margin:.5g} in {t:.2f} s", flush=True)
+    print()
+    header = ["n", "region", "U scaled", "region design", "ratio", "time s", "check"]
+    print(_common.table(header, rows, left=(1,)))
+    print()
+    if ratios:
+        print(
+            f"region design / U scaled: geometric mean {np.exp(np.mean(np.log(ratios))):.2f}x, "
+            f"min {min(ratios):.2f}x over {len(ratios)} regions"
+        )
+    print(f"checks failed or designs refused: {fails}")
+    return 1 if fails else 0
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.5g}"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
