@@ -14,6 +14,7 @@ The regions are set from U's own limits so that each one binds: a delay twice U'
 margin, a sample period twice U's largest one, a speed limit half U's largest |λ|, and a
 damping sector 0.7 times U's damping. A sector 1.2 times U's damping (which U already
 meets, so it binds nothing) checks that a region that does not bind costs little.
+No sector is set when U's spectrum is real (a team of single followers).
 
 Contenders:
 
@@ -43,7 +44,7 @@ import time  # noqa: E402
 
 import _common  # noqa: E402
 import numpy as np  # noqa: E402
-from bench_gains import BOUND, make_problem  # noqa: E402
+from bench_gains import BOUND, fmt_margin, make_problem  # noqa: E402
 
 import lapform  # noqa: E402
 from lapform.gains import Region  # noqa: E402
@@ -51,6 +52,9 @@ from lapform.gains import Region  # noqa: E402
 SIZES = (10, 30, 60)
 QUICK_SIZES = (10, 30)
 MARGIN_RTOL = 1e-9
+#: U's damping below which its spectrum counts as real: no sector is set from it (a
+#: slope of rounding size, e.g. 3e-32 for a team of single followers, is unreachable)
+REAL_SPECTRUM = 1e-9
 
 
 def regions_from(u: lapform.GainDesign) -> list[tuple[str, Region]]:
@@ -69,9 +73,17 @@ def regions_from(u: lapform.GainDesign) -> list[tuple[str, Region]]:
             f"speed 0.5x U (|λ| <= {0.5 * u.max_modulus:.3g})",
             Region(max_modulus=0.5 * u.max_modulus),
         ),
-        (f"damping 0.7x U (c = {0.7 * u.damping:.3g})", Region(damping=0.7 * u.damping)),
-        (f"damping 1.2x U (c = {1.2 * u.damping:.3g}, U inside)", Region(damping=1.2 * u.damping)),
-    ]
+    ] + (
+        []
+        if u.damping < REAL_SPECTRUM
+        else [
+            (f"damping 0.7x U (c = {0.7 * u.damping:.3g})", Region(damping=0.7 * u.damping)),
+            (
+                f"damping 1.2x U (c = {1.2 * u.damping:.3g}, U inside)",
+                Region(damping=1.2 * u.damping),
+            ),
+        ]
+    )
 
 
 def scaled_baseline(u: lapform.GainDesign, region: Region) -> float | None:
@@ -131,7 +143,7 @@ def main(argv=None) -> int:
             try:
                 g = lapform.design_gains(prob.lap, bound=BOUND, seed=0, region=region)
             except lapform.LapformError as err:
-                rows.append([str(n), label, _fmt(base), "ERR", "-", "-", type(err).__name__])
+                rows.append([str(n), label, fmt_margin(base), "ERR", "-", "-", type(err).__name__])
                 fails += 1
                 continue
             t = time.perf_counter() - t0
@@ -144,7 +156,7 @@ def main(argv=None) -> int:
                 [
                     str(n),
                     label,
-                    _fmt(base),
+                    fmt_margin(base),
                     f"{g.margin:.5g}",
                     _common.fmt_r(ratio),
                     _common.fmt_t(t),
@@ -163,10 +175,6 @@ def main(argv=None) -> int:
         )
     print(f"checks failed or designs refused: {fails}")
     return 1 if fails else 0
-
-
-def _fmt(v: float | None) -> str:
-    return "-" if v is None else f"{v:.5g}"
 
 
 if __name__ == "__main__":
