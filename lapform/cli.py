@@ -154,7 +154,9 @@ def _summary(analysis) -> list[str]:
             lines.extend(f"  note: {n}" for n in gd.notes)
     cert = analysis.certificate
     if cert is not None:
-        which = "the scenario's gains" if s.gains is not None else "the designed gains"
+        which = (
+            "the scenario's gains" if analysis.system_gains == "scenario" else "the designed gains"
+        )
         lines += ["", f"certificate ({which})"]
         lines += ["  " + line for line in cert.summary().splitlines()]
     tr = analysis.trajectory
@@ -407,6 +409,11 @@ def _load(args, name: str):
     for key, value in region.items():
         if not (math.isfinite(value) and value > 0):
             raise InputError(f"--{key.replace('_', '-')} must be positive and finite, got {value}")
+    slack = getattr(args, "slack", None)
+    if slack is not None:
+        if not (math.isfinite(slack) and slack >= 0):
+            raise InputError(f"--slack must be a finite number >= 0, got {slack}")
+        region["slack"] = slack
     workers = getattr(args, "workers", None)
     if workers is not None:
         if not 1 <= workers <= _MAX_WORKERS:
@@ -442,6 +449,12 @@ def _region_options(parser) -> None:
     group.add_argument(
         "--max-modulus", dest="max_modulus", type=float, help="speed limit |λ| <= MAX_MODULUS"
     )
+    group.add_argument(
+        "--slack",
+        type=float,
+        help="hold the loop stable up to (1 + SLACK) x the delay and the period (design "
+        "default 0.1; given gains are checked at the stated values unless set)",
+    )
 
 
 def _workers_option(parser) -> None:
@@ -474,6 +487,7 @@ def _cmd_design(args) -> int:
         exact=False,
         run_gain_design=True,
         run_navigation=False,
+        use_designed_gains=True,
     )
     if not analysis.ok or analysis.gains is None:
         return _finish(analysis, args)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -49,6 +49,9 @@ class Analysis:
     given_margin : float or None
         The margin of the scenario's own gains, when it gives some.
     system : FormationSystem or None
+        The closed loop that was certified (and simulated).
+    system_gains : str or None
+        Whose gains ``system`` uses: ``"scenario"`` or ``"designed"``.
     certificate : Certificate or None
     trajectory : Trajectory or None
     navigation : object or None
@@ -67,6 +70,7 @@ class Analysis:
     gains: object = None
     given_margin: float | None = None
     system: object = None
+    system_gains: str | None = None
     certificate: object = None
     trajectory: object = None
     navigation: object = None
@@ -105,6 +109,7 @@ class Analysis:
         out["given_margin"] = self.given_margin
         if self.system is not None:
             out["system"] = {
+                "gains": self.system_gains,
                 "formation_margin": self.system.formation_margin(),
                 "velocity_margin": self.system.velocity_margin(),
                 "d": [[float(z.real), float(z.imag)] for z in self.system.d],
@@ -134,6 +139,21 @@ def _progress_noop(step: str, done: bool, seconds: float) -> None:
 _REGION_KEYS = ("delay", "sample_period", "damping", "max_modulus", "slack")
 
 
+def _deployment_regions(scenario) -> tuple:
+    """``(design region, stated region)`` of a scenario's ``[gains]`` region keys.
+
+    Designed gains are held to the design region, with its slack (0.1 by default); the
+    scenario's own gains and H_ff, which no design made robust, to the region as
+    stated: slack 0 unless the scenario sets one.
+    """
+    from .gains import Region
+
+    opts = scenario.gain_options
+    region = Region(**{k: v for k, v in opts.items() if k in _REGION_KEYS})
+    stated = region if "slack" in opts else replace(region, slack=0.0)
+    return region, stated
+
+
 def analyse(
     scenario,
     *,
@@ -144,6 +164,7 @@ def analyse(
     run_navigation: bool = True,
     grid_map=None,
     progress: Callable[[str, bool, float], None] | None = None,
+    use_designed_gains: bool = False,
 ) -> Analysis:
     """Run the pipeline on a scenario and collect every result.
 
@@ -165,6 +186,10 @@ def analyse(
         A map that replaces the scenario's own.
     progress : callable, optional
         ``progress(step, done, seconds)`` is called when a step starts and ends.
+    use_designed_gains : bool
+        Certify, simulate and navigate with the designed gains even when the scenario
+        gives its own (what ``lapform design`` writes); by default a scenario's own gains
+        are the ones checked and a design is only compared with them.
 
     Returns
     -------
@@ -175,6 +200,7 @@ def analyse(
     from ._certify import certify
     from ._simulate import simulate
     from .graph import check_two_rooted
+    from .system import FormationSystem
 
     scenario = _build._scenario(scenario)
     report = progress or _progress_noop
@@ -252,23 +278,26 @@ def analyse(
         res["gains"] = gain_design
     if scenario.gains is not None:
         res["given_margin"] = gains_mod.formation_margin(lap, scenario.gains)
-        d = scenario.gains
+    if gain_design is not None and (use_designed_gains or scenario.gains is None):
+        d, res["system_gains"] = gain_design.d, "designed"
     else:
-        d = gain_design.d
-    region = gains_mod.Region(
-        **{k: v for k, v in scenario.gain_options.items() if k in _REGION_KEYS}
-    )
+        d, res["system_gains"] = scenario.gains, "scenario"
+    region, stated = _deployment_regions(scenario)
     if region.active:
         # the gains that will be deployed: the designed ones when a design was asked for
         checked = gain_design.d if (run_gain_design and gain_design is not None) else d
-        bad = region.violations(gains_mod.gain_spectrum(lap, checked))
+        given = gain_design is None or checked is not gain_design.d
+        # designed gains are held to the slack they were designed with; the scenario's
+        # own gains and H_ff are checked as stated (stable at the delay and period
+        # asked for), unless the scenario sets a slack itself
+        held = stated if given else region
+        bad = held.violations(gains_mod.gain_spectrum(lap, checked))
         if bad:
-            given = scenario.gains is not None and checked is scenario.gains
             which = "the scenario's gains" if given else "the designed gains"
             failures.append(
-                f"{which} leave the deployment region ({region.describe()}): " + "; ".join(bad)
+                f"{which} leave the deployment region ({held.describe()}): " + "; ".join(bad)
             )
-        hbad = region.violations(
+        hbad = stated.violations(
             gains_mod.gain_spectrum(h.astype(complex), np.ones(scenario.n), leaders=lap.leaders)
         )
         if hbad:
@@ -276,7 +305,7 @@ def analyse(
                 "the velocity loop H_ff (not changed by D) leaves the deployment region: "
                 + "; ".join(hbad)
             )
-    system = _build._system(scenario, lap, gain_design, h)
+    system = FormationSystem(lap, d, h)
     res["system"] = system
 
     # the exact proof also covers the sampled and the delayed loop the region names

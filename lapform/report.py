@@ -139,11 +139,9 @@ def _g(value, unit: str = "") -> str:
 
 def _region(analysis):
     """The deployment region the scenario asks for, built as :func:`~lapform.analyse` does."""
-    from .gains import Region
-    from .pipeline import _REGION_KEYS
+    from .pipeline import _deployment_regions
 
-    opts = analysis.scenario.gain_options
-    return Region(**{k: v for k, v in opts.items() if k in _REGION_KEYS})
+    return _deployment_regions(analysis.scenario)[0]
 
 
 def _deployment(analysis, region) -> dict | None:
@@ -193,8 +191,13 @@ def _deployment(analysis, region) -> dict | None:
     }
     if out["designed"] is not None:
         spectra["designed"] = gain_spectrum(lap, gd.d)
+    from .pipeline import _deployment_regions
+
+    # as analyse checks them: designed gains with the design's slack, the rest as stated
+    stated = _deployment_regions(analysis.scenario)[1]
+    designed = {"designed"} | ({"formation"} if analysis.system_gains == "designed" else set())
     for key, lam in spectra.items():
-        bad = region.violations(lam)
+        bad = (region if key in designed else stated).violations(lam)
         out[key]["in_region"] = not bad
         out[key]["violations"] = bad
     deployed = "designed" if out["designed"] is not None else "formation"

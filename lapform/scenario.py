@@ -36,6 +36,7 @@ Schema (every key outside this list is an error)::
     damping = 2.0                    # |Im λ| <= damping · Re λ
     max_modulus = 20.0               # |λ| <= max_modulus
     slack = 0.1                      # stable up to (1 + slack) x delay and sample period
+                                     # (designs: 0.1 by default; given d: 0 unless set)
 
     [initial]
     positions = [...]                # one point per agent

@@ -114,6 +114,28 @@ def test_design_round_trips(square, tmp_path):
     assert run("check", str(out)).returncode == 0
 
 
+def test_design_replaces_unstable_scenario_gains_and_certifies_its_own(tmp_path):
+    # a team whose own gains are unstable is what `design` is for: the file it writes
+    # holds the new gains, and the certificate it prints is of those, not the old ones
+    import importlib.resources
+
+    text = importlib.resources.files("lapform").joinpath("data/paper-six.toml").read_text()
+    lines = text.splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("d = ") or ln.startswith("d="))
+    lines[at] = 'd = ["1", "1", "1", "1", "1", "1"]'
+    team = tmp_path / "ones.toml"
+    team.write_text("\n".join(lines) + "\n")
+    assert lapform.formation_margin(lapform.load_scenario(team).position_laplacian, [1] * 6) < 0
+    out = tmp_path / "fixed.toml"
+    r = run("design", str(team), "-o", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "certificate (the designed gains)" in r.stdout and "(NOT stable)" in r.stdout
+    assert "certificate: STABLE" in r.stdout
+    s = lapform.load_scenario(out)
+    assert lapform.formation_margin(s.position_laplacian, s.gains) > 0
+    assert run("check", str(out)).returncode == 0
+
+
 def test_certify_writes_a_rechecked_certificate(tmp_path):
     out = tmp_path / "cert.json"
     r = run("certify", "paper-five", "--exact", "-o", str(out))
@@ -268,10 +290,18 @@ def test_region_options_on_design_and_certify(tmp_path):
     r = run("certify", "paper-six", "--sample-period", "0.033")
     assert r.returncode == 1, r.stdout + r.stderr
     assert "sample_period: max sample period 0.02295 s" in r.stdout
+    # given gains are checked at the period stated (D2 is stable at 0.021 s), and with
+    # the design's 10 % robustness only when asked for
+    assert run("certify", "paper-six", "--sample-period", "0.021").returncode == 0
+    r = run("certify", "paper-six", "--sample-period", "0.021", "--slack", "0.1")
+    assert r.returncode == 1 and "0.0231 s (= 0.021 s x (1 + slack 0.1))" in r.stdout
     # a design for it lands inside the region and loads back
     out = tmp_path / "team.toml"
     r = run("design", "paper-six", "-o", str(out), "--sample-period", "0.033", "--delay", "0.05")
     assert r.returncode == 0, r.stdout + r.stderr
+    # the certificate printed is the designed loop's, not D2's (0.02295 s)
+    assert "certificate (the designed gains)" in r.stdout
+    assert "max sample period 0.02295 s" not in r.stdout
     s = lapform.load_scenario(out)
     lim = lapform.deployment_limits(s.position_laplacian, s.gains)
     assert lim.max_sample_period >= 0.033 and lim.delay_margin >= 0.05

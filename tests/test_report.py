@@ -121,14 +121,15 @@ def test_report_passes_the_region_to_the_eigenvalue_map(region_report, tmp_path,
 
 
 def test_a_region_the_gains_leave_is_reported_escaped(tmp_path):
-    # D2 cannot run a 30 Hz loop: its Euler bound is 0.023 s < 1.1 x 0.033 s
+    # D2 cannot run a 30 Hz loop: its Euler bound is 0.023 s < 0.033 s (given gains are
+    # checked at the period stated, without the design's slack)
     a = _analysis(design_gains=False, sample_period=0.033)
     assert not a.ok and a.gains is None
     page, data = _read(build_report(a, tmp_path / "bad"))
     dep = data["deployment"]
     assert dep["region"]["satisfied"] is False and dep["region"]["deployed_gains"] == "system"
     (why,) = dep["formation"]["violations"]
-    assert why.startswith("sample_period: max sample period 0.02295 s < 0.0363 s")
+    assert why.startswith("sample_period: max sample period 0.02295 s < 0.033 s")
     assert dep["formation"]["in_region"] is False and dep["velocity"]["in_region"] is True
     assert html.escape(why) in page and why not in page  # "<" is escaped
     assert ">do NOT satisfy it<" in page

@@ -131,19 +131,24 @@ class Region:
             out.append(f"unstable: min Re λ = {lam.real.min():.4g} <= 0")
             return out
         lim = spectrum_limits(lam)
+
+        def needed(value: float) -> str:
+            if not self.slack:
+                return f"{value:g} s"
+            return f"{value * (1 + self.slack):.4g} s (= {value:g} s x (1 + slack {self.slack:g}))"
+
         if self.delay is not None:
             need = self.delay * (1 + self.slack)
             if lim["delay_margin"] < need * (1 - rtol):
                 out.append(
-                    f"delay: delay margin {lim['delay_margin']:.4g} s < "
-                    f"{need:.4g} s (= {self.delay:g} s x (1 + slack {self.slack:g}))"
+                    f"delay: delay margin {lim['delay_margin']:.4g} s < {needed(self.delay)}"
                 )
         if self.sample_period is not None:
             need = self.sample_period * (1 + self.slack)
             if lim["max_sample_period"] < need * (1 - rtol):
                 out.append(
                     f"sample_period: max sample period {lim['max_sample_period']:.4g} s < "
-                    f"{need:.4g} s (= {self.sample_period:g} s x (1 + slack {self.slack:g}))"
+                    f"{needed(self.sample_period)}"
                 )
         if self.damping is not None and lim["damping"] > self.damping * (1 + rtol):
             out.append(f"damping: max |Im λ|/Re λ = {lim['damping']:.4g} > {self.damping:g}")
