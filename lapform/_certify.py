@@ -263,6 +263,9 @@ class Certificate:
 
 #: Exact proofs above this many followers are announced with their time estimate.
 EXACT_WARN_FOLLOWERS = 60
+#: Most decimal places the gains may be rounded to for the exact proof (a float has 17
+#: significant digits; 30 places keep gains down to 1e-13 to that accuracy).
+MAX_GAIN_DIGITS = 30
 #: Measured seconds of an exact certificate of 60 followers (random team, one core);
 #: the proof's exact LDLᵀ of two k × k Hermitian rationals grows like k⁴ in practice.
 EXACT_SECONDS_AT_60 = 90.0
@@ -426,7 +429,8 @@ def certify(
     exact : bool
         Also prove the claims in exact rational arithmetic (see the module notes).
     gain_digits : int
-        Decimal places the deployed gains are rounded to before the exact proof.
+        Decimal places (0 to MAX_GAIN_DIGITS = 30) the deployed gains are rounded to
+        before the exact proof.
     sample_period : float, optional
         Loop period h (s) of a zero-order-hold / forward-Euler deployment: the exact
         proof then also shows both sampled loops I − hM and I − hH_ff stable. Needs
@@ -445,7 +449,8 @@ def certify(
     ------
     InputError
         ``sample_period`` or ``delay`` not a positive finite number, or given without
-        ``exact=True``; a team of more than ``DENSE_SYSTEM_MAX`` followers.
+        ``exact=True``; ``exact`` not a bool, ``gain_digits`` not an integer from 0 to
+        MAX_GAIN_DIGITS; a team of more than ``DENSE_SYSTEM_MAX`` followers.
 
     Notes
     -----
@@ -464,9 +469,12 @@ def certify(
     >>> cert.exact["sampled"]["period"], cert.exact_ok
     ('1/50', True)
     """
+    from ._validation import as_bool, as_int
     from .gains._region import _positive
     from .system import DENSE_SYSTEM_MAX, FormationSystem, design
 
+    exact = as_bool(exact, "exact")
+    gain_digits = as_int(gain_digits, "gain_digits", minimum=0, maximum=MAX_GAIN_DIGITS)
     sample_period = _positive(sample_period, "sample_period")
     delay = _positive(delay, "delay")
     numeric_limit = {"sample_period": "max_sample_period", "delay": "delay_margin"}

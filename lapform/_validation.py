@@ -226,8 +226,10 @@ def as_point(value, name: str) -> complex:
     return z
 
 
-def as_complex_vector(values, what: str = "points", *, length: int | None = None) -> np.ndarray:
-    """Planar points as a 1-D complex array.
+def as_complex_vector(
+    values, what: str = "points", *, length: int | None = None, noun: str = "points"
+) -> np.ndarray:
+    """Planar points (or other complex values, named by ``noun``) as a 1-D complex array.
 
     Accepts complex numbers, an ``(n, 2)`` real array of ``[x, y]`` pairs, a real 1-D
     array (points on the real axis), or a list mixing numbers, pairs and strings such
@@ -263,11 +265,10 @@ def as_complex_vector(values, what: str = "points", *, length: int | None = None
     bad = np.flatnonzero(~np.isfinite(out))
     if bad.size:
         raise InputError(
-            f"{what}: entry {int(bad[0])} is {out[bad[0]]}, not finite; every point needs "
-            f"finite coordinates"
+            f"{what}: entry {int(bad[0])} is {out[bad[0]]}, not finite; all {noun} must be finite"
         )
     if length is not None and out.shape[0] != length:
-        raise InputError(f"{what}: expected {length} points (one per agent), got {out.shape[0]}")
+        raise InputError(f"{what}: expected {length} {noun} (one per agent), got {out.shape[0]}")
     return out
 
 

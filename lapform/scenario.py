@@ -424,9 +424,9 @@ def _check_schema(data: dict, source: str) -> dict:
     return out
 
 
-def _points(value, source, key, *, length=None) -> np.ndarray:
+def _points(value, source, key, *, length=None, noun="points") -> np.ndarray:
     with _at(source, key):
-        return as_complex_vector(value, key, length=length)
+        return as_complex_vector(value, key, length=length, noun=noun)
 
 
 def _matrix(value, source, key, n, *, real=False) -> np.ndarray:
@@ -628,7 +628,7 @@ def _build(data: dict, source: str, folder: Path) -> Scenario:
     gains_tab = data.get("gains", {})
     gains = None
     if "d" in gains_tab:
-        gains = _points(gains_tab.pop("d"), source, "gains.d", length=n)
+        gains = _points(gains_tab.pop("d"), source, "gains.d", length=n, noun="gains")
         for r in leaders:
             if gains[r] != 1:
                 raise ScenarioError(

@@ -182,7 +182,9 @@ class FormationSystem:
                 raise InputError(f"row {r} of L is nonzero, but {r} is a leader; zero it")
 
         design = gains if isinstance(gains, GainDesign) else None
-        d = as_complex_vector(design.d if design is not None else gains, "gains", length=n)
+        d = as_complex_vector(
+            design.d if design is not None else gains, "gains", length=n, noun="gains"
+        )
         bad = [r for r in lead if d[r] != 1]
         if bad:
             raise InputError(f"the gain of leader {bad[0]} is {d[bad[0]]}; leaders' gains are 1")

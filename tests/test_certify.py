@@ -296,6 +296,22 @@ def test_bad_sample_period_or_delay_is_an_input_error(name, value):
     assert isinstance(err.value, ValueError) and isinstance(err.value, lapform.LapformError)
 
 
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"gain_digits": -1}, "gain_digits must be >= 0, got -1"),
+        ({"gain_digits": 2.5}, "gain_digits must be an integer, got 2.5"),
+        ({"gain_digits": True}, "gain_digits must be an integer"),
+        ({"gain_digits": 400}, "gain_digits must be <= 30, got 400"),
+        ({"exact": "yes"}, "exact must be True or False"),
+    ],
+)
+def test_bad_exact_options_are_input_errors(kwargs, match):
+    # these reached python-flint as a TypeError / OverflowError, or were taken as true
+    with pytest.raises(lapform.InputError, match=match):
+        certify(design("paper-six"), **({"exact": True} | kwargs))
+
+
 @pytest.mark.parametrize("name", ["sample_period", "delay"])
 def test_deployment_proof_needs_exact(name):
     with pytest.raises(lapform.InputError, match=f"{name}=0.01 .*pass exact=True"):

@@ -72,7 +72,7 @@ def test_error_output_is_zero_at_steady_state(six):
 def test_inputs_validated(six):
     with pytest.raises(InputError, match="gain of leader 0"):
         FormationSystem(six.L, [2] + [1] * 5, six.H)
-    with pytest.raises(InputError, match="expected 6 points"):
+    with pytest.raises(InputError, match="expected 6 gains"):
         FormationSystem(six.L, [1] * 4, six.H)
     with pytest.raises(InputError, match="does not sum to zero"):
         FormationSystem(six.L, six.d, six.H + np.eye(6) * np.r_[0, 0, 1, 0, 0, 0])

@@ -56,8 +56,14 @@ def follower_block(laplacian, leaders=None) -> tuple[np.ndarray, np.ndarray, tup
 def follower_gains(gains, n: int, f: np.ndarray) -> np.ndarray:
     """The followers' gains from a GainDesign, n gains, or k follower gains."""
     d = getattr(gains, "d", None)
+    if d is not None and np.shape(d) != (n,):
+        # a design holds one gain per agent: any other length is another team's
+        raise InputError(
+            f"gains: the GainDesign has {np.shape(d)[0]} gains, one per agent of its own "
+            f"team, but this Laplacian has {n} agents; design the gains for this team"
+        )
     if d is None:
-        d = as_complex_vector(gains, "gains")
+        d = as_complex_vector(gains, "gains", noun="gains")
     if d.shape[0] == n:
         return d[f]
     if d.shape[0] == f.size:
