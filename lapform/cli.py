@@ -59,6 +59,9 @@ _ADDRESS = re.compile(
 
 #: The deployment-region options, as ``args`` attributes and ``[gains]`` keys.
 _REGION = ("delay", "sample_period", "damping", "max_modulus")
+#: gains._region.VALUE_RANGE and MAX_SLACK, here without importing numpy (a test checks)
+_REGION_RANGE = (1e-12, 1e12)
+_MAX_SLACK = 100.0
 #: lapform.gains._bfgs.MAX_WORKERS, kept here so that an argument error loads no numerics
 _MAX_WORKERS = 4
 
@@ -409,10 +412,15 @@ def _load(args, name: str):
     for key, value in region.items():
         if not (math.isfinite(value) and value > 0):
             raise InputError(f"--{key.replace('_', '-')} must be positive and finite, got {value}")
+        low, high = _REGION_RANGE
+        if not low <= value <= high:
+            raise InputError(
+                f"--{key.replace('_', '-')} must be between {low:g} and {high:g}, got {value:g}"
+            )
     slack = getattr(args, "slack", None)
     if slack is not None:
-        if not (math.isfinite(slack) and slack >= 0):
-            raise InputError(f"--slack must be a finite number >= 0, got {slack}")
+        if not (math.isfinite(slack) and 0 <= slack <= _MAX_SLACK):
+            raise InputError(f"--slack must be a number between 0 and {_MAX_SLACK:g}, got {slack}")
         region["slack"] = slack
     workers = getattr(args, "workers", None)
     if workers is not None:

@@ -310,6 +310,14 @@ def test_region_options_on_design_and_certify(tmp_path):
     r = run("design", "paper-six", "-o", str(out), "--damping", "-1")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "--damping must be positive" in r.stderr
+    # values whose products with the spectrum overflow, and a slack past its range
+    for option, value, why in (
+        ("--delay", "1e308", "--delay must be between 1e-12 and 1e+12, got 1e+308"),
+        ("--slack", "1000", "--slack must be a number between 0 and 100, got 1000.0"),
+    ):
+        r = run("design", "paper-six", "-o", str(tmp_path / "x.toml"), option, value)
+        assert r.returncode == 2 and why in r.stderr and "warning" not in r.stderr
+        assert not (tmp_path / "x.toml").exists()
 
 
 def test_certify_exact_proves_the_sampled_and_delayed_loop(square, tmp_path):

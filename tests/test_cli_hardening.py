@@ -514,6 +514,8 @@ def test_workers_option_reaches_the_design_and_is_checked(tmp_path, capsys, monk
     code, _, err = cli(capsys, "design", "paper-six", "-o", bad, "--workers", "0")
     assert code == 2 and "--workers must be between 1 and 4, got 0" in err
     assert cli_module._MAX_WORKERS == gains._bfgs.MAX_WORKERS
+    assert cli_module._REGION_RANGE == gains._region.VALUE_RANGE
+    assert cli_module._MAX_SLACK == gains._region.MAX_SLACK
     assert not bad.exists() and "Traceback" not in err
     many = tmp_path / "many.toml"
     many.write_text(out.read_text().replace("workers = 1", "workers = 9"))

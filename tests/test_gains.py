@@ -131,7 +131,11 @@ class TestErrors:
             ({"sample_period": 0}, "sample_period must be a positive"),
             ({"damping": 0}, "damping must be a positive"),
             ({"damping": True}, "damping must be a positive number"),
-            ({"slack": -1}, "slack must be a finite number >= 0"),
+            ({"slack": -1}, "slack must be a number between 0 and 100"),
+            ({"slack": 1e308}, "slack must be a number between 0 and 100"),
+            ({"delay": 1e300}, "delay must be between 1e-12 and 1e\\+12, got 1e\\+300"),
+            ({"max_modulus": 1e-300}, "max_modulus must be between 1e-12"),
+            ({"bound": 1e300}, "bound must be <= 1e\\+12"),
             ({"nlp_solver": "magic"}, "nlp_solver must be one of"),
             ({"region": {"delay": 0.1, "lag": 1}}, "unknown key"),
             ({"workers": 0}, "workers must be >= 1"),
@@ -143,8 +147,26 @@ class TestErrors:
             design_gains(l2, **kwargs)
 
     def test_unreachable_sector_names_damping(self, l2):
-        with pytest.raises(InfeasibleError, match="damping sector"):
-            design_gains(l2, bound=4, damping=1e-3, effort=300)
+        # the constructions do not search: none of them lies in a sector of slope 0.5
+        with pytest.raises(InfeasibleError, match="damping sector") as err:
+            design_gains(l2, bound=4, method="ballantine", damping=0.5)
+        assert "found no D" in str(err.value) and "closest design reached" in str(err.value)
+
+    def test_a_method_that_misses_the_region_points_to_auto(self, l2):
+        # the SDP does not know the sector; a constructive candidate lies inside it
+        with pytest.raises(InfeasibleError, match="use method='auto'"):
+            design_gains(l2, bound=4, method="sdp", damping=1.0)
+
+    def test_options_the_method_does_not_use_are_named(self, l2):
+        with pytest.warns(lapform.LapformWarning, match=r"ignored: effort=300, starts=2 \(me"):
+            design_gains(l2, bound=4, method="ballantine", effort=300, starts=2)
+        with pytest.warns(lapform.LapformWarning, match=r"slack=0.5 \(no delay or sample"):
+            design_gains(l2, bound=4, method="ballantine", slack=0.5)
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            design_gains(l2, bound=4, method="sdp", solver="CLARABEL", sdp_iterations=2)
 
     def test_wrong_gain_length(self, l2):
         with pytest.raises(InputError, match="expected 6 values"):
@@ -184,7 +206,9 @@ class TestProperties:
         np.testing.assert_array_equal(auto.d, again.d)
         assert_verified(auto, lap, 5.0)
         for method in ("ballantine", "nlp"):
-            single = design_gains(lap, method=method, **opts)
+            # the constructions take no effort or starts (and would warn of them)
+            own = opts if method == "nlp" else {"bound": 5.0, "seed": opts["seed"]}
+            single = design_gains(lap, method=method, **own)
             assert auto.margin >= single.margin * (1 - 1e-12)
         for name in ("ballantine-plain", "uniform"):
             if name in auto.candidates:
@@ -253,6 +277,17 @@ class TestDeployment:
         assert g.margin > 0
         lim = lapform.deployment_limits(l2, g)
         assert lim.max_sample_period == pytest.approx(g.max_sample_period, rel=1e-9)
+
+    def test_another_teams_design_is_refused(self, l2):
+        # a 4-robot design has 4 gains, as many as the six robots have followers: it
+        # must not be read as their follower gains
+        rng = np.random.default_rng(0)
+        lap4 = design_weights(lapform.random_two_rooted(4, seed=rng), rng.normal(size=4) + 1j)
+        g4 = design_gains(lap4, bound=4)
+        with pytest.raises(InputError, match=r"the GainDesign has 4 gains.*has 6 agents"):
+            lapform.deployment_limits(l2, g4)
+        with pytest.raises(InputError, match="the GainDesign has 4 gains"):
+            lapform.formation_margin(l2, g4)
 
     def test_unstable_gains_have_no_limits(self, l2):
         with pytest.raises(InputError, match="not stable"):
@@ -497,3 +532,35 @@ def test_derivatives_of_numerically_dependent_eigenvectors_are_refused():
         neg_v, neg_g, value, _ = f.evaluate(f.x_of(np.ones(2, dtype=complex)))
     assert neg_v == np.inf and np.all(neg_g == 0)
     assert value == pytest.approx(1.0)  # the eigenvalues themselves stand
+
+
+@pytest.mark.parametrize("c", [0.1, 0.03, 1e-3])
+def test_narrow_sectors_are_reached_from_the_design_without_them(l2, c):
+    # the six robots' design leaves these sectors (its damping is 1.07); the search
+    # inside them started from off-sector points and found none at c = 0.1 (and raised
+    # "no D ... puts every eigenvalue in the damping sector"), though one at c = 0.01
+    # lies inside it. Gauss-Newton steps from the design without the sector now give
+    # the search a start inside it.
+    g = design_gains(l2, bound=4, seed=0, damping=c)
+    assert_verified(g, l2, 4)
+    lam = gain_spectrum(l2, g)
+    assert np.max(np.abs(lam.imag) / lam.real) <= c * (1 + 1e-9)
+    assert any("moved into the sector" in note for note in g.notes)
+
+
+def test_sector_restore_moves_a_stable_design_into_the_sector(l2):
+    from lapform.gains._slp import sector_restore
+
+    a, f, _ = lapform.follower_block(l2)
+    d0 = design_gains(l2, bound=4, seed=0).d[f]
+    lam0 = np.linalg.eigvals(d0[:, None] * a)
+    assert np.max(np.abs(lam0.imag) / lam0.real) > 1
+    d, ratio, evals = sector_restore(a, 4.0, d0, 0.01, max_evals=60)
+    lam = np.linalg.eigvals(d[:, None] * a)
+    assert lam.real.min() > 0 and np.abs(d).max() <= 4 * (1 + 1e-12)
+    assert ratio == pytest.approx(np.max(np.abs(lam.imag) / lam.real), rel=1e-9)
+    assert ratio <= 0.005 and evals <= 60
+    # a count stops it, and what it returns is still the ratio of the point it returns
+    d1, r1, e1 = sector_restore(a, 4.0, d0, 0.01, max_evals=2)
+    lam1 = np.linalg.eigvals(d1[:, None] * a)
+    assert e1 <= 2 and r1 == pytest.approx(np.max(np.abs(lam1.imag) / lam1.real), rel=1e-9)

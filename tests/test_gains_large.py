@@ -79,6 +79,14 @@ def test_no_stabilising_gains_message_says_why(unstable_block):
     assert "may not be diagonally stabilisable" not in text
 
 
+def test_a_capped_search_says_so_in_its_status():
+    # the status read "BFGS: converged" with no evaluation spent
+    lap = lapform.load_scenario("paper-six").position_laplacian
+    g = lapform.design_gains(lap, bound=4, time_budget=1e-9)
+    assert g.stats.time_capped and g.stats.status == "BFGS: stopped by the time cap"
+    assert any("wall-time safety cap" in note for note in g.notes)
+
+
 def test_slp_polish_is_skipped_above_its_size():
     assert _design.polish_steps(4000, 10) == 100
     assert _design.polish_steps(4000, _design.SLP_MAX_FOLLOWERS + 1) == 0

@@ -28,6 +28,9 @@ DEFAULT_STARTS = 6
 MAX_STARTS = 10_000
 #: Relative distance kept from the region's boundary when D is scaled into it.
 SCALE_SAFETY = 1e-7
+#: Largest gain bound: beyond it the spectrum's limits (delay margin, sample period)
+#: underflow.
+MAX_BOUND = 1e12
 #: Wall-time safety cap (s); results never depend on it unless it fires.
 DEFAULT_TIME_CAP = 300.0
 
@@ -93,6 +96,11 @@ SMALL_BLOCK_SURVIVORS = 2
 SCREEN_SHARE = 0.25
 SCREEN_SHARE_SMALL = 0.4
 POLISH_SHARES = (0.85, 0.10, 0.05)
+
+
+#: Most eigen-decompositions of the Gauss-Newton steps that move the design without a
+#: damping sector into it (9-29 on the paper's team for sectors c = 0.01-0.3).
+SECTOR_RESTORE_EVALS = 60
 
 
 def polish_steps(budget: int, k: int = 0) -> int:
@@ -260,8 +268,9 @@ def design_gains(
 
     The margin min Re λ(D_f L_ff) is maximised under |d_i| <= bound and, when given, a
     deployment region for every eigenvalue λ of D_f L_ff: a uniform feedback delay τ
-    (|arg λ| + τ|λ| <= π/2), a sample period h (|1 − hλ| <= 1), a damping sector
-    (|Im λ| <= c·Re λ) and a speed limit (|λ| <= ρ). See :ref:`concepts-region`.
+    (|arg λ| + τ'|λ| <= π/2), a sample period h (|1 − h'λ| <= 1), with τ' and h' the
+    delay and period times (1 + slack); a damping sector (|Im λ| <= c·Re λ) and a speed
+    limit (|λ| <= ρ). See :ref:`concepts-region`.
 
     Parameters
     ----------
@@ -277,7 +286,7 @@ def design_gains(
         relaxation and Lyapunov iterations (small teams); ``"auto"``: every constructive
         candidate and ``"nlp"``, the best verified one.
     bound : float
-        |d_i| <= bound for every follower.
+        |d_i| <= bound for every follower (at most 1e12).
     seed : int
         Seed of the random starting points; the same inputs and seed give the same D.
     effort : int, optional
@@ -287,10 +296,11 @@ def design_gains(
         Random starting points of ``"nlp"`` besides the constructive candidates (default
         6, none above 200 followers).
     delay, sample_period, damping, max_modulus : float, optional
-        The deployment region (see :class:`~lapform.gains.Region`).
+        The deployment region (see :class:`~lapform.gains.Region`): τ and h in seconds,
+        the slope c, ρ in 1/s; each from 1e-12 to 1e12.
     slack : float
         Relative robustness for delay and sample period: the design stays stable up to
-        (1 + slack) times them. Default 0.1.
+        (1 + slack) times them. Default 0.1, at most 100.
     region : Region or dict, optional
         The region as one object instead of the four keywords.
     velocity_laplacian : (n, n) array_like, optional
@@ -337,12 +347,13 @@ def design_gains(
     searches without it and keeps that design when it lies inside the sector (a sector
     that does not bind costs nothing); otherwise it searches again inside the sector,
     from that design and the other starts, with the same effort once more (the notes
-    say so). BLAS runs on one thread inside the design (threadpoolctl): small
-    eigenproblems gain nothing from threads and a busy machine would slow them many
-    times over. From 32 followers the starts are screened on ``workers`` threads and the
-    polish computes each line-search trial together with the next one, counting only
-    the trials a one-thread search uses: the same D, in about two thirds of the time on
-    two cores.
+    say so), after Gauss-Newton steps (at most 60 eigen-decompositions) that move that
+    design into the sector to give the search a start inside it. BLAS runs on one
+    thread inside the design (threadpoolctl): small eigenproblems gain nothing from
+    threads and a busy machine would slow them many times over. From 32 followers the
+    starts are screened on ``workers`` threads and the polish computes each line-search
+    trial together with the next one, counting only the trials a one-thread search
+    uses: the same D, in about two thirds of the time on two cores.
 
     References
     ----------
@@ -365,7 +376,7 @@ def design_gains(
     """
     method = as_choice(method, "method", METHODS)
     nlp_solver = as_choice(nlp_solver, "nlp_solver", NLP_SOLVERS)
-    bound = as_float(bound, "bound", positive=True)
+    bound = as_float(bound, "bound", positive=True, maximum=MAX_BOUND)
     seed = as_int(seed, "seed", minimum=0)
     if starts is not None:
         starts = as_int(starts, "starts", minimum=0, maximum=MAX_STARTS)
@@ -384,6 +395,26 @@ def design_gains(
         max_modulus=max_modulus,
         **({} if slack == 0.1 and region is not None else {"slack": slack}),
     )
+    unused = _unused_options(
+        method,
+        effort=effort,
+        starts=starts,
+        nlp_solver=nlp_solver,
+        sdp_iterations=sdp_iterations,
+        solver=solver,
+    )
+    ignored = []
+    if unused:
+        them = "them" if len(unused) > 1 else "it"
+        ignored.append(f"{', '.join(unused)} (method={method!r} does not use {them})")
+    if region.delay is None and region.sample_period is None and slack != 0.1:
+        ignored.append(f"slack={slack!r} (no delay or sample_period)")
+    if ignored:
+        import warnings
+
+        from ..exceptions import LapformWarning
+
+        warnings.warn("ignored: " + "; ".join(ignored), LapformWarning, stacklevel=2)
     a, f, leaders = follower_block(laplacian, leaders)
     if f.size == 0:
         raise InputError("the team has no followers: there are no gains to design")
@@ -416,6 +447,28 @@ def design_gains(
             workers=default_workers() if workers is None else int(workers),
         )
         return _design(a, f, leaders, options, velocity_laplacian)
+
+
+def _unused_options(method: str, **given) -> list[str]:
+    """The options given away from their defaults that ``method`` does not use."""
+    defaults = {
+        "effort": None,
+        "starts": None,
+        "nlp_solver": "bfgs",
+        "sdp_iterations": 5,
+        "solver": "CLARABEL",
+    }
+    used = {
+        "auto": ("effort", "starts", "nlp_solver"),
+        "nlp": ("effort", "starts", "nlp_solver"),
+        "sdp": ("sdp_iterations", "solver"),
+        "ballantine": (),
+    }[method]
+    return [
+        f"{name}={value!r}"
+        for name, value in given.items()
+        if name not in used and value != defaults[name]
+    ]
 
 
 @dataclass(frozen=True)
@@ -590,6 +643,7 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
     lower = None
     order = None
     degenerate = None
+    near: dict[str, np.ndarray] = {}
 
     def offer(name, d):
         d_in, value = _in_region(a, d, region)
@@ -679,11 +733,24 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
                     if _in_region(a, d_p, region)[1] > 0:
                         d_n = d_p
                 if d_n is not None and not _in_region(a, d_n, region)[1] > 0:
-                    pts, d_n = [d_n, *pts], None
+                    # Gauss-Newton steps from that design into the sector: a start
+                    # inside it for the search (where they fail from it, on one seeded
+                    # 60-robot team, they failed from the constructive starts too)
+                    d_r, ratio, evals = _slp.sector_restore(
+                        a, bound, d_n, region.damping, max_evals=SECTOR_RESTORE_EVALS
+                    )
+                    spent += evals
+                    near = {
+                        "the design without the sector": d_n,
+                        "it moved towards the sector": d_r,
+                    }
+                    inside = ratio <= region.damping
+                    pts, d_n = ([d_r] if inside else []) + [d_n, *pts], None
                     notes.append(
                         f"the design without the damping sector leaves it: searched again "
-                        f"inside the sector, from that design and the other starts "
-                        f"({budget} more evaluations)"
+                        f"inside the sector ({budget} more evaluations), from "
+                        + ("that design moved into the sector, " if inside else "")
+                        + "that design and the other starts"
                     )
             if d_n is None and not timed_out:
                 d_n, _, obj = _bfgs.optimise(a, bound, region, pts, **run)
@@ -693,7 +760,10 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
             if d_n is not None and not region.active and lp_steps:
                 d_n, _, steps = _slp.slp_polish(a, bound, d_n, deadline=deadline, max_iter=lp_steps)
                 iterations += steps
-            status = "BFGS: effort spent" if spent >= budget else "BFGS: converged"
+            if timed_out:
+                status = "BFGS: stopped by the time cap"
+            else:
+                status = "BFGS: effort spent" if spent >= budget else "BFGS: converged"
         else:
             from . import _ipopt
 
@@ -726,7 +796,13 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
         pool = [c for c in candidates]
     best = max(pool, key=lambda c: candidates[c], default=None)
     if best is None or not candidates[best] > 0:
-        _raise_infeasible(a, points, candidates, region, bound, degenerate, notes)
+        if method in ("ballantine", "sdp"):
+            hint = "use method='auto', which searches inside the region"
+        elif nlp_solver == "ipopt":
+            hint = "use nlp_solver='bfgs', which moves its design into the sector"
+        else:
+            hint = ""
+        _raise_infeasible(a, points, candidates, pool, region, bound, degenerate, notes, near, hint)
     d_f = points[best]
     over = float(np.abs(d_f).max()) / bound
     if over > 1:
@@ -813,40 +889,61 @@ def _fragility_note(a, d_f, lam0) -> str:
     )
 
 
-def _raise_infeasible(a, points, candidates, region, bound, degenerate, notes=()):
-    finite = {c: v for c, v in candidates.items() if math.isfinite(v)}
-    if not region.active or not finite:
+def _raise_infeasible(
+    a, points, candidates, pool, region, bound, degenerate, notes=(), near=None, hint=""
+):
+    """Raise the InfeasibleError that names why no candidate of ``pool`` is usable.
+
+    ``near`` holds further stable points the search reached off the damping sector (the
+    design without it, its Gauss-Newton continuation), to quote the closest.
+    """
+    raw = {c: _margin(a, points[c]) for c in points}
+    method_of = "; ".join(notes)
+    if not any(v > 0 for v in raw.values()):
         if degenerate is not None and isinstance(degenerate, DegenerateDesignError):
             raise degenerate
-        best = max(finite.values(), default=-math.inf)
-        why = "; ".join(notes)
+        best = max(raw.values(), default=-math.inf)
         raise InfeasibleError(
             f"no stabilising gains found with |d| <= {bound:g} (best margin {best:.3g}). "
             f"Every leading principal minor of L_ff is nonzero in the pivot order, so a "
             f"stabilising D exists in exact arithmetic (Ballantine 1970), but the "
             f"constructions lost it in floating point"
-            + (f" ({why})" if why else "")
+            + (f" ({method_of})" if method_of else "")
             + "; raise time_budget or effort, or design weights whose L_ff is better "
             "conditioned"
         )
-    # name the binding condition at the best stable point before region scaling
-    raw = {c: _margin(a, points[c]) for c in points}
+    where = f"in the region ({region.describe()})" if region.active else "that is stable"
+    others = {c: v for c, v in candidates.items() if c not in pool and v > 0}
+    if others:
+        name = max(others, key=others.get)
+        raise InfeasibleError(
+            f"the chosen method found no D with |d| <= {bound:g} {where}; the candidate "
+            f"{name!r} {'lies in it' if region.active else 'is stable'} (margin "
+            f"{others[name]:.3g}): use method='auto' to get the best of every candidate"
+        )
+    stable = {c: points[c] for c in points if raw[c] > 0}
+    stable.update({c: d for c, d in (near or {}).items() if _margin(a, d) > 0})
+    if region.damping is not None:
+        ratios = {}
+        for c, d in stable.items():
+            lam = np.linalg.eigvals(d[:, None] * a)
+            ratios[c] = float(np.max(np.abs(lam.imag) / lam.real))
+        name = min(ratios, key=ratios.get)
+        if ratios[name] > region.damping:
+            raise InfeasibleError(
+                f"found no D with |d| <= {bound:g} that puts every eigenvalue in the damping "
+                f"sector |Im λ| <= {region.damping:g} Re λ: the closest design reached "
+                f"max |Im λ|/Re λ = {ratios[name]:.3g} ({name}, margin "
+                f"{_margin(a, stable[name]):.3g}); allow a larger damping slope, or "
+                + (hint or "raise effort or starts")
+            )
     name = max(raw, key=raw.get)
     lam = np.linalg.eigvals(points[name][:, None] * a)
-    caps = region.scale_caps(lam) if lam.real.min() > 0 else {}
-    if region.damping is not None and lam.real.min() > 0:
-        worst = float(np.max(np.abs(lam.imag) / lam.real))
-        if worst > region.damping:
-            raise InfeasibleError(
-                f"no D with |d| <= {bound:g} puts every eigenvalue in the damping sector "
-                f"|Im λ| <= {region.damping:g} Re λ: the best design reached "
-                f"max |Im λ|/Re λ = {worst:.3g} (margin {raw[name]:.3g}); allow a larger "
-                f"damping slope"
-            )
+    caps = region.scale_caps(lam)
     binding = min(caps, key=caps.get) if caps else "stability"
     raise InfeasibleError(
-        f"no D with |d| <= {bound:g} puts the spectrum in the region ({region.describe()}): "
-        f"binding condition {binding}; best margin reached {max(finite.values()):.3g}"
+        f"found no D with |d| <= {bound:g} {where}: binding condition {binding} at the "
+        f"best stable design ({name}, margin {raw[name]:.3g} before scaling into it)"
     )
 
 

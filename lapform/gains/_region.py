@@ -38,6 +38,13 @@ __all__ = ["DeploymentLimits", "Region", "deployment_limits", "spectrum_limits"]
 HALF_PI = math.pi / 2
 
 
+#: Range of the region's values (s, 1/s or a slope): outside it their products with a
+#: spectrum's scale overflow or underflow, and the limits computed from them are wrong.
+VALUE_RANGE = (1e-12, 1e12)
+#: Largest slack (the design then holds 1 + MAX_SLACK times the delay and period).
+MAX_SLACK = 100.0
+
+
 def _positive(value, name: str, *, allow_none: bool = True) -> float | None:
     if value is None and allow_none:
         return None
@@ -46,6 +53,9 @@ def _positive(value, name: str, *, allow_none: bool = True) -> float | None:
     value = float(value)
     if not (math.isfinite(value) and value > 0):
         raise InputError(f"{name} must be a positive finite number, got {value}")
+    low, high = VALUE_RANGE
+    if not low <= value <= high:
+        raise InputError(f"{name} must be between {low:g} and {high:g}, got {value:g}")
     return value
 
 
@@ -63,7 +73,7 @@ class Region:
     damping : float or None
         Sector slope c > 0: |Im λ| ≤ c·Re λ.
     max_modulus : float or None
-        |λ| ≤ ρ (rad/s): bounds the fastest mode, hence the command a unit error asks for.
+        |λ| ≤ ρ (1/s): bounds the fastest mode, hence the command a unit error asks for.
     slack : float
         Relative robustness on the two physical quantities: the design stays stable for
         delays and sample periods up to (1 + slack) times the given ones. Default 0.1.
@@ -81,8 +91,8 @@ class Region:
         slack = self.slack
         if isinstance(slack, bool) or not isinstance(slack, (int, float, np.integer, np.floating)):
             raise InputError(f"slack must be a number >= 0, got {slack!r}")
-        if not (math.isfinite(slack) and slack >= 0):
-            raise InputError(f"slack must be a finite number >= 0, got {slack}")
+        if not (math.isfinite(slack) and 0 <= slack <= MAX_SLACK):
+            raise InputError(f"slack must be a number between 0 and {MAX_SLACK:g}, got {slack}")
         object.__setattr__(self, "slack", float(slack))
 
     @property

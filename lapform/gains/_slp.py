@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
+from ._spectrum import eig_and_gradients as _eig_and_gradients
 from ._spectrum import eig_gradients as _eig_gradients
 from ._spectrum import margin as _margin
 
@@ -73,3 +75,61 @@ def slp_polish(a, bound, d, *, deadline, max_iter=400):
         else:
             radius *= 0.5
     return d, margin, steps
+
+
+def sector_restore(a, bound, d, damping, *, max_evals, aim=0.5):
+    """Gauss-Newton steps from a stable D into the damping sector |Im λ| <= c·Re λ.
+
+    Each step is the least-norm solution of the linearised equations
+    |Im λ_j| − c'·Re λ_j = 0 over the eigenvalues outside the narrower sector c' =
+    ``aim``·c (2k real unknowns, one equation per eigenvalue), halved until the worst
+    ratio max |Im λ|/Re λ falls while every Re λ stays positive; D is scaled to the
+    bound after each step (the sector does not change with scale). Stops inside c', at
+    a step that does not help, or after ``max_evals`` eigen-decompositions.
+
+    The worst ratio, not the sum of squared residuals, decides a step: with the
+    Armijo condition on ‖r‖² the steps also moved into the sector, but on two of five
+    seeded 60-robot teams (sector 0.7 times the design's own damping) to points of
+    margin 0.001-0.2, from which the search inside the sector did not recover.
+
+    Returns ``(d, ratio, evals)``: the last point, its max |Im λ|/Re λ (inf when it is
+    not stable) and the eigen-decompositions spent.
+    """
+    target = aim * damping
+    k = a.shape[0]
+
+    def ratio(lam):
+        return float(np.max(np.abs(lam.imag) / lam.real)) if lam.real.min() > 0 else np.inf
+
+    try:
+        lam, g = _eig_and_gradients(a, d)
+    except np.linalg.LinAlgError:
+        return d, np.inf, 1
+    evals = 1
+    worst = ratio(lam)
+    while worst > target and g is not None and math.isfinite(worst) and evals < max_evals:
+        excess = np.abs(lam.imag) - target * lam.real
+        act = np.flatnonzero(excess > 0)
+        gt = g[:, act].T  # ∂λ_j/∂d_i over the active eigenvalues
+        # over x = (Re d, Im d): ∂Re λ = [Re G, −Im G], ∂Im λ = [Im G, Re G]
+        d_re = np.hstack([gt.real, -gt.imag])
+        d_im = np.hstack([gt.imag, gt.real])
+        jac = np.sign(lam.imag[act])[:, None] * d_im - target * d_re
+        step = -np.linalg.lstsq(jac, excess[act], rcond=None)[0]
+        step = step[:k] + 1j * step[k:]
+        t = 1.0
+        while evals < max_evals and t > 1e-4:
+            trial = d + t * step
+            trial = trial / max(1.0, float(np.abs(trial).max()) / bound)
+            try:
+                lam_t, g_t = _eig_and_gradients(a, trial)
+            except np.linalg.LinAlgError:
+                lam_t, g_t = None, None
+            evals += 1
+            if lam_t is not None and ratio(lam_t) < worst:
+                d, lam, g, worst = trial, lam_t, g_t, ratio(lam_t)
+                break
+            t *= 0.5
+        else:
+            break
+    return d, worst, evals
