@@ -55,7 +55,8 @@ class TestPaper:
 
     @pytest.mark.parametrize("method", ["ballantine", "sdp", "nlp", "auto"])
     def test_every_method_respects_bound(self, l2, method):
-        g = design_gains(l2, method=method, bound=4, seed=1, starts=2)
+        starts = {"starts": 2} if method in ("nlp", "auto") else {}
+        g = design_gains(l2, method=method, bound=4, seed=1, **starts)
         assert_verified(g, l2, 4)
         assert method == "auto" or g.method.startswith(method)
         assert set(g.candidates) >= {"ballantine"}
