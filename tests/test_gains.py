@@ -139,6 +139,7 @@ class TestErrors:
             ({"bound": 1e300}, "bound must be <= 1e\\+12"),
             ({"nlp_solver": "magic"}, "nlp_solver must be one of"),
             ({"region": {"delay": 0.1, "lag": 1}}, "unknown key"),
+            ({"region": {"delay": 0.1}, "slack": 0.3}, "and slack\\); put slack in the region"),
             ({"workers": 0}, "workers must be >= 1"),
             ({"workers": 99}, "workers must be <= 4"),
         ],

@@ -196,8 +196,12 @@ def as_region(region=None, **conditions) -> Region:
     """A :class:`Region` from a Region, a dict, or keyword conditions (None: no region)."""
     if region is None:
         return Region(**{k: v for k, v in conditions.items() if v is not None})
-    if conditions and any(v is not None for v in conditions.values()):
-        raise InputError("give the region either as region=... or as keywords, not both")
+    given = sorted(k for k, v in conditions.items() if v is not None)
+    if given:
+        raise InputError(
+            f"give the region either as region=... or as keywords, not both (got "
+            f"region= and {', '.join(given)}); put {', '.join(given)} in the region"
+        )
     if isinstance(region, Region):
         return region
     if isinstance(region, dict):
