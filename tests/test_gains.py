@@ -334,7 +334,8 @@ def test_same_seed_same_gains_in_two_processes_one_under_load(n, effort):
     assert runs[0] == runs[1] == quiet and len(quiet) > 100
 
 
-@pytest.mark.parametrize("region", [{}, {"delay": 0.02}])
+# damping 2.8: the design without the sector (4.05) leaves it, so the sector search runs
+@pytest.mark.parametrize("region", [{}, {"delay": 0.02}, {"damping": 2.8}])
 def test_workers_do_not_change_the_gains(region):
     # a strongly connected block above PARALLEL_MIN_FOLLOWERS, so the screenings run
     # side by side and the polish computes line-search trials ahead
@@ -351,6 +352,8 @@ def test_workers_do_not_change_the_gains(region):
         for w in (1, 2, 3)
     ]
     assert runs[0].stats.evaluations > 100
+    if "damping" in region:
+        assert any("moved into the sector" in note for note in runs[0].notes)
     for g in runs[1:]:
         assert g.d.tobytes() == runs[0].d.tobytes()
         assert g.stats.evaluations == runs[0].stats.evaluations
