@@ -30,7 +30,7 @@ It holds iff h < min 2 Re λ/|λ|² (the numeric ``max_sample_period``).
 *Delay.* The whole feedback term is delayed by one uniform τ,
 ṗ_f(t) = v̂_f(t) − M p_f(t − τ) − …, and likewise for H_ff. Each mode obeys
 s + λe^{−sτ} = 0, stable for every τ < (π/2 − |arg λ|)/|λ| [1]_; the condition is exact
-for a diagonalisable M (:ref:`concepts-deployment`). The eigenvalues of the exact M are enclosed in
+for any M (:ref:`concepts-deployment`). The eigenvalues of the exact M are enclosed in
 complex balls at a stated precision (``_exact.eigen_enclosures``): ``acb_mat.eig``'s
 isolated enclosures when it can isolate them [2]_, which proves every eigenvalue simple and
 so M diagonalisable; otherwise (a multiple eigenvalue or a Jordan block, as an

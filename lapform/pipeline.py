@@ -284,14 +284,13 @@ def analyse(
         d, res["system_gains"] = scenario.gains, "scenario"
     region, stated = _deployment_regions(scenario)
     if region.active:
-        # the gains that will be deployed: the designed ones when a design was asked for
-        checked = gain_design.d if (run_gain_design and gain_design is not None) else d
-        given = gain_design is None or checked is not gain_design.d
-        # designed gains are held to the slack they were designed with; the scenario's
-        # own gains and H_ff are checked as stated (stable at the delay and period
-        # asked for), unless the scenario sets a slack itself
+        # the gains the system is certified with are the ones deployed; designed gains
+        # are held to the slack they were designed with, the scenario's own gains and
+        # H_ff as stated (stable at the delay and period asked for) unless the scenario
+        # sets a slack itself
+        given = res["system_gains"] == "scenario"
         held = stated if given else region
-        bad = held.violations(gains_mod.gain_spectrum(lap, checked))
+        bad = held.violations(gains_mod.gain_spectrum(lap, d))
         if bad:
             which = "the scenario's gains" if given else "the designed gains"
             failures.append(

@@ -151,9 +151,9 @@ def _deployment(analysis, region) -> dict | None:
     ``velocity`` (each loop's four numbers, from the certificate), ``designed`` (the
     designed gains' numbers, when gains were designed) and ``region`` (``None``, or the
     region with its description, which gains it was checked for, the verdict and the
-    deployed gains' :func:`~lapform.deployment_limits`). The deployed gains are those
-    :func:`~lapform.analyse` checks against the region: the designed ones when gains
-    were designed, else the system's.
+    deployed gains' :func:`~lapform.deployment_limits`). The deployed gains are the
+    system's (the certified ones), checked as :func:`~lapform.analyse` checks them:
+    designed gains with the design's slack, the scenario's own as stated.
     """
     from .exceptions import InputError
     from .gains import deployment_limits, gain_spectrum
@@ -200,14 +200,15 @@ def _deployment(analysis, region) -> dict | None:
         bad = (region if key in designed else stated).violations(lam)
         out[key]["in_region"] = not bad
         out[key]["violations"] = bad
-    deployed = "designed" if out["designed"] is not None else "formation"
+    deployed = "formation"  # the system's gains: the certified ones, as analyse checks
     try:
-        limits = deployment_limits(lap, gd.d if gd is not None else sysm.d).to_dict()
+        limits = deployment_limits(lap, sysm.d).to_dict()
     except InputError:  # an unstable loop has no transient to measure
         limits = None
+    held = region if analysis.system_gains == "designed" else stated
     out["region"] = {
-        **region.to_dict(),
-        "description": region.describe(),
+        **held.to_dict(),
+        "description": held.describe(),
         "deployed_gains": out[deployed]["gains"],
         "satisfied": out[deployed]["in_region"] and out["velocity"]["in_region"],
         "deployed_limits": limits,
@@ -364,18 +365,25 @@ def _figures(analysis, folder: Path, region) -> list[tuple[Path, str]]:
         )
     )
     if analysis.system is not None:
-        ax = plotting.plot_eigenvalues(analysis.system, region=region)
+        # the region the system's gains are held to (see _deployment)
+        from .pipeline import _deployment_regions
+
+        design_region, stated = _deployment_regions(analysis.scenario)
+        held = design_region if analysis.system_gains == "designed" else stated
+        ax = plotting.plot_eigenvalues(analysis.system, region=held)
         p = plotting.save_figure(ax.figure, folder / "eigenvalues.png")
-        shaded = f"; shaded: the deployment region ({region.describe()})" if region.active else ""
+        shaded = f"; shaded: the deployment region ({held.describe()})" if held.active else ""
         made.append(
             (p, f"Eigenvalues of D_f L_ff (and H_ff) with the formation margin marked{shaded}.")
         )
         gd = analysis.gains
         if region.active and gd is not None and not np.array_equal(gd.d, analysis.system.d):
-            # the region is checked for the designed gains: show where they put the spectrum
-            ax = plotting.plot_eigenvalues(analysis.laplacian, gd.d, region=region)
+            # a design to compare with the scenario's gains: where it puts the spectrum,
+            # with the region it was designed for
+            ax = plotting.plot_eigenvalues(analysis.laplacian, gd.d, region=design_region)
             p = plotting.save_figure(ax.figure, folder / "eigenvalues_designed.png")
-            made.append((p, f"Eigenvalues of D_f L_ff under the designed gains{shaded}."))
+            ours = f"; shaded: the region it was designed for ({design_region.describe()})"
+            made.append((p, f"Eigenvalues of D_f L_ff under the designed gains{ours}."))
     tr = analysis.trajectory
     if tr is not None:
         edges = analysis.scenario.position_graph.pairs()

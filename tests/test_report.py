@@ -13,7 +13,7 @@ import pytest
 import lapform
 from lapform import plotting
 from lapform.pipeline import analyse
-from lapform.report import build_report
+from lapform.report import _deployment, build_report
 
 LOOP_KEYS = ("delay_margin", "max_sample_period", "damping", "max_modulus")
 
@@ -68,16 +68,21 @@ def test_json_deployment_numbers_are_the_certificates(region_report):
 def test_json_region_verdict_and_transient(region_report):
     a, _, data = region_report
     reg = data["deployment"]["region"]
+    # the system certified (D2, the scenario's own) is the one deployed: the pipeline
+    # checks it against the region as stated (no slack), and so does the report
+    stated = lapform.Region(delay=0.01, sample_period=0.02, slack=0.0)
+    assert {k: reg[k] for k in stated.to_dict()} == stated.to_dict()
+    assert reg["description"] == stated.describe()
+    assert reg["deployed_gains"] == "system" and reg["satisfied"] is True
+    assert a.system_gains == "scenario"
+    assert a.ok and not stated.violations(lapform.gain_spectrum(a.laplacian, a.system.d))
+    # the design, shown beside it, keeps to the region with the design's slack
     region = lapform.Region(delay=0.01, sample_period=0.02)
-    assert {k: reg[k] for k in region.to_dict()} == region.to_dict()
-    assert reg["description"] == region.describe()
-    # the pipeline checks the designed gains against the region: so does the report
-    assert reg["deployed_gains"] == "designed" and reg["satisfied"] is True
-    assert a.ok and not region.violations(lapform.gain_spectrum(a.laplacian, a.gains.d))
+    assert not region.violations(lapform.gain_spectrum(a.laplacian, a.gains.d))
     for loop in ("formation", "designed", "velocity"):
         assert data["deployment"][loop]["in_region"] is True
         assert data["deployment"][loop]["violations"] == []
-    lim = lapform.deployment_limits(a.laplacian, a.gains.d)
+    lim = lapform.deployment_limits(a.laplacian, a.system.d)
     assert reg["deployed_limits"]["transient_peak"] == pytest.approx(lim.transient_peak)
     assert reg["deployed_limits"]["transient_path"] == pytest.approx(lim.transient_path)
     assert reg["deployed_limits"]["transient_peak"] >= 1.0
@@ -93,7 +98,7 @@ def test_html_shows_margins_region_and_transient(region_report):
         lim = cert.limits[loop]
         row = "".join(f"<td >{lim[k]:.4g}</td>" for k in LOOP_KEYS)
         assert row in page, loop
-    assert html.escape(lapform.Region(delay=0.01, sample_period=0.02).describe()) in page
+    assert html.escape(lapform.Region(delay=0.01, sample_period=0.02, slack=0).describe()) in page
     assert "in region</th>" in page and ">satisfy it<" in page
     lim = data["deployment"]["region"]["deployed_limits"]
     assert f"<b>{lim['transient_peak']:.4g}</b>" in page
@@ -101,8 +106,14 @@ def test_html_shows_margins_region_and_transient(region_report):
     # team, D2's spectrum and the designed gains' spectrum, each in the region
     assert page.count("data:image/png;base64,") == 3
     captions = re.findall(r"<figcaption>(.*?)</figcaption>", page)
-    shaded = [c for c in captions if "shaded: the deployment region (delay 0.01 s" in c]
-    assert len(shaded) == 2
+    # D2's with the region as stated, the design's with the region it was designed for
+    assert any(
+        "shaded: the deployment region (delay 0.01 s, sample period 0.02 s, slack 0)" in c
+        for c in captions
+    )
+    assert any(
+        "designed for (delay 0.01 s, sample period 0.02 s, slack 0.1)" in c for c in captions
+    )
 
 
 def test_report_passes_the_region_to_the_eigenvalue_map(region_report, tmp_path, monkeypatch):
@@ -116,7 +127,8 @@ def test_report_passes_the_region_to_the_eigenvalue_map(region_report, tmp_path,
 
     monkeypatch.setattr(plotting, "plot_eigenvalues", spy)
     build_report(a, tmp_path / "rep")
-    assert seen and all(r == lapform.Region(delay=0.01, sample_period=0.02) for r in seen)
+    stated = lapform.Region(delay=0.01, sample_period=0.02, slack=0.0)
+    assert seen == [stated, lapform.Region(delay=0.01, sample_period=0.02)]
     assert (tmp_path / "rep" / "figures" / "eigenvalues.png").stat().st_size > 1000
 
 
@@ -164,3 +176,15 @@ def test_unstable_numbers_are_json_safe(tmp_path):
     assert dep["stable"] is False
     assert dep["formation"]["damping"] is None and dep["formation"]["delay_margin"] == 0.0
     assert "The system is not stable" in page and "<td >–</td>" in page
+
+
+def test_the_region_is_judged_on_the_certified_gains_even_when_a_design_ran():
+    # `lapform check` designs gains to compare with the scenario's, but certifies the
+    # scenario's: a 30 Hz loop that D2 cannot run must fail, whatever the design meets
+    a = _analysis(sample_period=0.033)
+    assert a.gains is not None and a.system_gains == "scenario"
+    assert not a.ok
+    assert any(f.startswith("the scenario's gains leave the deployment region") for f in a.failures)
+    dep = _deployment(a, lapform.Region(sample_period=0.033))
+    assert dep["region"]["deployed_gains"] == "system" and dep["region"]["satisfied"] is False
+    assert dep["designed"]["max_sample_period"] >= 0.033  # the design would have met it

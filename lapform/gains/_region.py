@@ -6,7 +6,7 @@ the eigenvalues λ of M = D_f L_ff (:ref:`concepts-deployment`):
 
 - uniform delay τ on the feedback term, ṗ_f(t) = γ_f(t) − M p_f(t − τ) − …: each mode
   obeys s + λ e^{−sτ} = 0, stable for every τ < τ*(λ) = (π/2 − |arg λ|)/|λ| (exact for
-  a diagonalisable M);
+  any M: in a Schur basis the delayed loop is triangular, mode by mode);
 - sample period h, forward Euler or a zero-order hold on the single integrator
   (p[k+1] = p[k] + h u[k]): the sampled loop is I − hM, stable iff |1 − hλ| < 1, i.e.
   h < 2 Re λ / |λ|²;
@@ -265,8 +265,10 @@ class DeploymentLimits:
     transient_peak : float
         max over t of ‖exp(−M t)‖₂: how far a unit initial error can grow first.
     transient_path : float
-        ∫₀^∞ ‖M exp(−M t)‖₂ dt: the longest path (m) the followers' error travels for a
-        unit initial error; a speed-limited robot drives this path, whatever the scale of D.
+        ∫₀^∞ ‖M exp(−M t)‖₂ dt (m per unit error): a bound on the length of the path the
+        followers' stacked error vector travels from any initial error of norm 1 (for
+        the paper's D2 the bound is 16.9, and the worst initial error a search found
+        travels 16.5); a speed-limited robot drives this path, whatever the scale of D.
     transient_norm : str
         ``"2"`` (spectral norm) or ``"fro"`` (Frobenius, an upper bound, for k > 200).
     """
@@ -361,7 +363,8 @@ def deployment_limits(laplacian, gains, *, leaders=None) -> DeploymentLimits:
     Notes
     -----
     The delay model is a uniform delay τ on the whole feedback term; for it the bound is
-    exact for a diagonalisable M. The transient costs O(k³) per step of a grid of a few
+    exact for any M (det(sI + e^{−sτ}M) = Π(s + λ_j e^{−sτ}) in a Schur basis). The
+    transient costs O(k³) per step of a grid of a few
     thousand steps.
 
     Examples
