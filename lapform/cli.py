@@ -626,8 +626,12 @@ def _cmd_deploy(args) -> int:
     dt = args.dt
     if dt is None:
         nav = scenario.navigation or {}
-        dt = nav.get("control_period") or 0.5 * sampled_limits(system)["max_dt"]
-        dt = float(f"{dt:.2g}") if float(f"{dt:.2g}") <= dt else dt
+        # the loop the robots run: the scenario's own, else the period the gains were
+        # designed (or checked) for, else half the largest stable one
+        dt = nav.get("control_period") or scenario.gain_options.get("sample_period")
+        if dt is None:
+            dt = 0.5 * sampled_limits(system)["max_dt"]
+            dt = float(f"{dt:.2g}") if float(f"{dt:.2g}") <= dt else dt
     unicycle = (
         None
         if args.lookahead is None
@@ -886,7 +890,10 @@ def _parser() -> argparse.ArgumentParser:
     y.add_argument("scenario", help=scen_help)
     y.add_argument("-o", "--output", required=True, help="folder for the controller files")
     y.add_argument(
-        "--dt", type=float, help="sample period in seconds (default: half the largest stable)"
+        "--dt",
+        type=float,
+        help="sample period in seconds (default: [navigation] control_period, else the "
+        "[gains] sample_period, else half the largest stable)",
     )
     y.add_argument("--max-speed", dest="max_speed", type=float, help="speed limit in m/s")
     _workers_option(y)

@@ -346,7 +346,16 @@ def analyse(
 
         with step("navigation"):
             try:
-                run = navigate_scenario(system, scenario.navigation, grid_map)
+                nav = dict(scenario.navigation)
+                period = scenario.gain_options.get("sample_period")
+                if nav.get("control_period") is None and period is not None:
+                    from .deploy import sampled_limits
+
+                    # the robots' loop is the one the gains were designed (or checked)
+                    # for; when they cannot run it, that is a failure recorded above
+                    if period < sampled_limits(system)["max_dt"]:
+                        nav["control_period"] = period
+                run = navigate_scenario(system, nav, grid_map)
             except NoPathError as err:
                 failures.append(f"navigation: {err}")
                 return finish()

@@ -78,3 +78,14 @@ def test_bad_deployments_exit_2_and_write_nothing(tmp_path, args, match):
     assert r.returncode == 2, r.stdout + r.stderr
     assert match in r.stderr and "Traceback" not in r.stderr
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_deploy_runs_the_period_the_gains_were_designed_for(tmp_path):
+    # a design for a 30 Hz loop is deployed at 0.033 s, not at half its largest period
+    team = tmp_path / "robots.toml"
+    r = run("design", "paper-six", "-o", str(team), "--sample-period", "0.033")
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = run("deploy", str(team), "-o", str(tmp_path / "team"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    data = json.loads((tmp_path / "team" / "team.json").read_text())
+    assert data["dt"] == 0.033 and data["max_sample_period"] > 0.033
