@@ -293,8 +293,9 @@ def analyse(
         bad = held.violations(gains_mod.gain_spectrum(lap, d))
         if bad:
             which = "the scenario's gains" if given else "the designed gains"
+            fix = "; `lapform design` replaces them with gains designed for it" if given else ""
             failures.append(
-                f"{which} leave the deployment region ({held.describe()}): " + "; ".join(bad)
+                f"{which} leave the deployment region ({held.describe()}): " + "; ".join(bad) + fix
             )
         hbad = stated.violations(
             gains_mod.gain_spectrum(h.astype(complex), np.ones(scenario.n), leaders=lap.leaders)

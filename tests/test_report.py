@@ -184,7 +184,8 @@ def test_the_region_is_judged_on_the_certified_gains_even_when_a_design_ran():
     a = _analysis(sample_period=0.033)
     assert a.gains is not None and a.system_gains == "scenario"
     assert not a.ok
-    assert any(f.startswith("the scenario's gains leave the deployment region") for f in a.failures)
+    bad = [f for f in a.failures if f.startswith("the scenario's gains leave the deployment")]
+    assert bad and bad[0].endswith("`lapform design` replaces them with gains designed for it")
     dep = _deployment(a, lapform.Region(sample_period=0.033))
     assert dep["region"]["deployed_gains"] == "system" and dep["region"]["satisfied"] is False
     assert dep["designed"]["max_sample_period"] >= 0.033  # the design would have met it
