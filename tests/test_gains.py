@@ -265,6 +265,15 @@ class TestDeployment:
         tau = lim.delay_margin
         assert np.all(np.abs(np.angle(lam)) + 0.999 * tau * np.abs(lam) < np.pi / 2)
 
+    def test_a_period_or_delay_at_the_limit_is_not_stable(self, l2):
+        # at h = h_max one mode has |1 − hλ| = 1 and at τ = τ* a root sits on the axis:
+        # marginal, so outside the region (a Controller refuses h_max too)
+        lam = gain_spectrum(l2, D2)
+        lim = lapform.deployment_limits(l2, D2)
+        for key, value in (("sample_period", lim.max_sample_period), ("delay", lim.delay_margin)):
+            assert lapform.Region(**{key: value}, slack=0).violations(lam)
+            assert not lapform.Region(**{key: value * (1 - 1e-9)}, slack=0).violations(lam)
+
     def test_transient_path_is_scale_free(self, l2):
         # scaling D changes the speed along the transient, not the path
         a = lapform.deployment_limits(l2, D2)

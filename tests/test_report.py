@@ -141,7 +141,7 @@ def test_a_region_the_gains_leave_is_reported_escaped(tmp_path):
     dep = data["deployment"]
     assert dep["region"]["satisfied"] is False and dep["region"]["deployed_gains"] == "system"
     (why,) = dep["formation"]["violations"]
-    assert why.startswith("sample_period: max sample period 0.02295 s < 0.033 s")
+    assert why.startswith("sample_period: max sample period 0.02295 s <= 0.033 s")
     assert dep["formation"]["in_region"] is False and dep["velocity"]["in_region"] is True
     assert html.escape(why) in page and why not in page  # "<" is escaped
     assert ">do NOT satisfy it<" in page

@@ -135,7 +135,12 @@ class Region:
         return min(1.0, min(caps.values()) * (1 - safety)) if caps else 1.0
 
     def violations(self, lam: np.ndarray, *, rtol: float = 1e-9) -> list[str]:
-        """Each condition the spectrum ``lam`` breaks, as a sentence; empty when inside."""
+        """Each condition the spectrum ``lam`` breaks, as a sentence; empty when inside.
+
+        The delay and the sample period must lie strictly below the spectrum's limits
+        (at the limit a mode is marginal: a root on the imaginary axis, |1 − hλ| = 1);
+        the sector and the modulus may be met with equality, to ``rtol``.
+        """
         out = []
         if lam.real.min() <= 0:
             out.append(f"unstable: min Re λ = {lam.real.min():.4g} <= 0")
@@ -149,15 +154,15 @@ class Region:
 
         if self.delay is not None:
             need = self.delay * (1 + self.slack)
-            if lim["delay_margin"] < need * (1 - rtol):
+            if not lim["delay_margin"] > need:
                 out.append(
-                    f"delay: delay margin {lim['delay_margin']:.4g} s < {needed(self.delay)}"
+                    f"delay: delay margin {lim['delay_margin']:.4g} s <= {needed(self.delay)}"
                 )
         if self.sample_period is not None:
             need = self.sample_period * (1 + self.slack)
-            if lim["max_sample_period"] < need * (1 - rtol):
+            if not lim["max_sample_period"] > need:
                 out.append(
-                    f"sample_period: max sample period {lim['max_sample_period']:.4g} s < "
+                    f"sample_period: max sample period {lim['max_sample_period']:.4g} s <= "
                     f"{needed(self.sample_period)}"
                 )
         if self.damping is not None and lim["damping"] > self.damping * (1 + rtol):
