@@ -898,8 +898,9 @@ def _raise_infeasible(
     design without it, its Gauss-Newton continuation), to quote the closest.
     """
     raw = {c: _margin(a, points[c]) for c in points}
+    near = {c: d for c, d in (near or {}).items() if _margin(a, d) > 0}
     method_of = "; ".join(notes)
-    if not any(v > 0 for v in raw.values()):
+    if not any(v > 0 for v in raw.values()) and not near:
         if degenerate is not None and isinstance(degenerate, DegenerateDesignError):
             raise degenerate
         best = max(raw.values(), default=-math.inf)
@@ -921,8 +922,7 @@ def _raise_infeasible(
             f"{name!r} {'lies in it' if region.active else 'is stable'} (margin "
             f"{others[name]:.3g}): use method='auto' to get the best of every candidate"
         )
-    stable = {c: points[c] for c in points if raw[c] > 0}
-    stable.update({c: d for c, d in (near or {}).items() if _margin(a, d) > 0})
+    stable = {c: points[c] for c in points if raw[c] > 0} | near
     if region.damping is not None:
         ratios = {}
         for c, d in stable.items():
@@ -937,13 +937,14 @@ def _raise_infeasible(
                 f"{_margin(a, stable[name]):.3g}); allow a larger damping slope, or "
                 + (hint or "raise effort or starts")
             )
-    name = max(raw, key=raw.get)
-    lam = np.linalg.eigvals(points[name][:, None] * a)
+    margins = {c: _margin(a, d) for c, d in stable.items()}
+    name = max(margins, key=margins.get)
+    lam = np.linalg.eigvals(stable[name][:, None] * a)
     caps = region.scale_caps(lam)
     binding = min(caps, key=caps.get) if caps else "stability"
     raise InfeasibleError(
         f"found no D with |d| <= {bound:g} {where}: binding condition {binding} at the "
-        f"best stable design ({name}, margin {raw[name]:.3g} before scaling into it)"
+        f"best stable design ({name}, margin {margins[name]:.3g} before scaling into it)"
     )
 
 
