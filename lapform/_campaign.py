@@ -745,19 +745,28 @@ def _scenario(settings: dict, case: Case, edges, shape, gain_seed: int):
         velocity_graph=graph,
         # verified below, so that a failed check is a recorded verdict with its residual
         weight_options={"check": False},
-        gain_options={
-            "bound": case.bound,
-            "seed": gain_seed,
-            "method": g["method"],
-            "starts": g["starts"],
-            "effort": g["effort"],
-            "slack": g["slack"],
-            "time_budget": g["time_budget"],
-            "delay": case.delay or None,
-            "sample_period": case.sample_period or None,
-        },
+        gain_options=_case_gain_options(case, g, gain_seed),
         source=f"case {case.id}",
     )
+
+
+def _case_gain_options(case: Case, g: dict, gain_seed: int) -> dict:
+    """The case's ``design_gains`` options: the search counts only for the methods that
+    search, the slack only with a delay or a sample period (design_gains warns of
+    options it does not use)."""
+    opts = {
+        "bound": case.bound,
+        "seed": gain_seed,
+        "method": g["method"],
+        "time_budget": g["time_budget"],
+    }
+    if g["method"] in ("auto", "nlp"):
+        opts.update(starts=g["starts"], effort=g["effort"])
+    if case.delay or case.sample_period:
+        opts.update(
+            slack=g["slack"], delay=case.delay or None, sample_period=case.sample_period or None
+        )
+    return opts
 
 
 def _pipeline(settings: dict, case: Case, row: dict) -> None:

@@ -255,7 +255,7 @@ def design_gains(
     sample_period: float | None = None,
     damping: float | None = None,
     max_modulus: float | None = None,
-    slack: float = 0.1,
+    slack: float | None = None,
     region: Region | dict | None = None,
     velocity_laplacian=None,
     nlp_solver: str = "bfgs",
@@ -298,9 +298,9 @@ def design_gains(
     delay, sample_period, damping, max_modulus : float, optional
         The deployment region (see :class:`~lapform.gains.Region`): τ and h in seconds,
         the slope c, ρ in 1/s; each from 1e-12 to 1e12.
-    slack : float
+    slack : float, optional
         Relative robustness for delay and sample period: the design stays stable up to
-        (1 + slack) times them. Default 0.1, at most 100.
+        (1 + slack) times them. Default 0.1 (or the slack of ``region``), at most 100.
     region : Region or dict, optional
         The region as one object instead of the four keywords.
     velocity_laplacian : (n, n) array_like, optional
@@ -393,7 +393,7 @@ def design_gains(
         sample_period=sample_period,
         damping=damping,
         max_modulus=max_modulus,
-        **({} if slack == 0.1 and region is not None else {"slack": slack}),
+        slack=slack,
     )
     unused = _unused_options(
         method,
@@ -407,7 +407,7 @@ def design_gains(
     if unused:
         them = "them" if len(unused) > 1 else "it"
         ignored.append(f"{', '.join(unused)} (method={method!r} does not use {them})")
-    if region.delay is None and region.sample_period is None and slack != 0.1:
+    if region.delay is None and region.sample_period is None and slack is not None:
         ignored.append(f"slack={slack!r} (no delay or sample_period)")
     if ignored:
         import warnings
