@@ -451,13 +451,9 @@ def design_gains(
 
 def _unused_options(method: str, **given) -> list[str]:
     """The options given away from their defaults that ``method`` does not use."""
-    defaults = {
-        "effort": None,
-        "starts": None,
-        "nlp_solver": "bfgs",
-        "sdp_iterations": 5,
-        "solver": "CLARABEL",
-    }
+    import inspect
+
+    params = inspect.signature(design_gains).parameters
     used = {
         "auto": ("effort", "starts", "nlp_solver"),
         "nlp": ("effort", "starts", "nlp_solver"),
@@ -467,7 +463,7 @@ def _unused_options(method: str, **given) -> list[str]:
     return [
         f"{name}={value!r}"
         for name, value in given.items()
-        if name not in used and value != defaults[name]
+        if name not in used and value != params[name].default
     ]
 
 
