@@ -184,8 +184,16 @@ def _gain_options(scenario) -> dict:
     return opts
 
 
+def _deployed_gains(scenario, gain_design, use_designed: bool = False):
+    """``(gains, whose)``: the scenario's own gains, else (or with ``use_designed``) the
+    GainDesign; ``whose`` is ``"scenario"`` or ``"designed"``."""
+    if gain_design is not None and (use_designed or scenario.gains is None):
+        return gain_design, "designed"
+    return scenario.gains, "scenario"
+
+
 def _system(scenario, laplacian, gain_design, h):
     """The FormationSystem of the scenario's gains, else of the designed ones."""
     from .system import FormationSystem
 
-    return FormationSystem(laplacian, gain_design if scenario.gains is None else scenario.gains, h)
+    return FormationSystem(laplacian, _deployed_gains(scenario, gain_design)[0], h)

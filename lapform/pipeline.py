@@ -278,10 +278,7 @@ def analyse(
         res["gains"] = gain_design
     if scenario.gains is not None:
         res["given_margin"] = gains_mod.formation_margin(lap, scenario.gains)
-    if gain_design is not None and (use_designed_gains or scenario.gains is None):
-        d, res["system_gains"] = gain_design.d, "designed"
-    else:
-        d, res["system_gains"] = scenario.gains, "scenario"
+    d, res["system_gains"] = _build._deployed_gains(scenario, gain_design, use_designed_gains)
     region, stated = _deployment_regions(scenario)
     if region.active:
         # the gains the system is certified with are the ones deployed; designed gains
