@@ -69,3 +69,12 @@ def speed_probe(k: int = 93, repeats: int = 30) -> float:
             np.linalg.inv(np.linalg.eig(a)[1])
             times.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(times))
+
+
+def team_sizes(parser, given, sizes, quick_sizes, quick: bool) -> list[int]:
+    """The team sizes of a gain benchmark: ``given`` (``--sizes``), else the quick or
+    the full default, sorted and unique; a size below 4 is a parser error."""
+    out = sorted(set(given or (quick_sizes if quick else sizes)))
+    if out[0] < 4:
+        parser.error("sizes must be at least 4 (two leaders and two followers)")
+    return out

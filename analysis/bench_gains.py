@@ -330,9 +330,7 @@ def main(argv=None) -> int:
         f"{REFERENCE_SEEDS}; above, seed 0 only)",
     )
     args = parser.parse_args(argv)
-    sizes = sorted(set(args.sizes or (QUICK_SIZES if args.quick else SIZES)))
-    if sizes[0] < 4:
-        parser.error("sizes must be at least 4 (two leaders and two followers)")
+    sizes = _common.team_sizes(parser, args.sizes, SIZES, QUICK_SIZES, args.quick)
 
     import casadi
     import cvxpy

@@ -111,9 +111,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="graph and shape seed (default 0)")
     parser.add_argument("--sizes", type=int, nargs="+", help="team sizes n (default 10 30 60)")
     args = parser.parse_args(argv)
-    sizes = sorted(set(args.sizes or (QUICK_SIZES if args.quick else SIZES)))
-    if sizes[0] < 4:
-        parser.error("sizes must be at least 4 (two leaders and two followers)")
+    sizes = _common.team_sizes(parser, args.sizes, SIZES, QUICK_SIZES, args.quick)
 
     print("lapform region-aware gain design benchmark")
     print(
