@@ -281,7 +281,15 @@ def _deployment_html(dep: dict) -> list[str]:
     if bad:
         out.append("<ul>" + "".join(bad) + "</ul>")
     lim = reg["deployed_limits"]
-    if lim is not None:
+    if lim is not None and lim["transient_norm"] is None:
+        out.append(
+            "<p>The transient of the deployed gains was not computed: this team has more "
+            "followers than <code>deployment_limits</code> takes on by default (its cost "
+            "is O(k³) at each of a few hundred time points); "
+            "<code>lapform.deployment_limits(laplacian, gains, transient=True)</code> "
+            "computes it.</p>"
+        )
+    elif lim is not None:
         out.append(
             f"<p>Transient of the deployed gains: peak max‖exp(−Mt)‖ = "
             f"<b>{_e(_g(lim['transient_peak']))}</b>, path ∫‖M exp(−Mt)‖dt = "

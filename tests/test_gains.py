@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from conftest import two_rooted_graphs
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -308,6 +309,94 @@ class TestDeployment:
         s = lapform.load_scenario("paper-six")
         g = design_gains(l2, bound=4, sample_period=0.5, velocity_laplacian=s.velocity_laplacian)
         assert any("H_ff alone violates" in note for note in g.notes)
+
+    # M = [[λ, b], [0, λ]]: e^{−Mt} = e^{−λt}[[1, −bt], [0, 1]] and, with a unitary
+    # diagonal scaling, ‖[[λ, β], [0, λ]]‖₂ = (|β| + √(|β|² + 4|λ|²))/2, so the peak and
+    # the path are one-dimensional integrals known to quad's accuracy (1e-10)
+    @pytest.mark.parametrize("lam", [1.0, 1.0 + 3.0j, 0.2 - 0.5j])
+    def test_transient_of_a_jordan_pair_matches_the_closed_form(self, lam):
+        from scipy.integrate import quad
+        from scipy.optimize import minimize_scalar
+
+        b = 20.0
+
+        def norm2(mod, beta):
+            return 0.5 * (beta + np.sqrt(beta**2 + 4 * mod**2))
+
+        def phi(t):
+            return np.exp(-lam.real * t) * norm2(1.0, b * t)
+
+        def mphi(t):
+            return np.exp(-lam.real * t) * norm2(abs(lam), b * abs(1 - lam * t))
+
+        t_peak = minimize_scalar(lambda t: -phi(t), bounds=(0, 5 / lam.real), method="bounded")
+        peak = max(1.0, -t_peak.fun)
+        kink = (1 / lam).real  # where |1 − λt| is least (zero for a real λ)
+        path = quad(mphi, 0, kink, epsabs=0, epsrel=1e-12)[0]
+        path += quad(mphi, kink, np.inf, epsabs=0, epsrel=1e-12, limit=200)[0]
+        lap = np.zeros((4, 4), dtype=complex)
+        lap[2:, 2:] = [[lam, b], [0, lam]]
+        lim = lapform.deployment_limits(lap, [1, 1])
+        assert lim.transient_norm == "2"
+        # documented accuracy: the refined peak to 1e-6, the path to 2e-4 at a kink
+        assert lim.transient_peak == pytest.approx(peak, rel=1e-6)
+        assert lim.transient_path == pytest.approx(path, rel=2e-4)
+
+    def test_large_teams_get_the_spectral_numbers_without_the_transient(self, l2, monkeypatch):
+        full = lapform.deployment_limits(l2, D2)
+        monkeypatch.setattr(lapform.gains._region, "TRANSIENT_MAX_FOLLOWERS", 3)
+        lim = lapform.deployment_limits(l2, D2)
+        assert lim.transient_norm is None
+        assert np.isnan(lim.transient_peak) and np.isnan(lim.transient_path)
+        assert lim.to_dict()["transient_path"] is None
+        assert "transient not computed" in lim.summary()
+        for key in ("margin", "delay_margin", "max_sample_period", "damping", "max_modulus"):
+            assert getattr(lim, key) == pytest.approx(getattr(full, key), rel=1e-12)
+        with pytest.warns(lapform.LapformWarning, match="dense 4 x 4 loop"):
+            forced = lapform.deployment_limits(l2, D2, transient=True)
+        assert forced.transient_path == full.transient_path
+        assert lapform.deployment_limits(l2, D2, transient=False).transient_norm is None
+        with pytest.raises(InputError, match="transient must be True, False or None"):
+            lapform.deployment_limits(l2, D2, transient="yes")
+
+    def test_block_eigenvalues_are_the_whole_spectrum(self):
+        # a permuted block-triangular matrix with well-separated eigenvalues: the blocks'
+        # spectra together are the whole one, to the dense solver's accuracy
+        rng = np.random.default_rng(2)
+        sizes = [1, 3, 1, 5, 2]
+        k = sum(sizes)
+        m = np.triu(rng.normal(size=(k, k)) + 1j * rng.normal(size=(k, k)), 1)
+        start = 0
+        for size in sizes:
+            blk = slice(start, start + size)
+            m[blk, blk] = rng.normal(size=(size, size)) + 1j * rng.normal(size=(size, size))
+            start += size
+        perm = rng.permutation(k)
+        m = m[np.ix_(perm, perm)]
+        got = np.sort_complex(lapform.gains._spectrum.block_eigvals(m))
+        want = np.sort_complex(np.linalg.eigvals(m))
+        np.testing.assert_allclose(got, want, atol=1e-10)
+        got_sparse = np.sort_complex(lapform.gains._spectrum.block_eigvals(sp.csr_array(m)))
+        np.testing.assert_allclose(got_sparse, want, atol=1e-10)
+
+    def test_sparse_and_block_triangular_inputs_give_the_dense_spectrum(self):
+        # a sparse team with single followers and cycles: the limits come block by
+        # block and must equal those of the whole dense spectrum
+        rng = np.random.default_rng(4)
+        n = 60
+        lap = design_weights(
+            lapform.random_two_rooted(n, extra=6, seed=rng), rng.normal(size=n) * (1 + 1j)
+        )
+        g = design_gains(lap, bound=10, effort=200)
+        a, f, _ = lapform.follower_block(lap)
+        lam = np.linalg.eigvals(g.d[f][:, None] * a)
+        want = lapform.gains._region.spectrum_limits(lam)
+        for given_lap in (lap, lap.sparse(), lap.dense()):
+            lim = lapform.deployment_limits(given_lap, g.d, transient=False)
+            for key, value in want.items():
+                assert getattr(lim, key) == pytest.approx(value, rel=1e-9)
+        ff, _, _ = lapform.follower_block(lap, sparse=True)
+        assert sp.issparse(ff) and np.array_equal(ff.toarray(), a)
 
 
 REPRO = """

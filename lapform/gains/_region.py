@@ -25,13 +25,15 @@ References
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse as sp
 
-from ..exceptions import InputError
-from ._spectrum import follower_block, follower_gains
+from ..exceptions import InputError, LapformWarning
+from ._spectrum import block_eigvals, follower_block, follower_gains
 
 __all__ = ["DeploymentLimits", "Region", "deployment_limits", "spectrum_limits"]
 
@@ -268,14 +270,17 @@ class DeploymentLimits:
     max_modulus : float
         max |λ| (1/s).
     transient_peak : float
-        max over t of ‖exp(−M t)‖₂: how far a unit initial error can grow first.
+        max over t of ‖exp(−M t)‖₂: how far a unit initial error can grow first (NaN
+        when the transient was not computed, see ``transient_norm``).
     transient_path : float
         ∫₀^∞ ‖M exp(−M t)‖₂ dt (m per unit error): a bound on the length of the path the
         followers' stacked error vector travels from any initial error of norm 1 (for
         the paper's D2 the bound is 16.9, and the worst initial error a search found
         travels 16.5); a speed-limited robot drives this path, whatever the scale of D.
-    transient_norm : str
-        ``"2"`` (spectral norm) or ``"fro"`` (Frobenius, an upper bound, for k > 200).
+    transient_norm : str or None
+        ``"2"``: both transient numbers are in the spectral norm; ``None``: the transient
+        was not computed (more than TRANSIENT_MAX_FOLLOWERS followers by default, or
+        ``transient=False``).
     """
 
     margin: float
@@ -285,15 +290,20 @@ class DeploymentLimits:
     max_modulus: float
     transient_peak: float
     transient_path: float
-    transient_norm: str = "2"
+    transient_norm: str | None = "2"
 
     def summary(self) -> str:
         """A short human-readable account."""
-        return (
+        head = (
             f"margin {self.margin:.4g} 1/s, delay margin {self.delay_margin:.4g} s, "
             f"max sample period {self.max_sample_period:.4g} s, damping "
-            f"{self.damping:.3g}, max |λ| {self.max_modulus:.4g}; transient peak "
-            f"{self.transient_peak:.3g}, path {self.transient_path:.3g} m per unit error"
+            f"{self.damping:.3g}, max |λ| {self.max_modulus:.4g}; "
+        )
+        if self.transient_norm is None:
+            return head + "transient not computed (deployment_limits(transient=True))"
+        return (
+            head + f"transient peak {self.transient_peak:.3g}, path "
+            f"{self.transient_path:.3g} m per unit error"
         )
 
     def to_dict(self) -> dict:
@@ -304,57 +314,96 @@ class DeploymentLimits:
             "max_sample_period": self.max_sample_period,
             "damping": self.damping,
             "max_modulus": self.max_modulus,
-            "transient_peak": self.transient_peak,
-            "transient_path": self.transient_path,
+            "transient_peak": None if math.isnan(self.transient_peak) else self.transient_peak,
+            "transient_path": None if math.isnan(self.transient_path) else self.transient_path,
             "transient_norm": self.transient_norm,
         }
 
 
-def _transient(m: np.ndarray, margin: float, rho: float) -> tuple[float, float, str]:
-    """Peak of ‖exp(−Mt)‖ and ∫‖M exp(−Mt)‖ dt on a grid of doubling steps.
+#: Followers up to which :func:`deployment_limits` computes the transient by default:
+#: each of its several hundred time points costs two k x k products and one or two SVDs
+#: (seeded designed teams on one core: 0.5 s at 60 robots, 4.9 s at 120, 12.8 s at 200;
+#: a quarter of the time the previous grid of 256 trapezoidal steps per segment took),
+#: while the spectral numbers are computed block by block at any size.
+TRANSIENT_MAX_FOLLOWERS = 200
+#: Steps per segment of the transient's time grid (each segment's step twice the last).
+TRANSIENT_STEPS = 64
 
-    Segments of 256 equal steps, each segment's step twice the last (its propagator the
-    square of the last), from dt₀ = 0.02/max|λ| up to 40/margin: every time scale of the
-    loop gets the same resolution. Trapezoidal rule; the tail past 40/margin is below
-    e⁻⁴⁰ of the start.
+
+def _transient(m: np.ndarray, margin: float, rho: float) -> tuple[float, float]:
+    """Peak of ‖exp(−Mt)‖₂ and ∫‖M exp(−Mt)‖₂ dt, on a grid of doubling steps.
+
+    Segments of TRANSIENT_STEPS equal steps, each segment's step twice the last (its
+    propagator the square of the last), from dt₀ = 0.08/max|λ| (80 points per period of
+    the fastest mode) up to 40/margin, so every time scale of the loop gets the same
+    resolution; Simpson's rule on each segment (the tail past
+    40/margin is below e⁻⁴⁰ of the start). Once a segment's step has ‖e^{−M dt}‖ ≤ 1
+    after the peak, ‖Φ‖ can only fall, and it is no longer evaluated. The peak is
+    refined between the grid points either side of the largest sample by a bounded
+    scalar search. Against a grid of 1024 steps per segment and against closed forms,
+    the path agrees to 2e-4 where the norm has a kink (two singular values crossing) and
+    to 1e-5 elsewhere, the refined peak to 1e-6.
     """
-    k = m.shape[0]
-    norm = "2" if k <= 200 else "fro"
+    from scipy.optimize import minimize_scalar
 
     def nrm(x):
-        return np.linalg.norm(x, 2) if norm == "2" else np.linalg.norm(x)
+        return float(np.linalg.norm(x, 2))
 
     t_end = 40.0 / margin
-    dt = 0.02 / rho
+    head = nrm(m)
+    dt = 0.08 / rho
     step = scipy.linalg.expm(-m * dt)
-    phi = np.eye(k, dtype=complex)
-    peak = 1.0
+    phi = np.eye(m.shape[0], dtype=complex)
+    peak, size, bracket = 1.0, 1.0, None
+    settled = False  # ‖Φ‖ can no longer exceed the peak
     path = 0.0
-    prev = nrm(m)
     t = 0.0
     while t < t_end:
-        for _ in range(256):
-            phi = phi @ step
-            peak = max(peak, nrm(phi))
-            cur = nrm(m @ phi)
-            path += 0.5 * (prev + cur) * dt
-            prev = cur
+        settled = settled or (size <= peak and nrm(step) <= 1.0)
+        vals = np.empty(TRANSIENT_STEPS + 1)
+        vals[0] = head
+        for i in range(TRANSIENT_STEPS):
+            nxt = phi @ step
+            if not settled:
+                size = nrm(nxt)
+                if size > peak:
+                    # searched later between the grid points either side of this one
+                    peak, bracket = size, (phi, dt)
+            vals[i + 1] = nrm(m @ nxt)
+            phi = nxt
             t += dt
+        path += dt / 3 * (vals[0] + vals[-1] + 4 * vals[1:-1:2].sum() + 2 * vals[2:-1:2].sum())
+        head = vals[-1]
         step = step @ step
         dt *= 2
-    return float(peak), float(path), norm
+    if bracket is not None:
+        left, width = bracket[0], 2 * bracket[1]
+        found = minimize_scalar(
+            lambda s: -nrm(left @ scipy.linalg.expm(-m * s)),
+            bounds=(0.0, width),
+            method="bounded",
+            options={"xatol": 1e-4 * width},
+        )
+        peak = max(peak, -float(found.fun))
+    return float(peak), float(path)
 
 
-def deployment_limits(laplacian, gains, *, leaders=None) -> DeploymentLimits:
+def deployment_limits(
+    laplacian, gains, *, leaders=None, transient: bool | None = None
+) -> DeploymentLimits:
     """Delay margin, sample-period bound, damping, speed and transient of a gain choice.
 
     Parameters
     ----------
-    laplacian : ComplexLaplacian or (n, n) array_like
+    laplacian : ComplexLaplacian or (n, n) array_like or scipy.sparse array
         The complex Laplacian L (or, for the velocity loop, the real H with unit gains).
     gains : GainDesign or array_like of complex
         n gains (one per agent) or the k followers' gains.
     leaders : pair of int, optional
+    transient : bool, optional
+        Compute the transient (peak and path). Default: up to TRANSIENT_MAX_FOLLOWERS
+        (200) followers; above, its O(k³) cost per time point is skipped unless asked
+        for, and the transient fields are NaN.
 
     Returns
     -------
@@ -369,8 +418,11 @@ def deployment_limits(laplacian, gains, *, leaders=None) -> DeploymentLimits:
     -----
     The delay model is a uniform delay τ on the whole feedback term; for it the bound is
     exact for any M (det(sI + e^{−sτ}M) = Π(s + λ_j e^{−sτ}) in a Schur basis). The
-    transient costs O(k³) per step of a grid of a few
-    thousand steps.
+    spectrum is computed block by block over the strongly connected components of the
+    follower graph (M is block triangular in their order), so the four spectral numbers
+    of a sparse team of thousands of robots take seconds and never densify the whole
+    block. The transient needs the whole dense M: two k x k products and two SVDs at
+    each of a few hundred time points.
 
     Examples
     --------
@@ -379,22 +431,38 @@ def deployment_limits(laplacian, gains, *, leaders=None) -> DeploymentLimits:
     >>> lim = lapform.deployment_limits(L2, [1, 1, -4j, -2, -2j, 1])
     >>> round(lim.delay_margin, 4), round(lim.max_sample_period, 3)
     (0.0115, 0.023)
+    >>> round(lim.transient_peak, 3), round(lim.transient_path, 1)
+    (1.794, 16.9)
     """
-    ff, f, _ = follower_block(laplacian, leaders)
+    if transient is not None and not isinstance(transient, (bool, np.bool_)):
+        raise InputError(f"transient must be True, False or None, got {transient!r}")
+    ff, f, _ = follower_block(laplacian, leaders, sparse=True)
     d = follower_gains(gains, f.size + 2, f)
-    m = d[:, None] * ff
-    lam = np.linalg.eigvals(m)
+    m = sp.csr_array(ff.multiply(d[:, None]))
+    lam = block_eigvals(m)
     if not np.all(np.isfinite(lam)) or lam.real.min() <= 0:
         raise InputError(
             f"the loop is not stable (min Re λ = {lam.real.min():.4g}); deployment limits "
             f"are defined for a stable design only"
         )
     lim = spectrum_limits(lam)
-    peak, path, norm = _transient(m, float(lam.real.min()), lim["max_modulus"])
+    k = f.size
+    if transient is None:
+        transient = k <= TRANSIENT_MAX_FOLLOWERS
+    peak = path = math.nan
+    if transient:
+        if k > TRANSIENT_MAX_FOLLOWERS:
+            warnings.warn(
+                f"deployment_limits: the transient of {k} followers works on the dense "
+                f"{k} x {k} loop, O(k³) at each of a few hundred time points",
+                LapformWarning,
+                stacklevel=2,
+            )
+        peak, path = _transient(m.toarray(), float(lam.real.min()), lim["max_modulus"])
     return DeploymentLimits(
         margin=float(lam.real.min()),
         transient_peak=peak,
         transient_path=path,
-        transient_norm=norm,
+        transient_norm="2" if transient else None,
         **lim,
     )

@@ -11,20 +11,25 @@ from ..exceptions import InputError
 __all__ = ["follower_block", "formation_margin", "gain_spectrum"]
 
 
-def follower_block(laplacian, leaders=None) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+def follower_block(
+    laplacian, leaders=None, *, sparse: bool = False
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     """``(L_ff, followers, leaders)`` from a ComplexLaplacian or a plain ``(n, n)`` matrix.
 
     Parameters
     ----------
-    laplacian : ComplexLaplacian or (n, n) array_like
+    laplacian : ComplexLaplacian or (n, n) array_like or scipy.sparse array
         The complex Laplacian L.
     leaders : pair of int, optional
         Default: the Laplacian's own leaders, or ``(0, 1)`` for a plain matrix.
+    sparse : bool
+        Return L_ff as a ``scipy.sparse`` CSR array (never densified) instead of a dense
+        array.
 
     Returns
     -------
-    l_ff : ndarray of complex, shape (k, k)
-        The dense follower block.
+    l_ff : ndarray of complex, shape (k, k), or csr_array
+        The follower block.
     followers : ndarray of int, shape (k,)
     leaders : tuple of int
     """
@@ -34,23 +39,58 @@ def follower_block(laplacian, leaders=None) -> tuple[np.ndarray, np.ndarray, tup
                 f"leaders={tuple(leaders)} but the Laplacian was designed for leaders "
                 f"{laplacian.leaders}"
             )
-        ff, _ = laplacian.blocks()
+        ff, _ = laplacian.blocks(sparse=sparse)
+        if sparse:
+            return sp.csr_array(ff, dtype=complex), laplacian.followers, laplacian.leaders
         ff = ff.toarray() if sp.issparse(ff) else np.asarray(ff)
         return ff.astype(complex), laplacian.followers, laplacian.leaders
-    mat = laplacian.toarray() if sp.issparse(laplacian) else np.asarray(laplacian)
+    if sp.issparse(laplacian) and sparse:
+        mat = sp.csr_array(laplacian)
+        values = mat.data
+    else:
+        mat = laplacian.toarray() if sp.issparse(laplacian) else np.asarray(laplacian)
+        values = mat
     try:
-        mat = mat.astype(complex)
+        values = values.astype(complex)
     except (TypeError, ValueError):
         raise InputError("the Laplacian must be a numeric (complex) matrix") from None
     if mat.ndim != 2 or mat.shape[0] != mat.shape[1] or mat.shape[0] < 3:
         raise InputError(
             f"the Laplacian must be a square (n, n) matrix with n >= 3, got {mat.shape}"
         )
-    if not np.all(np.isfinite(mat)):
+    if not np.all(np.isfinite(values)):
         raise InputError("the Laplacian has non-finite entries")
     leaders = as_leaders((0, 1) if leaders is None else leaders, mat.shape[0])
     f = followers_of(mat.shape[0], leaders)
-    return mat[np.ix_(f, f)], f, leaders
+    if sparse:
+        mat = sp.csr_array(mat, dtype=complex)
+        return sp.csr_array(mat[f][:, f]), f, leaders
+    return values[np.ix_(f, f)], f, leaders
+
+
+def block_eigvals(mat) -> np.ndarray:
+    """Every eigenvalue of a square matrix (dense or sparse), block by block.
+
+    In the order of the strongly connected components of its sparsity graph the matrix
+    is block triangular, so its spectrum is the union of its diagonal blocks' spectra:
+    a one-index block gives its diagonal entry, a larger one a dense eigen-decomposition
+    of that block alone. The same eigenvalues as ``numpy.linalg.eigvals`` of the whole
+    (up to rounding), in O(Σ block³) time, unsorted.
+    """
+    from ..graph import strong_blocks
+
+    if sp.issparse(mat):
+        m = sp.csr_array(mat)
+        diag = m.diagonal()
+    else:
+        m = np.asarray(mat)
+        diag = np.diagonal(m)
+    singles, _, blocks = strong_blocks(m)
+    parts = [np.asarray(diag[singles], dtype=complex)]
+    for idx in blocks:
+        sub = m[idx][:, idx].toarray() if sp.issparse(m) else m[np.ix_(idx, idx)]
+        parts.append(np.linalg.eigvals(sub))
+    return np.concatenate(parts)
 
 
 def follower_gains(gains, n: int, f: np.ndarray) -> np.ndarray:
