@@ -88,6 +88,22 @@ def test_json_region_verdict_and_transient(region_report):
     assert reg["deployed_limits"]["transient_peak"] >= 1.0
 
 
+def test_a_transient_not_computed_is_said_so(region_report, monkeypatch):
+    # above TRANSIENT_MAX_FOLLOWERS the report keeps the spectral numbers and says why
+    # the transient is missing instead of printing empty values
+    from lapform.report import _deployment_html
+
+    a, _, _ = region_report
+    monkeypatch.setattr(lapform.gains._region, "TRANSIENT_MAX_FOLLOWERS", 3)
+    dep = json.loads(json.dumps(_deployment(a, lapform.Region(delay=0.01, sample_period=0.02))))
+    lim = dep["region"]["deployed_limits"]
+    assert lim["transient_norm"] is None and lim["transient_path"] is None
+    assert lim["delay_margin"] == pytest.approx(0.0115, abs=5e-5)
+    page = "".join(_deployment_html(dep))
+    assert "transient of the deployed gains was not computed" in page
+    assert "transient=True" in page and "Transient of the deployed gains: peak" not in page
+
+
 def test_html_shows_margins_region_and_transient(region_report):
     a, page, data = region_report
     cert = a.certificate

@@ -7,13 +7,14 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.sparse as sp
 
 from .._validation import as_choice, as_float, as_int
 from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, LapformError
 from ..solver import SolverStats
 from ._bfgs import MAX_WORKERS, default_workers
 from ._region import Region, as_region, spectrum_limits
-from ._spectrum import follower_block
+from ._spectrum import block_eigvals, follower_block
 from ._spectrum import margin as _margin
 
 __all__ = ["METHODS", "GainDesign", "default_effort", "design_gains"]
@@ -339,6 +340,12 @@ def design_gains(
 
     Notes
     -----
+    L_ff is split into the strongly connected components of the follower graph (in
+    their order it is block triangular) and each block is designed on its own; only a
+    block is ever held dense, so a sparse team of 10^5 robots whose blocks are small
+    designs in seconds (its spectrum is checked block by block as well). The costs
+    below are per block of k followers.
+
     Ballantine: O(k³) elimination plus one eigenvalue problem per follower and halving
     step (per chunk of k/32 followers above 200, within a counted budget). The nested
     construction costs O(k³ log k) plus its short polishes. Each ``"nlp"`` evaluation
@@ -415,18 +422,25 @@ def design_gains(
         from ..exceptions import LapformWarning
 
         warnings.warn("ignored: " + "; ".join(ignored), LapformWarning, stacklevel=2)
-    a, f, leaders = follower_block(laplacian, leaders)
+    from ..graph import strong_blocks
+
+    a, f, leaders = follower_block(laplacian, leaders, sparse=True)
     if f.size == 0:
         raise InputError("the team has no followers: there are no gains to design")
-    if f.size > DENSE_WARN_FOLLOWERS:
+    singles, _, blocks = strong_blocks(a)
+    # only a strongly connected block is ever held dense: the largest one sets the memory
+    largest = max((p.size for p in blocks), default=1)
+    if largest > DENSE_WARN_FOLLOWERS:
         import warnings
 
         from ..exceptions import LapformWarning
 
-        gib = DENSE_BYTES_PER_ENTRY * f.size**2 / 2**30
+        gib = DENSE_BYTES_PER_ENTRY * largest**2 / 2**30
+        whole = largest == f.size
         warnings.warn(
-            f"design_gains works on the dense {f.size} x {f.size} follower block: about "
-            f"{gib:.1f} GiB of memory and O(k³) time per eigen-decomposition",
+            f"design_gains works on the dense {largest} x {largest} "
+            + ("follower block" if whole else "strongly connected block of the followers")
+            + f": about {gib:.1f} GiB of memory and O(k³) time per eigen-decomposition",
             LapformWarning,
             stacklevel=2,
         )
@@ -446,7 +460,10 @@ def design_gains(
             time_cap=math.inf if time_budget is None else float(time_budget),
             workers=default_workers() if workers is None else int(workers),
         )
-        return _design(a, f, leaders, options, velocity_laplacian)
+        if singles.size + len(blocks) > 1:
+            parts = (singles, blocks)
+            return _design_by_blocks(a, f, leaders, parts, options, velocity_laplacian)
+        return _design_block(a.toarray(), f, leaders, options, velocity_laplacian)
 
 
 def _unused_options(method: str, **given) -> list[str]:
@@ -484,16 +501,6 @@ class _Options:
     workers: int = 1
 
 
-def _design(a, f, leaders, options: _Options, velocity_laplacian):
-    from ..graph import strong_blocks
-
-    singles, _, blocks = strong_blocks(a)
-    if singles.size + len(blocks) > 1:
-        parts = (singles, blocks)
-        return _design_by_blocks(a, f, leaders, parts, options, velocity_laplacian)
-    return _design_block(a, f, leaders, options, velocity_laplacian)
-
-
 def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacian):
     """Design each strongly connected block of L_ff on its own.
 
@@ -511,7 +518,7 @@ def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacia
     k = a.shape[0]
     d_f = np.empty(k, dtype=complex)
     singles, blocks = parts
-    diag = a[singles, singles]
+    diag = a.diagonal()[singles]
     if np.any(diag == 0):
         i = int(f[singles[np.flatnonzero(diag == 0)[0]]])
         raise DegenerateDesignError(
@@ -531,7 +538,7 @@ def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacia
     deadline = t0 + options.time_cap
     for p, cube in zip(blocks, cubes, strict=True):
         share = None if effort is None else max(1, round(effort * cube / cubes.sum()))
-        sub = a[np.ix_(p, p)]
+        sub = a[p][:, p].toarray()
         try:
             g = _design_block(
                 sub,
@@ -549,7 +556,8 @@ def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacia
         d_f[p] = g.d[2:]
         designs.append((p, g))
         notes.extend(n for n in g.notes if n not in notes)
-    lam = np.linalg.eigvals(d_f[:, None] * a)
+    # recomputed from the gains, block by block (the same spectrum as the whole's)
+    lam = block_eigvals(sp.csr_array(a.multiply(d_f[:, None])))
     lam = lam[np.argsort(lam.real)]
     if not lam[0].real > 0:  # pragma: no cover - each block was verified
         raise InfeasibleError("the block-wise design is not stable; numerical trouble")
@@ -946,10 +954,11 @@ def _raise_infeasible(
 
 def _velocity_notes(h, leaders, region: Region) -> list[str]:
     try:
-        hff, _, _ = follower_block(np.asarray(h, dtype=complex), leaders)
+        given = h if sp.issparse(h) else np.asarray(h, dtype=complex)
+        hff, _, _ = follower_block(given, leaders, sparse=True)
     except LapformError as err:
         return [f"velocity Laplacian not checked: {err}"]
-    lam = np.linalg.eigvals(hff)
+    lam = block_eigvals(hff)
     lim = spectrum_limits(lam)
     out = [
         f"velocity loop H_ff (not changed by D): margin {lam.real.min():.4g}, delay margin "
