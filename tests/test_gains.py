@@ -499,6 +499,33 @@ def test_block_triangular_teams_are_designed_block_by_block():
         np.testing.assert_array_equal(g.d[lo:hi], alone.d[2:])
 
 
+def test_a_large_sparse_team_is_never_densified(monkeypatch):
+    # 3000 robots with a few cycles: only the small strongly connected blocks may be made
+    # dense; the result is checked against the dense spectrum of the whole loop
+    rng = np.random.default_rng([7, 3000])
+    n = 3000
+    edges = lapform.random_two_rooted(n, extra=30, seed=rng)
+    lap = design_weights(edges, rng.normal(size=n) + 1j * rng.normal(size=n), check=False)
+    a = lap.dense()[2:, 2:]
+    sizes = []
+    real_toarray = sp.csr_array.toarray
+
+    def spy(self, *args, **kwargs):
+        sizes.append(self.shape[0])
+        return real_toarray(self, *args, **kwargs)
+
+    monkeypatch.setattr(sp.csr_array, "toarray", spy)
+    g = design_gains(lap, bound=1.0, effort=50, region=lapform.Region(sample_period=0.5))
+    lim = lapform.deployment_limits(lap, g)
+    monkeypatch.undo()
+    assert sizes and max(sizes) < 100  # blocks only, never the 2998 x 2998 loop
+    lam = np.linalg.eigvals(g.d[2:, None] * a)
+    assert g.margin == pytest.approx(lam.real.min(), rel=1e-9)
+    assert lim.max_sample_period == pytest.approx(np.min(2 * lam.real / np.abs(lam) ** 2), rel=1e-9)
+    assert not lapform.Region(sample_period=0.5).violations(lam)
+    assert lim.transient_norm is None  # above TRANSIENT_MAX_FOLLOWERS by default
+
+
 def test_a_region_holds_on_every_block_of_an_acyclic_team():
     rng = np.random.default_rng(2)
     edges = lapform.random_two_rooted(30, extra=0, seed=rng)
