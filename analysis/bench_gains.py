@@ -239,7 +239,9 @@ def warm_up() -> float:
     prob = make_problem(8, 12345)
     t0 = time.perf_counter()
     for method in METHODS:
-        run_lapform(prob, method, effort=50, starts=1)
+        # the search counts only where the method uses them (others warn of them)
+        short = {"effort": 50, "starts": 1} if method.startswith(("nlp", "auto")) else {}
+        run_lapform(prob, method, **short)
     return time.perf_counter() - t0
 
 

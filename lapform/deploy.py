@@ -132,18 +132,16 @@ def sampled_limits(system) -> dict[str, float]:
 
     Notes
     -----
-    The eigenvalues come block by block over the strongly connected components of each
-    loop (it is block triangular in their order), from the system's own (dense or
-    sparse) blocks: O(Σ block³), and a sparse team is never densified.
+    Dense eigenvalues up to 2000 followers; above, block by block over the strongly
+    connected components of each loop (it is block triangular in their order), from the
+    system's own blocks: O(Σ block³), and a sparse team is never densified.
     """
     from .gains._region import spectrum_limits
-    from .gains._spectrum import block_eigvals
+    from .gains._spectrum import loop_eigvals
 
     b = system.blocks()
-    ff = b["L_ff"]
-    m = sp.csr_array(ff.multiply(b["D_f"][:, None])) if sp.issparse(ff) else b["D_f"][:, None] * ff
-    h_m = spectrum_limits(block_eigvals(m))["max_sample_period"]
-    h_h = spectrum_limits(block_eigvals(b["H_ff"]))["max_sample_period"]
+    h_m = spectrum_limits(loop_eigvals(b["L_ff"], b["D_f"]))["max_sample_period"]
+    h_h = spectrum_limits(loop_eigvals(b["H_ff"]))["max_sample_period"]
     return {"formation": float(h_m), "velocity": float(h_h), "max_dt": float(min(h_m, h_h))}
 
 

@@ -14,7 +14,7 @@ from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, Lap
 from ..solver import SolverStats
 from ._bfgs import MAX_WORKERS, default_workers
 from ._region import Region, as_region, spectrum_limits
-from ._spectrum import block_eigvals, follower_block
+from ._spectrum import follower_block, loop_eigvals
 from ._spectrum import margin as _margin
 
 __all__ = ["METHODS", "GainDesign", "default_effort", "design_gains"]
@@ -343,7 +343,8 @@ def design_gains(
     L_ff is split into the strongly connected components of the follower graph (in
     their order it is block triangular) and each block is designed on its own; only a
     block is ever held dense, so a sparse team of 10^5 robots whose blocks are small
-    designs in seconds (its spectrum is checked block by block as well). The costs
+    designs in seconds (its spectrum is checked block by block as well above 2000
+    followers, by one dense eigen-decomposition below). The costs
     below are per block of k followers.
 
     Ballantine: O(k³) elimination plus one eigenvalue problem per follower and halving
@@ -556,8 +557,8 @@ def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacia
         d_f[p] = g.d[2:]
         designs.append((p, g))
         notes.extend(n for n in g.notes if n not in notes)
-    # recomputed from the gains, block by block (the same spectrum as the whole's)
-    lam = block_eigvals(sp.csr_array(a.multiply(d_f[:, None])))
+    # recomputed from the gains (block by block for large teams: never densified)
+    lam = loop_eigvals(a, d_f)
     lam = lam[np.argsort(lam.real)]
     if not lam[0].real > 0:  # pragma: no cover - each block was verified
         raise InfeasibleError("the block-wise design is not stable; numerical trouble")
@@ -958,7 +959,7 @@ def _velocity_notes(h, leaders, region: Region) -> list[str]:
         hff, _, _ = follower_block(given, leaders, sparse=True)
     except LapformError as err:
         return [f"velocity Laplacian not checked: {err}"]
-    lam = block_eigvals(hff)
+    lam = loop_eigvals(hff)
     lim = spectrum_limits(lam)
     out = [
         f"velocity loop H_ff (not changed by D): margin {lam.real.min():.4g}, delay margin "

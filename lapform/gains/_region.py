@@ -30,10 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 
 from ..exceptions import InputError, LapformWarning
-from ._spectrum import block_eigvals, follower_block, follower_gains
+from ._spectrum import follower_block, follower_gains, loop_eigvals
 
 __all__ = ["DeploymentLimits", "Region", "deployment_limits", "spectrum_limits"]
 
@@ -417,12 +416,14 @@ def deployment_limits(
     Notes
     -----
     The delay model is a uniform delay τ on the whole feedback term; for it the bound is
-    exact for any M (det(sI + e^{−sτ}M) = Π(s + λ_j e^{−sτ}) in a Schur basis). The
-    spectrum is computed block by block over the strongly connected components of the
-    follower graph (M is block triangular in their order), so the four spectral numbers
-    of a sparse team of thousands of robots take seconds and never densify the whole
-    block. The transient needs the whole dense M: two k x k products and two SVDs at
-    each of a few hundred time points.
+    exact for any M (det(sI + e^{−sτ}M) = Π(s + λ_j e^{−sτ}) in a Schur basis). Up to
+    2000 followers the spectrum is one dense eigen-decomposition (the numbers
+    ``numpy.linalg.eigvals`` gives); above, it is computed block by block over the
+    strongly connected components of the follower graph (M is block triangular in
+    their order), so the four spectral numbers of a sparse team of 10^5 robots take a
+    fraction of a second and never densify the loop. The transient needs the whole
+    dense M: two k x k products and one or two SVDs at each of several hundred time
+    points.
 
     Examples
     --------
@@ -438,8 +439,7 @@ def deployment_limits(
         raise InputError(f"transient must be True, False or None, got {transient!r}")
     ff, f, _ = follower_block(laplacian, leaders, sparse=True)
     d = follower_gains(gains, f.size + 2, f)
-    m = sp.csr_array(ff.multiply(d[:, None]))
-    lam = block_eigvals(m)
+    lam = loop_eigvals(ff, d)
     if not np.all(np.isfinite(lam)) or lam.real.min() <= 0:
         raise InputError(
             f"the loop is not stable (min Re λ = {lam.real.min():.4g}); deployment limits "
@@ -458,7 +458,9 @@ def deployment_limits(
                 LapformWarning,
                 stacklevel=2,
             )
-        peak, path = _transient(m.toarray(), float(lam.real.min()), lim["max_modulus"])
+        peak, path = _transient(
+            d[:, None] * ff.toarray(), float(lam.real.min()), lim["max_modulus"]
+        )
     return DeploymentLimits(
         margin=float(lam.real.min()),
         transient_peak=peak,

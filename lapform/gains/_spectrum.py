@@ -68,6 +68,24 @@ def follower_block(
     return values[np.ix_(f, f)], f, leaders
 
 
+#: Followers up to which a loop's spectrum is one dense eigen-decomposition of the whole
+#: loop (the numbers ``numpy.linalg.eigvals`` gives a user who checks them, to the bit);
+#: above, it is computed block by block (:func:`block_eigvals`), never densifying it.
+DENSE_SPECTRUM_MAX = 2000
+
+
+def loop_eigvals(a, d=None) -> np.ndarray:
+    """Every eigenvalue of diag(d)·a (``a`` dense or sparse; d = None: of a), unsorted:
+    ``numpy.linalg.eigvals(d[:, None] * a)`` of the dense matrix up to
+    DENSE_SPECTRUM_MAX rows, block by block above."""
+    if a.shape[0] <= DENSE_SPECTRUM_MAX:
+        dense = a.toarray() if sp.issparse(a) else np.asarray(a)
+        return np.linalg.eigvals(dense if d is None else d[:, None] * dense)
+    if d is not None:
+        a = sp.csr_array(sp.csr_array(a).multiply(d[:, None]))
+    return block_eigvals(a)
+
+
 def block_eigvals(mat) -> np.ndarray:
     """Every eigenvalue of a square matrix (dense or sparse), block by block.
 
