@@ -71,6 +71,19 @@ def speed_probe(k: int = 93, repeats: int = 30) -> float:
     return 1e3 * float(np.median(times))
 
 
+def print_machine(thread_vars=()) -> None:
+    """Print the speed probe and, with ``thread_vars``, the BLAS/OpenMP thread settings."""
+    import os
+
+    print(
+        f"speed probe (eig + inverse of the eigenvectors, 93x93 complex, one thread): "
+        f"{speed_probe():.1f} ms at start; wall times scale with it"
+    )
+    if thread_vars:
+        threads = ", ".join(f"{v}={os.environ[v]}" for v in thread_vars)
+        print(f"threads: {threads} (the script's default is 1; set them to override)")
+
+
 def team_sizes(parser, given, sizes, quick_sizes, quick: bool) -> list[int]:
     """The team sizes of a gain benchmark: ``given`` (``--sizes``), else the quick or
     the full default, sorted and unique; a size below 4 is a parser error."""

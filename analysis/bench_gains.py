@@ -347,12 +347,7 @@ def main(argv=None) -> int:
         f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
         f"seed {args.seed}, bound {BOUND:g}, default counts, nlp/auto seed {NLP_SEED}"
     )
-    print(
-        f"speed probe (eig + inverse of the eigenvectors, 93x93 complex, one thread): "
-        f"{_common.speed_probe():.1f} ms at start; wall times scale with it"
-    )
-    threads = ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARS)
-    print(f"threads: {threads} (the script's default is 1; set them to override)")
+    _common.print_machine(THREAD_VARS)
     print(f"warm-up (one call per method on n=8: imports, solver set-up): {warm_up():.2f} s")
     print(flush=True)
 

@@ -4,7 +4,7 @@ Run from the repository root::
 
     python analysis/bench_limits.py                  # paper team, n = 30, 60, 120, 3000
                                                      # (about a minute on 2 cores)
-    python analysis/bench_limits.py --quick          # paper team, n = 30, 60, 2000
+    python analysis/bench_limits.py --quick          # paper team, n = 30, 60, 2500
                                                      # (about 30 s)
     python analysis/bench_limits.py --seed 7         # other random graphs and shapes
     python analysis/bench_limits.py --sizes 30 1000  # other team sizes
@@ -97,7 +97,7 @@ from lapform.gains._spectrum import block_eigvals  # noqa: E402
 from lapform.graph import strong_blocks  # noqa: E402
 
 SIZES = (30, 60, 120, 3000)
-QUICK_SIZES = (30, 60, 2000)
+QUICK_SIZES = (30, 60, 2500)  # 2500: above DENSE_SPECTRUM_MAX, so block by block
 DESIGN_EFFORT = 300  # gains of the random teams
 SPARSE_EFFORT = 50  # gains of a sparse team when 10·conj(l_ii)/|l_ii| is unstable
 SPARSE_EXTRA = 30  # sparse teams: extra = n // SPARSE_EXTRA edges
@@ -319,7 +319,7 @@ def fmt_g(x: float | None, digits: int = 7) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "--quick", action="store_true", help="paper team, n = 30, 60 and a sparse n = 2000"
+        "--quick", action="store_true", help="paper team, n = 30, 60 and a sparse n = 2500"
     )
     parser.add_argument("--seed", type=int, default=0, help="graph and shape seed (default 0)")
     parser.add_argument(
@@ -343,12 +343,7 @@ def main(argv=None) -> int:
         f"seed {args.seed}, random teams' gains design_gains(bound={BOUND:g}, seed=0, "
         f"effort={DESIGN_EFFORT})"
     )
-    print(
-        f"speed probe (eig + inverse of the eigenvectors, 93x93 complex, one thread): "
-        f"{_common.speed_probe():.1f} ms at start; wall times scale with it"
-    )
-    threads = ", ".join(f"{v}={os.environ[v]}" for v in THREAD_VARS)
-    print(f"threads: {threads} (the script's default is 1; set them to override)")
+    _common.print_machine(THREAD_VARS)
     print(f"warm-up (each contender once on the paper team): {warm_up():.2f} s")
     print(flush=True)
 

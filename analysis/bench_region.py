@@ -119,10 +119,7 @@ def main(argv=None) -> int:
         f"Python {platform.python_version()}, {platform.machine()}; seed {args.seed}, "
         f"bound {BOUND:g}, default counts, nlp seed 0"
     )
-    print(
-        f"speed probe (eig + inverse of the eigenvectors, 93x93 complex, one thread): "
-        f"{_common.speed_probe():.1f} ms; wall times scale with it"
-    )
+    _common.print_machine()
     lapform.design_gains(make_problem(8, 12345).lap, effort=50, starts=1, delay=0.01)  # warm-up
     print(flush=True)
 
