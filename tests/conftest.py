@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from collections import deque
 
 import numpy as np
@@ -21,6 +22,16 @@ settings.register_profile(
 )
 settings.register_profile("explore", parent=settings.get_profile("lapform"), derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "lapform"))
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+#: Popen keywords for a child a test interrupts with SIGINT: the child starts with the
+#: default action, whatever the suite inherited (a background job of a non-interactive
+#: shell starts with SIGINT ignored, and Python then never raises KeyboardInterrupt).
+INTERRUPTIBLE = {"preexec_fn": _default_sigint}
 
 
 def two_rooted_edges(rng: np.random.Generator, n: int, extra: int) -> list[tuple[int, int]]:

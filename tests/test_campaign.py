@@ -12,6 +12,7 @@ import sys
 import time
 
 import pytest
+from conftest import INTERRUPTIBLE
 
 import lapform
 from lapform import _campaign
@@ -381,6 +382,7 @@ def test_ctrl_c_keeps_every_finished_case_and_a_rerun_completes(reference, spec_
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        **INTERRUPTIBLE,
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:  # interrupt once a few cases are in the table

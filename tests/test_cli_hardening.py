@@ -20,7 +20,7 @@ import tempfile
 
 import numpy as np
 import pytest
-from conftest import SQUARE_TEAM
+from conftest import INTERRUPTIBLE, SQUARE_TEAM
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -241,6 +241,7 @@ def test_ctrl_c_exits_130_with_one_line_and_leaves_nothing(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        **INTERRUPTIBLE,
     )
     for line in proc.stderr:  # interrupt once the computation runs
         if line.startswith("lapform: weights"):
