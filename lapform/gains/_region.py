@@ -323,7 +323,7 @@ class DeploymentLimits:
 #: each of its several hundred time points costs two k x k products and one or two SVDs
 #: (seeded designed teams on one core: 0.5 s at 60 robots, 4.9 s at 120, 12.8 s at 200;
 #: a quarter of the time the previous grid of 256 trapezoidal steps per segment took),
-#: while the spectral numbers are computed block by block at any size.
+#: while the spectral numbers are cheap at any size (block by block above 2000 followers).
 TRANSIENT_MAX_FOLLOWERS = 200
 #: Steps per segment of the transient's time grid (each segment's step twice the last).
 TRANSIENT_STEPS = 64
