@@ -116,6 +116,26 @@ class TestErrors:
         with pytest.raises(DegenerateDesignError, match="leading principal minors"):
             design_gains(lap)
 
+    @pytest.mark.parametrize("fmt", [np.asarray, sp.csr_array])
+    @pytest.mark.parametrize(
+        "call",
+        [
+            lambda m: design_gains(m),
+            lambda m: lapform.deployment_limits(m, np.ones(m.shape[0])),
+            lambda m: lapform.formation_margin(m, np.ones(m.shape[0])),
+        ],
+        ids=["design_gains", "deployment_limits", "formation_margin"],
+    )
+    def test_listening_leader_is_refused(self, l2, fmt, call):
+        # leader 0 listens to follower 2: the loop is no longer block triangular, so a
+        # result from the follower block alone would be wrong (and was returned before)
+        bad = np.array(l2, dtype=complex)
+        bad[0, 2], bad[0, 0] = -1.0, 1.0
+        with pytest.raises(InputError, match="row 0 of the Laplacian is nonzero, but 0 is a"):
+            call(fmt(bad))
+        with pytest.raises(InputError, match="row 1 of the Laplacian is nonzero"):
+            call(fmt(np.where(np.arange(len(bad))[:, None] == 1, 1e-300, l2)))
+
     def test_leaders_must_match_laplacian(self, l2):
         lap = lapform.laplacian_from_matrix(l2)
         with pytest.raises(InputError, match="designed for leaders"):

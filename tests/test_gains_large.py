@@ -25,6 +25,16 @@ def _block(n: int, seed: int) -> np.ndarray:
     return a[np.ix_(big, big)]
 
 
+def _with_leaders(block: np.ndarray) -> np.ndarray:
+    """A Laplacian whose follower block is ``block``: two leaders (rows zero) ahead of it,
+    the first heard by every follower so that each row sums to zero."""
+    k = block.shape[0]
+    lap = np.zeros((k + 2, k + 2), dtype=complex)
+    lap[2:, 2:] = block
+    lap[2:, 0] = -block.sum(axis=1)
+    return lap
+
+
 @pytest.fixture(scope="module")
 def unstable_block():
     a = _block(40, 18)  # 27 followers; D = bound·I leaves an eigenvalue at Re −7.8
@@ -54,10 +64,11 @@ def test_nested_candidate_is_used_when_the_inductions_fail(unstable_block, monke
 
     monkeypatch.setattr(_ballantine, "pivoted", fail)
     monkeypatch.setattr(_ballantine, "plain", fail)
-    g = lapform.design_gains(unstable_block, leaders=None, method="ballantine", bound=BOUND)
+    lap = _with_leaders(unstable_block)
+    g = lapform.design_gains(lap, method="ballantine", bound=BOUND)
     assert g.method == "ballantine-nested"
     assert g.margin > 0
-    lam = np.linalg.eigvals(g.d[2:, None] * np.asarray(unstable_block)[2:, 2:])
+    lam = np.linalg.eigvals(g.d[2:, None] * unstable_block)
     assert lam.real.min() == pytest.approx(g.margin, rel=1e-9)
 
 
@@ -73,7 +84,7 @@ def test_no_stabilising_gains_message_says_why(unstable_block):
     # with no time, only D = bound·I is tried, and it is unstable: the message must not
     # blame the Laplacian, whose leading minors are nonzero
     with pytest.raises(lapform.InfeasibleError) as err:
-        lapform.design_gains(unstable_block, leaders=None, bound=BOUND, time_budget=1e-9)
+        lapform.design_gains(_with_leaders(unstable_block), bound=BOUND, time_budget=1e-9)
     text = str(err.value)
     assert "exists in exact arithmetic" in text and "time cap" in text
     assert "may not be diagonally stabilisable" not in text

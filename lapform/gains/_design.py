@@ -336,7 +336,8 @@ def design_gains(
         No D found with its spectrum in the region (the message names the binding
         condition and the best value reached), or no stabilising D at all.
     InputError
-        Unknown method, bad bound, region or counts, malformed Laplacian.
+        Unknown method, bad bound, region or counts, malformed Laplacian (a plain matrix
+        whose leader rows are not zero among them).
 
     Notes
     -----

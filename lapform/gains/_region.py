@@ -411,7 +411,8 @@ def deployment_limits(
     Raises
     ------
     InputError
-        The loop is not stable (its limits are undefined), or malformed input.
+        The loop is not stable (its limits are undefined), or malformed input (such as a
+        plain matrix whose leader rows are not zero).
 
     Notes
     -----

@@ -26,6 +26,12 @@ def follower_block(
         Return L_ff as a ``scipy.sparse`` CSR array (never densified) instead of a dense
         array.
 
+    Raises
+    ------
+    InputError
+        A matrix that is not square and numeric, has non-finite entries, or has a nonzero
+        leader row (the leaders receive nothing, so their rows of L are zero).
+
     Returns
     -------
     l_ff : ndarray of complex, shape (k, k), or csr_array
@@ -61,6 +67,16 @@ def follower_block(
     if not np.all(np.isfinite(values)):
         raise InputError("the Laplacian has non-finite entries")
     leaders = as_leaders((0, 1) if leaders is None else leaders, mat.shape[0])
+    for r in leaders:
+        # a leader that listens to the team makes the loop not block triangular, so the
+        # follower block alone would not decide its stability (FormationSystem and
+        # laplacian_from_matrix refuse such a matrix too)
+        row = mat[[r]].toarray() if sp.issparse(mat) else values[r]
+        if np.any(row != 0):
+            raise InputError(
+                f"row {r} of the Laplacian is nonzero, but {r} is a leader and leaders "
+                f"receive nothing; zero the row or choose other leaders"
+            )
     f = followers_of(mat.shape[0], leaders)
     if sparse:
         mat = sp.csr_array(mat, dtype=complex)
