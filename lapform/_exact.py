@@ -257,6 +257,21 @@ def describe(value, limit: int = 24) -> str:
     return names.get(type(value), f"a value of type {type(value).__name__}")
 
 
+def singular(a: np.ndarray) -> bool:
+    """Whether the complex matrix whose entries are exactly the floats of ``a`` is
+    singular: det [[Re a, −Im a], [Im a, Re a]] = |det a|² = 0, in integers after
+    scaling every entry by one power of two (exact, multimodular in FLINT)."""
+    a = np.asarray(a, dtype=complex)
+    big = np.block([[a.real, -a.imag], [a.imag, a.real]])
+    nonzero = big != 0
+    if not nonzero.any():
+        return True
+    _, exps = np.frexp(big[nonzero])
+    ints = np.ldexp(big, 53 - int(exps.min()))  # every entry an exact integer now
+    rows = [[int(v) for v in row] for row in ints.tolist()]
+    return flint.fmpz_mat(rows).det() == 0
+
+
 def exact_float(x: float) -> flint.fmpq:
     """The exact binary value of a float (no decimal rounding)."""
     f = Fraction(float(x))

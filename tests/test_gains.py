@@ -136,6 +136,29 @@ class TestErrors:
         with pytest.raises(InputError, match="row 1 of the Laplacian is nonzero"):
             call(fmt(np.where(np.arange(len(bad))[:, None] == 1, 1e-300, l2)))
 
+    def test_singular_block_is_degenerate(self):
+        # L_ff = [[4, -4, 0], [-1, 0, 1], [0, -1, 1]] is strongly connected with nonzero
+        # leading minors in some order, but det = 0: every D leaves an eigenvalue at 0.
+        # A "stable" design of margin 1e-14 (flagged fragile) was returned before.
+        lap = np.zeros((5, 5), dtype=complex)
+        lap[2:, 2:] = [[4, -4, 0], [-1, 0, 1], [0, -1, 1]]
+        lap[2:, 0] = -lap[2:, 2:].sum(axis=1)
+        assert abs(np.linalg.det(lap[2:, 2:])) < 1e-12
+        with pytest.raises(DegenerateDesignError, match="determinant of its entries is exactly 0"):
+            design_gains(lap)
+
+    def test_far_from_singular_in_its_eigenvalues_is_not_refused(self):
+        # I + 1e9 below the diagonal: singular to numpy.linalg.matrix_rank (σ_min
+        # underflows), yet det = 1 and every eigenvalue is 1; the exact test clears it
+        from lapform.gains._design import _check_rank
+
+        a = (np.eye(40) + np.diag(np.full(39, 1e9), -1)).astype(complex)
+        assert np.linalg.matrix_rank(a) < 40
+        _check_rank(a)  # no error
+        a[5] = a[4]  # now it is singular
+        with pytest.raises(DegenerateDesignError, match="exactly 0"):
+            _check_rank(a)
+
     def test_leaders_must_match_laplacian(self, l2):
         lap = lapform.laplacian_from_matrix(l2)
         with pytest.raises(InputError, match="designed for leaders"):

@@ -330,8 +330,8 @@ def design_gains(
     Raises
     ------
     DegenerateDesignError
-        No follower order gives nonzero leading principal minors and nothing else
-        stabilises.
+        L_ff is singular (so no D stabilises it), or no follower order gives nonzero
+        leading principal minors and nothing else stabilises.
     InfeasibleError
         No D found with its spectrum in the region (the message names the binding
         condition and the best value reached), or no stabilising D at all.
@@ -622,6 +622,37 @@ def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacia
     )
 
 
+#: Largest block whose singularity is decided exactly (an integer determinant of size
+#: 2k: 0.24 s at k = 93, 3 s at k = 200) when its singular values say it may be singular.
+EXACT_RANK_MAX = 200
+
+
+def _check_rank(a: np.ndarray) -> None:
+    """Refuse a singular block: det(D·A) = det(D)·det(A), so when A is singular every D
+    leaves an eigenvalue at 0 and no D stabilises it.
+
+    A block whose singular values pass numpy.linalg.matrix_rank's test (σ_min > k·ε·σ_max)
+    is invertible. One that fails it need not be singular: a non-normal block can have
+    σ_min far below roundoff and well-separated eigenvalues (a chain with weights 1e9),
+    so the determinant of its exact entries decides, up to EXACT_RANK_MAX followers;
+    above, the design goes on and the margin's own rounding-error test judges it.
+    """
+    k = a.shape[0]
+    if k < 2:
+        return  # a single follower: its zero diagonal is caught by the structure check
+    sv = np.linalg.svd(a, compute_uv=False)
+    if sv[-1] > sv[0] * k * np.finfo(float).eps or k > EXACT_RANK_MAX:
+        return
+    from .. import _exact
+
+    if _exact.singular(a):
+        raise DegenerateDesignError(
+            "L_ff is singular: the determinant of its entries is exactly 0, so every D "
+            "leaves an eigenvalue at 0 and none stabilises it (check rank L = n − 2: the "
+            "weights must make L_ff invertible, as design_weights does)"
+        )
+
+
 def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
     from . import _ballantine
 
@@ -637,6 +668,7 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
 
     k = f.size
     n = k + 2
+    _check_rank(a)
     t0 = time.perf_counter()
     deadline = t0 + time_cap
     notes: list[str] = []
