@@ -687,6 +687,18 @@ def test_a_sector_the_design_already_meets_gives_that_design(seed):
     assert tight.stats.evaluations > free.stats.evaluations
 
 
+def test_a_narrow_sector_keeps_the_point_moved_into_it():
+    # |Im λ| <= 1e-9 Re λ: the Gauss-Newton steps reach the sector (margin 1.58), but
+    # the search starts from its variables, which move d by ~1e-6 and leave so narrow a
+    # sector; InfeasibleError was raised although a point inside had been found
+    s = lapform.load_scenario("paper-six")
+    g = design_gains(s.position_laplacian, bound=4, damping=1e-9)
+    assert_verified(g, s.position_laplacian, 4)
+    lam = np.linalg.eigvals(g.d[2:, None] * np.asarray(s.position_laplacian)[2:, 2:])
+    assert np.max(np.abs(lam.imag) / lam.real) <= 1e-9
+    assert any("moved into the sector" in note for note in g.notes)
+
+
 def test_derivatives_of_numerically_dependent_eigenvectors_are_refused():
     # a matrix whose eigenvectors are dependent to the last bit: the derivatives
     # (X⁻¹)ᵀ ∘ (A X) are not finite; they must not reach the LP or BFGS as NaN

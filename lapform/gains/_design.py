@@ -753,6 +753,7 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
             lp_steps = polish_steps(budget, k)
             spent = 0
             d_n = None
+            restored = None  # the Gauss-Newton point inside the sector, if any
             if region.damping is not None:
                 # the sector does not change with scale: search without it first, and
                 # keep that design when it lies inside (a sector that does not bind
@@ -783,6 +784,7 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
                         "it moved towards the sector": d_r,
                     }
                     inside = ratio <= region.damping
+                    restored = d_r if inside else None
                     pts, d_n = ([d_r] if inside else []) + [d_n, *pts], None
                     notes.append(
                         f"the design without the damping sector leaves it: searched again "
@@ -794,6 +796,13 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
                 d_n, _, obj = _bfgs.optimise(a, bound, region, pts, **run)
                 spent += obj.evals
                 timed_out |= obj.timed_out
+            if restored is not None and (
+                d_n is None or _in_region(a, restored, region)[1] > _in_region(a, d_n, region)[1]
+            ):
+                # the search starts from its variables, d = bound·sin(u)·e^{jφ}, which
+                # move d by about 1e-6 of the bound: in a sector narrow enough that is
+                # outside it, and the search never sees its own start as inside
+                d_n = restored
             evaluations += spent
             if d_n is not None and not region.active and lp_steps:
                 d_n, _, steps = _slp.slp_polish(a, bound, d_n, deadline=deadline, max_iter=lp_steps)
