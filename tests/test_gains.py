@@ -159,6 +159,20 @@ class TestErrors:
         with pytest.raises(DegenerateDesignError, match="exactly 0"):
             _check_rank(a)
 
+    @pytest.mark.parametrize(
+        "h, match",
+        [
+            (np.eye(3), "H must be 6 x 6 like L"),
+            (np.ones((6, 6)), "row 0 of H is nonzero, but 0 is a leader"),
+            (np.full((6, 6), np.nan), "H has non-finite entries"),
+        ],
+    )
+    def test_bad_velocity_laplacian(self, h, match):
+        # these were designed for and only noted ("velocity Laplacian not checked")
+        lap = lapform.load_scenario("paper-six").position_laplacian
+        with pytest.raises(InputError, match="velocity_laplacian: " + match):
+            design_gains(lap, bound=4, velocity_laplacian=h)
+
     def test_leaders_must_match_laplacian(self, l2):
         lap = lapform.laplacian_from_matrix(l2)
         with pytest.raises(InputError, match="designed for leaders"):

@@ -306,7 +306,7 @@ def design_gains(
         The region as one object instead of the four keywords.
     velocity_laplacian : (n, n) array_like, optional
         H; when given, the notes say whether H_ff alone (which D does not change) meets
-        the region.
+        the region. It must have L's size, finite entries and zero leader rows.
     nlp_solver : {"bfgs", "ipopt"}
         BFGS with weak-Wolfe line search on a soft-min continuation (default), or
         CasADi/IPOPT on the soft-min (ignores the region until the final scaling).
@@ -429,6 +429,8 @@ def design_gains(
     a, f, leaders = follower_block(laplacian, leaders, sparse=True)
     if f.size == 0:
         raise InputError("the team has no followers: there are no gains to design")
+    if velocity_laplacian is not None:
+        velocity_laplacian = _velocity_block(velocity_laplacian, f.size + 2, leaders)
     singles, _, blocks = strong_blocks(a)
     # only a strongly connected block is ever held dense: the largest one sets the memory
     largest = max((p.size for p in blocks), default=1)
@@ -995,12 +997,25 @@ def _raise_infeasible(
     )
 
 
-def _velocity_notes(h, leaders, region: Region) -> list[str]:
+def _velocity_block(h, n: int, leaders):
+    """H_ff of a given velocity Laplacian, checked against the team (InputError)."""
+    if hasattr(h, "blocks") and hasattr(h, "leaders"):
+        size = h.n
+    else:
+        size = h.shape[0] if sp.issparse(h) else np.shape(h)[0] if np.ndim(h) else 0
+    if size != n:
+        raise InputError(
+            f"velocity_laplacian: H must be {n} x {n} like L (one row per agent), got "
+            f"{np.shape(h) if not sp.issparse(h) else h.shape}"
+        )
     try:
-        given = h if sp.issparse(h) else np.asarray(h, dtype=complex)
-        hff, _, _ = follower_block(given, leaders, sparse=True)
-    except LapformError as err:
-        return [f"velocity Laplacian not checked: {err}"]
+        hff, _, _ = follower_block(h, leaders, sparse=True)
+    except InputError as err:
+        raise InputError(f"velocity_laplacian: {str(err).replace('the Laplacian', 'H')}") from None
+    return hff
+
+
+def _velocity_notes(hff, leaders, region: Region) -> list[str]:
     lam = loop_eigvals(hff)
     lim = spectrum_limits(lam)
     out = [
