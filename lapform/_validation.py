@@ -368,3 +368,11 @@ def followers_of(n: int, leaders: tuple[int, int]) -> np.ndarray:
     mask = np.ones(n, dtype=bool)
     mask[list(leaders)] = False
     return np.flatnonzero(mask)
+
+
+def row_nonzero(mat, r: int) -> bool:
+    """Whether row ``r`` of a dense array or a scipy.sparse matrix has a nonzero entry."""
+    if hasattr(mat, "tocsr"):  # scipy.sparse, without importing it here
+        mat = mat.tocsr()
+        return bool(np.any(mat.data[mat.indptr[r] : mat.indptr[r + 1]] != 0))
+    return bool(np.any(mat[r] != 0))

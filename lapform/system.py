@@ -18,7 +18,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from ._validation import as_complex_vector, as_leaders, followers_of
+from ._validation import as_complex_vector, as_leaders, followers_of, row_nonzero
 from .exceptions import InputError
 
 __all__ = ["DENSE_SYSTEM_MAX", "FormationSystem", "design", "realify"]
@@ -77,13 +77,6 @@ def _min_real_eig(mat, dense_block: int = EIG_DENSE_BLOCK) -> float | None:
                 return None
         best = min(best, low)
     return best
-
-
-def _row_nonzero(mat, r: int) -> bool:
-    if sp.issparse(mat):
-        mat = sp.csr_array(mat)
-        return bool(np.any(mat.data[mat.indptr[r] : mat.indptr[r + 1]] != 0))
-    return bool(np.any(mat[r] != 0))
 
 
 def _finite(mat) -> bool:
@@ -178,7 +171,7 @@ class FormationSystem:
             if not _finite(mat):
                 raise InputError("the Laplacian has non-finite entries")
         for r in lead:
-            if _row_nonzero(mat, r):
+            if row_nonzero(mat, r):
                 raise InputError(f"row {r} of L is nonzero, but {r} is a leader; zero it")
 
         design = gains if isinstance(gains, GainDesign) else None
@@ -204,7 +197,7 @@ class FormationSystem:
         if not _finite(h):
             raise InputError("the velocity Laplacian has non-finite entries")
         for r in lead:
-            if _row_nonzero(h, r):
+            if row_nonzero(h, r):
                 raise InputError(f"row {r} of H is nonzero, but {r} is a leader; zero it")
         sums = np.abs(np.asarray(h.sum(axis=1)).ravel())
         scale = float(np.abs(h.data).max()) if sparse and h.nnz else float(np.abs(h).max())

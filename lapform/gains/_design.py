@@ -429,8 +429,11 @@ def design_gains(
     a, f, leaders = follower_block(laplacian, leaders, sparse=True)
     if f.size == 0:
         raise InputError("the team has no followers: there are no gains to design")
-    if velocity_laplacian is not None:
-        velocity_laplacian = _velocity_block(velocity_laplacian, f.size + 2, leaders)
+    h_ff = (
+        None
+        if velocity_laplacian is None
+        else _velocity_block(velocity_laplacian, f.size + 2, leaders)
+    )
     singles, _, blocks = strong_blocks(a)
     # only a strongly connected block is ever held dense: the largest one sets the memory
     largest = max((p.size for p in blocks), default=1)
@@ -466,8 +469,8 @@ def design_gains(
         )
         if singles.size + len(blocks) > 1:
             parts = (singles, blocks)
-            return _design_by_blocks(a, f, leaders, parts, options, velocity_laplacian)
-        return _design_block(a.toarray(), f, leaders, options, velocity_laplacian)
+            return _design_by_blocks(a, f, leaders, parts, options, h_ff)
+        return _design_block(a.toarray(), f, leaders, options, h_ff)
 
 
 def _unused_options(method: str, **given) -> list[str]:
@@ -505,7 +508,7 @@ class _Options:
     workers: int = 1
 
 
-def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacian):
+def _design_by_blocks(a, f, leaders, parts, options: _Options, h_ff):
     """Design each strongly connected block of L_ff on its own.
 
     In the components' order L_ff is block triangular, so the spectrum of D_f L_ff is
@@ -588,8 +591,8 @@ def _design_by_blocks(a, f, leaders, parts, options: _Options, velocity_laplacia
         + "); the margin is set by "
         + ("a single follower" if binding is None else f"the block of {worst[0].size}"),
     )
-    if velocity_laplacian is not None:
-        notes += _velocity_notes(velocity_laplacian, leaders, region)
+    if h_ff is not None:
+        notes += _velocity_notes(h_ff, region)
     d = np.ones(k + 2, dtype=complex)
     d[f] = d_f
     subs = [g.stats for _, g in designs]
@@ -655,7 +658,7 @@ def _check_rank(a: np.ndarray) -> None:
         )
 
 
-def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
+def _design_block(a, f, leaders, options: _Options, h_ff):
     from . import _ballantine
 
     method, bound, seed, effort, starts, region = (
@@ -866,8 +869,8 @@ def _design_block(a, f, leaders, options: _Options, velocity_laplacian):
         )
     if lam[0].real < FRAGILE_MARGIN * float(np.abs(lam).max()):
         notes.append(_fragility_note(a, d_f, lam[0]))
-    if velocity_laplacian is not None:
-        notes += _velocity_notes(velocity_laplacian, leaders, region)
+    if h_ff is not None:
+        notes += _velocity_notes(h_ff, region)
     d = np.ones(n, dtype=complex)
     d[f] = d_f
     limits = spectrum_limits(lam)
@@ -1000,13 +1003,15 @@ def _raise_infeasible(
 def _velocity_block(h, n: int, leaders):
     """H_ff of a given velocity Laplacian, checked against the team (InputError)."""
     if hasattr(h, "blocks") and hasattr(h, "leaders"):
-        size = h.n
+        shape = (h.n, h.n)
     else:
-        size = h.shape[0] if sp.issparse(h) else np.shape(h)[0] if np.ndim(h) else 0
-    if size != n:
+        try:
+            shape = h.shape if sp.issparse(h) else np.shape(np.asarray(h, dtype=complex))
+        except (TypeError, ValueError):
+            raise InputError("velocity_laplacian: H must be a numeric (complex) matrix") from None
+    if shape != (n, n):
         raise InputError(
-            f"velocity_laplacian: H must be {n} x {n} like L (one row per agent), got "
-            f"{np.shape(h) if not sp.issparse(h) else h.shape}"
+            f"velocity_laplacian: H must be {n} x {n} like L (one row per agent), got {shape}"
         )
     try:
         hff, _, _ = follower_block(h, leaders, sparse=True)
@@ -1015,7 +1020,7 @@ def _velocity_block(h, n: int, leaders):
     return hff
 
 
-def _velocity_notes(hff, leaders, region: Region) -> list[str]:
+def _velocity_notes(hff, region: Region) -> list[str]:
     lam = loop_eigvals(hff)
     lim = spectrum_limits(lam)
     out = [

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .._validation import as_complex_vector, as_leaders, followers_of
+from .._validation import as_complex_vector, as_leaders, followers_of, row_nonzero
 from ..exceptions import InputError
 
 __all__ = ["follower_block", "formation_margin", "gain_spectrum"]
@@ -71,8 +71,7 @@ def follower_block(
         # a leader that listens to the team makes the loop not block triangular, so the
         # follower block alone would not decide its stability (FormationSystem and
         # laplacian_from_matrix refuse such a matrix too)
-        row = mat[[r]].toarray() if sp.issparse(mat) else values[r]
-        if np.any(row != 0):
+        if row_nonzero(mat if sp.issparse(mat) else values, r):
             raise InputError(
                 f"row {r} of the Laplacian is nonzero, but {r} is a leader and leaders "
                 f"receive nothing; zero the row or choose other leaders"
