@@ -398,36 +398,17 @@ def main(argv=None) -> int:
             ]
         )
 
+        def add(who, seconds, notes, ratio="-", cells=("-",) * 5, head=(label, str(k))):
+            # cells: peak, path, their errors against the reference, grid
+            main_rows.append([*head, who, _common.fmt_t(seconds), ratio, *cells, notes])
+
         if lim.transient_norm is None:
-            main_rows.append(
-                [
-                    label,
-                    str(k),
-                    "lapform",
-                    _common.fmt_t(t_lap),
-                    "-",
-                    "-",
-                    "-",
-                    "-",
-                    "-",
-                    "-",
-                    f"transient skipped (k > {k_max}); " + "; ".join(case.notes),
-                ]
-            )
-            main_rows.append(
-                [
-                    label,
-                    str(k),
-                    "baseline",
-                    _common.fmt_t(t_spec),
-                    _common.fmt_r(t_spec / t_lap),
-                    "-",
-                    "-",
-                    "-",
-                    "-",
-                    "-",
-                    "dense eigvals of the whole M only",
-                ]
+            add("lapform", t_lap, f"transient skipped (k > {k_max}); " + "; ".join(case.notes))
+            add(
+                "baseline",
+                t_spec,
+                "dense eigvals of the whole M only",
+                ratio=_common.fmt_r(t_spec / t_lap),
             )
         else:
             t0 = time.perf_counter()
@@ -450,54 +431,39 @@ def main(argv=None) -> int:
                     e_peak <= PEAK_RTOL,
                 )
             )
-            main_rows.append(
-                [
-                    label,
-                    str(k),
-                    "lapform",
-                    _common.fmt_t(t_lap),
-                    "-",
+            add(
+                "lapform",
+                t_lap,
+                "; ".join(case.notes),
+                cells=(
                     fmt_g(lim.transient_peak),
                     fmt_g(lim.transient_path),
                     fmt_e(e_peak),
                     fmt_e(e_path),
                     f"{_region.TRANSIENT_STEPS}/seg",
-                    "; ".join(case.notes),
-                ]
+                ),
             )
             cap = (
                 "" if bl.status == "ok" else f"{bl.status.upper()}: path not within {PATH_RTOL:g}; "
             )
-            main_rows.append(
-                [
-                    label,
-                    str(k),
-                    "baseline",
-                    _common.fmt_t(t_base),
-                    _common.fmt_r(t_base / t_lap),
+            add(
+                "baseline",
+                t_base,
+                f"{cap}eigvals {_common.fmt_t(t_spec)} s + expm grid {_common.fmt_t(bl.seconds)} s",
+                ratio=_common.fmt_r(t_base / t_lap),
+                cells=(
                     fmt_g(bl.peak),
                     fmt_g(bl.path),
                     fmt_e(rel(bl.peak, ref_peak)),
                     fmt_e(rel(bl.path, ref_path)),
                     str(bl.points),
-                    f"{cap}eigvals {_common.fmt_t(t_spec)} s + expm grid "
-                    f"{_common.fmt_t(bl.seconds)} s",
-                ]
+                ),
             )
-            main_rows.append(
-                [
-                    label,
-                    str(k),
-                    "reference",
-                    _common.fmt_t(t_ref),
-                    "-",
-                    fmt_g(ref_peak),
-                    fmt_g(ref_path),
-                    "-",
-                    "-",
-                    f"{REFERENCE_STEPS}/seg",
-                    "accuracy only",
-                ]
+            add(
+                "reference",
+                t_ref,
+                "accuracy only",
+                cells=(fmt_g(ref_peak), fmt_g(ref_path), "-", "-", f"{REFERENCE_STEPS}/seg"),
             )
             if case.label == "paper-six":
                 for key, known in PAPER_KNOWN.items():
