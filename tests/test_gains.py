@@ -136,6 +136,40 @@ class TestErrors:
         with pytest.raises(InputError, match="row 1 of the Laplacian is nonzero"):
             call(fmt(np.where(np.arange(len(bad))[:, None] == 1, 1e-300, l2)))
 
+    @pytest.mark.parametrize("fmt", [np.asarray, sp.csr_array, lapform.laplacian_from_matrix])
+    @pytest.mark.parametrize("scale", [1e-60, 1e60, 1e160])
+    @pytest.mark.parametrize(
+        "call",
+        [
+            lambda m: design_gains(m, bound=4),
+            lambda m: design_gains(m, bound=4, sample_period=1e-3),
+            lambda m: lapform.deployment_limits(m, [1, 1, -4j, -2, -2j, 1]),
+        ],
+        ids=["design_gains", "design_gains-h", "deployment_limits"],
+    )
+    def test_laplacian_beyond_the_float_range_of_its_limits(self, l2, fmt, scale, call):
+        # at 1e160, |λ|² overflowed: design_gains returned a stable design with
+        # max_sample_period 0 and, with a sample period, raised InfeasibleError saying a
+        # stabilising D exists; at 1e-160 the searches divided by zero
+        with pytest.raises(InputError, match=r"largest follower entry is .* outside \[1e-50"):
+            call(fmt(np.asarray(l2) * scale))
+
+    def test_gains_at_the_end_of_the_float_range(self, l2):
+        # the loop's numbers scale exactly with D: 2 Re λ/|λ|² read 0 once |λ|² overflowed,
+        # and the transient's peak search overflowed (RuntimeWarning) at gains of 1e-200
+        import warnings
+
+        d2 = np.array([1, 1, -4j, -2, -2j, 1])
+        ref = lapform.deployment_limits(l2, d2)
+        for s in (1e200, 1e-200):
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                lim = lapform.deployment_limits(l2, np.r_[1, 1, s * d2[2:]])
+            assert lim.max_sample_period == pytest.approx(ref.max_sample_period / s, rel=1e-12)
+            assert lim.delay_margin == pytest.approx(ref.delay_margin / s, rel=1e-12)
+            assert lim.transient_peak == pytest.approx(ref.transient_peak, rel=1e-9)
+            assert lim.transient_path == pytest.approx(ref.transient_path, rel=1e-9)
+
     def test_singular_block_is_degenerate(self):
         # L_ff = [[4, -4, 0], [-1, 0, 1], [0, -1, 1]] is strongly connected with nonzero
         # leading minors in some order, but det = 0: every D leaves an eigenvalue at 0.
@@ -195,6 +229,7 @@ class TestErrors:
             ({"delay": 1e300}, "delay must be between 1e-12 and 1e\\+12, got 1e\\+300"),
             ({"max_modulus": 1e-300}, "max_modulus must be between 1e-12"),
             ({"bound": 1e300}, "bound must be <= 1e\\+12"),
+            ({"bound": 1e-300}, "bound must be >= 1e-12"),
             ({"nlp_solver": "magic"}, "nlp_solver must be one of"),
             ({"region": {"delay": 0.1, "lag": 1}}, "unknown key"),
             ({"region": {"delay": 0.1}, "slack": 0.3}, "and slack\\); put slack in the region"),

@@ -32,6 +32,9 @@ SCALE_SAFETY = 1e-7
 #: Largest gain bound: beyond it the spectrum's limits (delay margin, sample period)
 #: underflow.
 MAX_BOUND = 1e12
+#: Smallest gain bound: below it the spectrum's limits overflow (the delay margin and the
+#: sample period grow like 1/bound).
+MIN_BOUND = 1e-12
 #: Wall-time safety cap (s); results never depend on it unless it fires.
 DEFAULT_TIME_CAP = 300.0
 
@@ -385,7 +388,7 @@ def design_gains(
     """
     method = as_choice(method, "method", METHODS)
     nlp_solver = as_choice(nlp_solver, "nlp_solver", NLP_SOLVERS)
-    bound = as_float(bound, "bound", positive=True, maximum=MAX_BOUND)
+    bound = as_float(bound, "bound", positive=True, minimum=MIN_BOUND, maximum=MAX_BOUND)
     seed = as_int(seed, "seed", minimum=0)
     if starts is not None:
         starts = as_int(starts, "starts", minimum=0, maximum=MAX_STARTS)

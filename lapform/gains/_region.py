@@ -246,7 +246,8 @@ def spectrum_limits(lam: np.ndarray) -> dict[str, float]:
         }
     return {
         "delay_margin": float(np.min((HALF_PI - np.abs(np.angle(lam))) / r)),
-        "max_sample_period": float(np.min(2 * lam.real / r**2)),
+        # 2 Re λ/|λ|² as 2 cos(arg λ)/|λ|: |λ|² would overflow or underflow first
+        "max_sample_period": float(np.min(2 * (lam.real / r) / r)),
         "damping": float(np.max(np.abs(lam.imag) / lam.real)),
         "max_modulus": float(r.max()),
     }
@@ -377,11 +378,13 @@ def _transient(m: np.ndarray, margin: float, rho: float) -> tuple[float, float]:
         dt *= 2
     if bracket is not None:
         left, width = bracket[0], 2 * bracket[1]
+        # over the bracket's fraction σ = s/width: Brent's arithmetic in seconds would
+        # overflow for a loop whose time scale is 1e200 s (gains of 1e-200)
         found = minimize_scalar(
-            lambda s: -nrm(left @ scipy.linalg.expm(-m * s)),
-            bounds=(0.0, width),
+            lambda sigma: -nrm(left @ scipy.linalg.expm(-m * (sigma * width))),
+            bounds=(0.0, 1.0),
             method="bounded",
-            options={"xatol": 1e-4 * width},
+            options={"xatol": 1e-4},
         )
         peak = max(peak, -float(found.fun))
     return float(peak), float(path)

@@ -10,6 +10,12 @@ from ..exceptions import InputError
 
 __all__ = ["follower_block", "formation_margin", "gain_spectrum"]
 
+#: Range of the largest |entry| of a Laplacian the gain functions accept: with gains up
+#: to the largest bound (1e12) the spectrum's fourth powers, which the deployment limits
+#: and their derivatives use, stay finite and above the underflow; beyond, a stable loop
+#: would report a zero sample period (|λ|² overflows to inf).
+ENTRY_RANGE = (1e-50, 1e50)
+
 
 def follower_block(
     laplacian, leaders=None, *, sparse: bool = False
@@ -29,8 +35,9 @@ def follower_block(
     Raises
     ------
     InputError
-        A matrix that is not square and numeric, has non-finite entries, or has a nonzero
-        leader row (the leaders receive nothing, so their rows of L are zero).
+        A matrix that is not square and numeric, has non-finite entries or a largest
+        entry outside ENTRY_RANGE, or has a nonzero leader row (the leaders receive
+        nothing, so their rows of L are zero).
 
     Returns
     -------
@@ -47,9 +54,10 @@ def follower_block(
             )
         ff, _ = laplacian.blocks(sparse=sparse)
         if sparse:
-            return sp.csr_array(ff, dtype=complex), laplacian.followers, laplacian.leaders
-        ff = ff.toarray() if sp.issparse(ff) else np.asarray(ff)
-        return ff.astype(complex), laplacian.followers, laplacian.leaders
+            ff = sp.csr_array(ff, dtype=complex)
+        else:
+            ff = (ff.toarray() if sp.issparse(ff) else np.asarray(ff)).astype(complex)
+        return _in_range(ff), laplacian.followers, laplacian.leaders
     if sp.issparse(laplacian) and sparse:
         mat = sp.csr_array(laplacian)
         values = mat.data
@@ -79,8 +87,21 @@ def follower_block(
     f = followers_of(mat.shape[0], leaders)
     if sparse:
         mat = sp.csr_array(mat, dtype=complex)
-        return sp.csr_array(mat[f][:, f]), f, leaders
-    return values[np.ix_(f, f)], f, leaders
+        return _in_range(sp.csr_array(mat[f][:, f])), f, leaders
+    return _in_range(values[np.ix_(f, f)]), f, leaders
+
+
+def _in_range(ff):
+    """``ff``, once its largest |entry| is checked against ENTRY_RANGE (InputError)."""
+    values = ff.data if sp.issparse(ff) else ff
+    largest = float(np.abs(values).max()) if values.size else 0.0
+    if largest > 0 and not ENTRY_RANGE[0] <= largest <= ENTRY_RANGE[1]:
+        raise InputError(
+            f"the Laplacian's largest follower entry is {largest:.3g} in magnitude, "
+            f"outside [{ENTRY_RANGE[0]:g}, {ENTRY_RANGE[1]:g}], where the powers of its "
+            f"spectrum stay finite; rescale its weights (the gains D scale inversely)"
+        )
+    return ff
 
 
 #: Followers up to which a loop's spectrum is one dense eigen-decomposition of the whole
