@@ -798,3 +798,86 @@ def test_sector_restore_moves_a_stable_design_into_the_sector(l2):
     d1, r1, e1 = sector_restore(a, 4.0, d0, 0.01, max_evals=2)
     lam1 = np.linalg.eigvals(d1[:, None] * a)
     assert e1 <= 2 and r1 == pytest.approx(np.max(np.abs(lam1.imag) / lam1.real), rel=1e-9)
+
+
+class TestSelectedEigenvectors:
+    """The polish's derivatives from the chosen eigenvalues' own eigenvectors."""
+
+    @staticmethod
+    def near_defective(k=12, seed=3):
+        # S T S⁻¹: a nearly defective pair (1, 1 + 1e-7, coupled by 1) makes the
+        # eigenvector matrix ill-conditioned (κ(X) ~ 1e7); λ = 3 stays well-conditioned
+        rng = np.random.default_rng(seed)
+        lam = np.r_[1.0, 1.0 + 1e-7, 3.0, 4 + 1j, 2 - 2j, 5 + rng.normal(size=k - 5)]
+        t = np.diag(lam.astype(complex)) + np.triu(0.3 * rng.normal(size=(k, k)), 1)
+        t[0, 1] = 1.0
+        s = np.eye(k) + 0.3 * (rng.normal(size=(k, k)) + 1j * rng.normal(size=(k, k)))
+        return s @ t @ np.linalg.inv(s)
+
+    def test_eigenvalues_are_numpys(self):
+        from lapform.gains import _hessenberg
+
+        a = self.near_defective(30)
+        got = _hessenberg.Spectrum(a).eigenvalues
+        want = np.linalg.eigvals(a)
+        assert (
+            np.abs(np.sort_complex(got) - np.sort_complex(want)).max() < 1e-12 * np.abs(want).max()
+        )
+
+    def test_derivative_of_a_well_conditioned_eigenvalue_is_accurate(self):
+        # against 40-digit eigenvectors: ε·κ(λ) for the chosen eigenvalue, however
+        # ill-conditioned the eigenvector matrix as a whole is
+        mp = pytest.importorskip("mpmath")
+        from lapform.gains import _hessenberg
+
+        a = self.near_defective()
+        spec = _hessenberg.Spectrum(a)
+        pick = np.abs(spec.eigenvalues - 3.0) < 1e-6
+        assert pick.sum() == 1
+        g = _hessenberg.gradients(a, *spec.vectors(pick))[:, 0]
+        with mp.workdps(40):
+            lam, left, right = mp.eig(mp.matrix(a.tolist()), left=True, right=True)
+            j = int(np.argmin([abs(complex(v) - 3.0) for v in lam]))
+            x = [right[i, j] for i in range(a.shape[0])]
+            y = [left[j, i] for i in range(a.shape[0])]  # y a = λ y
+            ax = [mp.fsum(a[i, q] * x[q] for q in range(a.shape[0])) for i in range(a.shape[0])]
+            yx = mp.fsum(y[i] * x[i] for i in range(a.shape[0]))
+            ref = np.array([complex(y[i] * ax[i] / yx) for i in range(a.shape[0])])
+        assert np.linalg.cond(np.linalg.eig(a)[1]) > 1e6
+        assert np.abs(g - ref).max() < 1e-11 * np.abs(ref).max()
+
+    def test_objective_gradient_agrees_with_numpys_eigenvectors(self):
+        # the same V and, where X is well-conditioned, the same ∇V through either path
+        from lapform.gains import _bfgs
+        from lapform.gains._region import Region
+
+        rng = np.random.default_rng(5)
+        a = rng.normal(size=(40, 40)) + 1j * rng.normal(size=(40, 40))
+        for region in (Region(), Region(delay=0.01, damping=3.0)):
+            f = _bfgs.Objective(a, 10.0, region, max_evals=10, deadline=np.inf)
+            f.tau = f.rel = 0.004
+            x = np.r_[np.full(40, 1.2), 2 * np.pi * rng.random(40)]
+            plain = f.evaluate(x)
+            f.selected = True
+            chosen = f.evaluate(x)
+            assert chosen[0] == pytest.approx(plain[0], rel=1e-12)
+            assert chosen[2] == pytest.approx(plain[2], rel=1e-12)
+            err = np.abs(chosen[1] - plain[1]).max() / np.abs(plain[1]).max()
+            assert err < 1e-8
+
+    def test_the_polish_uses_them(self, monkeypatch):
+        from lapform.gains import _hessenberg
+
+        built = []
+        real = _hessenberg.Spectrum
+
+        def counting(m):
+            built.append(m.shape[0])
+            return real(m)
+
+        monkeypatch.setattr(_hessenberg, "Spectrum", counting)
+        rng = np.random.default_rng(11)
+        edges = lapform.random_two_rooted(44, extra=44, seed=rng)
+        lap = lapform.design_weights(edges, rng.normal(size=44) + 1j * rng.normal(size=44))
+        g = design_gains(lap, method="nlp", effort=400, time_budget=None)
+        assert g.margin > 0 and len(built) > 50 and min(built) >= 32

@@ -16,7 +16,9 @@ factor s is negative (outside the sector) or the spectrum unstable, the objectiv
 min(m, 0.1·|λ|_med·s) instead: continuous across both boundaries, and rising towards the
 sector rather than towards a smaller margin, which the product m·s would reward. Every
 quantity is a smooth function of one eigenvalue, so its gradient follows from the
-eigenvalue derivatives ∂λ_j/∂d_i = (X⁻¹)_{ji}(A X)_{ij}.
+eigenvalue derivatives ∂λ_j/∂d_i = (X⁻¹)_{ji}(A X)_{ij}; while polishing a block of
+SELECTED_MIN_FOLLOWERS or more, from the weighted eigenvalues' own left and right
+eigenvectors instead (``_hessenberg``: faster, and accurate where X is ill-conditioned).
 
 The bound |d_i| <= bound is built into the variables, d_i = bound·sin(u_i)·e^{jφ_i}, so
 the problem is unconstrained and the bound holds exactly.
@@ -38,6 +40,7 @@ import time
 
 import numpy as np
 
+from . import _hessenberg
 from ._region import HALF_PI, Region
 from ._spectrum import eig_and_gradients
 
@@ -50,6 +53,18 @@ DAMPING_TIGHTEN = 0.01
 #: Outside the damping sector the objective is min(m, SECTOR_PULL·scale·s), with s the
 #: (negative) region factor and scale the spectrum's median |λ|.
 SECTOR_PULL = 0.1
+#: Eigenvalues whose weight in a gradient term is below this fraction of the term's
+#: largest are left out of it (the weights of a soft-min fall like e^{−Δ/τ}).
+SELECT_RTOL = 1e-16
+#: The derivatives come from the chosen eigenvalues' own eigenvectors
+#: (:mod:`._hessenberg`) on blocks of at least SELECTED_MIN_FOLLOWERS followers, at
+#: temperatures up to SELECTED_MAX_TEMPERATURE (the polish; the screening's soft-min
+#: weights every eigenvalue, where numpy's eig is cheaper than inverse iteration for
+#: each). Per evaluation, at the polish's ~20 weighted eigenvalues: 14.0 ms against
+#: 20.4 ms at 93 followers, 2.8 ms against 3.6 ms at 43; at 19 followers the calls
+#: through ctypes cost more than they save (0.68 ms against 0.57 ms per evaluation).
+SELECTED_MIN_FOLLOWERS = 32
+SELECTED_MAX_TEMPERATURE = 0.004
 
 
 class BudgetExhausted(Exception):
@@ -73,6 +88,7 @@ class Objective:
         self.tau = 0.0  # soft-min temperature of the margin (absolute)
         self.rel = 0.0  # soft-min temperature of the scale factor (relative)
         self.scale = 1.0  # the spectrum's scale (median |λ|) at the start of the stage
+        self.selected = False  # derivatives from chosen eigenvectors (see _hessenberg)
         self.best_value = -math.inf  # over every evaluation
         self.best_d = None
         self.run_value = -math.inf  # since the last reset_run()
@@ -133,41 +149,70 @@ class Objective:
         e = np.exp(1j * x[k:])
         rho = self.bound * np.sin(x[:k])
         d = rho * e
+        spectrum = None
         try:
-            lam, grads = eig_and_gradients(self.a, d)  # G[i, j] = ∂λ_j/∂d_i
+            if self.selected:
+                spectrum = _hessenberg.Spectrum(d[:, None] * self.a)
+                lam, grads = spectrum.eigenvalues, None
+            else:
+                lam, grads = eig_and_gradients(self.a, d)  # G[i, j] = ∂λ_j/∂d_i
         except np.linalg.LinAlgError:
             return math.inf, np.zeros(2 * k), -math.inf, d
         if not np.all(np.isfinite(lam)):
             return math.inf, np.zeros(2 * k), -math.inf, d
         value = self.true_value(d, lam)
+        v, terms = self._terms(lam)
+        if spectrum is not None:
+            grads, support = self._selected_gradients(spectrum, d, terms)
+            terms = [(factor, c[support]) for factor, c in terms]
         if grads is None:
             # eigenvectors numerically dependent (eigenvalues about to coalesce): the
             # value stands, the derivatives do not; a line search steps back from here
             return math.inf, np.zeros(2 * k), value, d
+        # ∇V = Σ factor·G·c over the terms, in the order of their formula
+        (f0, c0), *rest = terms
+        g = grads @ c0 if f0 is None else f0 * (grads @ c0)
+        for factor, c in rest:
+            g = g + factor * (grads @ c)
+        if spectrum is not None and not np.all(np.isfinite(g)):
+            return math.inf, np.zeros(2 * k), value, d
+        gu = self.bound * np.cos(x[:k]) * (g * e).real
+        gp = -(g * d).imag
+        return -v, -np.concatenate([gu, gp]), value, d
+
+    def _terms(self, lam):
+        """V and its gradient's terms [(factor, c)]: ∇V = Σ factor·G·c, with c the
+        weights of the eigenvalues' derivatives (factor None: 1)."""
         re = lam.real
         m_soft, w = _softmin(re, self.tau)
-        g = grads @ w
         sector = self.region.damping is not None
         if self.region.active and (re.min() > 0 or sector):
             vals, conj = self._scale_terms(lam)
             s_soft, ws = _softmin(np.concatenate([[1.0], vals]), self.rel)
-            gs = grads @ (ws[1:] * conj).reshape(-1, k).sum(axis=0)
+            cs = (ws[1:] * conj).reshape(-1, self.k).sum(axis=0)
             if not sector or (m_soft > 0 and s_soft >= 0):
-                g = s_soft * g + m_soft * gs
-                v = m_soft * s_soft
-            elif m_soft <= SECTOR_PULL * self.scale * s_soft:
-                v = m_soft  # unstable and no further outside the region
-            else:
-                # outside the damping sector: m·s would reward a smaller margin, and
-                # stable points off the sector would sit below the unstable ones next
-                # to them; min(m, c·s) is continuous and pulls into the sector first
-                g = SECTOR_PULL * self.scale * gs
-                v = SECTOR_PULL * self.scale * s_soft
-        else:
-            v = m_soft
-        gu = self.bound * np.cos(x[:k]) * (g * e).real
-        gp = -(g * d).imag
-        return -v, -np.concatenate([gu, gp]), value, d
+                return m_soft * s_soft, [(s_soft, w), (m_soft, cs)]
+            if m_soft <= SECTOR_PULL * self.scale * s_soft:
+                return m_soft, [(None, w)]  # unstable and no further outside the region
+            # outside the damping sector: m·s would reward a smaller margin, and
+            # stable points off the sector would sit below the unstable ones next
+            # to them; min(m, c·s) is continuous and pulls into the sector first
+            pull = SECTOR_PULL * self.scale
+            return pull * s_soft, [(pull, cs)]
+        return m_soft, [(None, w)]
+
+    def _selected_gradients(self, spectrum, d, terms):
+        """G for the eigenvalues the terms weight (at least SELECT_RTOL of the largest
+        weight in a term), from their own eigenvectors; (None, None) when the inverse
+        iteration fails or a pair of vectors is numerically orthogonal."""
+        support = np.zeros(self.k, dtype=bool)
+        for _, c in terms:
+            mag = np.abs(c)
+            support |= mag > SELECT_RTOL * mag.max()
+        vectors = spectrum.vectors(support)
+        if vectors is None:
+            return None, None
+        return _hessenberg.gradients(self.a, *vectors), support
 
     # each region term is a smooth function of one eigenvalue: values and their
     # conjugate gradients c = ∂φ/∂a − j ∂φ/∂b, stacked over the terms
@@ -420,5 +465,10 @@ def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0, sh
         f.tau = rel * scale
         f.rel = rel
         f.scale = scale
+        f.selected = (
+            f.k >= SELECTED_MIN_FOLLOWERS
+            and rel <= SELECTED_MAX_TEMPERATURE
+            and _hessenberg.available()
+        )
         x = bfgs(f, x, cap, pool, ahead)
     return x
