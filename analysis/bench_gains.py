@@ -219,6 +219,50 @@ def nelder_mead(prob: Problem, d0: np.ndarray, seconds: float) -> Row:
     return row
 
 
+EVAL_REPEATS = 30  # timings per path in the evaluation table (median reported)
+
+
+def evaluation_line(prob: Problem, design) -> list[str]:
+    """One polish evaluation (V and its gradient, first polish temperature) at the auto
+    design, on its largest strongly connected block: numpy's eig with the rows of X⁻¹
+    (the textbook eigenvalue derivatives) against the chosen eigenvalues' own vectors."""
+    import scipy.sparse as sp
+
+    from lapform.gains import _bfgs
+    from lapform.gains._region import Region
+    from lapform.graph import strong_blocks
+
+    _, _, blocks = strong_blocks(sp.csr_array(prob.l_ff))
+    if not blocks or design is None:
+        return [str(prob.n), "-", "-", "-", "-", "-", "no block of 2 or more followers"]
+    b = max(blocks, key=len)
+    a = prob.l_ff[np.ix_(b, b)]
+    d = design.d[prob.followers][b]
+    f = _bfgs.Objective(a, BOUND, Region(), max_evals=1, deadline=np.inf)
+    x = f.x_of(d)
+    rel = _bfgs.POLISH_TEMPERATURES[0]
+    f.rel, f.tau = rel, rel * float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a))))
+    weighted = int((_bfgs._softmin(np.linalg.eigvals(d[:, None] * a).real, f.tau)[1] > 0).sum())
+    times = {False: [], True: []}
+    for _ in range(EVAL_REPEATS):
+        for selected in (False, True):  # interleaved: a slow spell hits both
+            f.selected = selected
+            t0 = time.perf_counter()
+            f.evaluate(x)
+            times[selected].append(time.perf_counter() - t0)
+    plain, chosen = (1e3 * float(np.median(times[s])) for s in (False, True))
+    used = "chosen" if b.size >= _bfgs.SELECTED_MIN_FOLLOWERS else "eig + X⁻¹"
+    return [
+        str(prob.n),
+        str(b.size),
+        str(weighted),
+        f"{plain:.2f}",
+        f"{chosen:.2f}",
+        f"{plain / chosen:.2f}",
+        f"design_gains uses {used}",
+    ]
+
+
 def check(prob: Problem, row: Row) -> str:
     """``"ok"`` when the margin recomputes, is positive and the bound holds."""
     if row.error:
@@ -354,6 +398,7 @@ def main(argv=None) -> int:
     results: dict[tuple[int, str], Row] = {}
     base: dict[int, float] = {}
     lines = []
+    eval_lines = []
     errors = []
     t_start = time.perf_counter()
     for n in sizes:
@@ -369,6 +414,7 @@ def main(argv=None) -> int:
                 if method == "auto":
                     auto_design = design
             rows.append(row)
+        eval_lines.append(evaluation_line(prob, auto_design))
         rows.insert(1, candidate_row(prob, auto_design, "ballantine-plain", "plain ballantine"))
         rows.insert(2, candidate_row(prob, auto_design, "uniform", "uniform 10·I"))
         nlp = next(r for r in rows if r.method == "nlp")
@@ -418,6 +464,18 @@ def main(argv=None) -> int:
         f"(reference sK: nlp seed K).",
     ]
     print("\n".join(footnotes))
+    print()
+    print(
+        "one polish evaluation (soft-min value and gradient, first polish temperature) at "
+        "the auto design, largest block"
+    )
+    eval_header = ["n", "block", "weighted", "eig+X⁻¹ [ms]", "chosen [ms]", "ratio", "notes"]
+    print(table(eval_header, eval_lines, left=(6,)))
+    print(
+        "eig+X⁻¹ = numpy.linalg.eig and the rows of its inverse eigenvector matrix; chosen ="
+        " eigenvalues only, then vectors of the weighted ones (zhsein); median of "
+        f"{EVAL_REPEATS}, interleaved"
+    )
     print(
         f"total benchmark time (after warm-up): {total:.1f} s; load average at end: "
         f"{os.getloadavg()[0]:.2f}; speed probe at end: {_common.speed_probe():.1f} ms"
