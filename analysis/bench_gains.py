@@ -242,7 +242,8 @@ def evaluation_line(prob: Problem, design) -> list[str]:
     x = f.x_of(d)
     rel = _bfgs.POLISH_TEMPERATURES[0]
     f.rel, f.tau = rel, rel * float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a))))
-    weighted = int((_bfgs._softmin(np.linalg.eigvals(d[:, None] * a).real, f.tau)[1] > 0).sum())
+    w = _bfgs._softmin(np.linalg.eigvals(d[:, None] * a).real, f.tau)[1]
+    weighted = int((w > _bfgs.SELECT_RTOL * w.max()).sum())  # the eigenvalues given vectors
     times = {False: [], True: []}
     for _ in range(EVAL_REPEATS):
         for selected in (False, True):  # interleaved: a slow spell hits both

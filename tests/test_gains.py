@@ -881,3 +881,19 @@ class TestSelectedEigenvectors:
         lap = lapform.design_weights(edges, rng.normal(size=44) + 1j * rng.normal(size=44))
         g = design_gains(lap, method="nlp", effort=400, time_budget=None)
         assert g.margin > 0 and len(built) > 50 and min(built) >= 32
+
+    def test_failed_inverse_iteration_steps_back(self, monkeypatch):
+        # no vectors: the value stands and the line search is told to step back (as
+        # numpy's eig path does where X is numerically singular)
+        from lapform.gains import _bfgs, _hessenberg
+        from lapform.gains._region import Region
+
+        monkeypatch.setattr(_hessenberg.Spectrum, "vectors", lambda self, select: None)
+        rng = np.random.default_rng(2)
+        a = rng.normal(size=(40, 40)) + 1j * rng.normal(size=(40, 40))
+        f = _bfgs.Objective(a, 10.0, Region(), max_evals=10, deadline=np.inf)
+        f.tau, f.selected = 0.01, True
+        x = np.r_[np.full(40, 1.2), np.zeros(40)]
+        neg_v, neg_g, value, _ = f.evaluate(x)
+        assert neg_v == np.inf and not neg_g.any()
+        assert value == pytest.approx(np.linalg.eigvals(f.d_of(x)[:, None] * a).real.min())

@@ -161,14 +161,16 @@ class Objective:
         if not np.all(np.isfinite(lam)):
             return math.inf, np.zeros(2 * k), -math.inf, d
         value = self.true_value(d, lam)
+        # eigenvectors numerically dependent (eigenvalues about to coalesce): the value
+        # stands, the derivatives do not; a line search steps back from here
+        if spectrum is None and grads is None:
+            return math.inf, np.zeros(2 * k), value, d
         v, terms = self._terms(lam)
         if spectrum is not None:
-            grads, support = self._selected_gradients(spectrum, d, terms)
+            grads, support = self._selected_gradients(spectrum, terms)
+            if grads is None:
+                return math.inf, np.zeros(2 * k), value, d
             terms = [(factor, c[support]) for factor, c in terms]
-        if grads is None:
-            # eigenvectors numerically dependent (eigenvalues about to coalesce): the
-            # value stands, the derivatives do not; a line search steps back from here
-            return math.inf, np.zeros(2 * k), value, d
         # ∇V = Σ factor·G·c over the terms, in the order of their formula
         (f0, c0), *rest = terms
         g = grads @ c0 if f0 is None else f0 * (grads @ c0)
@@ -201,7 +203,7 @@ class Objective:
             return pull * s_soft, [(pull, cs)]
         return m_soft, [(None, w)]
 
-    def _selected_gradients(self, spectrum, d, terms):
+    def _selected_gradients(self, spectrum, terms):
         """G for the eigenvalues the terms weight (at least SELECT_RTOL of the largest
         weight in a term), from their own eigenvectors; (None, None) when the inverse
         iteration fails or a pair of vectors is numerically orthogonal."""
