@@ -824,27 +824,54 @@ class TestSelectedEigenvectors:
             np.abs(np.sort_complex(got) - np.sort_complex(want)).max() < 1e-12 * np.abs(want).max()
         )
 
-    def test_derivative_of_a_well_conditioned_eigenvalue_is_accurate(self):
-        # against 40-digit eigenvectors: ε·κ(λ) for the chosen eigenvalue, however
-        # ill-conditioned the eigenvector matrix as a whole is
-        mp = pytest.importorskip("mpmath")
-        from lapform.gains import _hessenberg
+    def test_derivatives_are_accurate_where_x_is_ill_conditioned(self):
+        # a seeded 43-follower block at D = 10·I, whose eigenvector matrix has κ(X) ~
+        # 1e12: the rows of X⁻¹ put an error of 2e-5 to 1e-4 into the derivatives of the
+        # four lowest eigenvalues (κ(λ_j) = 5-14); their own vectors, 1e-14 to 1e-13.
+        # Reference: eigenvectors of M and Mᴴ in ball arithmetic (python-flint)
+        import flint
 
-        a = self.near_defective()
+        from lapform.gains import _hessenberg
+        from lapform.graph import strong_blocks
+
+        rng = np.random.default_rng([0, 60])
+        edges = lapform.random_two_rooted(60, extra=60, seed=rng)
+        xi = rng.standard_normal(60) + 1j * rng.standard_normal(60)
+        lff = np.asarray(lapform.design_weights(edges, xi).dense())[2:, 2:]
+        block = max(strong_blocks(sp.csr_array(lff))[2], key=len)
+        a = 10 * lff[np.ix_(block, block)]
+        k = a.shape[0]
+        assert k >= 40 and np.linalg.cond(np.linalg.eig(a)[1]) > 1e10
         spec = _hessenberg.Spectrum(a)
-        pick = np.abs(spec.eigenvalues - 3.0) < 1e-6
-        assert pick.sum() == 1
-        g = _hessenberg.gradients(a, *spec.vectors(pick))[:, 0]
-        with mp.workdps(40):
-            lam, left, right = mp.eig(mp.matrix(a.tolist()), left=True, right=True)
-            j = int(np.argmin([abs(complex(v) - 3.0) for v in lam]))
-            x = [right[i, j] for i in range(a.shape[0])]
-            y = [left[j, i] for i in range(a.shape[0])]  # y a = λ y
-            ax = [mp.fsum(a[i, q] * x[q] for q in range(a.shape[0])) for i in range(a.shape[0])]
-            yx = mp.fsum(y[i] * x[i] for i in range(a.shape[0]))
-            ref = np.array([complex(y[i] * ax[i] / yx) for i in range(a.shape[0])])
-        assert np.linalg.cond(np.linalg.eig(a)[1]) > 1e6
-        assert np.abs(g - ref).max() < 1e-11 * np.abs(ref).max()
+        pick = np.zeros(k, dtype=bool)
+        pick[np.argsort(spec.eigenvalues.real)[:4]] = True
+        chosen = _hessenberg.gradients(a, *spec.vectors(pick))
+
+        def balls(mat):
+            return flint.acb_mat([[flint.acb(v.real, v.imag) for v in row] for row in mat])
+
+        old = flint.ctx.prec
+        try:
+            for prec in (200, 300, 600, 1000):  # until the enclosures isolate every λ
+                flint.ctx.prec = prec
+                try:
+                    lam, right = balls(a).eig(right=True)
+                    lam_h, left = balls(a.conj().T).eig(right=True)  # y: Mᴴy = λ̄y
+                    break
+                except ValueError:
+                    continue
+            else:
+                pytest.fail("python-flint could not isolate the eigenvalues")
+            mx = balls(a) * right
+            for c, lam_c in enumerate(spec.eigenvalues[pick]):
+                j = int(np.argmin([abs(complex(v.mid()) - lam_c) for v in lam]))
+                jh = int(np.argmin([abs(complex(v.mid()) - np.conj(lam_c)) for v in lam_h]))
+                y = [left[i, jh].conjugate() for i in range(k)]
+                yx = sum((y[i] * right[i, j] for i in range(k)), flint.acb(0))
+                ref = np.array([complex((y[i] * mx[i, j] / yx).mid()) for i in range(k)])
+                assert np.abs(chosen[:, c] - ref).max() < 1e-10 * np.abs(ref).max()
+        finally:
+            flint.ctx.prec = old
 
     def test_objective_gradient_agrees_with_numpys_eigenvectors(self):
         # the same V and, where X is well-conditioned, the same ∇V through either path

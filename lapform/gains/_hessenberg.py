@@ -15,9 +15,9 @@ Each derivative then comes from its own pair of vectors,
 ∂λ_j/∂d_i = ȳ_ji (A x_j)_i / (y_jᴴ x_j), accurate to about ε·κ(λ_j). The rows of X⁻¹
 that :func:`._spectrum.eig_gradients` uses carry an error of about ε·κ(X) instead, the
 condition number of the whole eigenvector matrix, which one nearly defective pair of
-eigenvalues makes large. On a seeded 43-follower block at D = 10·I, the derivatives of
-the four lowest eigenvalues (κ(λ_j) = 5-14) are off by 3e-5 to 1e-4 that way, and by
-1e-14 to 1e-13 this way (against 40-digit mpmath).
+eigenvalues makes large. On a seeded 43-follower block at D = 10·I (κ(X) ~ 1e12), the
+derivatives of the four lowest eigenvalues (κ(λ_j) = 5-14) are off by 2e-5 to 1e-4 that
+way, and by 1e-14 to 1e-13 this way (against eigenvectors in 200-bit ball arithmetic).
 
 The LAPACK routines are scipy's, reached through the C entry points that
 ``scipy.linalg.cython_lapack`` exports and called with ctypes, which releases the GIL
