@@ -241,8 +241,9 @@ def evaluation_line(prob: Problem, design) -> list[str]:
     f = _bfgs.Objective(a, BOUND, Region(), max_evals=1, deadline=np.inf)
     x = f.x_of(d)
     rel = _bfgs.POLISH_TEMPERATURES[0]
-    f.rel, f.tau = rel, rel * float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a))))
-    w = _bfgs._softmin(np.linalg.eigvals(d[:, None] * a).real, f.tau)[1]
+    lam = np.linalg.eigvals(d[:, None] * a)
+    f.rel, f.tau = rel, rel * float(np.median(np.abs(lam)))
+    w = _bfgs._softmin(lam.real, f.tau)[1]
     weighted = int((w > _bfgs.SELECT_RTOL * w.max()).sum())  # the eigenvalues given vectors
     times = {False: [], True: []}
     for _ in range(EVAL_REPEATS):

@@ -205,8 +205,9 @@ class Objective:
 
     def _selected_gradients(self, spectrum, terms):
         """G for the eigenvalues the terms weight (at least SELECT_RTOL of the largest
-        weight in a term), from their own eigenvectors; (None, None) when the inverse
-        iteration fails or a pair of vectors is numerically orthogonal."""
+        weight in a term), from their own eigenvectors, and that support; (None, None)
+        when the inverse iteration fails (a nearly orthogonal pair of vectors shows as
+        non-finite derivatives instead)."""
         support = np.zeros(self.k, dtype=bool)
         for _, c in terms:
             mag = np.abs(c)
