@@ -824,6 +824,17 @@ class TestSelectedEigenvectors:
             np.abs(np.sort_complex(got) - np.sort_complex(want)).max() < 1e-12 * np.abs(want).max()
         )
 
+    def test_non_finite_entries_raise_as_numpys_eig_does(self):
+        # zhseqr reports no convergence (its tests on NaN all fail), so evaluate returns
+        # inf, as for numpy's eig, rather than NaN eigenvalues
+        from lapform.gains import _hessenberg
+
+        a = self.near_defective()
+        a[3, 4] = np.nan
+        for solve in (np.linalg.eig, _hessenberg.Spectrum):
+            with pytest.raises(np.linalg.LinAlgError):
+                solve(a)
+
     def test_derivatives_are_accurate_where_x_is_ill_conditioned(self):
         # a seeded 43-follower block at D = 10·I, whose eigenvector matrix has κ(X) ~
         # 1e12: the rows of X⁻¹ put an error of 2e-5 to 1e-4 into the derivatives of the
