@@ -58,11 +58,12 @@ SECTOR_PULL = 0.1
 SELECT_RTOL = 1e-16
 #: The derivatives come from the chosen eigenvalues' own eigenvectors
 #: (:mod:`._hessenberg`) on blocks of at least SELECTED_MIN_FOLLOWERS followers, at
-#: temperatures up to SELECTED_MAX_TEMPERATURE (the polish; the screening's soft-min
-#: weights every eigenvalue, where numpy's eig is cheaper than inverse iteration for
-#: each). Per evaluation, at the polish's ~20 weighted eigenvalues: 14.0 ms against
-#: 20.4 ms at 93 followers, 2.8 ms against 3.6 ms at 43; at 19 followers the calls
-#: through ctypes cost more than they save (0.68 ms against 0.57 ms per evaluation).
+#: temperatures up to SELECTED_MAX_TEMPERATURE (the polish). Per evaluation, at the
+#: polish's ~20 weighted eigenvalues: 14.0 ms against 20.4 ms at 93 followers, 2.8 ms
+#: against 3.6 ms at 43; at 19 followers the calls through ctypes cost more than they
+#: save (0.57 ms against 0.44 ms). At the screening's temperatures nearly every
+#: eigenvalue is weighted and the two cost about the same (19.1 against 20.5 ms at 93
+#: followers, 3.9 against 3.7 ms at 43), so the screening keeps numpy's eig.
 SELECTED_MIN_FOLLOWERS = 32
 SELECTED_MAX_TEMPERATURE = 0.004
 
