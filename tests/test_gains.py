@@ -935,3 +935,67 @@ class TestSelectedEigenvectors:
         neg_v, neg_g, value, _ = f.evaluate(x)
         assert neg_v == np.inf and not neg_g.any()
         assert value == pytest.approx(np.linalg.eigvals(f.d_of(x)[:, None] * a).real.min())
+
+    def test_lazy_gradient_is_the_eager_one(self, monkeypatch):
+        # the line search asks for a trial's gradient only after its value passes: the
+        # deferred gradient is the eager one bit for bit, and a failed inverse iteration
+        # still reads as −V = inf
+        from lapform.gains import _bfgs, _hessenberg
+        from lapform.gains._region import Region
+
+        rng = np.random.default_rng(4)
+        a = rng.normal(size=(40, 40)) + 1j * rng.normal(size=(40, 40))
+        for region in (Region(), Region(delay=0.01, damping=3.0)):
+            f = _bfgs.Objective(a, 10.0, region, max_evals=10, deadline=np.inf)
+            f.tau, f.rel, f.selected = 0.05, 0.004, True
+            x = np.r_[np.full(40, 1.1), 2 * np.pi * rng.random(40)]
+            eager = f.evaluate(x)
+            neg_v, pending, value, _ = f.evaluate(x, lazy=True)
+            assert callable(pending) and neg_v == eager[0] and value == eager[2]
+            fn, gn = _bfgs.resolve(neg_v, pending)
+            assert fn == eager[0] and np.array_equal(gn, eager[1])
+        monkeypatch.setattr(_hessenberg.Spectrum, "vectors", lambda self, select: None)
+        neg_v, pending, _, _ = f.evaluate(x, lazy=True)
+        assert np.isfinite(neg_v) and _bfgs.resolve(neg_v, pending)[0] == np.inf
+
+    @pytest.mark.parametrize("workers", [1, 2])
+    def test_lazy_line_search_changes_no_bit(self, monkeypatch, workers):
+        # BFGS with gradients computed only for the trials that pass the sufficient
+        # decrease ends where the eager search ends, and computes far fewer vectors
+        from concurrent.futures import ThreadPoolExecutor
+
+        from lapform.gains import _bfgs, _hessenberg
+        from lapform.gains._region import Region
+
+        rng = np.random.default_rng(8)
+        a = rng.normal(size=(36, 36)) + 1j * rng.normal(size=(36, 36))
+        x0 = np.r_[np.full(36, 0.6), 2 * np.pi * rng.random(36)]
+        calls = []
+        real_vectors = _hessenberg.Spectrum.vectors
+
+        def counting(self, select):
+            calls.append(1)
+            return real_vectors(self, select)
+
+        monkeypatch.setattr(_hessenberg.Spectrum, "vectors", counting)
+
+        def run(lazy):
+            f = _bfgs.Objective(a, 10.0, Region(), max_evals=400, deadline=np.inf)
+            f.tau, f.rel, f.selected = 0.02, 0.004, True
+            if not lazy:
+                eager = f.evaluate
+                f.evaluate = lambda x, lazy=False: eager(x)
+            calls.clear()
+            pool = ThreadPoolExecutor(2) if workers > 1 else None
+            try:
+                x = _bfgs.bfgs(f, x0, 150, pool, workers - 1)
+            finally:
+                if pool is not None:
+                    pool.shutdown()
+            return x, f.best_value, f.evals, len(calls)
+
+        x_lazy, v_lazy, evals_lazy, vec_lazy = run(True)
+        x_eager, v_eager, evals_eager, vec_eager = run(False)
+        assert np.array_equal(x_lazy, x_eager) and v_lazy == v_eager
+        assert evals_lazy == evals_eager == 150
+        assert vec_eager >= 150 and vec_lazy < 0.6 * evals_lazy

@@ -115,9 +115,9 @@ class Objective:
         s = self.region.scale_factor(lam)
         return -math.inf if s is None else m * s
 
-    def __call__(self, x: np.ndarray):
+    def __call__(self, x: np.ndarray, *, lazy: bool = False):
         self._admit()
-        return self._record(self.evaluate(x))
+        return self._record(self.evaluate(x, lazy=lazy))
 
     def take(self, result):
         """Count one evaluation computed ahead by :meth:`evaluate`; keep its best value.
@@ -144,8 +144,16 @@ class Objective:
                 self.best_value, self.best_d = value, d
         return neg_v, neg_g
 
-    def evaluate(self, x: np.ndarray):
-        """(−V, −∇V, true value, d) at x: no side effects, safe on any thread."""
+    def evaluate(self, x: np.ndarray, *, lazy: bool = False):
+        """(−V, −∇V, true value, d) at x: no side effects, safe on any thread.
+
+        With ``lazy`` on the chosen-vector path (``selected``), −∇V is returned as a
+        function of no arguments that computes it (the eigenvectors, about a fifth of an
+        evaluation at 93 followers) and returns None where the inverse iteration fails
+        or the derivatives are not finite: a line-search trial whose value fails the
+        sufficient decrease (most of them: six in seven at 93 followers) never needs it.
+        :func:`resolve` gives what the eager evaluation gives, bit for bit.
+        """
         k = self.k
         e = np.exp(1j * x[k:])
         rho = self.bound * np.sin(x[:k])
@@ -167,21 +175,34 @@ class Objective:
         if spectrum is None and grads is None:
             return math.inf, np.zeros(2 * k), value, d
         v, terms = self._terms(lam)
+        if spectrum is not None and lazy:
+            return -v, lambda: self._selected_neg_gradient(x, d, spectrum, terms), value, d
         if spectrum is not None:
-            grads, support = self._selected_gradients(spectrum, terms)
-            if grads is None:
-                return math.inf, np.zeros(2 * k), value, d
-            terms = [(factor, c[support]) for factor, c in terms]
+            neg_g = self._selected_neg_gradient(x, d, spectrum, terms)
+            return (math.inf, np.zeros(2 * k), value, d) if neg_g is None else (-v, neg_g, value, d)
+        return -v, self._neg_gradient(x, d, grads, terms), value, d
+
+    def _selected_neg_gradient(self, x, d, spectrum, terms):
+        """−∇V from the chosen eigenvalues' own vectors; None where they fail."""
+        grads, support = self._selected_gradients(spectrum, terms)
+        if grads is None:
+            return None
+        terms = [(factor, c[support]) for factor, c in terms]
+        neg_g = self._neg_gradient(x, d, grads, terms)
+        return neg_g if np.all(np.isfinite(neg_g)) else None
+
+    def _neg_gradient(self, x, d, grads, terms):
+        """−∇V over x = (u, φ) from G and the gradient's terms."""
+        k = self.k
+        e = np.exp(1j * x[k:])
         # ∇V = Σ factor·G·c over the terms, in the order of their formula
         (f0, c0), *rest = terms
         g = grads @ c0 if f0 is None else f0 * (grads @ c0)
         for factor, c in rest:
             g = g + factor * (grads @ c)
-        if spectrum is not None and not np.all(np.isfinite(g)):
-            return math.inf, np.zeros(2 * k), value, d
         gu = self.bound * np.cos(x[:k]) * (g * e).real
         gp = -(g * d).imag
-        return -v, -np.concatenate([gu, gp]), value, d
+        return -np.concatenate([gu, gp])
 
     def _terms(self, lam):
         """V and its gradient's terms [(factor, c)]: ∇V = Σ factor·G·c, with c the
@@ -275,6 +296,15 @@ def _softmin(values: np.ndarray, tau: float) -> tuple[float, np.ndarray]:
     return m - tau * math.log(s), z / s
 
 
+def resolve(fn: float, gn) -> tuple[float, np.ndarray]:
+    """(−V, −∇V) of a lazy evaluation (see :meth:`Objective.evaluate`): the gradient
+    computed now, and −V = inf where it fails, as the eager evaluation returns."""
+    if not callable(gn):
+        return fn, gn
+    neg_g = gn()
+    return (math.inf, np.zeros(0)) if neg_g is None else (fn, neg_g)
+
+
 def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0) -> np.ndarray:
     """BFGS with the Lewis-Overton weak-Wolfe bisection line search, ``max_evals`` calls.
 
@@ -286,6 +316,8 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     (almost every rejection on these objectives is one: 1996 of 2006 over a 43-follower
     design, 5.2 trials per line search). Only the trials the sequential search uses are
     counted and taken, so the result is the same bit for bit; the others cost CPU only.
+    A trial's gradient is computed only when its value passes the sufficient decrease
+    (lazily, on the chosen-vector path), which changes no bit either.
     """
     stop_at = f.evals + max_evals
     fx, gx = f(x)
@@ -308,15 +340,17 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
                 break
             xn = x + t * p
             if pool is None:
-                fn, gn = f(xn)
+                fn, gn = f(xn, lazy=True)
             else:
-                job = ahead_of.pop(t, None) or pool.submit(f.evaluate, xn)
+                job = ahead_of.pop(t, None) or pool.submit(f.evaluate, xn, lazy=True)
                 nxt = t
                 for _ in range(ahead):
                     nxt = 0.5 * (lo + nxt)  # the trial after a failed decrease
                     if nxt not in ahead_of:
-                        ahead_of[nxt] = pool.submit(f.evaluate, x + nxt * p)
+                        ahead_of[nxt] = pool.submit(f.evaluate, x + nxt * p, lazy=True)
                 fn, gn = f.take(job.result())
+            if fn <= fx + 1e-4 * t * slope:
+                fn, gn = resolve(fn, gn)
             if not fn <= fx + 1e-4 * t * slope:
                 hi = t
             elif float(gn @ p) < 0.9 * slope:
