@@ -633,7 +633,7 @@ def _random_block(k, seed):
     return a * (rng.random((k, k)) < 0.4) + np.diag(rng.normal(size=k) + 1j * rng.normal(size=k))
 
 
-@pytest.mark.parametrize("shares", [None, (0.85, 0.10, 0.05)])
+@pytest.mark.parametrize("shares", [None, (0.85, 0.10, 0.05), (0.98, 0.01, 0.01)])
 def test_polish_keeps_to_the_count_and_reports_a_true_margin(shares):
     import math
 

@@ -96,10 +96,14 @@ SMALL_BLOCK_SURVIVORS = 2
 #: default margins rose by 16 % on average (3.654 to 4.234; seed 0: 3.433 to 3.799) and
 #: on three 120-robot teams by 7 % (2.301 to 2.454). On 30-robot teams (19-follower
 #: blocks, whose first polish stage ends by itself) a 25 % screening lost 5 % against
-#: 40 %, so small blocks keep 40 %.
+#: 40 %, so small blocks keep 40 %. The later temperatures gain little: on a 120-robot
+#: team the 0.001 and 0 stages of (0.85, 0.10, 0.05) raised the margin by nothing, and
+#: with (0.98, 0.01, 0.01) no seeded team designed lower and most higher (8 teams: n =
+#: 30 mean 5.523 to 5.534, n = 60 4.5425 to 4.5589; 3 teams at n = 120: 2.475 to 2.510;
+#: 4 teams at n = 60 with delay 0.05: 3.040 to 3.064, damping 2: 3.449 to 3.461).
 SCREEN_SHARE = 0.25
 SCREEN_SHARE_SMALL = 0.4
-POLISH_SHARES = (0.85, 0.10, 0.05)
+POLISH_SHARES = (0.98, 0.01, 0.01)
 
 
 #: Most eigen-decompositions of the Gauss-Newton steps that move the design without a
