@@ -76,9 +76,11 @@ def default_starts(k: int) -> int:
 FRAGILE_MARGIN = 1e-8
 
 #: Followers above which the trust-region LP polish is skipped: each of its steps is an
-#: LP of 8k + 1 rows in 2k variables, 3 s at k = 816 from D = bound·I (and over 20 s from
-#: a nested Ballantine design, whose gains span many decades), for no measured gain.
-SLP_MAX_FOLLOWERS = 300
+#: LP of 8k + 1 rows in 2k variables. After BFGS it raised no margin measurably: on
+#: eight seeded 60-robot teams (blocks of 36-49 followers) it accepted no step, and on
+#: eight 45-robot teams one, by 1.3e-5; on blocks of 34 to 93 followers it cost 0.2-0.9 s
+#: a design. Below, it is cheap (0.1-0.2 s) and gained up to 0.004 on 30-robot teams.
+SLP_MAX_FOLLOWERS = 31
 
 
 #: Screened starts polished on blocks below PARALLEL_MIN_FOLLOWERS followers: the second
