@@ -176,25 +176,24 @@ class Objective:
             return math.inf, np.zeros(2 * k), value, d
         v, terms = self._terms(lam)
         if spectrum is not None and lazy:
-            return -v, lambda: self._selected_neg_gradient(x, d, spectrum, terms), value, d
+            return -v, lambda: self._selected_neg_gradient(x, e, d, spectrum, terms), value, d
         if spectrum is not None:
-            neg_g = self._selected_neg_gradient(x, d, spectrum, terms)
+            neg_g = self._selected_neg_gradient(x, e, d, spectrum, terms)
             return (math.inf, np.zeros(2 * k), value, d) if neg_g is None else (-v, neg_g, value, d)
-        return -v, self._neg_gradient(x, d, grads, terms), value, d
+        return -v, self._neg_gradient(x, e, d, grads, terms), value, d
 
-    def _selected_neg_gradient(self, x, d, spectrum, terms):
+    def _selected_neg_gradient(self, x, e, d, spectrum, terms):
         """−∇V from the chosen eigenvalues' own vectors; None where they fail."""
         grads, support = self._selected_gradients(spectrum, terms)
         if grads is None:
             return None
         terms = [(factor, c[support]) for factor, c in terms]
-        neg_g = self._neg_gradient(x, d, grads, terms)
+        neg_g = self._neg_gradient(x, e, d, grads, terms)
         return neg_g if np.all(np.isfinite(neg_g)) else None
 
-    def _neg_gradient(self, x, d, grads, terms):
-        """−∇V over x = (u, φ) from G and the gradient's terms."""
+    def _neg_gradient(self, x, e, d, grads, terms):
+        """−∇V over x = (u, φ) from G and the gradient's terms (e = e^{jφ}, d = d(x))."""
         k = self.k
-        e = np.exp(1j * x[k:])
         # ∇V = Σ factor·G·c over the terms, in the order of their formula
         (f0, c0), *rest = terms
         g = grads @ c0 if f0 is None else f0 * (grads @ c0)
