@@ -999,3 +999,24 @@ class TestSelectedEigenvectors:
         assert np.array_equal(x_lazy, x_eager) and v_lazy == v_eager
         assert evals_lazy == evals_eager == 150
         assert vec_eager >= 150 and vec_lazy < 0.6 * evals_lazy
+
+
+@pytest.mark.parametrize("k", [40, 70])
+def test_random_starts_centre_on_the_conjugate_phase_only_on_large_blocks(k):
+    from lapform.gains import _design
+
+    a = _random_block(k, 5)
+    starts = _design._random_starts(a, 10.0, 6, np.random.default_rng(3))
+    again = _design._random_starts(a, 10.0, 6, np.random.default_rng(3))
+    assert len(starts) == 6
+    assert all(np.array_equal(s, t) for s, t in zip(starts, again, strict=True))
+    for s in starts:
+        assert np.allclose(np.abs(s), 5.0, rtol=1e-14)
+    # mean resultant length of arg(d_i L_ii): exp(-σ²/2) = 0.88 for phases spread
+    # σ = 0.5 about the conjugate phase, about 1/sqrt(6k) for uniform ones
+    rotated = np.concatenate([s * np.diagonal(a) for s in starts])
+    resultant = abs(np.mean(rotated / np.abs(rotated)))
+    if k >= _design.CENTRED_MIN_FOLLOWERS:
+        assert resultant == pytest.approx(np.exp(-(_design.CENTRED_SPREAD**2) / 2), abs=0.05)
+    else:
+        assert resultant < 0.15

@@ -25,6 +25,17 @@ METHODS = ("auto", "ballantine", "nlp", "sdp")
 NLP_SOLVERS = ("bfgs", "ipopt")
 #: Random starting points of ``"nlp"`` besides the constructive candidates.
 DEFAULT_STARTS = 6
+#: Followers from which the random starts centre their phases on the conjugate phase
+#: (d_i L_ii real), spread CENTRED_SPREAD rad: there the default effort falls with k and
+#: a start with uniform phases is far from stable for its short screening. On eighteen
+#: seeded teams of 90, 120 and 150 robots (blocks of 56-122 followers) the mean margin
+#: rose 6.4 % (47.23 to 50.24 in sum; nine higher, three lower, six equal, where a
+#: constructive start won): n = 90 +6.7 %, none lower; n = 120 +11 % (spreads 0.3 and
+#: 0.8 gave +8.7 % and +9.2 %); n = 150 -0.9 %. On eight 60-robot teams (43-49
+#: followers) the same starts lost 4.4 % (4.559 to 4.357), so smaller blocks keep
+#: uniform phases. Alternating the two kinds gave +3.4 % over the eighteen.
+CENTRED_MIN_FOLLOWERS = 64
+CENTRED_SPREAD = 0.5
 #: Most random starting points accepted (each one is built before the search starts).
 MAX_STARTS = 10_000
 #: Relative distance kept from the region's boundary when D is scaled into it.
@@ -304,7 +315,8 @@ def design_gains(
         that with a damping sector the design without it does not meet (see Notes).
     starts : int, optional
         Random starting points of ``"nlp"`` besides the constructive candidates (default
-        6, none above 200 followers).
+        6, none above 200 followers): half the bound in modulus, with uniform phases
+        below 64 followers and phases about the conjugate phase's above.
     delay, sample_period, damping, max_modulus : float, optional
         The deployment region (see :class:`~lapform.gains.Region`): τ and h in seconds,
         the slope c, ρ in 1/s; each from 1e-12 to 1e12.
@@ -749,7 +761,7 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
     if method in ("nlp", "auto"):
         rng = np.random.default_rng(seed)
         starts = default_starts(k) if starts is None else starts
-        randoms = [0.5 * bound * np.exp(2j * np.pi * rng.random(k)) for _ in range(starts)]
+        randoms = _random_starts(a, bound, starts, rng)
         pts = _start_points(a, points, candidates) + randoms
         budget = default_effort(k) if effort is None else effort
         if nlp_solver == "bfgs":
@@ -909,6 +921,20 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
         notes=tuple(notes),
         **limits,
     )
+
+
+def _random_starts(a, bound: float, count: int, rng) -> list:
+    """``count`` random starts of ``"nlp"``, |d_i| = bound/2: uniform phases below
+    CENTRED_MIN_FOLLOWERS followers, above it phases spread CENTRED_SPREAD (rad, normal)
+    around the conjugate phase's, which makes the diagonal of D_f L_ff real."""
+    k = a.shape[0]
+    if k < CENTRED_MIN_FOLLOWERS:
+        return [0.5 * bound * np.exp(2j * np.pi * rng.random(k)) for _ in range(count)]
+    centre = -np.angle(np.diagonal(a))
+    return [
+        0.5 * bound * np.exp(1j * (centre + CENTRED_SPREAD * rng.standard_normal(k)))
+        for _ in range(count)
+    ]
 
 
 def _start_points(a, points, values) -> list:
