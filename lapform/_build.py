@@ -124,9 +124,20 @@ def build_system(scenario, *, design_gains: bool | None = None) -> SystemBuild:
 
 
 def _scenario(scenario):
+    import os
+
+    from ._validation import _given
     from .scenario import Scenario, load_scenario
 
-    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if isinstance(scenario, Scenario):
+        return scenario
+    if not isinstance(scenario, (str, os.PathLike)):
+        raise InputError(
+            f"expected a Scenario, a scenario file path or a built-in scenario name, got "
+            f"{_given(scenario)}; a Laplacian with its gains is "
+            f"lapform.FormationSystem(L, gains, H)"
+        )
+    return load_scenario(scenario)
 
 
 def _weights(scenario) -> tuple[object, object, tuple[str, ...]]:

@@ -41,7 +41,10 @@ def as_bool(value, name: str) -> bool:
 
 
 def _given(value) -> str:
-    """``value`` as the message shows it: its repr and, when that is ambiguous, its type."""
+    """``value`` as the message shows it: its repr and, when that is ambiguous, its type;
+    an array by its shape and dtype."""
+    if isinstance(value, np.ndarray) and value.ndim > 0:
+        return f"a {' x '.join(map(str, value.shape))} array of {value.dtype}"
     text = repr(value)
     if len(text) > 60:
         text = text[:57] + "..."

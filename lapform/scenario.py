@@ -354,7 +354,6 @@ def _read(path) -> tuple[str, str, Path]:
     if not isinstance(path, (str, os.PathLike)):
         raise ScenarioError(
             f"expected a file path or a built-in scenario name, got {_given(path)}",
-            source=str(path),
         )
     p, source = Path(path), os.fspath(path)
     if p.is_dir():

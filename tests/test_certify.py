@@ -964,3 +964,15 @@ def test_long_exact_proofs_are_announced_with_their_estimate(monkeypatch):
     with pytest.warns(lapform.LapformWarning, match=r"exact proof of 4 followers is estimated"):
         cert = certify(design("paper-six"), exact=True)
     assert cert.exact_ok
+
+
+def test_a_bare_laplacian_is_refused_with_the_way_to_certify_it():
+    lap = lapform.build_system("paper-six").laplacian
+    for value, shown in ((lap.dense(), "a 6 x 6 array of complex128"), (3, "got 3")):
+        with pytest.raises(lapform.InputError) as err:
+            lapform.certify(value)
+        text = str(err.value)
+        assert shown in text and "lapform.FormationSystem(L, gains, H)" in text
+        assert "\n" not in text
+    with pytest.raises(lapform.ScenarioError, match=r"got a 6 x 6 array of complex128$"):
+        lapform.load_scenario(lap.dense())
