@@ -373,6 +373,32 @@ def followers_of(n: int, leaders: tuple[int, int]) -> np.ndarray:
     return np.flatnonzero(mask)
 
 
+#: Largest |row sum| of a Laplacian, relative to max(1, its largest |entry|).
+ROW_SUM_TOL = 1e-8
+
+
+def check_row_sums(mat, name: str = "L") -> None:
+    """Raise InputError unless every row of the Laplacian ``mat`` (a dense array or a
+    scipy.sparse matrix) sums to zero within ROW_SUM_TOL: ``name``·1 = 0."""
+    if hasattr(mat, "tocsr"):  # scipy.sparse, without importing it here
+        mat = mat.tocsr()
+        sums = np.asarray(mat.sum(axis=1)).ravel()
+        diag = mat.diagonal()
+        largest = float(np.abs(mat.data).max()) if mat.nnz else 0.0
+    else:
+        sums = mat.sum(axis=1)
+        diag = np.diagonal(mat)
+        largest = float(np.abs(mat).max()) if mat.size else 0.0
+    if sums.size and np.abs(sums).max() > ROW_SUM_TOL * max(1.0, largest):
+        i = int(np.argmax(np.abs(sums)))
+        raise InputError(
+            f"row {i} of {name} does not sum to zero: the diagonal is {diag[i]:.6g} but "
+            f"the off-diagonal weights sum to {diag[i] - sums[i]:.6g}, so {name}·1 ≠ 0 "
+            f"and {name} is not a Laplacian; set {name}[{i},{i}] to minus the sum of the "
+            f"row's off-diagonal entries"
+        )
+
+
 def row_nonzero(mat, r: int) -> bool:
     """Whether row ``r`` of a dense array or a scipy.sparse matrix has a nonzero entry."""
     if hasattr(mat, "tocsr"):  # scipy.sparse, without importing it here

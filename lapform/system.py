@@ -18,7 +18,13 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from ._validation import as_complex_vector, as_leaders, followers_of, row_nonzero
+from ._validation import (
+    as_complex_vector,
+    as_leaders,
+    check_row_sums,
+    followers_of,
+    row_nonzero,
+)
 from .exceptions import InputError
 
 __all__ = ["DENSE_SYSTEM_MAX", "FormationSystem", "design", "realify"]
@@ -173,6 +179,8 @@ class FormationSystem:
         for r in lead:
             if row_nonzero(mat, r):
                 raise InputError(f"row {r} of L is nonzero, but {r} is a leader; zero it")
+        if lap_obj is None:
+            check_row_sums(mat, "L")
 
         design = gains if isinstance(gains, GainDesign) else None
         d = as_complex_vector(
@@ -199,11 +207,7 @@ class FormationSystem:
         for r in lead:
             if row_nonzero(h, r):
                 raise InputError(f"row {r} of H is nonzero, but {r} is a leader; zero it")
-        sums = np.abs(np.asarray(h.sum(axis=1)).ravel())
-        scale = float(np.abs(h.data).max()) if sparse and h.nnz else float(np.abs(h).max())
-        if sums.max() > 1e-9 * max(1.0, scale):
-            i = int(np.argmax(sums))
-            raise InputError(f"row {i} of H does not sum to zero; H must be a Laplacian")
+        check_row_sums(h, "H")
 
         for name, value in (
             ("L", mat),

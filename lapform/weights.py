@@ -22,7 +22,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._validation import as_float, as_leaders, followers_of
+from ._validation import as_float, as_leaders, check_row_sums, followers_of
 from .exceptions import (
     DegenerateDesignError,
     GraphConditionError,
@@ -889,18 +889,8 @@ def laplacian_from_matrix(matrix, formation=None, *, leaders=(0, 1)) -> ComplexL
                 f"row {r} of the Laplacian is nonzero, but {r} is a leader and leaders receive "
                 f"nothing; zero the row or choose other leaders"
             )
+    check_row_sums(mat, "L")
     weights = -vals
-    sums = np.zeros(n, dtype=complex)
-    np.add.at(sums, rows, weights)
-    scale = max(1.0, float(np.max(np.abs(weights))) if weights.size else 1.0)
-    mismatch = np.abs(diag - sums)
-    if np.any(mismatch > RESIDUAL_TOL * scale * 10):
-        i = int(np.argmax(mismatch))
-        raise InputError(
-            f"row {i}: the diagonal is {diag[i]:.6g} but the off-diagonal weights sum to "
-            f"{sums[i]:.6g}, so L·1 ≠ 0; set L[{i},{i}] to minus the sum of the row's "
-            f"off-diagonal entries"
-        )
     g = EdgeList(n, cols.astype(np.int64), rows.astype(np.int64))
     lap = ComplexLaplacian(g, weights.astype(complex), leaders, None, "matrix")
     if formation is None:

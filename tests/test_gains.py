@@ -428,6 +428,7 @@ class TestDeployment:
         path += quad(mphi, kink, np.inf, epsabs=0, epsrel=1e-12, limit=200)[0]
         lap = np.zeros((4, 4), dtype=complex)
         lap[2:, 2:] = [[lam, b], [0, lam]]
+        lap[2:, 0] = -lap[2:, 2:].sum(axis=1)  # L·1 = 0: a Laplacian with this L_ff
         lim = lapform.deployment_limits(lap, [1, 1])
         assert lim.transient_norm == "2"
         # documented accuracy: the refined peak to 1e-6, the path to 2e-4 at a kink
@@ -585,7 +586,7 @@ def test_block_triangular_teams_are_designed_block_by_block():
         sub = lap[np.ix_([0, 1, *range(lo, hi)], [0, 1, *range(lo, hi)])].copy()
         np.fill_diagonal(sub, 0)
         sub[2:, 2:] = lap[lo:hi, lo:hi] - np.diag(np.diag(lap[lo:hi, lo:hi]))
-        sub[2:, 0] = -np.diag(lap[lo:hi, lo:hi]) - sub[2:, 2:].sum(axis=1)
+        sub[2:, 0] = -np.diag(lap[lo:hi, lo:hi]) - sub[2:, 1:].sum(axis=1)
         sub[np.arange(2, sub.shape[0]), np.arange(2, sub.shape[0])] = np.diag(lap[lo:hi, lo:hi])
         alone = lapform.design_gains(sub, bound=5.0)
         np.testing.assert_array_equal(g.d[lo:hi], alone.d[2:])
@@ -1020,3 +1021,26 @@ def test_random_starts_centre_on_the_conjugate_phase_only_on_large_blocks(k):
         assert resultant == pytest.approx(np.exp(-(_design.CENTRED_SPREAD**2) / 2), abs=0.05)
     else:
         assert resultant < 0.15
+
+
+_NOT_A_LAPLACIAN_CALLS = {
+    "design_gains": lambda m, d: lapform.design_gains(m, bound=4),
+    "sparse design_gains": lambda m, d: lapform.design_gains(sp.csr_array(m), bound=4),
+    "deployment_limits": lambda m, d: lapform.deployment_limits(m, d),
+    "formation_margin": lambda m, d: lapform.formation_margin(m, d),
+    "FormationSystem": lambda m, d: lapform.FormationSystem(m, d, np.zeros((6, 6))),
+}
+
+
+@pytest.mark.parametrize("call", _NOT_A_LAPLACIAN_CALLS.values(), ids=_NOT_A_LAPLACIAN_CALLS)
+def test_a_matrix_whose_rows_do_not_sum_to_zero_is_not_a_laplacian(call):
+    build = lapform.build_system("paper-six")
+    lap, d = np.asarray(build.laplacian.dense()), np.asarray(build.gains)
+    bad = lap.copy()
+    bad[3, 3] += 1e-6  # L·1 = 0 broken far above rounding (1e-8 of the largest entry)
+    with pytest.raises(lapform.InputError, match=r"row 3 of L does not sum to zero.*L\[3,3\]"):
+        call(bad, d)
+    call(lap, d)  # the Laplacian itself passes
+    near = lap.copy()
+    near[3, 3] *= 1 + 1e-12  # rounding of the diagonal is not an error
+    call(near, d)

@@ -382,7 +382,7 @@ def test_a_string_where_a_table_belongs(tmp_path):
             '["0", "-4j", "4+4j", "-4", "0", "0"]',
             '["0", "-4j", "5", "-4", "0", "0"]',
             "graph.position_laplacian",
-            r"row 2: .*L·1 ≠ 0",
+            r"row 2 of L does not sum to zero: .*L·1 ≠ 0",
         ),
         (
             "[0, 0, 0, 0, 0, 0],\n    [0, -1",

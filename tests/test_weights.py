@@ -83,7 +83,7 @@ class TestPaperMatrices:
             laplacian_from_matrix(np.roll(mat, 2, axis=0))
         bad = mat.copy()
         bad[2, 2] += 1
-        with pytest.raises(InputError, match="row 2: the diagonal"):
+        with pytest.raises(InputError, match="row 2 of L does not sum to zero: the diagonal"):
             laplacian_from_matrix(bad)
         with pytest.raises(InputError, match="square"):
             laplacian_from_matrix(mat[:, :5])

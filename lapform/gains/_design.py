@@ -358,7 +358,7 @@ def design_gains(
         condition and the best value reached), or no stabilising D at all.
     InputError
         Unknown method, bad bound, region or counts, malformed Laplacian (a plain matrix
-        whose leader rows are not zero among them).
+        whose leader rows are not zero or whose rows do not sum to zero among them).
 
     Notes
     -----

@@ -415,7 +415,7 @@ def deployment_limits(
     ------
     InputError
         The loop is not stable (its limits are undefined), or malformed input (such as a
-        plain matrix whose leader rows are not zero).
+        plain matrix whose leader rows are not zero, or whose rows do not sum to zero).
 
     Notes
     -----

@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .._validation import as_complex_vector, as_leaders, followers_of, row_nonzero
+from .._validation import (
+    as_complex_vector,
+    as_leaders,
+    check_row_sums,
+    followers_of,
+    row_nonzero,
+)
 from ..exceptions import InputError
 
 __all__ = ["follower_block", "formation_margin", "gain_spectrum"]
@@ -36,8 +42,9 @@ def follower_block(
     ------
     InputError
         A matrix that is not square and numeric, has non-finite entries or a largest
-        entry outside ENTRY_RANGE, or has a nonzero leader row (the leaders receive
-        nothing, so their rows of L are zero).
+        entry outside ENTRY_RANGE, has a nonzero leader row (the leaders receive
+        nothing, so their rows of L are zero), or a row that does not sum to zero
+        (L·1 ≠ 0).
 
     Returns
     -------
@@ -84,6 +91,7 @@ def follower_block(
                 f"row {r} of the Laplacian is nonzero, but {r} is a leader and leaders "
                 f"receive nothing; zero the row or choose other leaders"
             )
+    check_row_sums(mat if sp.issparse(mat) else values, "L")
     f = followers_of(mat.shape[0], leaders)
     if sparse:
         mat = sp.csr_array(mat, dtype=complex)
