@@ -199,6 +199,7 @@ class TestErrors:
             (np.eye(3), "H must be 6 x 6 like L"),
             (np.ones((6, 6)), "row 0 of H is nonzero, but 0 is a leader"),
             (np.full((6, 6), np.nan), "H has non-finite entries"),
+            (np.diag([0, 0, 1, 1, 1, 1.0]), r"row 2 of H does not sum to zero.*H\[2,2\]"),
         ],
     )
     def test_bad_velocity_laplacian(self, h, match):

@@ -1049,7 +1049,7 @@ def _velocity_block(h, n: int, leaders):
             f"velocity_laplacian: H must be {n} x {n} like L (one row per agent), got {shape}"
         )
     try:
-        hff, _, _ = follower_block(h, leaders, sparse=True)
+        hff, _, _ = follower_block(h, leaders, sparse=True, name="H")
     except InputError as err:
         raise InputError(f"velocity_laplacian: {str(err).replace('the Laplacian', 'H')}") from None
     return hff

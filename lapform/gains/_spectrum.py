@@ -24,7 +24,7 @@ ENTRY_RANGE = (1e-50, 1e50)
 
 
 def follower_block(
-    laplacian, leaders=None, *, sparse: bool = False
+    laplacian, leaders=None, *, sparse: bool = False, name: str = "L"
 ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     """``(L_ff, followers, leaders)`` from a ComplexLaplacian or a plain ``(n, n)`` matrix.
 
@@ -37,6 +37,8 @@ def follower_block(
     sparse : bool
         Return L_ff as a ``scipy.sparse`` CSR array (never densified) instead of a dense
         array.
+    name : str
+        What the messages call the matrix (``"H"`` for a velocity Laplacian).
 
     Raises
     ------
@@ -91,7 +93,7 @@ def follower_block(
                 f"row {r} of the Laplacian is nonzero, but {r} is a leader and leaders "
                 f"receive nothing; zero the row or choose other leaders"
             )
-    check_row_sums(mat if sp.issparse(mat) else values, "L")
+    check_row_sums(mat if sp.issparse(mat) else values, name)
     f = followers_of(mat.shape[0], leaders)
     if sparse:
         mat = sp.csr_array(mat, dtype=complex)
