@@ -27,13 +27,15 @@ NLP_SOLVERS = ("bfgs", "ipopt")
 DEFAULT_STARTS = 6
 #: Followers from which the random starts centre their phases on the conjugate phase
 #: (d_i L_ii real), spread CENTRED_SPREAD rad: there the default effort falls with k and
-#: a start with uniform phases is far from stable for its short screening. On eighteen
-#: seeded teams of 90, 120 and 150 robots (blocks of 56-122 followers) the mean margin
-#: rose 6.4 % (47.23 to 50.24 in sum; nine higher, three lower, six equal, where a
-#: constructive start won): n = 90 +6.7 %, none lower; n = 120 +11 % (spreads 0.3 and
-#: 0.8 gave +8.7 % and +9.2 %); n = 150 -0.9 %. On eight 60-robot teams (43-49
-#: followers) the same starts lost 4.4 % (4.559 to 4.357), so smaller blocks keep
-#: uniform phases. Alternating the two kinds gave +3.4 % over the eighteen.
+#: a start with uniform phases is far from stable for its short screening. On 24 seeded
+#: teams of 90, 120 and 150 robots (blocks of 56-122 followers) the mean margin rose
+#: 5.5 % (62.58 to 66.01 in sum; ten higher, six lower, eight equal, where a
+#: constructive start won; the gains reach +0.78 and +1.01, the losses -0.45): n = 90
+#: +6.7 % (six teams, none lower), n = 120 +7.0 % (twelve teams; on six of them spreads
+#: 0.3 and 0.8 gave +8.7 % and +9.2 % against +11 % for 0.5), n = 150 -0.9 % (six
+#: teams). On eight 60-robot teams (43-49 followers) the same starts lost 4.4 % (4.559
+#: to 4.357), so smaller blocks keep uniform phases. Alternating the two kinds gave
+#: +3.4 % over eighteen of the teams.
 CENTRED_MIN_FOLLOWERS = 64
 CENTRED_SPREAD = 0.5
 #: Most random starting points accepted (each one is built before the search starts).
