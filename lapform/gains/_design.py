@@ -1053,7 +1053,7 @@ def _velocity_block(h, n: int, leaders):
     try:
         hff, _, _ = follower_block(h, leaders, sparse=True, name="H")
     except InputError as err:
-        raise InputError(f"velocity_laplacian: {str(err).replace('the Laplacian', 'H')}") from None
+        raise InputError(f"velocity_laplacian: {err}") from None
     return hff
 
 

@@ -38,7 +38,8 @@ def follower_block(
         Return L_ff as a ``scipy.sparse`` CSR array (never densified) instead of a dense
         array.
     name : str
-        What the messages call the matrix (``"H"`` for a velocity Laplacian).
+        What the messages call the matrix: "the Laplacian" for ``"L"``, else ``name``
+        (``"H"`` for a velocity Laplacian).
 
     Raises
     ------
@@ -67,6 +68,7 @@ def follower_block(
         else:
             ff = (ff.toarray() if sp.issparse(ff) else np.asarray(ff)).astype(complex)
         return _in_range(ff), laplacian.followers, laplacian.leaders
+    noun = "the Laplacian" if name == "L" else name
     if sp.issparse(laplacian) and sparse:
         mat = sp.csr_array(laplacian)
         values = mat.data
@@ -76,13 +78,11 @@ def follower_block(
     try:
         values = values.astype(complex)
     except (TypeError, ValueError):
-        raise InputError("the Laplacian must be a numeric (complex) matrix") from None
+        raise InputError(f"{noun} must be a numeric (complex) matrix") from None
     if mat.ndim != 2 or mat.shape[0] != mat.shape[1] or mat.shape[0] < 3:
-        raise InputError(
-            f"the Laplacian must be a square (n, n) matrix with n >= 3, got {mat.shape}"
-        )
+        raise InputError(f"{noun} must be a square (n, n) matrix with n >= 3, got {mat.shape}")
     if not np.all(np.isfinite(values)):
-        raise InputError("the Laplacian has non-finite entries")
+        raise InputError(f"{noun} has non-finite entries")
     leaders = as_leaders((0, 1) if leaders is None else leaders, mat.shape[0])
     for r in leaders:
         # a leader that listens to the team makes the loop not block triangular, so the
@@ -90,24 +90,24 @@ def follower_block(
         # laplacian_from_matrix refuse such a matrix too)
         if row_nonzero(mat if sp.issparse(mat) else values, r):
             raise InputError(
-                f"row {r} of the Laplacian is nonzero, but {r} is a leader and leaders "
+                f"row {r} of {noun} is nonzero, but {r} is a leader and leaders "
                 f"receive nothing; zero the row or choose other leaders"
             )
     check_row_sums(mat if sp.issparse(mat) else values, name)
     f = followers_of(mat.shape[0], leaders)
     if sparse:
         mat = sp.csr_array(mat, dtype=complex)
-        return _in_range(sp.csr_array(mat[f][:, f])), f, leaders
-    return _in_range(values[np.ix_(f, f)]), f, leaders
+        return _in_range(sp.csr_array(mat[f][:, f]), noun), f, leaders
+    return _in_range(values[np.ix_(f, f)], noun), f, leaders
 
 
-def _in_range(ff):
+def _in_range(ff, noun: str = "the Laplacian"):
     """``ff``, once its largest |entry| is checked against ENTRY_RANGE (InputError)."""
     values = ff.data if sp.issparse(ff) else ff
     largest = float(np.abs(values).max()) if values.size else 0.0
     if largest > 0 and not ENTRY_RANGE[0] <= largest <= ENTRY_RANGE[1]:
         raise InputError(
-            f"the Laplacian's largest follower entry is {largest:.3g} in magnitude, "
+            f"{noun}'s largest follower entry is {largest:.3g} in magnitude, "
             f"outside [{ENTRY_RANGE[0]:g}, {ENTRY_RANGE[1]:g}], where the powers of its "
             f"spectrum stay finite; rescale its weights (the gains D scale inversely)"
         )
