@@ -373,8 +373,8 @@ def followers_of(n: int, leaders: tuple[int, int]) -> np.ndarray:
     return np.flatnonzero(mask)
 
 
-#: Largest |row sum| of a Laplacian, relative to max(1, its largest |entry|).
-ROW_SUM_TOL = 1e-8
+#: Largest |row sum| of a Laplacian, relative to max(1, its largest off-diagonal |entry|).
+ROW_SUM_TOL = 1e-9
 
 
 def check_row_sums(mat, name: str = "L") -> None:
@@ -384,11 +384,14 @@ def check_row_sums(mat, name: str = "L") -> None:
         mat = mat.tocsr()
         sums = np.asarray(mat.sum(axis=1)).ravel()
         diag = mat.diagonal()
-        largest = float(np.abs(mat.data).max()) if mat.nnz else 0.0
+        coo = mat.tocoo()
+        off = np.abs(coo.data[coo.row != coo.col])
     else:
         sums = mat.sum(axis=1)
         diag = np.diagonal(mat)
-        largest = float(np.abs(mat).max()) if mat.size else 0.0
+        off = np.abs(mat)
+        np.fill_diagonal(off, 0.0)
+    largest = float(off.max()) if off.size else 0.0
     if sums.size and np.abs(sums).max() > ROW_SUM_TOL * max(1.0, largest):
         i = int(np.argmax(np.abs(sums)))
         raise InputError(

@@ -99,6 +99,7 @@ from ._validation import (
     as_leaders,
     as_point,
     check_grid_size,
+    check_row_sums,
 )
 from .exceptions import InputError, ScenarioError
 from .formation import Formation
@@ -566,15 +567,10 @@ def _check_velocity_laplacian(h: np.ndarray, leaders, source: str, key: str) -> 
                 source=source,
                 key=key,
             )
-    sums = np.abs(h.sum(axis=1))
-    if sums.max() > 1e-9 * max(1.0, float(np.abs(h).max())):
-        i = int(np.argmax(sums))
-        raise ScenarioError(
-            f"row {i} sums to {h[i].sum():.6g}, not 0: H is a Laplacian, set H[{i}][{i}] to "
-            f"minus the sum of the row's off-diagonal entries",
-            source=source,
-            key=key,
-        )
+    try:
+        check_row_sums(h, "H")
+    except InputError as err:
+        raise ScenarioError(str(err), source=source, key=key) from None
 
 
 def _build(data: dict, source: str, folder: Path) -> Scenario:

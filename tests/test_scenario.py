@@ -394,7 +394,7 @@ def test_a_string_where_a_table_belongs(tmp_path):
             "[0, -1, 2, -1, 0, 0]",
             "[0, -1, 3, -1, 0, 0]",
             "graph.velocity_laplacian",
-            r"row 2 sums to 1, not 0",
+            r"row 2 of H does not sum to zero: .*H\[2,2\]",
         ),
         ("[gains]", "[weights]\nbound = 2.0\n\n[gains]", "weights.bound", "method = 'socp'"),
         ("min_radius = 2.6", "min_radius = 6", "navigation.min_radius", "exceeds radius"),
