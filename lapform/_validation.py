@@ -381,11 +381,10 @@ def check_row_sums(mat, name: str = "L") -> None:
     """Raise InputError unless every row of the Laplacian ``mat`` (a dense array or a
     scipy.sparse matrix) sums to zero within ROW_SUM_TOL: ``name``·1 = 0."""
     if hasattr(mat, "tocsr"):  # scipy.sparse, without importing it here
-        mat = mat.tocsr()
+        mat = mat.tocoo()
         sums = np.asarray(mat.sum(axis=1)).ravel()
         diag = mat.diagonal()
-        coo = mat.tocoo()
-        off = np.abs(coo.data[coo.row != coo.col])
+        off = np.abs(mat.data[mat.row != mat.col])
     else:
         sums = mat.sum(axis=1)
         diag = np.diagonal(mat)
