@@ -126,6 +126,10 @@ class Unicycle:
 def sampled_limits(system) -> dict[str, float]:
     """The largest stable sample periods of a system's two follower loops.
 
+    ``system`` is a FormationSystem, or a scenario (a Scenario, a scenario file path or a
+    built-in scenario name) that :func:`lapform.design` builds; plain matrices make one
+    with ``lapform.FormationSystem(L, gains, H)``.
+
     Returns ``{"formation": h_M, "velocity": h_H, "max_dt": min}`` with
     h = min 2 Re λ / |λ|² over the eigenvalues of D_f L_ff and H_ff (0 when a loop is
     not stable).
@@ -138,7 +142,10 @@ def sampled_limits(system) -> dict[str, float]:
     """
     from .gains._region import spectrum_limits
     from .gains._spectrum import loop_eigvals
+    from .system import FormationSystem, design
 
+    if not isinstance(system, FormationSystem):
+        system = design(system)
     b = system.blocks()
     h_m = spectrum_limits(loop_eigvals(b["L_ff"], b["D_f"]))["max_sample_period"]
     h_h = spectrum_limits(loop_eigvals(b["H_ff"]))["max_sample_period"]

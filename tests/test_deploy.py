@@ -401,6 +401,10 @@ def test_sampled_loop_diverges_just_above_the_bound(paper):
     s, system = paper
     lim = lapform.sampled_limits(system)
     assert lim["max_dt"] == pytest.approx(0.02295, abs=5e-6)  # the paper's D2
+    # a scenario name builds its system; a bare matrix is refused with the way to build one
+    assert lapform.sampled_limits("paper-six") == lim
+    with pytest.raises(lapform.InputError, match=r"6 x 6 array.*FormationSystem\(L, gains, H\)"):
+        lapform.sampled_limits(np.asarray(system.laplacian.dense()))
     # the loop by hand is the controller's loop (checked where the controller runs)
     dt_ok = 0.01
     ref = Controller(system, dt=dt_ok, leader_velocity=s.leader_velocity).run(
