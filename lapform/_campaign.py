@@ -452,6 +452,10 @@ def load_campaign(path) -> CampaignSpec:
     >>> len(s.cases()), s.cases()[0].id
     (16, 'random-n8-b10-none-s0')
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(
+            f"load_campaign needs a spec file path (str or os.PathLike), got {_given(path)}"
+        )
     source = os.fspath(path)
     p = Path(path)
     if p.is_dir():

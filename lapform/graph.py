@@ -20,8 +20,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from ._validation import as_leaders
-from .exceptions import InvalidGraphError, NotTwoRootedError
+from ._validation import _given, as_int, as_leaders
+from .exceptions import InputError, InvalidGraphError, NotTwoRootedError
 
 __all__ = [
     "EdgeList",
@@ -663,6 +663,8 @@ def random_two_rooted(n: int, *, extra: int = 0, seed=None) -> np.ndarray:
     extra : int
         Number of extra random edges drawn (duplicates of existing edges are dropped).
     seed : int, numpy.random.Generator or None
+        A non-negative integer, or a Generator (which the draw advances); None draws
+        from fresh operating-system entropy.
 
     Examples
     --------
@@ -675,8 +677,18 @@ def random_two_rooted(n: int, *, extra: int = 0, seed=None) -> np.ndarray:
     -----
     Vectorised: O(n + extra) work plus a sort to remove duplicates.
     """
+    n = as_int(n, "n")
     if n < 3:
         raise InvalidGraphError(f"a two-rooted graph with followers needs n >= 3, got {n}")
+    extra = as_int(extra, "extra", minimum=0)
+    if not (seed is None or isinstance(seed, np.random.Generator)):
+        try:
+            seed = as_int(seed, "seed", minimum=0)
+        except InputError:
+            raise InputError(
+                f"seed must be a non-negative integer, a numpy.random.Generator or None, "
+                f"got {_given(seed)}"
+            ) from None
     rng = np.random.default_rng(seed)
     i = np.arange(2, n, dtype=np.int64)
     a = np.floor(rng.random(i.size) * i).astype(np.int64)

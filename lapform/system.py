@@ -19,6 +19,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from ._validation import (
+    _given,
     as_complex_vector,
     as_leaders,
     check_row_sums,
@@ -36,6 +37,8 @@ def realify(mat: np.ndarray) -> np.ndarray:
     It acts on ``[x; y]`` exactly as M acts on ``z = x + jy``.
     """
     mat = np.asarray(mat)
+    if mat.ndim != 2 or not (np.issubdtype(mat.dtype, np.number) or mat.dtype == bool):
+        raise InputError(f"realify needs a numeric 2-D matrix, got {_given(mat)}")
     return np.block([[mat.real, -mat.imag], [mat.imag, mat.real]])
 
 

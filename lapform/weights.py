@@ -22,7 +22,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._validation import as_float, as_leaders, check_row_sums, followers_of
+from ._validation import _given, as_float, as_leaders, check_row_sums, followers_of
 from .exceptions import (
     DegenerateDesignError,
     GraphConditionError,
@@ -908,17 +908,18 @@ def laplacian_from_weights(weights, formation=None, *, n=None, leaders=(0, 1)) -
     ``n`` defaults to the formation's size (or the largest index + 1). Without a
     formation, ξ is solved from the kernel as in :func:`laplacian_from_matrix`.
     """
-    if isinstance(weights, dict):
-        items = [(j, i, w) for (j, i), w in weights.items()]
-    else:
-        items = list(weights)
     try:
+        if isinstance(weights, dict):
+            items = [(j, i, w) for (j, i), w in weights.items()]
+        else:
+            items = list(weights)
         src = np.array([int(t[0]) for t in items], dtype=np.int64)
         dst = np.array([int(t[1]) for t in items], dtype=np.int64)
         vals = np.array([complex(t[2]) for t in items], dtype=complex)
     except (TypeError, ValueError, IndexError):
         raise InputError(
-            "weights must be (j, i, w_ij) triples or a {(j, i): w_ij} mapping"
+            f"weights must be (j, i, w_ij) triples or a {{(j, i): w_ij}} mapping, got "
+            f"{_given(weights)}"
         ) from None
     if n is None and formation is not None:
         n = as_formation(formation).n

@@ -132,6 +132,12 @@ def test_a_bad_spec_is_named(tmp_path, text, message):
     assert str(info.value).startswith(f"{path}: ") and message in str(info.value)
 
 
+@pytest.mark.parametrize("path", [None, 3, ["spec.toml"]])
+def test_a_spec_path_that_is_not_a_path_is_named(path):
+    with pytest.raises(lapform.InputError, match=r"needs a spec file path .* got "):
+        lapform.load_campaign(path)
+
+
 # ---------------------------------------------------------------- the table
 
 

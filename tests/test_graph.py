@@ -261,6 +261,26 @@ def test_large_graph_is_near_linear():
     assert_valid_paths(n, [tuple(e) for e in edges.tolist()], (0, 1), n - 1, r.paths(n - 1))
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n": 10.0}, "n must be an integer, got 10.0"),
+        ({"n": None}, "n must be an integer, got None"),
+        ({"n": 10, "extra": -1}, "extra must be >= 0, got -1"),
+        ({"n": 10, "extra": 2.5}, "extra must be an integer"),
+        ({"n": 10, "seed": -3}, "seed must be a non-negative integer, a numpy.random.Generator"),
+        ({"n": 10, "seed": "x"}, r"seed must be .* got 'x' \(a str\)"),
+    ],
+)
+def test_random_two_rooted_names_a_bad_argument(kwargs, message):
+    with pytest.raises(lapform.InputError, match=message):
+        lapform.random_two_rooted(**kwargs)
+    # numpy integers and a Generator are accepted, and an integer seed reproduces
+    edges = lapform.random_two_rooted(np.int64(10), extra=np.int32(4), seed=np.int64(3))
+    np.testing.assert_array_equal(edges, lapform.random_two_rooted(10, extra=4, seed=3))
+    assert lapform.random_two_rooted(10, seed=np.random.default_rng(2)).shape[1] == 2
+
+
 def test_edge_list_helpers():
     e = EdgeList(4, np.array([0, 1, 2]), np.array([2, 2, 3]))
     assert e.m == 3 and e.in_degree().tolist() == [0, 0, 2, 1]

@@ -38,6 +38,9 @@ def test_realify_acts_like_the_complex_matrix():
     z = rng.normal(size=3) + 1j * rng.normal(size=3)
     out = realify(m) @ np.concatenate([z.real, z.imag])
     np.testing.assert_allclose(out[:3] + 1j * out[3:], m @ z)
+    for bad in (z, "M", [["a", "b"], ["c", "d"]]):
+        with pytest.raises(InputError, match="realify needs a numeric 2-D matrix"):
+            realify(bad)
 
 
 def test_statespace_matches_complex_dynamics(six):

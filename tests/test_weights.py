@@ -93,6 +93,11 @@ class TestPaperMatrices:
         again = laplacian_from_weights(lap.weights, n=6)
         np.testing.assert_allclose(again.dense(), lap.dense())
 
+    @pytest.mark.parametrize("weights", [None, 5, [(0, 1)], {(0,): 1.0}])
+    def test_weights_that_are_not_triples_are_named(self, weights):
+        with pytest.raises(InputError, match=r"\(j, i, w_ij\) triples or .* got "):
+            laplacian_from_weights(weights, n=3)
+
 
 class TestDesign:
     def test_paper_six_graph(self, paper_six):
