@@ -100,8 +100,11 @@ def build_system(scenario, *, design_gains: bool | None = None) -> SystemBuild:
     >>> b.gain_design is None, b.laplacian is b.designed, b.system.n
     (True, False, 5)
     """
+    from ._validation import as_bool
     from .gains import design_gains as run_gain_design
 
+    if design_gains is not None:
+        design_gains = as_bool(design_gains, "design_gains")
     scenario = _scenario(scenario)
     laplacian, designed, notes = _weights(scenario)
     h = _velocity(scenario)

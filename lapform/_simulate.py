@@ -26,7 +26,7 @@ import scipy.linalg
 import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
-from ._validation import as_complex_vector
+from ._validation import _given, as_choice, as_complex_vector
 from .exceptions import InputError, LapformWarning, NumericalError
 from .formation import Formation, SimilarityFit
 
@@ -161,7 +161,12 @@ def _schedule(value, name: str, *, pair: bool):
     width = 2 if pair else 1
 
     def as_row(v):
-        arr = np.atleast_1d(np.asarray(v, dtype=complex if pair else float))
+        try:
+            arr = np.atleast_1d(np.asarray(v, dtype=complex if pair else float))
+        except (TypeError, ValueError):
+            raise InputError(
+                f"{name}: expected a number{' or a pair' if pair else ''}, got {_given(v)}"
+            ) from None
         if arr.size == 1:
             arr = np.repeat(arr, width)
         if arr.shape != (width,):
@@ -177,7 +182,12 @@ def _schedule(value, name: str, *, pair: bool):
 
         return fun, None
     if isinstance(value, tuple) and len(value) == 2 and np.ndim(value[0]) == 1:
-        times = np.asarray(value[0], dtype=float)
+        try:
+            times = np.asarray(value[0], dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"{name}: schedule times must be numbers, got {_given(value[0])}"
+            ) from None
         vals = [as_row(v) for v in value[1]]
         if times.size != len(vals) or times.size == 0:
             raise InputError(f"{name}: a schedule is (times, values) of equal, nonzero length")
@@ -541,11 +551,15 @@ def simulate(
         if velocities is None
         else as_complex_vector(velocities, "velocities", length=n)
     )
-    t = np.asarray(timepts, dtype=float)
+    try:
+        t = np.asarray(timepts, dtype=float)
+    except (TypeError, ValueError):
+        t = np.zeros(0)
     if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise InputError("timepts must be at least two finite, strictly increasing times")
-    if method not in ("auto", "zoh", "taylor", "solve_ivp"):
-        raise InputError(f"method must be auto, zoh, taylor or solve_ivp; got {method!r}")
+        raise InputError(
+            f"timepts must be at least two finite, strictly increasing times, got {_given(timepts)}"
+        )
+    method = as_choice(method, "method", ("auto", "zoh", "taylor", "solve_ivp"))
     if (leader_distance is None) != (scaling_gain is None):
         raise InputError("leader_distance and scaling_gain go together (eq. 17); give both")
     if scaling_gain is not None and not (np.isfinite(scaling_gain) and scaling_gain > 0):

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ._validation import as_choice, as_complex_vector, as_float, as_int, as_leaders
+from ._validation import as_bool, as_choice, as_complex_vector, as_float, as_int, as_leaders
 from .exceptions import InfeasibleError, InputError
 from .safety import limit_speed
 
@@ -435,7 +435,7 @@ class Controller:
         if unicycle is not None and not isinstance(unicycle, Unicycle):
             raise InputError("unicycle must be a lapform.Unicycle(lookahead, ...)")
         self.unicycle = unicycle
-        self.governor = bool(governor)
+        self.governor = as_bool(governor, "governor")
         self.saturation = as_choice(saturation, "saturation", ("robot", "team"))
         self.limits = sampled_limits(system)
         self._check_dt()

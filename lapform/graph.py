@@ -153,7 +153,11 @@ def as_edge_list(graph, *, n: int | None = None) -> EdgeList:
     InvalidGraphError
         Negative or out-of-range indices, self-loops, non-integer entries, an undirected
         networkx graph, or nodes that are not ``0..n-1``.
+    InputError
+        An ``n`` that is not a non-negative integer.
     """
+    if n is not None:
+        n = as_int(n, "n", minimum=0)
     if isinstance(graph, EdgeList):
         if n is not None and n != graph.n:
             if n < graph.n:
@@ -239,7 +243,6 @@ def as_edge_list(graph, *, n: int | None = None) -> EdgeList:
         hi = -1
     size = detected_n if detected_n is not None else hi + 1
     if n is not None:
-        n = int(n)
         if hi >= n:
             k = int(np.flatnonzero((src >= n) | (dst >= n))[0])
             raise InvalidGraphError(

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import ndimage
 
-from ._validation import _parse_complex, as_complex_vector
+from ._validation import _given, _is_bool, _parse_complex, as_choice, as_complex_vector
 from .exceptions import InputError, NoPathError
 
 __all__ = [
@@ -757,17 +757,19 @@ def plan_path(
     if preferred_radius is not None:
         preferred_radius = _real(preferred_radius, "preferred_radius", strict=False)
     preferred_weight = _real(preferred_weight, "preferred_weight", strict=False)
-    if connectivity not in _CONNECTIVITY:
-        raise InputError(f"connectivity must be 4 or 8, got {connectivity!r}")
-    if heuristic not in _HEURISTICS:
-        raise InputError(f"heuristic must be one of {sorted(_HEURISTICS)}, got {heuristic!r}")
+    if (
+        _is_bool(connectivity)
+        or not isinstance(connectivity, (int, np.integer))
+        or (connectivity not in _CONNECTIVITY)
+    ):
+        raise InputError(f"connectivity must be 4 or 8, got {_given(connectivity)}")
+    heuristic = as_choice(heuristic, "heuristic", sorted(_HEURISTICS))
     if heuristic == "manhattan" and connectivity == 8:
         raise InputError(
             "the manhattan heuristic overestimates diagonal moves, so A* would not be "
             "optimal with connectivity=8; use 'octile' (or connectivity=4)"
         )
-    if method not in _METHODS:
-        raise InputError(f"method must be one of {list(_METHODS)}, got {method!r}")
+    method = as_choice(method, "method", list(_METHODS))
     if method == "jps" and connectivity != 8:
         raise InputError("jump point search needs connectivity=8; use method='astar' or 'auto'")
     z_start, s = _endpoint_cell(gm, start, "start")

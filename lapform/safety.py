@@ -155,7 +155,9 @@ class SafetyFilter:
         if self.grid_map is not None:
             from scipy.spatial import cKDTree
 
-            gm = self.grid_map
+            from .planning import _as_grid_map
+
+            gm = self.grid_map = _as_grid_map(self.grid_map)
             rows, cols = np.nonzero(gm.occupied)
             centres = gm.origin + gm.resolution * (cols + 1j * rows)
             self._walls = (

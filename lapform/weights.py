@@ -22,7 +22,15 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._validation import _given, as_float, as_leaders, check_row_sums, followers_of
+from ._validation import (
+    _given,
+    as_bool,
+    as_choice,
+    as_float,
+    as_leaders,
+    check_row_sums,
+    followers_of,
+)
 from .exceptions import (
     DegenerateDesignError,
     GraphConditionError,
@@ -505,13 +513,13 @@ def design_weights(
     if g.n != formation.n:
         raise InputError(f"the graph has {g.n} agents but the formation has {formation.n} points")
     leaders = as_leaders(leaders, g.n)
-    if method not in ("least-norm", "socp"):
-        raise InputError(f"method must be 'least-norm' or 'socp', got {method!r}")
+    method = as_choice(method, "method", ("least-norm", "socp"))
+    check = as_bool(check, "check")
+    sparsity = as_float(sparsity, "sparsity", minimum=0.0)
     if method == "least-norm" and (bound is not None or sparsity):
         raise InputError("bound= and sparsity= need method='socp'")
     if bound is not None:
         bound = as_float(bound, "bound", positive=True)
-    sparsity = as_float(sparsity, "sparsity", minimum=0.0)
     dup = g.duplicate_edge()
     if dup is not None:
         raise InputError(f"edge {dup} is listed twice; list each sensing edge once")
@@ -934,6 +942,15 @@ def laplacian_from_weights(weights, formation=None, *, n=None, leaders=(0, 1)) -
     return laplacian_from_matrix(mat, formation, leaders=leaders)
 
 
+def _real_weight(value) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"velocity weights must be positive real numbers, got {_given(value)}"
+        ) from None
+
+
 def velocity_laplacian(
     graph, *, n: int | None = None, leaders=(0, 1), weights=None, sparse: bool = False
 ):
@@ -962,17 +979,24 @@ def velocity_laplacian(
     InputError
         Non-positive or non-finite weights.
     """
+    sparse = as_bool(sparse, "sparse")
     g = as_edge_list(graph, n=n)
     leaders = as_leaders(leaders, g.n)
     if weights is None:
         h = np.ones(g.m)
     elif isinstance(weights, dict):
         try:
-            h = np.array([float(weights[(int(j), int(i))]) for j, i in g.pairs()])
+            h = np.array([_real_weight(weights[(int(j), int(i))]) for j, i in g.pairs()])
         except KeyError as err:
             raise InputError(f"velocity weights: no weight for edge {err.args[0]}") from None
     else:
-        h = np.asarray(weights, dtype=float)
+        try:
+            h = np.asarray(weights, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(
+                f"velocity weights must be positive real numbers, one per edge or as "
+                f"{{(j, i): h_ij}}, got {_given(weights)}"
+            ) from None
         if h.shape != (g.m,):
             raise InputError(
                 f"velocity weights: expected {g.m} values (one per edge), got {h.shape}"

@@ -206,6 +206,10 @@ class TestDesignGainsKeywords:
             ({"time_budget": "5"}, "time_budget must be a number"),
             ({"time_budget": math.inf}, "time_budget must be a finite number"),
             ({"method": 3}, "method must be one of"),
+            ({"solver": np.ones(2)}, r"solver must be a cvxpy solver's name \(a str\), got a 2 "),
+            ({"method": "sdp", "solver": "NOSUCH"}, r"installed cvxpy solver .*CLARABEL.*'NOSUCH'"),
+            # installed, but takes no semidefinite constraints
+            ({"method": "sdp", "solver": "HIGHS"}, r"takes semidefinite constraints .*'HIGHS'"),
         ],
     )
     def test_bad_keyword_is_a_lapform_error(self, l2, kwargs, match):
@@ -219,3 +223,146 @@ class TestDesignGainsKeywords:
         with pytest.raises(InputError) as helper:
             as_float("4", "bound", positive=True)
         assert str(api.value) == str(helper.value)
+
+
+def test_a_solver_name_is_read_without_case(l2):
+    g = design_gains(l2, method="sdp", solver="clarabel", bound=4)
+    assert g.stats.solver == "CLARABEL" and g.stats.status == "optimal"
+
+
+@pytest.fixture(scope="module")
+def team():
+    from types import SimpleNamespace
+
+    sc = lapform.load_scenario("paper-six")
+    return SimpleNamespace(
+        sc=sc,
+        system=lapform.build_system("paper-six").system,
+        mat=np.asarray(sc.position_laplacian),
+        grid=lapform.GridMap(np.zeros((10, 10), bool), resolution=0.5),
+    )
+
+
+_TWO = np.ones((2, 2))
+#: (label, call on the team, message): one public function, one argument of a wrong type
+_WRONG_TYPES = [
+    (
+        "n of as_edge_list",
+        lambda t: lapform.check_two_rooted([(0, 2), (1, 2)], n="3"),
+        "n must be an integer, got '3'",
+    ),
+    (
+        "n of velocity_laplacian",
+        lambda t: lapform.velocity_laplacian([(0, 2), (1, 2)], n=_TWO),
+        "n must be an integer, got a 2 x 2 array",
+    ),
+    (
+        "velocity weights",
+        lambda t: lapform.velocity_laplacian([(0, 2), (1, 2)], weights="ab"),
+        "velocity weights must be positive real numbers",
+    ),
+    (
+        "velocity weights by edge",
+        lambda t: lapform.velocity_laplacian([(0, 2), (1, 2)], weights={(0, 2): 1.0, (1, 2): 1j}),
+        r"velocity weights must be positive real numbers, got 1j",
+    ),
+    (
+        "sparse of velocity_laplacian",
+        lambda t: lapform.velocity_laplacian([(0, 2), (1, 2)], sparse=_TWO),
+        "sparse must be True or False",
+    ),
+    (
+        "sparse of follower_block",
+        lambda t: lapform.follower_block(t.mat, sparse=_TWO),
+        "sparse must be True or False",
+    ),
+    (
+        "name of follower_block",
+        lambda t: lapform.follower_block(t.mat, name=_TWO),
+        r"name must be the matrix's name \(a str\)",
+    ),
+    (
+        "method of design_weights",
+        lambda t: lapform.design_weights(t.sc.position_graph, t.sc.formation, method=_TWO),
+        "method must be one of least-norm",
+    ),
+    (
+        "sparsity of design_weights",
+        lambda t: lapform.design_weights(
+            t.sc.position_graph, t.sc.formation, method="socp", sparsity=_TWO
+        ),
+        "sparsity must be a number",
+    ),
+    (
+        "check of design_weights",
+        lambda t: lapform.design_weights(t.sc.position_graph, t.sc.formation, check=_TWO),
+        "check must be True or False",
+    ),
+    (
+        "design_gains of build_system",
+        lambda t: lapform.build_system("paper-six", design_gains=_TWO),
+        "design_gains must be True or False",
+    ),
+    (
+        "timepts of simulate",
+        lambda t: lapform.simulate(t.system, t.sc.initial_positions, timepts="0 1"),
+        r"timepts must be at least two finite, strictly increasing times, got '0 1'",
+    ),
+    (
+        "leader_velocity of simulate",
+        lambda t: lapform.simulate(
+            t.system, t.sc.initial_positions, timepts=[0, 1], leader_velocity="fast"
+        ),
+        r"leader_velocity: expected a number or a pair, got 'fast'",
+    ),
+    (
+        "schedule times of simulate",
+        lambda t: lapform.simulate(
+            t.system, t.sc.initial_positions, timepts=[0, 1], leader_velocity=(["a"], [1j])
+        ),
+        "leader_velocity: schedule times must be numbers",
+    ),
+    (
+        "method of simulate",
+        lambda t: lapform.simulate(t.system, t.sc.initial_positions, timepts=[0, 1], method=_TWO),
+        "method must be one of auto, zoh, taylor, solve_ivp",
+    ),
+    (
+        "connectivity of plan_path",
+        lambda t: lapform.plan_path(t.grid, 0.5 + 0.5j, 4 + 4j, radius=0.2, connectivity=_TWO),
+        "connectivity must be 4 or 8, got a 2 x 2 array",
+    ),
+    (
+        "connectivity True",
+        lambda t: lapform.plan_path(t.grid, 0.5 + 0.5j, 4 + 4j, radius=0.2, connectivity=True),
+        "connectivity must be 4 or 8, got True",
+    ),
+    (
+        "heuristic of plan_path",
+        lambda t: lapform.plan_path(t.grid, 0.5 + 0.5j, 4 + 4j, radius=0.2, heuristic=["octile"]),
+        "heuristic must be one of euclidean, manhattan, octile",
+    ),
+    (
+        "method of plan_path",
+        lambda t: lapform.plan_path(t.grid, 0.5 + 0.5j, 4 + 4j, radius=0.2, method=_TWO),
+        "method must be one of auto",
+    ),
+    (
+        "governor of Controller",
+        lambda t: lapform.Controller(t.system, dt=0.01, governor=_TWO),
+        "governor must be True or False",
+    ),
+    (
+        "grid_map of SafetyFilter",
+        lambda t: lapform.SafetyFilter(safety_distance=0.3, max_speed=1.0, grid_map=_TWO),
+        "grid_map must be a GridMap",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("call", "match"), [c[1:] for c in _WRONG_TYPES], ids=[c[0] for c in _WRONG_TYPES]
+)
+def test_a_wrong_type_is_named_by_every_public_function(team, call, match):
+    with pytest.raises(InputError, match=match):
+        call(team)

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.sparse as sp
 
-from .._validation import as_choice, as_float, as_int
+from .._validation import _given, as_choice, as_float, as_int
 from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, LapformError
 from ..solver import SolverStats
 from ._bfgs import MAX_WORKERS, default_workers
@@ -413,6 +413,12 @@ def design_gains(
     if starts is not None:
         starts = as_int(starts, "starts", minimum=0, maximum=MAX_STARTS)
     sdp_iterations = as_int(sdp_iterations, "sdp_iterations", minimum=0)
+    if not isinstance(solver, str):
+        raise InputError(f"solver must be a cvxpy solver's name (a str), got {_given(solver)}")
+    if method == "sdp":
+        from ._sdp import check_solver
+
+        solver = check_solver(solver)
     if effort is not None:
         effort = as_int(effort, "effort", minimum=1)
     if time_budget is not None:

@@ -19,6 +19,43 @@ from ._spectrum import margin as _margin
 __all__: list[str] = []
 
 
+def sdp_solvers() -> list[str]:
+    """The installed cvxpy solvers that take the semidefinite constraints of the steps.
+
+    Read from cvxpy's conic solver table (a solver's supported constraints include a
+    PSD cone); where that table is laid out otherwise, every installed solver.
+    """
+    import cvxpy as cp
+
+    installed = cp.installed_solvers()
+    try:
+        from cvxpy.reductions.solvers.defines import SOLVER_MAP_CONIC
+
+        return [
+            s
+            for s in installed
+            if s in SOLVER_MAP_CONIC
+            and any("PSD" in c.__name__ for c in SOLVER_MAP_CONIC[s].SUPPORTED_CONSTRAINTS)
+        ]
+    except (ImportError, AttributeError):  # pragma: no cover - another cvxpy layout
+        return list(installed)
+
+
+def check_solver(solver) -> str:
+    """``solver`` as cvxpy names it, if it is installed and takes SDPs; else InputError."""
+    from .._validation import _given
+    from ..exceptions import InputError
+
+    usable = sdp_solvers()
+    name = solver.upper() if isinstance(solver, str) else None
+    if name not in usable:
+        raise InputError(
+            f"solver must name an installed cvxpy solver that takes semidefinite "
+            f"constraints ({', '.join(usable)}), got {_given(solver)}"
+        )
+    return name
+
+
 def _lmi_max_gamma(basis: np.ndarray, q: np.ndarray, bound: float, solver: str):
     """max γ s.t. Herm(Σ d_l B_l) ⪰ γ·Q, |d_l| <= bound, via the real embedding.
 

@@ -6,6 +6,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._validation import (
+    _given,
+    as_bool,
     as_complex_vector,
     as_leaders,
     check_row_sums,
@@ -56,6 +58,9 @@ def follower_block(
     followers : ndarray of int, shape (k,)
     leaders : tuple of int
     """
+    sparse = as_bool(sparse, "sparse")
+    if not isinstance(name, str):
+        raise InputError(f"name must be the matrix's name (a str), got {_given(name)}")
     if hasattr(laplacian, "blocks") and hasattr(laplacian, "leaders"):
         if leaders is not None and tuple(as_leaders(leaders, laplacian.n)) != laplacian.leaders:
             raise InputError(
