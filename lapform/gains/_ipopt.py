@@ -19,6 +19,7 @@ import time
 import numpy as np
 import scipy.linalg
 
+from ._bfgs import objective_unit
 from ._slp import slp_polish
 from ._spectrum import margin as _margin
 
@@ -42,6 +43,8 @@ class _SoftMin:
         self.k = a.shape[0]
         self.bound = bound
         self.tau = 1.0
+        # the objective in the units the search was tuned in, as BFGS sees it
+        self.unit = objective_unit(a, bound)
         self.best_x = None
         self.best_margin = -np.inf
         self.evals = 0
@@ -80,7 +83,7 @@ class _SoftMin:
             self.unrepresentable += 1
             gw = np.full(k, np.nan)
         grad = np.concatenate([gw.real, -gw.imag])
-        out = (-value, -grad)
+        out = (-self.unit * value, -self.unit * grad)
         self._cache = (x.copy(), out)
         return out
 
