@@ -55,8 +55,11 @@ def test_the_gradient_survives_an_overflowing_eigenvector_inverse():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         value, grad = soft(np.concatenate([np.ones(k), np.zeros(k)]))
-    assert value == pytest.approx(-1.0, abs=1e-4)
-    np.testing.assert_allclose(grad, exact_gradient(k, tau), rtol=0, atol=1e-12)
+    # IPOPT sees the objective in the tuned units (a power of two times the margin's)
+    unit = soft.unit
+    assert unit == 2.0 ** round(np.log2(unit))
+    assert value / unit == pytest.approx(-1.0, abs=1e-4)
+    np.testing.assert_allclose(grad / unit, exact_gradient(k, tau), rtol=0, atol=1e-12)
     assert soft.unrepresentable == 0
 
 
