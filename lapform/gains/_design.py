@@ -311,7 +311,9 @@ def design_gains(
     bound : float
         |d_i| <= bound for every follower (at most 1e12).
     seed : int
-        Seed of the random starting points; the same inputs and seed give the same D.
+        Seed of the random starting points; the same inputs and seed give the same D
+        where the eigenvalues are computed the same to the last bit (another LAPACK
+        build can round the search to another local optimum, see the concepts guide).
     effort : int, optional
         Eigen-decompositions ``"nlp"`` may spend (default :func:`default_effort`); twice
         that with a damping sector the design without it does not meet (see Notes).
