@@ -54,12 +54,13 @@ def test_the_gradient_survives_an_overflowing_eigenvector_inverse():
     soft.tau = tau
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        value, grad = soft(np.concatenate([np.ones(k), np.zeros(k)]))
+        value, grad = soft(np.concatenate([np.ones(k), np.zeros(k)]) / 10.0)  # d = 1
     # IPOPT sees the objective in the tuned units (a power of two times the margin's)
     unit = soft.unit
     assert unit == 2.0 ** round(np.log2(unit))
     assert value / unit == pytest.approx(-1.0, abs=1e-4)
-    np.testing.assert_allclose(grad / unit, exact_gradient(k, tau), rtol=0, atol=1e-12)
+    # the variables are d / bound, so the gradient in them is bound times that in d
+    np.testing.assert_allclose(grad / unit / 10.0, exact_gradient(k, tau), rtol=0, atol=1e-12)
     assert soft.unrepresentable == 0
 
 
@@ -70,7 +71,7 @@ def test_the_gradient_matches_finite_differences_on_a_random_team():
     a = lap.dense()[2:, 2:]
     k = a.shape[0]
     d = rng.uniform(1, 10, k) * np.exp(2j * np.pi * rng.random(k))
-    x = np.concatenate([d.real, d.imag])
+    x = np.concatenate([d.real, d.imag]) / 10.0
     soft = _ipopt._SoftMin(a, 10.0)
     soft.tau = 0.02 * float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a))))
     _, grad = soft(x)

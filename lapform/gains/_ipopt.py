@@ -32,7 +32,11 @@ WEIGHT_FLOOR = float(np.finfo(float).eps)
 
 
 class _SoftMin:
-    """Soft-min of the real parts of λ(diag(d) A) with its gradient in (Re d, Im d).
+    """Soft-min of the real parts of λ(diag(d) A) with its gradient in x = (Re d, Im d) /
+    bound, IPOPT's variables: in them the disk |d_i| <= bound is |x_i| <= 1 whatever the
+    bound (with d itself, bound 1e4 had designed 20 % lower and 0.01 7 % lower than 10,
+    over four 30-robot teams), and the objective is in the units of
+    :func:`._bfgs.objective_unit`.
 
     Keeps the best true margin seen among feasible points (|d_i| <= bound), and counts
     the evaluations whose gradient is not a finite number (``unrepresentable``).
@@ -55,7 +59,7 @@ class _SoftMin:
         if self._cache[0] is not None and np.array_equal(self._cache[0], x):
             return self._cache[1]
         k = self.k
-        d = x[:k] + 1j * x[k:]
+        d = self.bound * (x[:k] + 1j * x[k:])  # the variables are d / bound
         m = d[:, None] * self.a
         self.evals += 1
         try:
@@ -82,7 +86,7 @@ class _SoftMin:
             # derivative is not representable, and IPOPT is told so by a NaN
             self.unrepresentable += 1
             gw = np.full(k, np.nan)
-        grad = np.concatenate([gw.real, -gw.imag])
+        grad = self.bound * np.concatenate([gw.real, -gw.imag])
         out = (-self.unit * value, -self.unit * grad)
         self._cache = (x.copy(), out)
         return out
@@ -166,7 +170,7 @@ def _ipopt_run(solver_cache, soft, a, bound, x0, rel, max_iter, deadline):
 
     k = a.shape[0]
     remaining = deadline - time.perf_counter()
-    d0 = x0[:k] + 1j * x0[k:]
+    d0 = bound * (x0[:k] + 1j * x0[k:])
     lam = np.linalg.eigvals(d0[:, None] * a)
     soft.tau = rel * max(float(np.median(np.abs(lam))), 1e-12)
     soft._cache = (None, None)
@@ -190,10 +194,10 @@ def _ipopt_run(solver_cache, soft, a, bound, x0, rel, max_iter, deadline):
             "ipopt.max_wall_time": max(remaining, 0.01),
         },
     )
-    res = solver(x0=x0, lbg=-np.inf, ubg=bound**2)
+    res = solver(x0=x0, lbg=-np.inf, ubg=1.0)
     stats = solver.stats()
     xn = np.array(res["x"]).ravel()
-    over = np.abs(xn[:k] + 1j * xn[k:]).max() / bound
+    over = np.abs(xn[:k] + 1j * xn[k:]).max()
     if over > 1:  # IPOPT's constraint tolerance: pull back onto the bound
         xn = xn / over
     return xn, int(stats.get("iter_count", 0)), str(stats.get("return_status", "?"))
@@ -217,11 +221,11 @@ def design(a, bound, starts, *, deadline, screen_iter=30, polish_iter=200):
     for d0 in starts:
         if time.perf_counter() > deadline:
             break
-        x0 = np.concatenate([d0.real, d0.imag])
+        x0 = np.concatenate([d0.real, d0.imag]) / bound
         xn, it, st = _ipopt_run(cache, soft, a, bound, x0, 0.1, screen_iter, deadline)
         iters += it
         statuses.append(st)
-        ends.append((_margin(a, xn[:k] + 1j * xn[k:]), xn))
+        ends.append((_margin(a, bound * (xn[:k] + 1j * xn[k:])), xn))
     ends.sort(key=lambda e: -e[0])
     for _, x in ends[:2]:
         for rel in (0.02, 0.004, 0.001):
@@ -240,7 +244,7 @@ def design(a, bound, starts, *, deadline, screen_iter=30, polish_iter=200):
         )
     if soft.best_x is None:
         return None, -np.inf, iters, statuses, timed_out, soft.evals, notes
-    d = soft.best_x[:k] + 1j * soft.best_x[k:]
+    d = bound * (soft.best_x[:k] + 1j * soft.best_x[k:])
     d, margin, steps = slp_polish(a, bound, d, deadline=deadline)
     timed_out = timed_out or time.perf_counter() > deadline
     return d, margin, iters + steps, statuses, timed_out, soft.evals, notes
