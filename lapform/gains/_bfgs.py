@@ -71,12 +71,15 @@ SELECTED_MAX_TEMPERATURE = 0.004
 #: The units the search was tuned in: bound · median |L_ii| = 10 (bound 10 on weights
 #: with |L_ii| = 1, as least-norm weights are). BFGS starts from H = I, so its first steps
 #: are as long as the objective's values are large; the objective is therefore multiplied
-#: by the power of two that brings bound · median |L_ii| nearest to this, and 2^q·L (or
-#: the bound times 2^q) designs as L does. Without it the same Laplacian in other units
-#: (c·L, the margin divided by c) designed lower: over eight seeded 30-robot teams by
-#: 1-20 % and over four 60-robot teams by 13-55 % for c from 1e-6 to 1e6; with it by
-#: 0.4-6 % and by 13 % less to 2 % more, the spread that the remaining factor (up to
-#: √2) gives (c from 0.75 to 1.4: 3-15 % less). In the tuned units the factor is 1.
+#: by the power of two that brings bound · median |L_ii| nearest to this, so 2^q·L (or
+#: the bound times 2^q) gives the search L's objective, up to the eigensolver's rounding
+#: (which, as any change in the last bits, can still lead it to another local optimum:
+#: at n = 30, 2L designed 2 × 5.4346 where L designed 5.4333). Without it the same
+#: Laplacian in other units (c·L, the margin divided by c) designed lower: over eight
+#: seeded 30-robot teams by 1-20 % and over four 60-robot teams by 13-55 % for c from
+#: 1e-6 to 1e6; with it by 0.4-6 % and by 13 % less to 2 % more, the spread that the
+#: remaining factor (up to √2) gives (c from 0.75 to 1.4: 3-15 % less). In the tuned
+#: units the factor is 1.
 TUNED_SCALE = 10.0
 
 

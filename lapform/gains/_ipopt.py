@@ -36,8 +36,7 @@ class _SoftMin:
     bound, IPOPT's variables: in them the disk |d_i| <= bound is |x_i| <= 1 whatever the
     bound (with d itself, bound 1e4 had designed 20 % lower and 0.01 7 % lower than 10
     over four 30-robot teams; now both lie within 3.5 % of it), and the objective is in
-    the units of
-    :func:`._bfgs.objective_unit`.
+    the units BFGS sees (``_bfgs.objective_unit``).
 
     Keeps the best true margin seen among feasible points (|d_i| <= bound), and counts
     the evaluations whose gradient is not a finite number (``unrepresentable``).
