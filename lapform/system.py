@@ -37,7 +37,7 @@ def realify(mat: np.ndarray) -> np.ndarray:
     It acts on ``[x; y]`` exactly as M acts on ``z = x + jy``.
     """
     mat = np.asarray(mat)
-    if mat.ndim != 2 or not (np.issubdtype(mat.dtype, np.number) or mat.dtype == bool):
+    if mat.ndim != 2 or not np.issubdtype(mat.dtype, np.number):
         raise InputError(f"realify needs a numeric 2-D matrix, got {_given(mat)}")
     return np.block([[mat.real, -mat.imag], [mat.imag, mat.real]])
 
