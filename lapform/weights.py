@@ -942,15 +942,6 @@ def laplacian_from_weights(weights, formation=None, *, n=None, leaders=(0, 1)) -
     return laplacian_from_matrix(mat, formation, leaders=leaders)
 
 
-def _real_weight(value) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise InputError(
-            f"velocity weights must be positive real numbers, got {_given(value)}"
-        ) from None
-
-
 def velocity_laplacian(
     graph, *, n: int | None = None, leaders=(0, 1), weights=None, sparse: bool = False
 ):
@@ -986,7 +977,12 @@ def velocity_laplacian(
         h = np.ones(g.m)
     elif isinstance(weights, dict):
         try:
-            h = np.array([_real_weight(weights[(int(j), int(i))]) for j, i in g.pairs()])
+            h = np.array(
+                [
+                    as_float(weights[(j, i)], f"velocity weight on edge {(j, i)}", finite=False)
+                    for j, i in g.pairs()
+                ]
+            )
         except KeyError as err:
             raise InputError(f"velocity weights: no weight for edge {err.args[0]}") from None
     else:

@@ -264,7 +264,7 @@ _WRONG_TYPES = [
     (
         "velocity weights by edge",
         lambda t: lapform.velocity_laplacian([(0, 2), (1, 2)], weights={(0, 2): 1.0, (1, 2): 1j}),
-        r"velocity weights must be positive real numbers, got 1j",
+        r"velocity weight on edge \(1, 2\) must be a number, got 1j",
     ),
     (
         "sparse of velocity_laplacian",
