@@ -1074,3 +1074,22 @@ def test_a_matrix_whose_rows_do_not_sum_to_zero_is_not_a_laplacian(call):
     near = lap.copy()
     near[3, 3] *= 1 + 1e-12  # rounding of the diagonal is not an error
     call(near, d)
+
+
+def test_a_stable_but_slow_design_says_how_slow():
+    # follower 2 hears the leaders with weights of 1e-6: its best eigenvalue is
+    # bound·2e-6 (closed form), while follower 3's is bound·2, so the team settles a
+    # million times slower than its median mode
+    lap = np.array(
+        [[0, 0, 0, 0], [0, 0, 0, 0], [-1e-6, -1e-6, 2e-6, 0], [-1, 0, -1, 2]], dtype=complex
+    )
+    g = design_gains(lap, bound=10)
+    assert g.margin == pytest.approx(2e-5, rel=1e-12)
+    slow = [n for n in g.notes if n.startswith("slow:")]
+    assert len(slow) == 1
+    median = float(np.median(np.abs(g.eigenvalues)))
+    assert f"is {g.margin / median:.1g} of the median |λ| ({median:.3g})" in slow[0]
+    assert f"in about {4 / g.margin:.3g} s against {4 / median:.3g} s" in slow[0]
+    # a design whose margin is a fair share of its spectrum gets no such note
+    paper = design_gains(lapform.load_scenario("paper-six").position_laplacian, bound=4)
+    assert g.margin < 1e-3 * median and not any(n.startswith("slow:") for n in paper.notes)

@@ -389,6 +389,9 @@ def design_gains(
     trial together with the next one, counting only the trials a one-thread search
     uses: the same D, in about two thirds of the time on two cores.
 
+    A margin below SLOW_MARGIN (1e-3) of the spectrum's median |λ| is stable but slow:
+    the notes give the settling times of the slowest and the median modes.
+
     References
     ----------
     .. [1] C. S. Ballantine, "Stabilization by a diagonal matrix", Proc. AMS 25, 1970.
@@ -500,8 +503,31 @@ def design_gains(
         )
         if singles.size + len(blocks) > 1:
             parts = (singles, blocks)
-            return _design_by_blocks(a, f, leaders, parts, options, h_ff)
-        return _design_block(a.toarray(), f, leaders, options, h_ff)
+            design = _design_by_blocks(a, f, leaders, parts, options, h_ff)
+        else:
+            design = _design_block(a.toarray(), f, leaders, options, h_ff)
+    slow = _slow_note(design)
+    return design if slow is None else replace(design, notes=(*design.notes, slow))
+
+
+#: Margins below this fraction of the median |λ| of D_f L_ff get a note: the slowest
+#: follower mode then settles over a thousand times slower than the typical one.
+SLOW_MARGIN = 1e-3
+
+
+def _slow_note(design: GainDesign) -> str | None:
+    """A note when the design's margin is tiny beside its spectrum's median modulus."""
+    lam = np.asarray(design.eigenvalues)
+    median = float(np.median(np.abs(lam)))
+    m = design.margin
+    if not m < SLOW_MARGIN * median:
+        return None
+    return (
+        f"slow: the margin {m:.3g} is {m / median:.1g} of the median |λ| ({median:.3g}), so "
+        f"the slowest follower mode decays like exp(−{m:.3g} t) and settles (to 2 %) in "
+        f"about {4 / m:.3g} s against {4 / median:.3g} s for the median one: stable, but "
+        f"slow; more effort or weights whose L_ff is better conditioned may raise it"
+    )
 
 
 def _unused_options(method: str, **given) -> list[str]:
