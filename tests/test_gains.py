@@ -653,35 +653,6 @@ def test_polish_keeps_to_the_count_and_reports_a_true_margin(shares):
     assert np.abs(d).max() <= 10 * (1 + 1e-12)
 
 
-@pytest.mark.parametrize(("c", "bound"), [(2.0**-20, 10.0), (2.0**7, 10.0), (1.0, 10.0 * 2.0**-5)])
-def test_the_search_sees_the_same_objective_in_any_units(c, bound):
-    # BFGS starts from H = I, so the length of its first steps follows the objective's
-    # size: in other units (c·L, or another bound) the search took other steps and
-    # designed lower (on 60-robot teams down to half the margin). The objective is
-    # brought to the tuned units by a power of two, so the values and gradients the
-    # search sees are those of L with bound 10, up to LAPACK's rounding.
-    import math
-
-    from lapform.gains import _bfgs
-    from lapform.gains._region import Region
-
-    a = _random_block(12, 4)
-    a = a / np.median(np.abs(np.diagonal(a)))  # |L_ii| about 1: the tuned units
-    tuned = _bfgs.Objective(a, 10.0, Region(), max_evals=10, deadline=math.inf)
-    other = _bfgs.Objective(c * a, bound, Region(), max_evals=10, deadline=math.inf)
-    assert tuned.unit == 1.0 and math.log2(other.unit) == round(math.log2(other.unit))
-    assert other.unit * c * bound == pytest.approx(10.0, rel=1e-12)
-    x = tuned.x_of(5 * np.exp(1j * np.arange(12.0)))
-    for obj in (tuned, other):
-        obj.scale = float(np.median(np.abs(np.linalg.eigvals(obj.d_of(x)[:, None] * obj.a))))
-        obj.tau = 0.02 * obj.scale
-    v0, g0, true0, _ = tuned.evaluate(x)
-    v1, g1, true1, _ = other.evaluate(x)
-    assert v1 == pytest.approx(v0, rel=1e-10) and np.allclose(g1, g0, rtol=1e-9, atol=1e-12)
-    # the true margin stays in the caller's units
-    assert true1 == pytest.approx(c * bound / 10.0 * true0, rel=1e-10)
-
-
 def test_a_second_survivor_never_lowers_the_margin():
     import math
 

@@ -111,3 +111,26 @@ def test_an_unrepresentable_gradient_is_counted_not_printed(capfd):
     assert "Invalid_Number_Detected" in g.stats.status
     assert g.stats.evaluations > 0
     assert g.margin > 0
+
+
+@pytest.mark.parametrize(("c", "bound"), [(2.0**-20, 10.0), (2.0**7, 10.0), (1.0, 10.0 * 2.0**-5)])
+def test_ipopt_sees_the_same_objective_in_any_units(c, bound):
+    # IPOPT's variables are d / bound and its objective is brought to the measured units
+    # by a power of two, so c·L (or another bound) shows it L's values and gradients at
+    # bound 10, up to LAPACK's rounding; the true margin stays in the caller's units
+    rng = np.random.default_rng(4)
+    k = 12
+    a = rng.normal(size=(k, k)) + 1j * rng.normal(size=(k, k))
+    a = a * (rng.random((k, k)) < 0.4) + np.diag(rng.normal(size=k) + 1j * rng.normal(size=k))
+    a = a / np.median(np.abs(np.diagonal(a)))  # |L_ii| about 1: the measured units
+    tuned, other = _ipopt._SoftMin(a, 10.0), _ipopt._SoftMin(c * a, bound)
+    assert tuned.unit == 1.0 and np.log2(other.unit) == round(np.log2(other.unit))
+    x = 0.5 * np.concatenate([np.cos(np.arange(k)), np.sin(np.arange(k))])
+    d = 10.0 * (x[:k] + 1j * x[k:])
+    scale = float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a))))
+    tuned.tau, other.tau = 0.02 * scale, 0.02 * scale * c * bound / 10.0
+    v0, g0 = tuned(x)
+    v1, g1 = other(x)
+    assert v1 == pytest.approx(v0, rel=1e-10)
+    np.testing.assert_allclose(g1, g0, rtol=1e-9, atol=1e-12)
+    assert other.best_margin == pytest.approx(c * bound / 10.0 * tuned.best_margin, rel=1e-10)

@@ -68,32 +68,6 @@ SELECTED_MIN_FOLLOWERS = 32
 SELECTED_MAX_TEMPERATURE = 0.004
 
 
-#: The units the search was tuned in: bound · median |L_ii| = 10 (bound 10 on weights
-#: with |L_ii| = 1, as least-norm weights are). BFGS starts from H = I, so its first steps
-#: are as long as the objective's values are large; the objective is therefore multiplied
-#: by the power of two that brings bound · median |L_ii| nearest to this, so 2^q·L (or
-#: the bound times 2^q) gives the search L's objective, up to the eigensolver's rounding
-#: (which, as any change in the last bits, can still lead it to another local optimum:
-#: at n = 30, 2L designed 2 × 5.4346 where L designed 5.4333). Without it the same
-#: Laplacian in other units (c·L, the margin divided by c) designed lower: over eight
-#: seeded 30-robot teams by 1-20 % and over four 60-robot teams by 13-55 % for c from
-#: 1e-6 to 1e6; with it by 0.4-6 % and by 13 % less to 2 % more, the spread that the
-#: remaining factor (up to √2) gives (c from 0.75 to 1.4: 3-15 % less). In the tuned
-#: units the factor is 1.
-TUNED_SCALE = 10.0
-
-
-def objective_unit(a: np.ndarray, bound: float) -> float:
-    """The power of two that brings bound · median |a_ii| nearest to TUNED_SCALE."""
-    diag = np.abs(np.diagonal(a))
-    s = float(np.median(diag)) if diag.size else 0.0
-    if not (s > 0 and math.isfinite(s)):
-        s = float(np.abs(a).max())
-    if not (s > 0 and math.isfinite(s)):
-        return 1.0
-    return 2.0 ** round(math.log2(TUNED_SCALE / (bound * s)))
-
-
 class BudgetExhausted(Exception):
     """Raised inside the objective when the evaluation count (or the time cap) is spent."""
 
@@ -112,7 +86,6 @@ class Objective:
         self.deadline = deadline
         self.evals = 0
         self.timed_out = False
-        self.unit = objective_unit(a, bound)  # the objective's values are in these units
         self.tau = 0.0  # soft-min temperature of the margin (absolute)
         self.rel = 0.0  # soft-min temperature of the scale factor (relative)
         self.scale = 1.0  # the spectrum's scale (median |λ|) at the start of the stage
@@ -202,7 +175,6 @@ class Objective:
         if spectrum is None and grads is None:
             return math.inf, np.zeros(2 * k), value, d
         v, terms = self._terms(lam)
-        v = self.unit * v
         if spectrum is not None and lazy:
             return -v, lambda: self._selected_neg_gradient(x, e, d, spectrum, terms), value, d
         if spectrum is not None:
@@ -229,7 +201,7 @@ class Objective:
             g = g + factor * (grads @ c)
         gu = self.bound * np.cos(x[:k]) * (g * e).real
         gp = -(g * d).imag
-        return -self.unit * np.concatenate([gu, gp])
+        return -np.concatenate([gu, gp])
 
     def _terms(self, lam):
         """V and its gradient's terms [(factor, c)]: ∇V = Σ factor·G·c, with c the

@@ -14,12 +14,12 @@ floating point although every eigenvalue is simple.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 import scipy.linalg
 
-from ._bfgs import objective_unit
 from ._slp import slp_polish
 from ._spectrum import margin as _margin
 
@@ -31,12 +31,30 @@ __all__: list[str] = []
 WEIGHT_FLOOR = float(np.finfo(float).eps)
 
 
+#: The units IPOPT was measured in: bound · median |L_ii| = 10 (bound 10 on weights with
+#: |L_ii| = 1, as least-norm weights are). The soft-min objective is multiplied by the
+#: power of two that brings bound · median |L_ii| nearest to this: over four seeded
+#: 30-robot teams 1e-3·L had designed 15 % lower than L without it.
+TUNED_SCALE = 10.0
+
+
+def objective_unit(a: np.ndarray, bound: float) -> float:
+    """The power of two that brings bound · median |a_ii| nearest to TUNED_SCALE."""
+    diag = np.abs(np.diagonal(a))
+    s = float(np.median(diag)) if diag.size else 0.0
+    if not (s > 0 and math.isfinite(s)):
+        s = float(np.abs(a).max())
+    if not (s > 0 and math.isfinite(s)):
+        return 1.0
+    return 2.0 ** round(math.log2(TUNED_SCALE / (bound * s)))
+
+
 class _SoftMin:
     """Soft-min of the real parts of λ(diag(d) A) with its gradient in x = (Re d, Im d) /
     bound, IPOPT's variables: in them the disk |d_i| <= bound is |x_i| <= 1 whatever the
     bound (with d itself, bound 1e4 had designed 20 % lower and 0.01 7 % lower than 10
     over four 30-robot teams; now both lie within 3.5 % of it), and the objective is in
-    the units BFGS sees (``_bfgs.objective_unit``).
+    the units of :func:`objective_unit`.
 
     Keeps the best true margin seen among feasible points (|d_i| <= bound), and counts
     the evaluations whose gradient is not a finite number (``unrepresentable``).
@@ -47,8 +65,7 @@ class _SoftMin:
         self.k = a.shape[0]
         self.bound = bound
         self.tau = 1.0
-        # the objective in the units the search was tuned in, as BFGS sees it
-        self.unit = objective_unit(a, bound)
+        self.unit = objective_unit(a, bound)  # the objective's values are in these units
         self.best_x = None
         self.best_margin = -np.inf
         self.evals = 0
