@@ -242,8 +242,10 @@ class TestErrors:
         with pytest.raises(InputError, match=match):
             design_gains(l2, **kwargs)
 
-    def test_unreachable_sector_names_damping(self, l2):
-        # the constructions do not search: none of them lies in a sector of slope 0.5
+    def test_unreachable_sector_names_damping(self, l2, monkeypatch):
+        # without the real-spectrum construction (as on blocks above its size limit) no
+        # construction lies in a sector of slope 0.5, and none of them searches
+        monkeypatch.setattr(lapform.gains._design, "REAL_MAX_FOLLOWERS", 0)
         with pytest.raises(InfeasibleError, match="damping sector") as err:
             design_gains(l2, bound=4, method="ballantine", damping=0.5)
         assert "found no D" in str(err.value) and "closest design reached" in str(err.value)
@@ -290,6 +292,33 @@ class TestProperties:
         g = design_gains(lap, method="ballantine", bound=3.0)
         assert_verified(g, lap, 3.0)
 
+    @settings(max_examples=100, deadline=None)
+    @given(two_rooted_graphs(max_n=40), st.integers(0, 2**32 - 1))
+    def test_the_real_spectrum_construction_is_real(self, case, seed):
+        import scipy.linalg
+
+        from lapform.gains._ballantine import REAL_TOL, real
+
+        lap = random_design(case, seed)
+        if lap is None:
+            return
+        a, _, _ = lapform.follower_block(lap)
+        a = a.toarray() if sp.issparse(a) else a
+        try:
+            d, _ = real(a, 3.0)
+        except DegenerateDesignError:  # a zero leading minor in every order
+            return
+        assert np.abs(d).max() == pytest.approx(3.0, rel=1e-12)
+        m = d[:, None] * a
+        lam, left, right = scipy.linalg.eig(m, left=True, right=True)
+        assert lam.real.min() > 0
+        # real to REAL_TOL as the construction computed them; recomputed here, each
+        # eigenvalue moves by its condition number 1/|yᴴx| times k·eps·‖M‖ at most
+        kappa = 1 / np.abs(np.sum(left.conj() * right, axis=0))
+        eps = np.finfo(float).eps
+        slack = REAL_TOL * np.abs(lam) + 2 * a.shape[0] * kappa * eps * np.linalg.norm(m)
+        assert np.all(np.abs(lam.imag) <= slack)
+
     @settings(max_examples=12, deadline=None)
     @given(two_rooted_graphs(max_n=12), st.integers(0, 2**32 - 1))
     def test_auto_never_beaten_and_reproducible(self, case, seed):
@@ -314,19 +343,20 @@ class TestProperties:
     @given(
         two_rooted_graphs(max_n=10),
         st.integers(0, 2**32 - 1),
-        st.sampled_from(["delay", "sample_period", "damping", "max_modulus", "all"]),
+        st.sampled_from(["delay", "sample_period", "damping", "max_modulus", "all", "narrow"]),
     )
     def test_region_designs_lie_in_their_region(self, case, seed, which):
         lap = random_design(case, seed)
         if lap is None:
             return
         region = {"delay": 0.05, "sample_period": 0.033, "damping": 1.5, "max_modulus": 8.0}
-        kw = region if which == "all" else {which: region[which]}
-        try:
-            g = design_gains(lap, bound=5.0, starts=1, effort=300, **kw)
-        except InfeasibleError as err:
-            assert "damping" in str(err)  # only the sector cannot be met by scaling
-            return
+        if which == "narrow":
+            kw = {"damping": 1e-3}
+        else:
+            kw = region if which == "all" else {which: region[which]}
+        # scaling meets delay, period and speed; the real-spectrum construction meets
+        # any sector (Ballantine's theorem), so every region is met
+        g = design_gains(lap, bound=5.0, starts=1, effort=300, **kw)
         assert_verified(g, lap, 5.0)
         a, f, _ = lapform.follower_block(lap)
         lam = np.linalg.eigvals(g.d[f][:, None] * a)
@@ -336,7 +366,7 @@ class TestProperties:
         if "sample_period" in kw:
             assert np.all(np.abs(1 - 0.033 * 1.1 * lam) <= 1 + 1e-9)
         if "damping" in kw:
-            assert np.all(np.abs(lam.imag) <= 1.5 * lam.real * (1 + 1e-9))
+            assert np.all(np.abs(lam.imag) <= kw["damping"] * lam.real * (1 + 1e-9))
         if "max_modulus" in kw:
             assert np.all(np.abs(lam) <= 8.0 * (1 + 1e-9))
 
@@ -776,12 +806,46 @@ def test_narrow_sectors_are_reached_from_the_design_without_them(l2, c):
     # inside them started from off-sector points and found none at c = 0.1 (and raised
     # "no D ... puts every eigenvalue in the damping sector"), though one at c = 0.01
     # lies inside it. Gauss-Newton steps from the design without the sector now give
-    # the search a start inside it.
+    # the search a start inside it, and where they fail (c = 1e-3 with some builds of
+    # LAPACK, whose rounding gives another design without the sector) the
+    # real-spectrum construction does
     g = design_gains(l2, bound=4, seed=0, damping=c)
     assert_verified(g, l2, 4)
     lam = gain_spectrum(l2, g)
     assert np.max(np.abs(lam.imag) / lam.real) <= c * (1 + 1e-9)
-    assert any("moved into the sector" in note for note in g.notes)
+    assert any(
+        "moved into the sector" in note or "real-spectrum Ballantine design raised" in note
+        for note in g.notes
+    )
+    assert g.margin >= g.candidates["ballantine-real"] > 0
+
+
+def test_the_real_spectrum_construction_meets_any_sector(l2):
+    # Ballantine's theorem: some D makes every eigenvalue of D L_ff positive real, so
+    # a construction meets sectors the others miss (none lies in c = 0.5), however narrow
+    for c in (0.5, 1e-6):
+        g = design_gains(l2, bound=4, method="ballantine", damping=c)
+        assert g.method == "ballantine-real"
+        assert_verified(g, l2, 4)
+        lam = gain_spectrum(l2, g)
+        assert np.max(np.abs(lam.imag) / lam.real) <= c
+    # it is made only for a sector, so designs without one do not change
+    assert "ballantine-real" not in design_gains(l2, bound=4, method="ballantine").candidates
+
+
+def test_sectors_the_search_missed_are_met_on_a_30_robot_team():
+    # a seeded 30-robot team with cycles (as in analysis/bench_gains.py): every sector
+    # below its design's own damping (about 1) raised "found no D ... in the damping
+    # sector" before the real-spectrum construction
+    rng = np.random.default_rng([0, 30])
+    edges = lapform.random_two_rooted(30, extra=30, seed=rng)
+    xi = rng.standard_normal(30) + 1j * rng.standard_normal(30)
+    lap = design_weights(edges, xi, leaders=(0, 1))
+    for c in (0.3, 0.01):
+        g = design_gains(lap, bound=10, seed=0, damping=c)
+        assert_verified(g, lap, 10)
+        lam = gain_spectrum(lap, g)
+        assert np.max(np.abs(lam.imag) / lam.real) <= c * (1 + 1e-9)
 
 
 def test_sector_restore_moves_a_stable_design_into_the_sector(l2):

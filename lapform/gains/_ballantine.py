@@ -8,6 +8,9 @@ one eigenvalue near d_m·det(B_m)/det(B_{m−1}) while the others barely move.
 Two variants: the plain construction in the natural follower order (unit gains halved
 until the leading block is stable), and the pivoted one (follower order by symmetric
 pivoting on the largest Schur complement, gains balanced with the current margin).
+Ballantine's theorem says more: some D makes every eigenvalue of DA positive *real*
+and simple, so every damping sector |Im λ| <= c·Re λ (c > 0) can be met; :func:`real`
+constructs such a D, the start of a design in a damping sector.
 
 References
 ----------
@@ -16,6 +19,7 @@ References
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -210,6 +214,135 @@ def plain(a: np.ndarray, bound: float, *, deadline: float = float("inf")) -> tup
         deadline,
     )
     return d * (bound / np.abs(d).max()), solves
+
+
+#: Relative imaginary part |Im λ|/|λ| below which :func:`real` counts an eigenvalue real.
+REAL_TOL = 1e-9
+#: Newton steps :func:`real` takes to make a leading block's spectrum real again after
+#: adding a follower (before it halves that follower's gain and tries again), and to
+#: place a spectrum on its compressed target.
+REAL_STEPS = 12
+#: Halvings of a follower's gain :func:`real` tries.
+REAL_TRIES = 40
+#: Spread max Re λ / min Re λ above which :func:`real` moves the real spectrum onto one
+#: of this spread (the same order, log-spacings shrunk alike). Each follower enters
+#: below the others, so without it the spread doubles per follower and the margins
+#: reach roundoff (on seeded 60-robot teams, blocks of 43-47 followers, at follower 30
+#: to 46); with it those blocks end at spreads of 1e7-1e9.
+REAL_SPREAD = 1e5
+
+
+def real(
+    a: np.ndarray, bound: float, *, deadline: float = float("inf"), tol: float = REAL_TOL
+) -> tuple[np.ndarray, int]:
+    """A D whose every eigenvalue of DA is positive real, to ``tol`` (Ballantine's theorem).
+
+    The pivoted induction, each new follower's gain placing its eigenvalue near half the
+    current margin, with the spectrum made real again after each follower by
+    Gauss-Newton steps on Im λ_j = 0 (least-norm over Re d and Im d of the leading block;
+    the m eigenvalues are simple, so the m equations have full rank near the real
+    spectrum); where those steps do not converge, the gain is halved. When the real
+    spectrum spreads over more than REAL_SPREAD, Newton steps on the m complex equations
+    λ_j(d) = μ_j move it onto a compressed real target μ (kept only where they converge).
+    A damping sector |Im λ| <= c·Re λ does not change with the scale of D, so the result
+    lies inside every sector c > ``tol``, however narrow: a start for a design in one.
+    Its margin is small; the design raises it.
+
+    Returns ``(d_f, eigen-decompositions)``; raises DegenerateDesignError on a zero leading
+    minor and InfeasibleError where the steps fail at every gain tried (a spectrum too
+    ill-conditioned to be made real in floating point) or at the time cap.
+    """
+    from ._spectrum import eig_and_gradients
+
+    k = a.shape[0]
+    order, pivots = pivot_order(a)
+    b = a[np.ix_(order, order)]
+    phases = np.conj(pivots) / np.abs(pivots)
+    d = np.zeros(k, dtype=complex)
+    d[0] = phases[0] / abs(pivots[0])  # its eigenvalue is 1
+    solves = 0
+
+    def spectrum(m, trial):
+        nonlocal solves
+        if time.perf_counter() > deadline:
+            raise InfeasibleError(
+                f"the real-spectrum construction was stopped at follower {m} of {k} by the time cap"
+            )
+        solves += 1
+        try:
+            lam, g = eig_and_gradients(b[:m, :m], trial)
+        except np.linalg.LinAlgError:
+            return None, None
+        return (lam, g) if np.all(np.isfinite(lam)) else (None, None)
+
+    def is_real(lam):
+        return lam.real.min() > 0 and float(np.max(np.abs(lam.imag) / np.abs(lam))) <= tol
+
+    def straighten(m, trial):
+        """Gauss-Newton on Im λ(trial·B_m) = 0: (the real point, its λ), or None."""
+        for _ in range(REAL_STEPS + 1):
+            lam, g = spectrum(m, trial)
+            if lam is not None and is_real(lam):
+                return trial, lam
+            if g is None:
+                return None
+            jac = np.hstack([g.T.imag, g.T.real])  # ∂ Im λ_j / ∂(Re d, Im d)
+            step = np.linalg.lstsq(jac, lam.imag, rcond=None)[0]
+            trial = trial - (step[:m] + 1j * step[m:])
+        return None
+
+    def place(m, trial, target):
+        """Newton on λ_j(trial·B_m) = target_j (both in increasing order): the point."""
+        target = np.sort(target)
+        for _ in range(REAL_STEPS):
+            lam, g = spectrum(m, trial)
+            if g is None:
+                return None
+            rank = np.argsort(lam.real)
+            res = np.empty(m, dtype=complex)
+            res[rank] = target - lam[rank]
+            if is_real(lam) and float(np.max(np.abs(res) / np.abs(lam))) <= tol:
+                return trial
+            try:
+                trial = trial + np.linalg.solve(g.T, res)  # G[i, j] = ∂λ_j/∂d_i
+            except np.linalg.LinAlgError:
+                return None
+        return None
+
+    mu = 1.0
+    for m in range(1, k):
+        gain = 0.5 * mu / abs(pivots[m])
+        top = float(np.abs(d[:m]).max())
+        done = None
+        for _ in range(REAL_TRIES):
+            if gain < TINY_GAIN * top:
+                break
+            trial = d[: m + 1].copy()
+            trial[m] = gain * phases[m]
+            done = straighten(m + 1, trial)
+            if done is not None:
+                break
+            gain *= 0.5
+        if done is None:
+            raise InfeasibleError(
+                f"the real-spectrum construction could not make the spectrum of the leading "
+                f"{m + 1}×{m + 1} block real (follower {m + 1} of {k}, order "
+                f"{order[:8].tolist()}...): L_ff is too ill-conditioned for it in floating "
+                f"point"
+            )
+        d[: m + 1], lam = done
+        re = lam.real
+        lo, hi = float(re.min()), float(re.max())
+        if hi > REAL_SPREAD * lo:
+            alpha = math.log(REAL_SPREAD) / math.log(hi / lo)
+            placed = place(m + 1, d[: m + 1].copy(), hi * (re / hi) ** alpha)
+            if placed is not None:
+                d[: m + 1] = placed
+                lo = hi * (lo / hi) ** alpha
+        mu = lo
+    out = np.empty(k, dtype=complex)
+    out[order] = d
+    return out * (bound / np.abs(out).max()), solves
 
 
 #: Largest block the nested construction polishes after joining its two halves.

@@ -121,6 +121,21 @@ SCREEN_SHARE_SMALL = 0.4
 POLISH_SHARES = (0.98, 0.01, 0.01)
 
 
+#: The constructive candidate whose spectrum is real (:func:`._ballantine.real`), made
+#: only for a damping sector and for blocks of at most REAL_MAX_FOLLOWERS followers: on
+#: seeded 120-robot teams (blocks of 93-98) its Newton steps failed at follower 65-78
+#: after 0.4-1.3 s, the margins having spread beyond what floating point keeps real. The
+#: search without the sector does not start from it, so a sector that does not bind
+#: gives the design made without it.
+REAL_CANDIDATE = "ballantine-real"
+REAL_MAX_FOLLOWERS = 64
+#: Share of the effort spent raising that candidate inside the sector, on its own, when
+#: the design without the sector could not be moved into it. Over four 30-robot and two
+#: 60-robot teams at c = 0.3, 0.1, 0.01 (bound 10), the margins summed to 4.53 and 0.081
+#: without it, 6.62 and 0.238 with 0.15, 6.62 and 0.452 with 0.3.
+REAL_LIFT_SHARE = 0.3
+
+
 #: Most eigen-decompositions of the Gauss-Newton steps that move the design without a
 #: damping sector into it (9-29 on the paper's team for sectors c = 0.01-0.3).
 SECTOR_RESTORE_EVALS = 60
@@ -303,7 +318,8 @@ def design_gains(
         Default: the Laplacian's own leaders, or (0, 1) for a plain matrix.
     method : {"auto", "ballantine", "nlp", "sdp"}
         ``"ballantine"``: the better of the plain and the pivoted construction (and,
-        when neither stabilises, the nested construction by halves);
+        when neither stabilises, the nested construction by halves; with a damping
+        sector, also the construction whose spectrum is real, which meets any sector);
         ``"nlp"``: multi-start nonsmooth optimisation (``nlp_solver``) from the
         constructive candidates and ``starts`` random points; ``"sdp"``: the convex
         relaxation and Lyapunov iterations (small teams); ``"auto"``: every constructive
@@ -316,7 +332,8 @@ def design_gains(
         build can round the search to another local optimum, see the concepts guide).
     effort : int, optional
         Eigen-decompositions ``"nlp"`` may spend (default :func:`default_effort`); twice
-        that with a damping sector the design without it does not meet (see Notes).
+        that with a damping sector the design without it does not meet, 2.3 times where
+        that design cannot be moved into the sector (see Notes).
     starts : int, optional
         Random starting points of ``"nlp"`` besides the constructive candidates (default
         6, none above 200 followers): half the bound in modulus, with uniform phases
@@ -382,7 +399,11 @@ def design_gains(
     that does not bind costs nothing); otherwise it searches again inside the sector,
     from that design and the other starts, with the same effort once more (the notes
     say so), after Gauss-Newton steps (at most 60 eigen-decompositions) that move that
-    design into the sector to give the search a start inside it. BLAS runs on one
+    design into the sector to give the search a start inside it. Every sector can be
+    met (Ballantine's theorem: some D makes every eigenvalue positive real), so on
+    blocks of up to 64 followers the candidate ``"ballantine-real"`` has a real
+    spectrum; where those steps fail, a run of 30 % of the effort raises its margin in
+    the sector before the search starts from it too. BLAS runs on one
     thread inside the design (threadpoolctl): small eigenproblems gain nothing from
     threads and a busy machine would slow them many times over. From 32 followers the
     starts are screened on ``workers`` threads and the polish computes each line-search
@@ -770,6 +791,17 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
         diag = np.diagonal(a)
         if np.all(np.abs(diag) > 0):
             offer("conjugate-phase", bound * np.conj(diag) / np.abs(diag))
+    if region.damping is not None and k <= REAL_MAX_FOLLOWERS:
+        # Ballantine's theorem: some D makes every eigenvalue positive real, so every
+        # sector can be met; this construction is inside it (see _ballantine.real)
+        try:
+            d_r, solves = _ballantine.real(
+                a, bound, deadline=deadline, tol=min(_ballantine.REAL_TOL, 0.5 * region.damping)
+            )
+            iterations += solves
+            offer(REAL_CANDIDATE, d_r)
+        except (DegenerateDesignError, InfeasibleError) as err:
+            notes.append(f"real-spectrum Ballantine: {err}")
     if not any(v > 0 or _margin(a, points[c]) > 0 for c, v in candidates.items()):
         # nothing simple is stable (large blocks, where the one-at-a-time inductions
         # lose their margins in roundoff): the induction by halves
@@ -798,7 +830,11 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
         rng = np.random.default_rng(seed)
         starts = default_starts(k) if starts is None else starts
         randoms = _random_starts(a, bound, starts, rng)
-        pts = _start_points(a, points, candidates) + randoms
+        # the real-spectrum candidate starts the search only through its own run (below)
+        pts = (
+            _start_points(a, points, {c: v for c, v in candidates.items() if c != REAL_CANDIDATE})
+            + randoms
+        )
         budget = default_effort(k) if effort is None else effort
         if nlp_solver == "bfgs":
             from . import _bfgs, _slp
@@ -821,7 +857,9 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
                 # keep that design when it lies inside (a sector that does not bind
                 # then costs nothing); otherwise it starts the search in the sector
                 loose = replace(region, damping=None)
-                values = {c: _in_region(a, points[c], loose)[1] for c in points}
+                values = {
+                    c: _in_region(a, points[c], loose)[1] for c in points if c != REAL_CANDIDATE
+                }  # (so a sector that does not bind gives the design made without it)
                 d_n, _, obj = _bfgs.optimise(
                     a, bound, loose, _start_points(a, points, values) + randoms, **run
                 )
@@ -846,12 +884,40 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
                         "it moved towards the sector": d_r,
                     }
                     inside = ratio <= region.damping
-                    restored = d_r if inside else None
-                    pts, d_n = ([d_r] if inside else []) + [d_n, *pts], None
+                    lifted, lift_evals = None, 0
+                    if not inside and math.isfinite(candidates.get(REAL_CANDIDATE, -math.inf)):
+                        # its margin is small and the search from it slow to start
+                        # (shared with the other starts, it raised nothing on two of
+                        # four 30-robot teams): a run of its own raises it first
+                        d_l, v_l, obj = _bfgs.optimise(
+                            a,
+                            bound,
+                            region,
+                            [points[REAL_CANDIDATE]],
+                            evals=max(4, int(REAL_LIFT_SHARE * budget)),
+                            deadline=deadline,
+                            screen_share=SCREEN_SHARE_SMALL,
+                            polish_shares=POLISH_SHARES,
+                        )
+                        lift_evals = obj.evals
+                        spent, timed_out = spent + obj.evals, timed_out or obj.timed_out
+                        if d_l is not None and v_l > candidates[REAL_CANDIDATE]:
+                            lifted = d_l
+                    restored = d_r if inside else lifted
+                    # the point inside the sector leads the starts (on four 30-robot
+                    # teams at c = 0.3, 0.1, 0.01 the margins summed to 7.54 so, 7.17
+                    # with the lifted point only kept as a candidate)
+                    pts, d_n = ([restored] if restored is not None else []) + [d_n, *pts], None
                     notes.append(
                         f"the design without the damping sector leaves it: searched again "
-                        f"inside the sector ({budget} more evaluations), from "
+                        f"inside the sector ({budget + lift_evals} more evaluations), from "
                         + ("that design moved into the sector, " if inside else "")
+                        + (
+                            f"the real-spectrum Ballantine design raised in it ({lift_evals} "
+                            f"of them), "
+                            if lifted is not None
+                            else ""
+                        )
                         + "that design and the other starts"
                     )
             if d_n is None and not timed_out:
@@ -896,7 +962,7 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
             f"time_budget or lower effort"
         )
     pool = {
-        "ballantine": ("ballantine", "ballantine-plain", "ballantine-nested"),
+        "ballantine": ("ballantine", "ballantine-plain", "ballantine-nested", REAL_CANDIDATE),
         "sdp": ("sdp",),
         "nlp": ("nlp",),
     }.get(method, tuple(candidates))
