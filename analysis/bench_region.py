@@ -12,8 +12,11 @@ cycles among the followers, random generic shape, least-norm weights), bound 10.
 For each team, U is the default design without a region (``method="auto"``, seed 0).
 The regions are set from U's own limits so that each one binds: a delay twice U's delay
 margin, a sample period twice U's largest one, a speed limit half U's largest |λ|, and a
-damping sector 0.7 times U's damping. A sector 1.2 times U's damping (which U already
-meets, so it binds nothing) checks that a region that does not bind costs little.
+damping sector 0.7 times U's damping, and the narrow sectors 0.1 and 0.01 times it (which
+no scaling of U can reach, and which the search alone often missed: only the
+real-spectrum construction guarantees a start in them). A sector 1.2 times U's damping
+(which U already meets, so it binds nothing) checks that a region that does not bind
+costs little.
 No sector is set when U's spectrum is real (a team of single followers).
 
 Contenders:
@@ -78,6 +81,8 @@ def regions_from(u: lapform.GainDesign) -> list[tuple[str, Region]]:
         if u.damping < REAL_SPECTRUM
         else [
             (f"damping 0.7x U (c = {0.7 * u.damping:.3g})", Region(damping=0.7 * u.damping)),
+            (f"damping 0.1x U (c = {0.1 * u.damping:.3g})", Region(damping=0.1 * u.damping)),
+            (f"damping 0.01x U (c = {0.01 * u.damping:.3g})", Region(damping=0.01 * u.damping)),
             (
                 f"damping 1.2x U (c = {1.2 * u.damping:.3g}, U inside)",
                 Region(damping=1.2 * u.damping),
