@@ -249,6 +249,9 @@ class TestErrors:
         with pytest.raises(InfeasibleError, match="damping sector") as err:
             design_gains(l2, bound=4, method="ballantine", damping=0.5)
         assert "found no D" in str(err.value) and "closest design reached" in str(err.value)
+        # and it says that such a D exists, and why lapform did not construct it
+        assert "Ballantine's theorem" in str(err.value)
+        assert "blocks of at most 0 followers (this one has 4)" in str(err.value)
 
     def test_a_method_that_misses_the_region_points_to_auto(self, l2):
         # the SDP does not know the sector; a constructive candidate lies inside it

@@ -1119,11 +1119,23 @@ def _raise_infeasible(
             ratios[c] = float(np.max(np.abs(lam.imag) / lam.real))
         name = min(ratios, key=ratios.get)
         if ratios[name] > region.damping:
+            k = a.shape[0]
+            exists = ""
+            if REAL_CANDIDATE not in points:
+                exists = (
+                    "; some D makes every eigenvalue positive real, inside any sector "
+                    "(Ballantine's theorem), but lapform constructs one only on blocks of at "
+                    f"most {REAL_MAX_FOLLOWERS} followers (this one has {k})"
+                    if k > REAL_MAX_FOLLOWERS
+                    else "; some D makes every eigenvalue positive real, inside any sector "
+                    "(Ballantine's theorem), but its construction failed here in floating "
+                    "point (see the notes)"
+                )
             raise InfeasibleError(
                 f"found no D with |d| <= {bound:g} that puts every eigenvalue in the damping "
                 f"sector |Im λ| <= {region.damping:g} Re λ: the closest design reached "
                 f"max |Im λ|/Re λ = {ratios[name]:.3g} ({name}, margin "
-                f"{_margin(a, stable[name]):.3g}); allow a larger damping slope, or "
+                f"{_margin(a, stable[name]):.3g}){exists}; allow a larger damping slope, or "
                 + (hint or "raise effort or starts")
             )
     margins = {c: _margin(a, d) for c, d in stable.items()}
