@@ -131,8 +131,10 @@ REAL_CANDIDATE = "ballantine-real"
 REAL_MAX_FOLLOWERS = 64
 #: Share of the effort spent raising that candidate inside the sector, on its own, when
 #: the design without the sector could not be moved into it. Over four 30-robot and two
-#: 60-robot teams at c = 0.3, 0.1, 0.01 (bound 10), the margins summed to 4.53 and 0.081
-#: without it, 6.62 and 0.238 with 0.15, 6.62 and 0.452 with 0.3.
+#: 60-robot teams at c = 0.3, 0.1, 0.01 (bound 10), the margins summed to 3.62 and 0
+#: with a share of 0.001, 6.61 and 0.214 with 0.15, 7.54 and 0.394 with 0.3, 8.10 and
+#: 0.271 with 0.5 (the paper's team at bound 4 and c = 0.3 ... 0.001: 21.2, 26.4, 26.4,
+#: 25.7).
 REAL_LIFT_SHARE = 0.3
 
 
