@@ -907,8 +907,8 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
                             lifted = d_l
                     restored = d_r if inside else lifted
                     # the point inside the sector leads the starts (on four 30-robot
-                    # teams at c = 0.3, 0.1, 0.01 the margins summed to 7.54 so, 7.17
-                    # with the lifted point only kept as a candidate)
+                    # teams at c = 0.3, 0.1, 0.01 the margins summed to 7.54 this way,
+                    # against 7.17 with the lifted point only kept as a candidate)
                     pts, d_n = ([restored] if restored is not None else []) + [d_n, *pts], None
                     notes.append(
                         f"the design without the damping sector leaves it: searched again "
