@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from ..exceptions import DegenerateDesignError, InfeasibleError
+from ._spectrum import eig_and_gradients
 from ._spectrum import margin as _margin
 
 __all__: list[str] = []
@@ -252,8 +253,6 @@ def real(
     minor and InfeasibleError where the steps fail at every gain tried (a spectrum too
     ill-conditioned to be made real in floating point) or at the time cap.
     """
-    from ._spectrum import eig_and_gradients
-
     k = a.shape[0]
     order, pivots = pivot_order(a)
     b = a[np.ix_(order, order)]
