@@ -1,0 +1,87 @@
+"""How much of a designed margin survives errors in the weights.
+
+Run from the repository root::
+
+    python analysis/weight_sensitivity.py              # n = 30, 60; graph seeds 0, 1, 2
+    python analysis/weight_sensitivity.py --sizes 30 --seeds 0 --draws 20
+
+Problems: the seeded random teams of ``bench_gains.py`` (two-rooted sensing graph with
+cycles among the followers, random generic shape, least-norm weights), bound 10.
+
+For each team the default design (``method="auto"``) and the constructive one
+(``method="ballantine"``) are made with the exact weights. Then every nonzero entry of
+L_ff is multiplied by 1 + ε·z, z a standard complex normal draw (``--draws`` draws per
+ε, seeded by the team, the design and ε, so any subset of the runs reproduces its
+rows), and the margin min Re λ(D_f L_ff) is recomputed with the same gains. The table
+gives the relative change of the margin (mean and worst over the draws) and the largest
+condition number among the five leftmost eigenvalues of the exact design (‖x‖‖y‖/|yᴴx|
+from left and right eigenvectors): an optimised margin sits where eigenvalues meet, and
+that is where they are sensitive. A study, not a test: it
+reports numbers and asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_gains
+
+import lapform
+
+EPSILONS = (1e-9, 1e-6, 1e-3)
+BOUND = 10.0
+
+
+def leftmost_condition(m: np.ndarray, count: int = 5) -> float:
+    """Largest eigenvalue condition number among the ``count`` leftmost of m."""
+    w, vl, vr = scipy.linalg.eig(m, left=True, right=True)
+    dots = np.abs(np.sum(vl.conj() * vr, axis=0))
+    kappa = np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0) / np.maximum(dots, 1e-300)
+    return float(kappa[np.argsort(w.real)[:count]].max())
+
+
+def perturbed_margins(l_ff: np.ndarray, d_f: np.ndarray, eps: float, draws: int, rng) -> np.ndarray:
+    """Margins of d_f with every nonzero entry of l_ff perturbed by a relative eps."""
+    mask = l_ff != 0
+    out = np.empty(draws)
+    for i in range(draws):  # one eigen-decomposition per draw: nothing to vectorise
+        z = (rng.standard_normal(l_ff.shape) + 1j * rng.standard_normal(l_ff.shape)) / np.sqrt(2)
+        out[i] = np.linalg.eigvals(d_f[:, None] * (l_ff * (1 + eps * z * mask))).real.min()
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[30, 60])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--draws", type=int, default=10)
+    args = parser.parse_args(argv)
+    head = f"{'team':>8} {'design':>10} {'margin':>9} {'kappa':>8}"
+    head += "".join(f" {f'eps {e:g}: mean / worst':>26}" for e in EPSILONS)
+    print(head)
+    for n in args.sizes:
+        for seed in args.seeds:
+            prob = bench_gains.make_problem(n, seed)
+            for j, method in enumerate(("auto", "ballantine")):
+                g = lapform.design_gains(prob.lap, method=method, bound=BOUND, seed=0)
+                d_f = g.d[prob.followers]
+                m = d_f[:, None] * prob.l_ff
+                m0 = float(np.linalg.eigvals(m).real.min())
+                row = f"{f'{n}/{seed}':>8} {method:>10} {m0:9.4g} {leftmost_condition(m):8.2g}"
+                for i, eps in enumerate(EPSILONS):
+                    rng = np.random.default_rng([n, seed, j, i])  # each row on its own
+                    rel = perturbed_margins(prob.l_ff, d_f, eps, args.draws, rng) / m0 - 1
+                    row += f" {f'{rel.mean():+.1%} / {rel.min():+.1%}':>26}"
+                print(row, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
