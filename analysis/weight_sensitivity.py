@@ -53,7 +53,7 @@ def perturbed_margins(l_ff: np.ndarray, d_f: np.ndarray, eps: float, draws: int,
     out = np.empty(draws)
     for i in range(draws):  # one eigen-decomposition per draw: nothing to vectorise
         z = (rng.standard_normal(l_ff.shape) + 1j * rng.standard_normal(l_ff.shape)) / np.sqrt(2)
-        out[i] = np.linalg.eigvals(d_f[:, None] * (l_ff * (1 + eps * z * mask))).real.min()
+        out[i] = bench_gains.recomputed_margin(l_ff * (1 + eps * z * mask), d_f)
     return out
 
 
@@ -73,7 +73,7 @@ def main(argv=None) -> int:
                 g = lapform.design_gains(prob.lap, method=method, bound=BOUND, seed=0)
                 d_f = g.d[prob.followers]
                 m = d_f[:, None] * prob.l_ff
-                m0 = float(np.linalg.eigvals(m).real.min())
+                m0 = bench_gains.recomputed_margin(prob.l_ff, d_f)
                 row = f"{f'{n}/{seed}':>8} {method:>10} {m0:9.4g} {leftmost_condition(m):8.2g}"
                 for i, eps in enumerate(EPSILONS):
                     rng = np.random.default_rng([n, seed, j, i])  # each row on its own
