@@ -869,6 +869,98 @@ def test_sector_restore_moves_a_stable_design_into_the_sector(l2):
     assert e1 <= 2 and r1 == pytest.approx(np.max(np.abs(lam1.imag) / lam1.real), rel=1e-9)
 
 
+def _seeded_team(n, seed=0):
+    # a seeded team with cycles, as in analysis/bench_gains.py
+    rng = np.random.default_rng([seed, n])
+    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
+    xi = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+    return design_weights(edges, xi, leaders=(0, 1))
+
+
+def _edge_distances(lam, c):
+    # the signed distances of each eigenvalue to the edges of |Im λ| <= c·Re λ
+    psi = np.pi / 2 - np.arctan(c)
+    return np.concatenate([(np.exp(1j * psi) * lam).real, (np.exp(-1j * psi) * lam).real])
+
+
+@pytest.fixture(scope="module")
+def team():
+    """The seeded 30-robot team, its L_ff and its design without a region."""
+    lap = _seeded_team(30)
+    a, f, _ = lapform.follower_block(lap)
+    return lap, a, design_gains(lap, bound=10, seed=0).d[f]
+
+
+class TestSectorEntry:
+    """BFGS on the spectrum's distance to a sector's edges, where nothing else enters it."""
+
+    def test_it_enters_a_sector_the_design_leaves(self, team):
+        from lapform.gains._bfgs import sector_entry
+
+        _, a, d0 = team
+        lam0 = np.linalg.eigvals(d0[:, None] * a)
+        assert np.max(np.abs(lam0.imag) / lam0.real) > 2  # the design leaves c = 0.5
+        d, dist, f = sector_entry(a, 10.0, d0, 0.5, evals=400, deadline=np.inf)
+        lam = np.linalg.eigvals(d[:, None] * a)
+        # its claim recomputed: the least distance to the edges, positive, so inside
+        assert dist == pytest.approx(_edge_distances(lam, 0.5).min(), rel=1e-9)
+        assert dist > 0 and lam.real.min() > 0
+        assert np.max(np.abs(lam.imag) / lam.real) <= 0.5
+        # scaled to the bound (the sector does not change with scale), within the count
+        assert np.abs(d).max() == pytest.approx(10.0, rel=1e-12)
+        assert f.evals <= 400
+
+    def test_the_count_stops_it_and_the_result_is_its_best_point(self, team):
+        from lapform.gains._bfgs import sector_entry
+
+        _, a, d0 = team
+        d, dist, f = sector_entry(a, 10.0, d0, 0.5, evals=8, deadline=np.inf)
+        lam = np.linalg.eigvals(d[:, None] * a)
+        assert f.evals <= 8
+        assert dist == pytest.approx(_edge_distances(lam, 0.5).min(), rel=1e-9)
+        # the start itself is among the points it saw
+        scale = 10.0 / np.abs(d0).max()
+        start = _edge_distances(np.linalg.eigvals(d0[:, None] * a), 0.5).min() * scale
+        assert dist >= start
+
+    def test_threads_give_what_one_thread_gives(self, team):
+        from lapform.gains import _bfgs
+
+        _, a, d0 = team
+        jobs = [
+            (d0, _bfgs.ENTRY_TEMPERATURES),
+            (np.full(a.shape[0], 10 + 0j), _bfgs.ENTRY_HOT_TEMPERATURES),
+        ]
+        one = _bfgs.sector_entries(a, 10.0, jobs, 0.5, evals=120, deadline=np.inf, workers=1)
+        two = _bfgs.sector_entries(a, 10.0, jobs, 0.5, evals=120, deadline=np.inf, workers=2)
+        for (d1, v1, f1), (d2, v2, f2) in zip(one, two, strict=True):
+            assert np.array_equal(d1, d2) and v1 == v2 and f1.evals == f2.evals
+
+    def test_it_leads_the_design_where_no_real_spectrum_start_exists(self, team, monkeypatch):
+        # with the real-spectrum construction withheld (as above 64 followers), the
+        # 30-robot team's sector c = 0.3 is reached only through the entry
+        from lapform.gains import _design
+
+        lap = team[0]
+        monkeypatch.setattr(_design, "REAL_MAX_FOLLOWERS", 0)
+        g = design_gains(lap, bound=10, seed=0, damping=0.3)
+        assert_verified(g, lap, 10)
+        assert "ballantine-real" not in g.candidates
+        lam = gain_spectrum(lap, g)
+        assert np.max(np.abs(lam.imag) / lam.real) <= 0.3 * (1 + 1e-9)
+        assert any("brought into the sector by BFGS" in note for note in g.notes)
+
+    def test_a_120_robot_team_meets_a_unit_sector(self):
+        # its block of 93 followers is above the real-spectrum construction's 64: the
+        # design refused c = 1 (closest ratio 5.2) before the entry existed
+        lap = _seeded_team(120)
+        g = design_gains(lap, bound=10, seed=0, damping=1.0)
+        assert_verified(g, lap, 10)
+        lam = gain_spectrum(lap, g)
+        assert np.max(np.abs(lam.imag) / lam.real) <= 1.0 * (1 + 1e-9)
+        assert g.damping <= 1.0 * (1 + 1e-9)
+
+
 class TestSelectedEigenvectors:
     """The polish's derivatives from the chosen eigenvalues' own eigenvectors."""
 

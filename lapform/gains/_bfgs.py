@@ -509,3 +509,102 @@ def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0, sh
         )
         x = bfgs(f, x, cap, pool, ahead)
     return x
+
+
+class SectorObjective(Objective):
+    """The sector abscissa of D_f L_ff and its gradient in x = (u, φ).
+
+    For the sector |Im λ| <= c·Re λ, with half-angle θ = atan c and ψ = π/2 − θ,
+    Re(e^{±jψ}λ) = |λ|·sin(θ ∓ arg λ) is the signed distance from λ to the sector's two
+    edges (positive inside). Their minimum over the spectrum, the sector abscissa, is
+    positive exactly when every eigenvalue lies inside the sector: the margin of the two
+    rotated loops e^{±jψ}·D_f L_ff, in the margin's own units, so the same soft-min and
+    BFGS raise it. The counts and the best point are kept as for :class:`Objective`.
+    """
+
+    def __init__(self, a, bound, damping, *, max_evals: int, deadline: float):
+        super().__init__(a, bound, Region(), max_evals=max_evals, deadline=deadline)
+        psi = HALF_PI - math.atan(damping)
+        self.turn = np.exp(1j * np.array([psi, -psi]))
+
+    def distances(self, lam: np.ndarray) -> np.ndarray:
+        """Signed distances of every eigenvalue to the two edges, stacked (2k,)."""
+        return (self.turn[:, None] * lam[None, :]).real.ravel()
+
+    def true_value(self, d, lam) -> float:
+        return float(self.distances(lam).min())
+
+    def evaluate(self, x: np.ndarray, *, lazy: bool = False):
+        k = self.k
+        e = np.exp(1j * x[k:])
+        d = self.bound * np.sin(x[:k]) * e
+        try:
+            lam, grads = eig_and_gradients(self.a, d)
+        except np.linalg.LinAlgError:
+            return math.inf, np.zeros(2 * k), -math.inf, d
+        if not np.all(np.isfinite(lam)):
+            return math.inf, np.zeros(2 * k), -math.inf, d
+        dist = self.distances(lam)
+        value = float(dist.min())
+        if grads is None:
+            return math.inf, np.zeros(2 * k), value, d
+        v, w = _softmin(dist, self.tau)
+        # Re(e^{jψ}λ_j) has derivative Re(e^{jψ}·∂λ_j): weights e^{±jψ} on ∂λ_j
+        c = w[:k] * self.turn[0] + w[k:] * self.turn[1]
+        return -v, self._neg_gradient(x, e, d, grads, [(None, c)]), value, d
+
+
+#: Soft-min temperatures (relative to the median |λ|) of :func:`sector_entry`, each
+#: taking an equal share of its evaluations: from the design without the sector, and
+#: (hotter, so the first stage moves further) from the pivoted Ballantine construction.
+#: On six seeded 120-robot teams (blocks of 93-98 followers, 825 evaluations a run) the
+#: first reached the sector c = 1 on all six and c = 0.6 on three; the second on all
+#: six and on four, and the two together on five (the other pairings: 6 and 3, 2 and 1).
+ENTRY_TEMPERATURES = (0.1, 0.02, 0.004, 0.0)
+ENTRY_HOT_TEMPERATURES = (0.5, 0.1, 0.02, 0.004, 0.0)
+
+
+def sector_entry(a, bound, d, damping, *, evals, deadline, temperatures=ENTRY_TEMPERATURES):
+    """BFGS on the sector abscissa from ``d``: a point inside |Im λ| <= c·Re λ, if any.
+
+    A way into a damping sector where the Gauss-Newton steps of ``_slp.sector_restore``
+    and the real-spectrum construction fail (blocks above 64 followers). It raises the
+    least signed distance of the spectrum to the sector's edges
+    (:class:`SectorObjective`) at each of ``temperatures`` in turn, ``evals``
+    eigen-decompositions in all. Returns ``(d, distance, f)``: the best point, scaled to
+    the bound (the sector does not change with scale), its sector abscissa (> 0 inside)
+    and the objective with its counts; ``d`` is None when no evaluation succeeded.
+    """
+    f = SectorObjective(a, bound, damping, max_evals=evals, deadline=deadline)
+    x = f.x_of(d)
+    each = max(4, evals // len(temperatures))
+    try:
+        for rel in temperatures:
+            scale = float(np.median(np.abs(np.linalg.eigvals(f.d_of(x)[:, None] * a)))) or 1.0
+            f.tau = rel * scale
+            x = bfgs(f, x, each)
+    except BudgetExhausted:
+        pass
+    top = 0.0 if f.best_d is None else float(np.abs(f.best_d).max())
+    if not top > 0:
+        return None, -math.inf, f
+    return f.best_d * (bound / top), f.best_value * (bound / top), f
+
+
+def sector_entries(a, bound, jobs, damping, *, evals, deadline, workers=1):
+    """:func:`sector_entry` from each ``(start, temperatures)`` of ``jobs``, ``evals``
+    each, on up to ``workers`` threads (each run has its own count, so the results are
+    those of one thread, bit for bit). Returns their results in the order of ``jobs``."""
+
+    def run(job):
+        start, temperatures = job
+        return sector_entry(
+            a, bound, start, damping, evals=evals, deadline=deadline, temperatures=temperatures
+        )
+
+    if workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+            return list(pool.map(run, jobs))
+    return [run(job) for job in jobs]

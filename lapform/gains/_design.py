@@ -138,6 +138,15 @@ REAL_MAX_FOLLOWERS = 64
 REAL_LIFT_SHARE = 0.3
 
 
+#: Share of the effort spent, where neither the Gauss-Newton steps nor a real-spectrum
+#: start lead into a damping sector (blocks above REAL_MAX_FOLLOWERS), on BFGS from the
+#: design without the sector on the spectrum's distance to the sector's edges
+#: (:func:`._bfgs.sector_entry`); the point it reaches inside leads the search there.
+SECTOR_ENTRY_SHARE = 0.3
+#: What the InfeasibleError calls the starts of those two runs.
+ENTRY_NAMES = ("the design without the sector", "the pivoted Ballantine design")
+
+
 #: Most eigen-decompositions of the Gauss-Newton steps that move the design without a
 #: damping sector into it (9-29 on the paper's team for sectors c = 0.01-0.3).
 SECTOR_RESTORE_EVALS = 60
@@ -334,8 +343,8 @@ def design_gains(
         build can round the search to another local optimum, see the concepts guide).
     effort : int, optional
         Eigen-decompositions ``"nlp"`` may spend (default :func:`default_effort`); twice
-        that with a damping sector the design without it does not meet, 2.3 times where
-        that design cannot be moved into the sector (see Notes).
+        that with a damping sector the design without it does not meet, up to 2.9 times
+        where that design cannot be moved into the sector (see Notes).
     starts : int, optional
         Random starting points of ``"nlp"`` besides the constructive candidates (default
         6, none above 200 followers): half the bound in modulus, with uniform phases
@@ -404,8 +413,13 @@ def design_gains(
     design into the sector to give the search a start inside it. Every sector can be
     met (Ballantine's theorem: some D makes every eigenvalue positive real), so on
     blocks of up to 64 followers the candidate ``"ballantine-real"`` has a real
-    spectrum; where those steps fail, a run of 30 % of the effort raises its margin in
-    the sector before the search starts from it too. BLAS runs on one
+    spectrum. Where those steps fail, a run of 30 % of the effort raises its margin in
+    the sector, and two more runs of 30 % each, from that design and from the pivoted
+    construction, raise the spectrum's least signed distance to the sector's two
+    edges (positive inside); the points that reach the sector lead the search in it,
+    the best first. Above 64 followers those two runs are the only way into a sector
+    the design without it leaves, and narrow sectors there are often refused although
+    a D exists (see the concepts guide). BLAS runs on one
     thread inside the design (threadpoolctl): small eigenproblems gain nothing from
     threads and a busy machine would slow them many times over. From 32 followers the
     starts are screened on ``workers`` threads and the polish computes each line-search
@@ -905,15 +919,58 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
                         spent, timed_out = spent + obj.evals, timed_out or obj.timed_out
                         if d_l is not None and v_l > candidates[REAL_CANDIDATE]:
                             lifted = d_l
-                    restored = d_r if inside else lifted
-                    # the point inside the sector leads the starts (on four 30-robot
-                    # teams at c = 0.3, 0.1, 0.01 the margins summed to 7.54 this way,
-                    # against 7.17 with the lifted point only kept as a candidate)
-                    pts, d_n = ([restored] if restored is not None else []) + [d_n, *pts], None
+                    entered, entry_evals = [], 0
+                    if not inside:
+                        # BFGS on the spectrum's distance to the sector's edges, from the
+                        # design without the sector and from the pivoted construction:
+                        # the only way in above REAL_MAX_FOLLOWERS followers, and below
+                        # often a start with a larger margin than the real spectrum's
+                        jobs = [(d_n, _bfgs.ENTRY_TEMPERATURES)]
+                        if "ballantine" in points:
+                            jobs.append((points["ballantine"], _bfgs.ENTRY_HOT_TEMPERATURES))
+                        runs = _bfgs.sector_entries(
+                            a,
+                            bound,
+                            jobs,
+                            region.damping * (1 - _bfgs.DAMPING_TIGHTEN),
+                            evals=max(4, int(SECTOR_ENTRY_SHARE * budget)),
+                            deadline=deadline,
+                            workers=run["workers"],
+                        )
+                        for i, (d_e, dist, obj) in enumerate(runs):
+                            entry_evals += obj.evals
+                            timed_out |= obj.timed_out
+                            if d_e is None:
+                                continue
+                            value = _in_region(a, d_e, region)[1]
+                            if dist > 0 and value > 0:
+                                entered.append((value, i + 1, d_e))
+                            elif _margin(a, d_e) > 0:
+                                near[ENTRY_NAMES[i] + " raised towards the sector"] = d_e
+                        spent += entry_evals
+                    if lifted is not None:
+                        entered.append((_in_region(a, lifted, region)[1], 0, lifted))
+                    # the points inside the sector lead the starts, the best first (on
+                    # four 30-robot teams at c = 0.3, 0.1, 0.01 the margins summed to
+                    # 7.54 with the lifted point leading, against 7.17 with it only kept
+                    # as a candidate)
+                    lead = [d for _, _, d in sorted(entered, key=lambda e: (-e[0], e[1]))]
+                    if inside:
+                        lead = [d_r]
+                    restored = lead[0] if lead else None
+                    entries = sum(1 for _, i, _ in entered if i > 0)
+                    pts, d_n = [*lead, d_n, *pts], None
                     notes.append(
                         f"the design without the damping sector leaves it: searched again "
-                        f"inside the sector ({budget + lift_evals} more evaluations), from "
+                        f"inside the sector ({budget + lift_evals + entry_evals} more "
+                        f"evaluations), from "
                         + ("that design moved into the sector, " if inside else "")
+                        + (
+                            f"{entries} point(s) brought into the sector by BFGS on the "
+                            f"spectrum's distance to its edges ({entry_evals} of them), "
+                            if entries
+                            else ""
+                        )
                         + (
                             f"the real-spectrum Ballantine design raised in it ({lift_evals} "
                             f"of them), "
