@@ -18,6 +18,10 @@ real-spectrum construction guarantees a start in them). A sector 1.2 times U's d
 (which U already meets, so it binds nothing) checks that a region that does not bind
 costs little.
 No sector is set when U's spectrum is real (a team of single followers).
+``--sectors`` adds sectors of given slopes c to every team (``--sectors 1 0.6 0.3
+--sizes 120 --seed 0 1 2 3 4 5`` gives the 120-robot table of the concepts guide);
+those that U leaves and the design does not reach are counted as refused, apart from
+the failures.
 
 Contenders:
 
@@ -113,7 +117,12 @@ def check(prob, g: lapform.GainDesign, region: Region) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="n = 10, 30 only")
-    parser.add_argument("--seed", type=int, default=0, help="graph and shape seed (default 0)")
+    parser.add_argument(
+        "--seed", type=int, nargs="+", default=[0], help="graph and shape seeds (default 0)"
+    )
+    parser.add_argument(
+        "--sectors", type=float, nargs="+", default=[], help="damping sector slopes c to add"
+    )
     parser.add_argument("--sizes", type=int, nargs="+", help="team sizes n (default 10 30 60)")
     args = parser.parse_args(argv)
     sizes = _common.team_sizes(parser, args.sizes, SIZES, QUICK_SIZES, args.quick)
@@ -121,7 +130,8 @@ def main(argv=None) -> int:
     print("lapform region-aware gain design benchmark")
     print(
         f"lapform {lapform.__version__}, numpy {np.__version__}, "
-        f"Python {platform.python_version()}, {platform.machine()}; seed {args.seed}, "
+        f"Python {platform.python_version()}, {platform.machine()}; "
+        f"seed {' '.join(map(str, args.seed))}, "
         f"bound {BOUND:g}, default counts, nlp seed 0"
     )
     _common.print_machine()
@@ -131,20 +141,31 @@ def main(argv=None) -> int:
     rows = []
     ratios = []
     fails = 0
-    for n in sizes:
-        prob = make_problem(n, args.seed)
+    refused = []  # (team, c) of the --sectors the design did not reach
+    teams = [(n, seed) for seed in args.seed for n in sizes]
+    for n, seed in teams:
+        team = f"{n}/{seed}"
+        prob = make_problem(n, seed)
         t0 = time.perf_counter()
         u = lapform.design_gains(prob.lap, bound=BOUND, seed=0)
         t_u = time.perf_counter() - t0
-        rows.append([str(n), "none (U)", "-", f"{u.margin:.5g}", "-", _common.fmt_t(t_u), "ok"])
-        for label, region in regions_from(u):
+        rows.append([team, "none (U)", "-", f"{u.margin:.5g}", "-", _common.fmt_t(t_u), "ok"])
+        extra = [(f"damping c = {c:g}", Region(damping=c)) for c in args.sectors]
+        for label, region in regions_from(u) + extra:
             base = scaled_baseline(u, region)
             t0 = time.perf_counter()
             try:
                 g = lapform.design_gains(prob.lap, bound=BOUND, seed=0, region=region)
             except lapform.LapformError as err:
-                rows.append([str(n), label, fmt_margin(base), "ERR", "-", "-", type(err).__name__])
-                fails += 1
+                t = time.perf_counter() - t0
+                given = (label, region) in extra
+                word = "refused" if given else type(err).__name__
+                rows.append([team, label, fmt_margin(base), "ERR", "-", _common.fmt_t(t), word])
+                if given:
+                    refused.append((team, region.damping))
+                else:
+                    fails += 1
+                print(f"  {team}: {label}: {word} in {t:.2f} s", flush=True)
                 continue
             t = time.perf_counter() - t0
             ok = check(prob, g, region)
@@ -154,7 +175,7 @@ def main(argv=None) -> int:
                 ratios.append(ratio)
             rows.append(
                 [
-                    str(n),
+                    team,
                     label,
                     fmt_margin(base),
                     f"{g.margin:.5g}",
@@ -163,9 +184,9 @@ def main(argv=None) -> int:
                     ok,
                 ]
             )
-            print(f"  n={n}: {label}: {g.margin:.5g} in {t:.2f} s", flush=True)
+            print(f"  {team}: {label}: {g.margin:.5g} in {t:.2f} s", flush=True)
     print()
-    header = ["n", "region", "U scaled", "region design", "ratio", "time s", "check"]
+    header = ["team", "region", "U scaled", "region design", "ratio", "time s", "check"]
     print(_common.table(header, rows, left=(1,)))
     print()
     if ratios:
@@ -173,6 +194,10 @@ def main(argv=None) -> int:
             f"region design / U scaled: geometric mean {np.exp(np.mean(np.log(ratios))):.2f}x, "
             f"min {min(ratios):.2f}x over {len(ratios)} regions"
         )
+    if args.sectors:
+        asked = len(teams) * len(args.sectors)
+        print(f"given sectors refused: {len(refused)} of {asked}", end="")
+        print(f" ({', '.join(f'{t} c={c:g}' for t, c in refused)})" if refused else "")
     print(f"checks failed or designs refused: {fails}")
     return 1 if fails else 0
 
