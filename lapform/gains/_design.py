@@ -966,8 +966,9 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
                         f"evaluations), from "
                         + ("that design moved into the sector, " if inside else "")
                         + (
-                            f"{entries} point(s) brought into the sector by BFGS on the "
-                            f"spectrum's distance to its edges ({entry_evals} of them), "
+                            f"{'two points' if entries > 1 else 'a point'} brought into the "
+                            f"sector by BFGS on the spectrum's distance to its edges "
+                            f"({entry_evals} of them), "
                             if entries
                             else ""
                         )
