@@ -558,8 +558,10 @@ class SectorObjective(Objective):
 #: taking an equal share of its evaluations: from the design without the sector, and
 #: (hotter, so the first stage moves further) from the pivoted Ballantine construction.
 #: On six seeded 120-robot teams (blocks of 93-98 followers, 825 evaluations a run) the
-#: first reached the sector c = 1 on all six and c = 0.6 on three; the second on all
-#: six and on four, and the two together on five (the other pairings: 6 and 3, 2 and 1).
+#: first reached the sector c = 1 on all six and c = 0.6 on three, the second on all
+#: six and on four, the two together c = 0.6 on five. Swapped, the first schedule from
+#: the construction reached c = 1 on six (two of them at margins of 1e-14 and 1e-4) and
+#: c = 0.6 on three, and the hot one from the design c = 1 on two and c = 0.6 on one.
 ENTRY_TEMPERATURES = (0.1, 0.02, 0.004, 0.0)
 ENTRY_HOT_TEMPERATURES = (0.5, 0.1, 0.02, 0.004, 0.0)
 
