@@ -561,7 +561,7 @@ class SectorObjective(Objective):
 #: first reached the sector c = 1 on all six and c = 0.6 on three, the second on all
 #: six and on four, the two together c = 0.6 on five. Swapped, the first schedule from
 #: the construction reached c = 1 on six (two of them at margins of 1e-14 and 1e-4) and
-#: c = 0.6 on three, and the hot one from the design c = 1 on two and c = 0.6 on one.
+#: c = 0.6 on three, and the hot one from the design c = 1 on two and c = 0.6 on none.
 ENTRY_TEMPERATURES = (0.1, 0.02, 0.004, 0.0)
 ENTRY_HOT_TEMPERATURES = (0.5, 0.1, 0.02, 0.004, 0.0)
 
