@@ -519,7 +519,8 @@ class SectorObjective(Objective):
     edges (positive inside). Their minimum over the spectrum, the sector abscissa, is
     positive exactly when every eigenvalue lies inside the sector: the margin of the two
     rotated loops e^{±jψ}·D_f L_ff, in the margin's own units, so the same soft-min and
-    BFGS raise it. The counts and the best point are kept as for :class:`Objective`.
+    BFGS raise it: only the value and the gradient's term differ from :class:`Objective`,
+    whose evaluation, counts and best point it keeps.
     """
 
     def __init__(self, a, bound, damping, *, max_evals: int, deadline: float):
@@ -534,24 +535,12 @@ class SectorObjective(Objective):
     def true_value(self, d, lam) -> float:
         return float(self.distances(lam).min())
 
-    def evaluate(self, x: np.ndarray, *, lazy: bool = False):
+    def _terms(self, lam):
+        """The soft-min of the distances and its gradient's term: Re(e^{jψ}λ_j) has
+        derivative Re(e^{jψ}·∂λ_j), so the weights on ∂λ_j are e^{±jψ}."""
         k = self.k
-        e = np.exp(1j * x[k:])
-        d = self.bound * np.sin(x[:k]) * e
-        try:
-            lam, grads = eig_and_gradients(self.a, d)
-        except np.linalg.LinAlgError:
-            return math.inf, np.zeros(2 * k), -math.inf, d
-        if not np.all(np.isfinite(lam)):
-            return math.inf, np.zeros(2 * k), -math.inf, d
-        dist = self.distances(lam)
-        value = float(dist.min())
-        if grads is None:
-            return math.inf, np.zeros(2 * k), value, d
-        v, w = _softmin(dist, self.tau)
-        # Re(e^{jψ}λ_j) has derivative Re(e^{jψ}·∂λ_j): weights e^{±jψ} on ∂λ_j
-        c = w[:k] * self.turn[0] + w[k:] * self.turn[1]
-        return -v, self._neg_gradient(x, e, d, grads, [(None, c)]), value, d
+        v, w = _softmin(self.distances(lam), self.tau)
+        return v, [(None, w[:k] * self.turn[0] + w[k:] * self.turn[1])]
 
 
 #: Soft-min temperatures (relative to the median |λ|) of :func:`sector_entry`, each

@@ -138,10 +138,11 @@ REAL_MAX_FOLLOWERS = 64
 REAL_LIFT_SHARE = 0.3
 
 
-#: Share of the effort spent, where neither the Gauss-Newton steps nor a real-spectrum
-#: start lead into a damping sector (blocks above REAL_MAX_FOLLOWERS), on BFGS from the
-#: design without the sector on the spectrum's distance to the sector's edges
-#: (:func:`._bfgs.sector_entry`); the point it reaches inside leads the search there.
+#: Share of the effort of each of the two BFGS runs on the spectrum's distance to the
+#: sector's edges (:func:`._bfgs.sector_entries`), from the design without the sector
+#: and from the pivoted construction, made where the Gauss-Newton steps do not lead into
+#: a damping sector (the only way in above REAL_MAX_FOLLOWERS followers); the points they
+#: reach inside lead the search there, with the raised real-spectrum candidate.
 SECTOR_ENTRY_SHARE = 0.3
 #: What the InfeasibleError calls the starts of those two runs.
 ENTRY_NAMES = ("the design without the sector", "the pivoted Ballantine design")
@@ -954,9 +955,8 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
                     # four 30-robot teams at c = 0.3, 0.1, 0.01 the margins summed to
                     # 7.54 with the lifted point leading, against 7.17 with it only kept
                     # as a candidate)
-                    lead = [d for _, _, d in sorted(entered, key=lambda e: (-e[0], e[1]))]
-                    if inside:
-                        lead = [d_r]
+                    ranked = sorted(entered, key=lambda e: (-e[0], e[1]))
+                    lead = [d_r] if inside else [d for _, _, d in ranked]
                     restored = lead[0] if lead else None
                     entries = sum(1 for _, i, _ in entered if i > 0)
                     pts, d_n = [*lead, d_n, *pts], None
