@@ -836,14 +836,19 @@ def test_the_real_spectrum_construction_meets_any_sector(l2):
     assert "ballantine-real" not in design_gains(l2, bound=4, method="ballantine").candidates
 
 
+def _seeded_team(n, seed=0):
+    # a seeded team with cycles, as in analysis/bench_gains.py
+    rng = np.random.default_rng([seed, n])
+    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
+    xi = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+    return design_weights(edges, xi, leaders=(0, 1))
+
+
 def test_sectors_the_search_missed_are_met_on_a_30_robot_team():
     # a seeded 30-robot team with cycles (as in analysis/bench_gains.py): every sector
     # below its design's own damping (about 1) raised "found no D ... in the damping
     # sector" before the real-spectrum construction
-    rng = np.random.default_rng([0, 30])
-    edges = lapform.random_two_rooted(30, extra=30, seed=rng)
-    xi = rng.standard_normal(30) + 1j * rng.standard_normal(30)
-    lap = design_weights(edges, xi, leaders=(0, 1))
+    lap = _seeded_team(30)
     for c in (0.3, 0.01):
         g = design_gains(lap, bound=10, seed=0, damping=c)
         assert_verified(g, lap, 10)
@@ -867,14 +872,6 @@ def test_sector_restore_moves_a_stable_design_into_the_sector(l2):
     d1, r1, e1 = sector_restore(a, 4.0, d0, 0.01, max_evals=2)
     lam1 = np.linalg.eigvals(d1[:, None] * a)
     assert e1 <= 2 and r1 == pytest.approx(np.max(np.abs(lam1.imag) / lam1.real), rel=1e-9)
-
-
-def _seeded_team(n, seed=0):
-    # a seeded team with cycles, as in analysis/bench_gains.py
-    rng = np.random.default_rng([seed, n])
-    edges = lapform.random_two_rooted(n, extra=n, seed=rng)
-    xi = rng.standard_normal(n) + 1j * rng.standard_normal(n)
-    return design_weights(edges, xi, leaders=(0, 1))
 
 
 def _edge_distances(lam, c):

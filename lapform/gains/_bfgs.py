@@ -75,6 +75,9 @@ class BudgetExhausted(Exception):
 class Objective:
     """V(D) and its gradient in x = (u, φ); keeps the best true value it has seen."""
 
+    #: Whether :func:`_stages` may switch its evaluations to the chosen-vector path.
+    chosen_vectors = True
+
     def __init__(
         self, a: np.ndarray, bound: float, region: Region, *, max_evals: int, deadline: float
     ):
@@ -503,7 +506,8 @@ def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0, sh
         f.rel = rel
         f.scale = scale
         f.selected = (
-            f.k >= SELECTED_MIN_FOLLOWERS
+            f.chosen_vectors
+            and f.k >= SELECTED_MIN_FOLLOWERS
             and rel <= SELECTED_MAX_TEMPERATURE
             and _hessenberg.available()
         )
@@ -520,8 +524,10 @@ class SectorObjective(Objective):
     positive exactly when every eigenvalue lies inside the sector: the margin of the two
     rotated loops e^{±jψ}·D_f L_ff, in the margin's own units, so the same soft-min and
     BFGS raise it: only the value and the gradient's term differ from :class:`Objective`,
-    whose evaluation, counts and best point it keeps.
+    whose evaluation, counts and best point it keeps (on numpy's eig throughout).
     """
+
+    chosen_vectors = False
 
     def __init__(self, a, bound, damping, *, max_evals: int, deadline: float):
         super().__init__(a, bound, Region(), max_evals=max_evals, deadline=deadline)
@@ -567,13 +573,8 @@ def sector_entry(a, bound, d, damping, *, evals, deadline, temperatures=ENTRY_TE
     and the objective with its counts; ``d`` is None when no evaluation succeeded.
     """
     f = SectorObjective(a, bound, damping, max_evals=evals, deadline=deadline)
-    x = f.x_of(d)
-    each = max(4, evals // len(temperatures))
     try:
-        for rel in temperatures:
-            scale = float(np.median(np.abs(np.linalg.eigvals(f.d_of(x)[:, None] * a)))) or 1.0
-            f.tau = rel * scale
-            x = bfgs(f, x, each)
+        _stages(f, a, f.x_of(d), temperatures, max(4, evals // len(temperatures)))
     except BudgetExhausted:
         pass
     top = 0.0 if f.best_d is None else float(np.abs(f.best_d).max())
