@@ -31,9 +31,19 @@ def l2():
 
 def assert_verified(design: GainDesign, lap, bound):
     """The design's own claims, recomputed from scratch."""
+    import scipy.linalg
+
     a, f, leaders = lapform.follower_block(lap)
-    lam = np.linalg.eigvals(design.d[f][:, None] * a)
-    assert design.margin == pytest.approx(lam.real.min(), rel=1e-9, abs=1e-12)
+    m = design.d[f][:, None] * a
+    lam, left, right = scipy.linalg.eig(m, left=True, right=True)
+    # the design computes its margin block by block: the two agree to the leftmost
+    # eigenvalue's rounding-error bound κ·ε·‖D L_ff‖ (optimised spectra are nearly
+    # defective there: κ reaches 3e10 on a 93-follower block)
+    j = int(np.argmin(lam.real))
+    x, y = right[:, j], left[:, j]
+    kappa = np.linalg.norm(x) * np.linalg.norm(y) / abs(np.vdot(y, x))
+    rounding = kappa * np.finfo(float).eps * np.linalg.norm(m)
+    assert abs(design.margin - lam.real.min()) <= max(1e-9 * abs(design.margin), 1e-12, rounding)
     assert design.margin > 0 and design.stable
     assert np.all(np.abs(design.d[f]) <= bound * (1 + 1e-9))
     assert np.all(design.d[list(leaders)] == 1)
@@ -956,6 +966,70 @@ class TestSectorEntry:
         lam = gain_spectrum(lap, g)
         assert np.max(np.abs(lam.imag) / lam.real) <= 1.0 * (1 + 1e-9)
         assert g.damping <= 1.0 * (1 + 1e-9)
+
+
+class _UphillObjective:
+    """f = |x − 1|² with the gradient's sign flipped: every line search fails."""
+
+    def __init__(self, k):
+        self.k = k
+        self.evals = 0
+        self.accepted = []  # points evaluated outside a line search (start, kicks)
+
+    def __call__(self, x, *, lazy=False):
+        self.evals += 1
+        if not lazy:
+            self.accepted.append(x.copy())
+        return float(np.sum((x - 1.0) ** 2)), -2.0 * (x - 1.0)
+
+
+class TestLineSearch:
+    @pytest.mark.parametrize("k", [20, 40])
+    def test_a_failed_line_search_kicks_on_large_blocks_only(self, k):
+        from lapform.gains import _bfgs
+
+        f = _UphillObjective(k)
+        x0 = np.zeros(2 * k)
+        x = _bfgs.bfgs(f, x0, 400)
+        if k < _bfgs.ADAPTIVE_MIN_FOLLOWERS:
+            # the start and 30 bisections, then the search gives up
+            assert f.evals == 31 and len(f.accepted) == 1 and np.array_equal(x, x0)
+            return
+        # the count is spent: kicks of KICK about the last point, each followed by a
+        # failed line search of 30 trials, until the count runs out mid-search
+        assert f.evals == 400
+        kicks = np.diff(np.array(f.accepted), axis=0)
+        assert len(kicks) == 12
+        assert 0.5 * _bfgs.KICK < np.std(kicks) < 2 * _bfgs.KICK
+        # the best point it moved to, not the last
+        values = [float(np.sum((p - 1.0) ** 2)) for p in f.accepted]
+        assert np.array_equal(x, f.accepted[int(np.argmin(values))])
+        assert np.array_equal(x, _bfgs.bfgs(_UphillObjective(k), x0, 400))
+
+    def test_kicks_stop_at_their_limit(self):
+        from lapform.gains import _bfgs
+
+        f = _UphillObjective(40)
+        _bfgs.bfgs(f, np.zeros(80), 10_000)
+        m = _bfgs.MAX_KICKS
+        assert len(f.accepted) == m + 1
+        assert f.evals == 1 + 30 * (m + 1) + m
+
+    def test_the_adaptive_search_keeps_to_the_count(self):
+        # a 40-follower block: the first trial follows the last accepted step, and the
+        # run ends on the count, at a point no worse than its start
+        from lapform.gains import _bfgs
+        from lapform.gains._region import Region
+
+        a = _random_block(40, 6)
+        f = _bfgs.Objective(a, 10.0, Region(), max_evals=10_000, deadline=np.inf)
+        f.tau, f.rel = 0.05, 0.02
+        x0 = f.x_of(10.0 * np.exp(-1j * np.angle(np.diagonal(a))))
+        start = f.evaluate(x0)[0]
+        x = _bfgs.bfgs(f, x0, 300)
+        assert f.evals == 300
+        assert f.evaluate(x)[0] <= start
+        assert f.best_value >= f.evaluate(x0)[2]
 
 
 class TestSelectedEigenvectors:

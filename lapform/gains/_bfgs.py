@@ -66,6 +66,26 @@ SELECT_RTOL = 1e-16
 #: followers, 3.9 against 3.7 ms at 43), so the screening keeps numpy's eig.
 SELECTED_MIN_FOLLOWERS = 32
 SELECTED_MAX_TEMPERATURE = 0.004
+#: Followers from which :func:`bfgs` starts each line search from the step it last
+#: accepted and goes on from a kick where the line search fails. The BFGS steps there
+#: are far too long (the median accepted step on a 93-follower block is 1/32 of the
+#: quasi-Newton step, 5.4 trials a line search), and runs stopped at a nonsmooth point
+#: with up to half the count unspent. On six seeded 60-robot and six 120-robot teams
+#: (bound 10, default effort) the margins summed to 27.33 and 19.14 against 26.31 and
+#: 17.39 (+3.9 %, +10.1 %; every 120-robot team higher, one 60-robot team 4 % lower).
+#: On 30-robot teams (blocks under 32) the two summed 1.8 % higher over eight teams but
+#: four of them lower: the polish there ends by itself and the spare count goes to the
+#: second survivor, so small blocks keep the plain search.
+ADAPTIVE_MIN_FOLLOWERS = 32
+#: The first trial of a line search is STEP_GROWTH times the last accepted step (4
+#: gave 19.35 on the six 120-robot teams but 25.84 on the 60-robot ones).
+STEP_GROWTH = 2.0
+#: Standard deviation of the kick in x = (u, φ) (radians) where the line search finds no
+#: step, the seed of its generator, and the most kicks in one run (1e-2 gave 27.00 and
+#: 19.28 on the twelve teams).
+KICK = 1e-3
+KICK_SEED = 12345
+MAX_KICKS = 50
 
 
 class BudgetExhausted(Exception):
@@ -311,7 +331,13 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     """BFGS with the Lewis-Overton weak-Wolfe bisection line search, ``max_evals`` calls.
 
     Stops at the count, when the line search cannot find a step (a nonsmooth point), or
-    when a step no longer moves x. Returns the last accepted point.
+    when a step no longer moves x. Returns the best point it moved to.
+
+    On blocks of at least ADAPTIVE_MIN_FOLLOWERS followers the line search first tries
+    STEP_GROWTH times the step it last accepted (at most 1) instead of 1, and where it
+    finds no step at all the run goes on from a point KICK away, drawn from a generator
+    of fixed seed, at most MAX_KICKS times: the budget is spent, not left over, and the
+    result still is the best point seen.
 
     With a thread ``pool``, each line-search trial is computed together with the next
     ``ahead`` trials the bisection would try if the sufficient decrease failed again
@@ -325,6 +351,11 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     fx, gx = f(x)
     n = x.size
     hinv = np.eye(n)
+    adaptive = f.k >= ADAPTIVE_MIN_FOLLOWERS
+    last_t = None  # the step last accepted since the inverse Hessian was reset
+    kicks = 0
+    rng = np.random.default_rng(KICK_SEED)
+    best_x, best_f = x, fx
     while f.evals < stop_at and math.isfinite(fx):
         p = -hinv @ gx
         slope = float(gx @ p)
@@ -334,7 +365,8 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
             slope = float(gx @ p)
             if not slope < 0:
                 break
-        lo, hi, t = 0.0, math.inf, 1.0
+        lo, hi = 0.0, math.inf
+        t = 1.0 if last_t is None else min(1.0, STEP_GROWTH * last_t)
         found = False
         ahead_of = {}
         for _ in range(30):
@@ -369,12 +401,26 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
                 fn, gn = f(xn) if f.evals < stop_at else (fx, gx)
                 if fn < fx:
                     x, fx, gx = xn, fn, gn
-                hinv = np.eye(n)
+                    if fx < best_f:
+                        best_x, best_f = x, fx
+                hinv, last_t = np.eye(n), None
                 continue
-            break
+            if not (adaptive and kicks < MAX_KICKS and f.evals < stop_at):
+                break
+            kicks += 1
+            x = x + KICK * rng.standard_normal(n)
+            fx, gx = f(x)
+            if fx < best_f:
+                best_x, best_f = x, fx
+            hinv, last_t = np.eye(n), None
+            continue
+        if adaptive:
+            last_t = t
         s = xn - x
         y = gn - gx
         x, fx, gx = xn, fn, gn
+        if fx < best_f:
+            best_x, best_f = x, fx
         sy = float(s @ y)
         if sy > 1e-16 * float(s @ s) ** 0.5 * float(y @ y) ** 0.5:
             rho = 1.0 / sy
@@ -384,7 +430,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
             )
         if float(np.abs(s).max()) < 1e-12:
             break
-    return x
+    return best_x
 
 
 #: Soft-min temperatures of the screening and the polishing stages, relative to the
