@@ -412,9 +412,42 @@ def _by_blocks(system, m, b) -> dict:
     }
 
 
+def _as_system(system, gains, velocity_laplacian, leaders):
+    """The FormationSystem that :func:`certify` certifies (see its ``system``)."""
+    import scipy.sparse as sp
+
+    from .system import FormationSystem, design
+    from .weights import ComplexLaplacian
+
+    parts = {"gains": gains, "velocity_laplacian": velocity_laplacian, "leaders": leaders}
+    given = [name for name, value in parts.items() if value is not None]
+    matrix = isinstance(system, ComplexLaplacian | np.ndarray | list | tuple) or sp.issparse(system)
+    if not matrix:
+        if given:
+            what = "system" if isinstance(system, FormationSystem) else "scenario"
+            raise InputError(
+                f"{', '.join(given)} given with a {what}, which carries its own; pass them "
+                f"only with a Laplacian: certify(L, gains, velocity_laplacian)"
+            )
+        return system if isinstance(system, FormationSystem) else design(system)
+    missing = [name for name in ("gains", "velocity_laplacian") if parts[name] is None]
+    if missing:
+        from ._validation import _given
+
+        raise InputError(
+            f"certify got a Laplacian ({_given(system)}) but no {' or '.join(missing)}: "
+            f"pass certify(L, gains, velocity_laplacian) or "
+            f"certify(lapform.FormationSystem(L, gains, H))"
+        )
+    return FormationSystem(system, gains, velocity_laplacian, leaders)
+
+
 def certify(
     system,
+    gains=None,
+    velocity_laplacian=None,
     *,
+    leaders=None,
     exact: bool = False,
     gain_digits: int = 6,
     sample_period: float | None = None,
@@ -424,8 +457,19 @@ def certify(
 
     Parameters
     ----------
-    system : FormationSystem or Scenario or str
-        The closed loop (a scenario or built-in name is designed first).
+    system : FormationSystem or Scenario or str, or the Laplacian L
+        The closed loop (a scenario or built-in name is designed first), or its position
+        Laplacian as a :class:`~lapform.ComplexLaplacian`, an (n, n) array_like or a
+        ``scipy.sparse`` matrix, with ``gains`` and ``velocity_laplacian``:
+        ``certify(L, d, H)`` is ``certify(FormationSystem(L, d, H, leaders))``.
+    gains : GainDesign or array_like of complex, shape (n,), optional
+        The gains d (leaders' entries 1), when ``system`` is a Laplacian.
+    velocity_laplacian : (n, n) array_like, scipy.sparse matrix or graph-like, optional
+        The real velocity Laplacian H (or the velocity graph), when ``system`` is a
+        Laplacian.
+    leaders : pair of int, optional
+        The leaders of a plain-matrix L (default (0, 1); a ComplexLaplacian knows its
+        own).
     exact : bool
         Also prove the claims in exact rational arithmetic (see the module notes).
     gain_digits : int
@@ -448,6 +492,9 @@ def certify(
     Raises
     ------
     InputError
+        A Laplacian without ``gains`` or ``velocity_laplacian``, or those (or
+        ``leaders``) given with a system, scenario or name, which carries its own; a
+        malformed L, d or H (see :class:`~lapform.FormationSystem`);
         ``sample_period`` or ``delay`` not a positive finite number, or given without
         ``exact=True``; ``exact`` not a bool, ``gain_digits`` not an integer from 0 to
         MAX_GAIN_DIGITS; a team of more than ``DENSE_SYSTEM_MAX`` followers.
@@ -468,10 +515,17 @@ def certify(
     >>> cert = lapform.certify(lapform.design("paper-six"), exact=True, sample_period=0.02)
     >>> cert.exact["sampled"]["period"], cert.exact_ok
     ('1/50', True)
+
+    The same loop from plain arrays (numeric only: an exact proof needs the shape ξ,
+    which a :class:`~lapform.ComplexLaplacian` carries):
+
+    >>> s = lapform.design("paper-six")
+    >>> lapform.certify(s.L, s.d, s.H).stable
+    True
     """
     from ._validation import as_bool, as_int
     from .gains._region import _positive
-    from .system import DENSE_SYSTEM_MAX, FormationSystem, design
+    from .system import DENSE_SYSTEM_MAX
 
     exact = as_bool(exact, "exact")
     gain_digits = as_int(gain_digits, "gain_digits", minimum=0, maximum=MAX_GAIN_DIGITS)
@@ -484,8 +538,7 @@ def certify(
                 f"{name}={value} is proven only by the exact certificate: pass exact=True "
                 f"(the numeric limit is Certificate.{numeric_limit[name]})"
             )
-    if not isinstance(system, FormationSystem):
-        system = design(system)
+    system = _as_system(system, gains, velocity_laplacian, leaders)
     if system.followers.size > DENSE_SYSTEM_MAX:
         raise InputError(
             f"the certificate works on dense {system.followers.size} x "

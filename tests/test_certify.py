@@ -8,6 +8,7 @@ import random
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from conftest import two_rooted_graphs
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -966,7 +967,7 @@ def test_long_exact_proofs_are_announced_with_their_estimate(monkeypatch):
     assert cert.exact_ok
 
 
-def test_a_bare_laplacian_is_refused_with_the_way_to_certify_it():
+def test_a_laplacian_without_gains_is_refused_with_the_way_to_certify_it():
     lap = lapform.build_system("paper-six").laplacian
     for value, shown in ((lap.dense(), "a 6 x 6 array of complex128"), (3, "got 3")):
         with pytest.raises(lapform.InputError) as err:
@@ -976,3 +977,49 @@ def test_a_bare_laplacian_is_refused_with_the_way_to_certify_it():
         assert "\n" not in text
     with pytest.raises(lapform.ScenarioError, match=r"got a 6 x 6 array of complex128$"):
         lapform.load_scenario(lap.dense())
+
+
+class TestPlainArrays:
+    def test_plain_arrays_certify_as_the_system_does(self):
+        s = design("paper-six")
+        ref = certify(s)
+        for lap in (s.L, s.L.tolist(), sp.csr_array(s.L), s.laplacian):
+            c = certify(lap, s.d, s.H)
+            assert c.stable == ref.stable is True
+            assert c.formation_margin == ref.formation_margin
+            assert c.delay_margin == ref.delay_margin
+            assert c.max_sample_period == ref.max_sample_period
+
+    def test_a_complex_laplacian_with_arrays_is_proven_exactly(self):
+        s = design("paper-six")
+        c = certify(s.laplacian, s.d, s.H, exact=True)
+        assert c.exact_ok is True and recheck(c.exact).ok
+        bare = certify(s.L, s.d, s.H, exact=True)
+        assert bare.stable and bare.exact_ok is False
+        assert "without a shape" in bare.exact["steps"][0]["why"]
+
+    def test_plain_leaders_are_used(self):
+        # the paper's team with agents 0 and 5 swapped: its leaders are then (5, 1)
+        s = design("paper-six")
+        perm = np.array([5, 1, 2, 3, 4, 0])
+        lap, d, h = s.L[np.ix_(perm, perm)], s.d[perm], s.H[np.ix_(perm, perm)]
+        c = certify(lap, d, h, leaders=(5, 1))
+        assert c.stable and c.formation_margin == pytest.approx(certify(s).formation_margin)
+        with pytest.raises(lapform.InputError, match="row 0 of L is nonzero"):
+            certify(lap, d, h)
+
+    @pytest.mark.parametrize(
+        ("args", "kwargs", "match"),
+        [
+            (("L",), {}, "no gains or velocity_laplacian"),
+            (("L", "d"), {}, "but no velocity_laplacian:"),
+            (("system", "d"), {}, "gains given with a system"),
+            (("paper-six",), {"leaders": (0, 1)}, "leaders given with a scenario"),
+            (("L", "d[:3]", "H"), {}, "gains"),
+        ],
+    )
+    def test_incomplete_or_doubled_arguments_are_named(self, args, kwargs, match):
+        s = design("paper-six")
+        values = {"L": s.L, "d": s.d, "H": s.H, "system": s, "d[:3]": s.d[:3]}
+        with pytest.raises(lapform.InputError, match=match):
+            certify(*(values.get(a, a) for a in args), **kwargs)

@@ -401,7 +401,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
                 fn, gn = f(xn) if f.evals < stop_at else (fx, gx)
                 if fn < fx:
                     x, fx, gx = xn, fn, gn
-                    if fx < best_f:
+                    if fx <= best_f:
                         best_x, best_f = x, fx
                 hinv, last_t = np.eye(n), None
                 continue
@@ -410,7 +410,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
             kicks += 1
             x = x + KICK * rng.standard_normal(n)
             fx, gx = f(x)
-            if fx < best_f:
+            if fx <= best_f:
                 best_x, best_f = x, fx
             hinv, last_t = np.eye(n), None
             continue
@@ -419,7 +419,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
         s = xn - x
         y = gn - gx
         x, fx, gx = xn, fn, gn
-        if fx < best_f:
+        if fx <= best_f:
             best_x, best_f = x, fx
         sy = float(s @ y)
         if sy > 1e-16 * float(s @ s) ** 0.5 * float(y @ y) ** 0.5:
