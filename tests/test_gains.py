@@ -983,7 +983,38 @@ class _UphillObjective:
         return float(np.sum((x - 1.0) ** 2)), -2.0 * (x - 1.0)
 
 
+class _BowlObjective(_UphillObjective):
+    """f = 1 + Σ w_i (x_i − 1)², w from 1 to 10⁴, with its true gradient."""
+
+    def __call__(self, x, *, lazy=False):
+        self.evals += 1
+        if not lazy:
+            self.accepted.append(x.copy())
+            self.at.append(self.evals)
+        w = np.logspace(0, 4, x.size)
+        return 1.0 + float(w @ (x - 1.0) ** 2), 2.0 * w * (x - 1.0)
+
+
 class TestLineSearch:
+    @pytest.mark.parametrize("k", [20, 40])
+    def test_a_stalled_run_is_kicked_on_large_blocks_only(self, monkeypatch, k):
+        from lapform.gains import _bfgs
+
+        # every STALL_ITERATIONS accepted steps count as a stall
+        monkeypatch.setattr(_bfgs, "STALL_RTOL", np.inf)
+        f = _BowlObjective(k)
+        f.at = []
+        x = _bfgs.bfgs(f, np.zeros(2 * k), 600)
+        if k < _bfgs.ADAPTIVE_MIN_FOLLOWERS:
+            assert len(f.accepted) == 1  # only the start: no kicks
+            return
+        # kicks of about KICK, each after at least STALL_ITERATIONS accepted steps
+        # (each one evaluation or more), and the best point kept
+        assert len(f.accepted) >= 3
+        assert np.all(np.diff(f.at) >= _bfgs.STALL_ITERATIONS + 1)
+        values = [1.0 + float(np.logspace(0, 4, 2 * k) @ (p - 1.0) ** 2) for p in f.accepted]
+        assert 1.0 + float(np.logspace(0, 4, 2 * k) @ (x - 1.0) ** 2) <= min(values[1:])
+
     @pytest.mark.parametrize("k", [20, 40])
     def test_a_failed_line_search_kicks_on_large_blocks_only(self, k):
         from lapform.gains import _bfgs

@@ -35,6 +35,7 @@ References
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 
@@ -86,6 +87,16 @@ STEP_GROWTH = 2.0
 KICK = 1e-3
 KICK_SEED = 12345
 MAX_KICKS = 50
+#: A run whose last STALL_ITERATIONS steps raised the objective by less than STALL_RTOL
+#: of it is kicked too: after a kick the search climbs fast again (on a 60-robot team,
+#: from 1.90 to 3.73 in 750 evaluations where it had crept from 3.39 to 3.40 in 240).
+#: On six seeded 60-robot teams the margins summed to 28.48 against 27.33 (+4.2 %, every
+#: team higher; 10 steps and 3e-4 gave 28.07, 15 and 1e-3 28.03, 20 and 1e-4 27.62, 5
+#: and 1e-3 27.77, 10 and 1e-2 26.38, a reset without the kick 28.27), on six others
+#: 27.93 against 26.84 (+4.1 %, every team higher), on six 120-robot teams 19.25
+#: against 19.14 (three higher, three lower).
+STALL_ITERATIONS = 10
+STALL_RTOL = 1e-3
 
 
 class BudgetExhausted(Exception):
@@ -335,9 +346,10 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
 
     On blocks of at least ADAPTIVE_MIN_FOLLOWERS followers the line search first tries
     STEP_GROWTH times the step it last accepted (at most 1) instead of 1, and where it
-    finds no step at all the run goes on from a point KICK away, drawn from a generator
-    of fixed seed, at most MAX_KICKS times: the budget is spent, not left over, and the
-    result still is the best point seen.
+    finds no step at all, or where STALL_ITERATIONS steps have raised the value by less
+    than STALL_RTOL of it, the run goes on from a point KICK away with the inverse
+    Hessian reset, drawn from a generator of fixed seed, at most MAX_KICKS times: the
+    budget is spent, not left over, and the result still is the best point seen.
 
     With a thread ``pool``, each line-search trial is computed together with the next
     ``ahead`` trials the bisection would try if the sufficient decrease failed again
@@ -356,6 +368,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     kicks = 0
     rng = np.random.default_rng(KICK_SEED)
     best_x, best_f = x, fx
+    recent = collections.deque(maxlen=STALL_ITERATIONS + 1)  # values of the last steps
     while f.evals < stop_at and math.isfinite(fx):
         p = -hinv @ gx
         slope = float(gx @ p)
@@ -413,6 +426,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
             if fx <= best_f:
                 best_x, best_f = x, fx
             hinv, last_t = np.eye(n), None
+            recent.clear()
             continue
         if adaptive:
             last_t = t
@@ -421,6 +435,17 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
         x, fx, gx = xn, fn, gn
         if fx <= best_f:
             best_x, best_f = x, fx
+        recent.append(fx)
+        stalled = len(recent) == recent.maxlen and recent[0] - fx < STALL_RTOL * abs(fx)
+        if adaptive and stalled and kicks < MAX_KICKS:
+            kicks += 1
+            x = x + KICK * rng.standard_normal(n)
+            fx, gx = f(x)
+            if fx <= best_f:
+                best_x, best_f = x, fx
+            hinv, last_t = np.eye(n), None
+            recent.clear()
+            continue
         sy = float(s @ y)
         if sy > 1e-16 * float(s @ s) ** 0.5 * float(y @ y) ** 0.5:
             rho = 1.0 / sy
