@@ -369,7 +369,18 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     rng = np.random.default_rng(KICK_SEED)
     best_x, best_f = x, fx
     recent = collections.deque(maxlen=STALL_ITERATIONS + 1)  # values of the last steps
+    kick = False
     while f.evals < stop_at and math.isfinite(fx):
+        if kick:
+            kick = False
+            kicks += 1
+            x = x + KICK * rng.standard_normal(n)
+            fx, gx = f(x)
+            if fx <= best_f:
+                best_x, best_f = x, fx
+            hinv, last_t = np.eye(n), None
+            recent.clear()
+            continue
         p = -hinv @ gx
         slope = float(gx @ p)
         if not slope < 0:
@@ -418,15 +429,9 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
                         best_x, best_f = x, fx
                 hinv, last_t = np.eye(n), None
                 continue
-            if not (adaptive and kicks < MAX_KICKS and f.evals < stop_at):
+            if not (adaptive and kicks < MAX_KICKS):
                 break
-            kicks += 1
-            x = x + KICK * rng.standard_normal(n)
-            fx, gx = f(x)
-            if fx <= best_f:
-                best_x, best_f = x, fx
-            hinv, last_t = np.eye(n), None
-            recent.clear()
+            kick = True
             continue
         if adaptive:
             last_t = t
@@ -438,13 +443,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
         recent.append(fx)
         stalled = len(recent) == recent.maxlen and recent[0] - fx < STALL_RTOL * abs(fx)
         if adaptive and stalled and kicks < MAX_KICKS:
-            kicks += 1
-            x = x + KICK * rng.standard_normal(n)
-            fx, gx = f(x)
-            if fx <= best_f:
-                best_x, best_f = x, fx
-            hinv, last_t = np.eye(n), None
-            recent.clear()
+            kick = True
             continue
         sy = float(s @ y)
         if sy > 1e-16 * float(s @ s) ** 0.5 * float(y @ y) ** 0.5:
