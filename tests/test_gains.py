@@ -971,6 +971,8 @@ class TestSectorEntry:
 class _UphillObjective:
     """f = |x − 1|² with the gradient's sign flipped: every line search fails."""
 
+    adaptive_steps = True
+
     def __init__(self, k):
         self.k = k
         self.evals = 0
@@ -1036,6 +1038,16 @@ class TestLineSearch:
         values = [float(np.sum((p - 1.0) ** 2)) for p in f.accepted]
         assert np.array_equal(x, f.accepted[int(np.argmin(values))])
         assert np.array_equal(x, _bfgs.bfgs(_UphillObjective(k), x0, 400))
+
+    def test_an_objective_may_keep_the_plain_search(self):
+        # the sector entry does (its BFGS measured better without the kicks)
+        from lapform.gains import _bfgs
+
+        assert _bfgs.SectorObjective.adaptive_steps is False
+        f = _UphillObjective(40)
+        f.adaptive_steps = False
+        _bfgs.bfgs(f, np.zeros(80), 400)
+        assert f.evals == 31 and len(f.accepted) == 1
 
     def test_kicks_stop_at_their_limit(self):
         from lapform.gains import _bfgs

@@ -108,6 +108,9 @@ class Objective:
 
     #: Whether :func:`_stages` may switch its evaluations to the chosen-vector path.
     chosen_vectors = True
+    #: Whether :func:`bfgs` may grow its first trials from the last step and kick (on
+    #: blocks of ADAPTIVE_MIN_FOLLOWERS or more).
+    adaptive_steps = True
 
     def __init__(
         self, a: np.ndarray, bound: float, region: Region, *, max_evals: int, deadline: float
@@ -363,7 +366,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     fx, gx = f(x)
     n = x.size
     hinv = np.eye(n)
-    adaptive = f.k >= ADAPTIVE_MIN_FOLLOWERS
+    adaptive = f.adaptive_steps and f.k >= ADAPTIVE_MIN_FOLLOWERS
     last_t = None  # the step last accepted since the inverse Hessian was reset
     kicks = 0
     rng = np.random.default_rng(KICK_SEED)
@@ -598,6 +601,10 @@ class SectorObjective(Objective):
     """
 
     chosen_vectors = False
+    # the plain line search: on six seeded 120-robot teams at c = 1, 0.6, 0.3 the entry
+    # with the adaptive one met 6, 4 and 1 sectors (margins summing to 7.98, 3.02,
+    # 0.199), with the plain one 6, 6 and 2 (9.09, 3.49, 0.127)
+    adaptive_steps = False
 
     def __init__(self, a, bound, damping, *, max_evals: int, deadline: float):
         super().__init__(a, bound, Region(), max_evals=max_evals, deadline=deadline)
