@@ -357,8 +357,9 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     With a thread ``pool``, each line-search trial is computed together with the next
     ``ahead`` trials the bisection would try if the sufficient decrease failed again
     (almost every rejection on these objectives is one: 1996 of 2006 over a 43-follower
-    design, 5.2 trials per line search). Only the trials the sequential search uses are
-    counted and taken, so the result is the same bit for bit; the others cost CPU only.
+    design, 5.2 trials per line search, measured with every first trial at 1). Only the
+    trials the sequential search uses are counted and taken, so the result is the same
+    bit for bit; the others cost CPU only.
     A trial's gradient is computed only when its value passes the sufficient decrease
     (lazily, on the chosen-vector path), which changes no bit either.
     """
