@@ -977,22 +977,23 @@ class _UphillObjective:
         self.k = k
         self.evals = 0
         self.accepted = []  # points evaluated outside a line search (start, kicks)
+        self.at = []  # the evaluation counts at which they were
 
-    def __call__(self, x, *, lazy=False):
-        self.evals += 1
-        if not lazy:
-            self.accepted.append(x.copy())
+    def value_and_gradient(self, x):
         return float(np.sum((x - 1.0) ** 2)), -2.0 * (x - 1.0)
-
-
-class _BowlObjective(_UphillObjective):
-    """f = 1 + Σ w_i (x_i − 1)², w from 1 to 10⁴, with its true gradient."""
 
     def __call__(self, x, *, lazy=False):
         self.evals += 1
         if not lazy:
             self.accepted.append(x.copy())
             self.at.append(self.evals)
+        return self.value_and_gradient(x)
+
+
+class _BowlObjective(_UphillObjective):
+    """f = 1 + Σ w_i (x_i − 1)², w from 1 to 10⁴, with its true gradient."""
+
+    def value_and_gradient(self, x):
         w = np.logspace(0, 4, x.size)
         return 1.0 + float(w @ (x - 1.0) ** 2), 2.0 * w * (x - 1.0)
 
@@ -1005,7 +1006,6 @@ class TestLineSearch:
         # every STALL_ITERATIONS accepted steps count as a stall
         monkeypatch.setattr(_bfgs, "STALL_RTOL", np.inf)
         f = _BowlObjective(k)
-        f.at = []
         x = _bfgs.bfgs(f, np.zeros(2 * k), 600)
         if k < _bfgs.ADAPTIVE_MIN_FOLLOWERS:
             assert len(f.accepted) == 1  # only the start: no kicks
@@ -1014,8 +1014,8 @@ class TestLineSearch:
         # (each one evaluation or more), and the best point kept
         assert len(f.accepted) >= 3
         assert np.all(np.diff(f.at) >= _bfgs.STALL_ITERATIONS + 1)
-        values = [1.0 + float(np.logspace(0, 4, 2 * k) @ (p - 1.0) ** 2) for p in f.accepted]
-        assert 1.0 + float(np.logspace(0, 4, 2 * k) @ (x - 1.0) ** 2) <= min(values[1:])
+        values = [f.value_and_gradient(p)[0] for p in f.accepted]
+        assert f.value_and_gradient(x)[0] <= min(values[1:])
 
     @pytest.mark.parametrize("k", [20, 40])
     def test_a_failed_line_search_kicks_on_large_blocks_only(self, k):
@@ -1035,7 +1035,7 @@ class TestLineSearch:
         assert len(kicks) == 12
         assert 0.5 * _bfgs.KICK < np.std(kicks) < 2 * _bfgs.KICK
         # the best point it moved to, not the last
-        values = [float(np.sum((p - 1.0) ** 2)) for p in f.accepted]
+        values = [f.value_and_gradient(p)[0] for p in f.accepted]
         assert np.array_equal(x, f.accepted[int(np.argmin(values))])
         assert np.array_equal(x, _bfgs.bfgs(_UphillObjective(k), x0, 400))
 
