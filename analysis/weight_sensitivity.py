@@ -1,19 +1,23 @@
-"""How much of a designed margin survives errors in the weights.
+"""How much of a designed margin survives errors in the weights or in the gains.
 
 Run from the repository root::
 
     python analysis/weight_sensitivity.py              # n = 30, 60; graph seeds 0, 1, 2
     python analysis/weight_sensitivity.py --sizes 30 --seeds 0 --draws 20
+    python analysis/weight_sensitivity.py --sizes 60 120 --reference   # + 10x-effort runs
 
 Problems: the seeded random teams of ``bench_gains.py`` (two-rooted sensing graph with
 cycles among the followers, random generic shape, least-norm weights), bound 10.
 
 For each team the default design (``method="auto"``) and the constructive one
-(``method="ballantine"``) are made with the exact weights. Then every nonzero entry of
-L_ff is multiplied by 1 + ε·z, z a standard complex normal draw (``--draws`` draws per
-ε, seeded by the team, the design and ε, so any subset of the runs reproduces its
-rows), and the margin min Re λ(D_f L_ff) is recomputed with the same gains. The table
-gives the relative change of the margin (mean and worst over the draws) and the largest
+(``method="ballantine"``) are made with the exact weights; with ``--reference`` also the
+long-run reference of ``bench_gains.py`` (``method="nlp"`` with 10x the default effort
+and starts). Then either every nonzero entry of L_ff ("weights" rows) or every follower
+gain d_i ("gains" rows) is multiplied by 1 + ε·z, z a standard complex normal draw
+(``--draws`` draws per ε, seeded by the team, the design, ε and the kind of error, so
+any subset of the runs reproduces its rows), and the margin min Re λ(D_f L_ff) is
+recomputed. The table gives the mean perturbed margin, its relative change (mean and
+worst over the draws) and the largest
 condition number among the five leftmost eigenvalues of the exact design (‖x‖‖y‖/|yᴴx|
 from left and right eigenvectors): an optimised margin sits where eigenvalues meet, and
 that is where they are sensitive. A study, not a test: it
@@ -57,29 +61,57 @@ def perturbed_margins(l_ff: np.ndarray, d_f: np.ndarray, eps: float, draws: int,
     return out
 
 
+def perturbed_gain_margins(
+    l_ff: np.ndarray, d_f: np.ndarray, eps: float, draws: int, rng
+) -> np.ndarray:
+    """Margins of every gain of d_f perturbed by a relative eps, with the exact l_ff."""
+    out = np.empty(draws)
+    for i in range(draws):  # one eigen-decomposition per draw: nothing to vectorise
+        z = (rng.standard_normal(d_f.shape) + 1j * rng.standard_normal(d_f.shape)) / np.sqrt(2)
+        out[i] = bench_gains.recomputed_margin(l_ff, d_f * (1 + eps * z))
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[30, 60])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--draws", type=int, default=10)
+    parser.add_argument(
+        "--reference",
+        action="store_true",
+        help="also the 10x-effort reference design of bench_gains.py (slow: ~30 s at n = 60)",
+    )
     args = parser.parse_args(argv)
-    head = f"{'team':>8} {'design':>10} {'margin':>9} {'kappa':>8}"
-    head += "".join(f" {f'eps {e:g}: mean / worst':>26}" for e in EPSILONS)
+    methods = ("auto", "ballantine") + (("reference",) if args.reference else ())
+    head = f"{'team':>8} {'design':>10} {'errors':>7} {'margin':>9} {'kappa':>8}"
+    head += "".join(f" {f'eps {e:g}: mean (mean / worst)':>32}" for e in EPSILONS)
     print(head)
     for n in args.sizes:
         for seed in args.seeds:
             prob = bench_gains.make_problem(n, seed)
-            for j, method in enumerate(("auto", "ballantine")):
-                g = lapform.design_gains(prob.lap, method=method, bound=BOUND, seed=0)
+            for j, method in enumerate(methods):
+                if method == "reference":
+                    g = bench_gains.run_lapform(prob, "reference")[1]
+                else:
+                    g = lapform.design_gains(prob.lap, method=method, bound=BOUND, seed=0)
                 d_f = g.d[prob.followers]
                 m = d_f[:, None] * prob.l_ff
                 m0 = bench_gains.recomputed_margin(prob.l_ff, d_f)
-                row = f"{f'{n}/{seed}':>8} {method:>10} {m0:9.4g} {leftmost_condition(m):8.2g}"
-                for i, eps in enumerate(EPSILONS):
-                    rng = np.random.default_rng([n, seed, j, i])  # each row on its own
-                    rel = perturbed_margins(prob.l_ff, d_f, eps, args.draws, rng) / m0 - 1
-                    row += f" {f'{rel.mean():+.1%} / {rel.min():+.1%}':>26}"
-                print(row, flush=True)
+                kappa = leftmost_condition(m)
+                for where, perturbed in (
+                    ("weights", perturbed_margins),
+                    ("gains", perturbed_gain_margins),
+                ):
+                    row = f"{f'{n}/{seed}':>8} {method:>10} {where:>7} {m0:9.4g} {kappa:8.2g}"
+                    for i, eps in enumerate(EPSILONS):
+                        # each row on its own; the weight rows keep the seeds they had
+                        key = [n, seed, j, i] if where == "weights" else [n, seed, j, i, 1]
+                        got = perturbed(prob.l_ff, d_f, eps, args.draws, np.random.default_rng(key))
+                        rel = got / m0 - 1
+                        cell = f"{got.mean():.4g} ({rel.mean():+.1%} / {rel.min():+.1%})"
+                        row += f" {cell:>32}"
+                    print(row, flush=True)
     return 0
 
 
