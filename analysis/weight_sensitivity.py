@@ -17,11 +17,10 @@ gain d_i ("gains" rows) is multiplied by 1 + ε·z, z a standard complex normal 
 (``--draws`` draws per ε, seeded by the team, the design, ε and the kind of error, so
 any subset of the runs reproduces its rows), and the margin min Re λ(D_f L_ff) is
 recomputed. The table gives the mean perturbed margin, its relative change (mean and
-worst over the draws) and the largest
-condition number among the five leftmost eigenvalues of the exact design (‖x‖‖y‖/|yᴴx|
-from left and right eigenvectors): an optimised margin sits where eigenvalues meet, and
-that is where they are sensitive. A study, not a test: it
-reports numbers and asserts nothing.
+worst over the draws) and the largest condition number among the five leftmost
+eigenvalues of the exact design (‖x‖‖y‖/|yᴴx| from left and right eigenvectors): an
+optimised margin sits where eigenvalues meet, and that is where they are sensitive. A
+study, not a test: it reports numbers and asserts nothing.
 """
 
 from __future__ import annotations
@@ -51,24 +50,20 @@ def leftmost_condition(m: np.ndarray, count: int = 5) -> float:
     return float(kappa[np.argsort(w.real)[:count]].max())
 
 
-def perturbed_margins(l_ff: np.ndarray, d_f: np.ndarray, eps: float, draws: int, rng) -> np.ndarray:
-    """Margins of d_f with every nonzero entry of l_ff perturbed by a relative eps."""
+def perturbed_margins(
+    l_ff: np.ndarray, d_f: np.ndarray, eps: float, draws: int, rng, where: str = "weights"
+) -> np.ndarray:
+    """Margins with every nonzero entry of l_ff (``where="weights"``) or every gain of d_f
+    (``where="gains"``) perturbed by a relative eps, the other kept exact."""
+    shape = l_ff.shape if where == "weights" else d_f.shape
     mask = l_ff != 0
     out = np.empty(draws)
     for i in range(draws):  # one eigen-decomposition per draw: nothing to vectorise
-        z = (rng.standard_normal(l_ff.shape) + 1j * rng.standard_normal(l_ff.shape)) / np.sqrt(2)
-        out[i] = bench_gains.recomputed_margin(l_ff * (1 + eps * z * mask), d_f)
-    return out
-
-
-def perturbed_gain_margins(
-    l_ff: np.ndarray, d_f: np.ndarray, eps: float, draws: int, rng
-) -> np.ndarray:
-    """Margins of every gain of d_f perturbed by a relative eps, with the exact l_ff."""
-    out = np.empty(draws)
-    for i in range(draws):  # one eigen-decomposition per draw: nothing to vectorise
-        z = (rng.standard_normal(d_f.shape) + 1j * rng.standard_normal(d_f.shape)) / np.sqrt(2)
-        out[i] = bench_gains.recomputed_margin(l_ff, d_f * (1 + eps * z))
+        z = (rng.standard_normal(shape) + 1j * rng.standard_normal(shape)) / np.sqrt(2)
+        if where == "weights":
+            out[i] = bench_gains.recomputed_margin(l_ff * (1 + eps * z * mask), d_f)
+        else:
+            out[i] = bench_gains.recomputed_margin(l_ff, d_f * (1 + eps * z))
     return out
 
 
@@ -99,15 +94,13 @@ def main(argv=None) -> int:
                 m = d_f[:, None] * prob.l_ff
                 m0 = bench_gains.recomputed_margin(prob.l_ff, d_f)
                 kappa = leftmost_condition(m)
-                for where, perturbed in (
-                    ("weights", perturbed_margins),
-                    ("gains", perturbed_gain_margins),
-                ):
+                for where in ("weights", "gains"):
                     row = f"{f'{n}/{seed}':>8} {method:>10} {where:>7} {m0:9.4g} {kappa:8.2g}"
                     for i, eps in enumerate(EPSILONS):
                         # each row on its own; the weight rows keep the seeds they had
                         key = [n, seed, j, i] if where == "weights" else [n, seed, j, i, 1]
-                        got = perturbed(prob.l_ff, d_f, eps, args.draws, np.random.default_rng(key))
+                        rng = np.random.default_rng(key)
+                        got = perturbed_margins(prob.l_ff, d_f, eps, args.draws, rng, where)
                         rel = got / m0 - 1
                         cell = f"{got.mean():.4g} ({rel.mean():+.1%} / {rel.min():+.1%})"
                         row += f" {cell:>32}"
