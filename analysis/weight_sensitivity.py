@@ -18,8 +18,10 @@ gain d_i ("gains" rows) is multiplied by 1 + ε·z, z a standard complex normal 
 any subset of the runs reproduces its rows), and the margin min Re λ(D_f L_ff) is
 recomputed. The table gives the mean perturbed margin, its relative change (mean and
 worst over the draws) and the largest condition number among the five leftmost
-eigenvalues of the exact design (‖x‖‖y‖/|yᴴx| from left and right eigenvectors): an
-optimised margin sits where eigenvalues meet, and that is where they are sensitive. A
+eigenvalues of the exact design (‖x‖‖y‖/|yᴴx| from left and right eigenvectors; inf
+when one of them is defective to working precision, as where single followers with equal
+gains are coupled in a chain): an optimised margin sits where eigenvalues meet, and that
+is where they are sensitive. A
 study, not a test: it reports numbers and asserts nothing.
 """
 
@@ -42,11 +44,21 @@ EPSILONS = (1e-9, 1e-6, 1e-3)
 BOUND = 10.0
 
 
+#: Condition numbers above 1/eps are reported as inf (defective to working precision).
+DEFECTIVE_KAPPA = 1 / np.finfo(float).eps
+
+
 def leftmost_condition(m: np.ndarray, count: int = 5) -> float:
-    """Largest eigenvalue condition number among the ``count`` leftmost of m."""
+    """Largest eigenvalue condition number among the ``count`` leftmost of m.
+
+    inf where it exceeds 1/eps: the eigenvalue is defective to working precision (its
+    left and right vectors orthogonal), and the quotient only measures rounding.
+    """
     w, vl, vr = scipy.linalg.eig(m, left=True, right=True)
     dots = np.abs(np.sum(vl.conj() * vr, axis=0))
-    kappa = np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0) / np.maximum(dots, 1e-300)
+    norms = np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0)
+    with np.errstate(divide="ignore"):
+        kappa = np.where(dots * DEFECTIVE_KAPPA > norms, norms / dots, np.inf)
     return float(kappa[np.argsort(w.real)[:count]].max())
 
 
@@ -55,6 +67,8 @@ def perturbed_margins(
 ) -> np.ndarray:
     """Margins with every nonzero entry of l_ff (``where="weights"``) or every gain of d_f
     (``where="gains"``) perturbed by a relative eps, the other kept exact."""
+    if where not in ("weights", "gains"):
+        raise ValueError(f"where must be 'weights' or 'gains', not {where!r}")
     shape = l_ff.shape if where == "weights" else d_f.shape
     mask = l_ff != 0
     out = np.empty(draws)
