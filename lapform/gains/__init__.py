@@ -10,11 +10,13 @@ One dispatcher, :func:`design_gains`, and one private module per method, the way
 ``scipy.optimize.minimize`` dispatches: ``_ballantine`` (Ballantine's induction),
 ``_bfgs`` (nonsmooth BFGS on a soft-min continuation), ``_ipopt`` (CasADi/IPOPT),
 ``_sdp`` (cvxpy + Clarabel LMIs), ``_slp`` (a sequential-LP polish), ``_region``
-(deployment regions and limits).
+(deployment regions and limits), ``_robust`` (the margin that survives gain errors and
+saturation).
 """
 
 from ._design import METHODS, GainDesign, default_effort, design_gains
 from ._region import DeploymentLimits, Region, deployment_limits
+from ._robust import RobustMargin, robust_margin
 from ._spectrum import follower_block, formation_margin, gain_spectrum
 
 __all__ = [
@@ -22,10 +24,12 @@ __all__ = [
     "DeploymentLimits",
     "GainDesign",
     "Region",
+    "RobustMargin",
     "default_effort",
     "deployment_limits",
     "design_gains",
     "follower_block",
     "formation_margin",
     "gain_spectrum",
+    "robust_margin",
 ]

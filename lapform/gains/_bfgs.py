@@ -135,6 +135,9 @@ class Objective:
     def reset_run(self) -> None:
         self.run_value, self.run_d = -math.inf, None
 
+    def refresh(self, x: np.ndarray) -> None:
+        """Update the objective at the start of a stage from x (nothing to update)."""
+
     def d_of(self, x: np.ndarray) -> np.ndarray:
         k = self.k
         return self.bound * np.sin(x[:k]) * np.exp(1j * x[k:])
@@ -144,9 +147,11 @@ class Objective:
         # keep a tiny distance from u = π/2 so the radial derivative is not exactly zero
         return np.concatenate([np.arcsin(r) * (1 - 1e-6), np.angle(d)])
 
-    def true_value(self, d: np.ndarray, lam: np.ndarray) -> float:
-        """The margin kept after scaling d into the region; −inf off the sector."""
-        m = float(lam.real.min())
+    def true_value(self, d: np.ndarray, lam: np.ndarray, values=None) -> float:
+        """The margin kept after scaling d into the region; −inf off the sector.
+
+        ``values``: the margin term's values (:meth:`_margins`), Re λ when None."""
+        m = float(lam.real.min() if values is None else values.min())
         if m <= 0 or not self.region.active:
             return m
         s = self.region.scale_factor(lam)
@@ -196,54 +201,75 @@ class Objective:
         rho = self.bound * np.sin(x[:k])
         d = rho * e
         spectrum = None
+        ctx = None
         try:
             if self.selected:
                 spectrum = _hessenberg.Spectrum(d[:, None] * self.a)
                 lam, grads = spectrum.eigenvalues, None
             else:
-                lam, grads = eig_and_gradients(self.a, d)  # G[i, j] = ∂λ_j/∂d_i
+                lam, grads, ctx = self._decompose(d)  # G[i, j] = ∂λ_j/∂d_i
         except np.linalg.LinAlgError:
             return math.inf, np.zeros(2 * k), -math.inf, d
         if not np.all(np.isfinite(lam)):
             return math.inf, np.zeros(2 * k), -math.inf, d
-        value = self.true_value(d, lam)
+        values, margin_grad = (
+            (None, None) if spectrum is not None else self._margins(lam, d, grads, ctx)
+        )
+        value = self.true_value(d, lam, values)
         # eigenvectors numerically dependent (eigenvalues about to coalesce): the value
         # stands, the derivatives do not; a line search steps back from here
         if spectrum is None and grads is None:
             return math.inf, np.zeros(2 * k), value, d
-        v, terms = self._terms(lam)
+        v, terms = self._terms(lam, values)
         if spectrum is not None and lazy:
             return -v, lambda: self._selected_neg_gradient(x, e, d, spectrum, terms), value, d
         if spectrum is not None:
             neg_g = self._selected_neg_gradient(x, e, d, spectrum, terms)
             return (math.inf, np.zeros(2 * k), value, d) if neg_g is None else (-v, neg_g, value, d)
-        return -v, self._neg_gradient(x, e, d, grads, terms), value, d
+        return -v, self._neg_gradient(x, e, d, grads, terms, margin_grad), value, d
+
+    def _decompose(self, d: np.ndarray):
+        """(λ, G, context) of diag(d)·A: G None where X is near singular."""
+        lam, grads = eig_and_gradients(self.a, d)
+        return lam, grads, None
+
+    def _margins(self, lam, d, grads, ctx):
+        """The values whose (soft) minimum is the margin term, and the function giving
+        ∇ of Σ_k c_k·value_k as a complex coefficient vector over d; (None, None) for
+        the nominal margin Re λ, whose gradient is G·c."""
+        return None, None
 
     def _selected_neg_gradient(self, x, e, d, spectrum, terms):
         """−∇V from the chosen eigenvalues' own vectors; None where they fail."""
         grads, support = self._selected_gradients(spectrum, terms)
         if grads is None:
             return None
-        terms = [(factor, c[support]) for factor, c in terms]
+        terms = [(factor, c[support], margin) for factor, c, margin in terms]
         neg_g = self._neg_gradient(x, e, d, grads, terms)
         return neg_g if np.all(np.isfinite(neg_g)) else None
 
-    def _neg_gradient(self, x, e, d, grads, terms):
-        """−∇V over x = (u, φ) from G and the gradient's terms (e = e^{jφ}, d = d(x))."""
+    def _neg_gradient(self, x, e, d, grads, terms, margin_grad=None):
+        """−∇V over x = (u, φ) from G and the gradient's terms (e = e^{jφ}, d = d(x));
+        a margin term's gradient is ``margin_grad(c)`` where given, else G·c."""
         k = self.k
+
+        def term(c, margin):
+            return margin_grad(c) if margin and margin_grad is not None else grads @ c
+
         # ∇V = Σ factor·G·c over the terms, in the order of their formula
-        (f0, c0), *rest = terms
-        g = grads @ c0 if f0 is None else f0 * (grads @ c0)
-        for factor, c in rest:
-            g = g + factor * (grads @ c)
+        (f0, c0, m0), *rest = terms
+        g = term(c0, m0) if f0 is None else f0 * term(c0, m0)
+        for factor, c, margin in rest:
+            g = g + factor * term(c, margin)
         gu = self.bound * np.cos(x[:k]) * (g * e).real
         gp = -(g * d).imag
         return -np.concatenate([gu, gp])
 
-    def _terms(self, lam):
-        """V and its gradient's terms [(factor, c)]: ∇V = Σ factor·G·c, with c the
-        weights of the eigenvalues' derivatives (factor None: 1)."""
-        re = lam.real
+    def _terms(self, lam, values=None):
+        """V and its gradient's terms [(factor, c, margin)]: ∇V = Σ factor·G·c, with c
+        the weights of the eigenvalues' derivatives (factor None: 1); ``margin`` marks
+        the margin term, over ``values`` (:meth:`_margins`; Re λ when None)."""
+        re = lam.real if values is None else values
         m_soft, w = _softmin(re, self.tau)
         sector = self.region.damping is not None
         if self.region.active and (re.min() > 0 or sector):
@@ -251,15 +277,15 @@ class Objective:
             s_soft, ws = _softmin(np.concatenate([[1.0], vals]), self.rel)
             cs = (ws[1:] * conj).reshape(-1, self.k).sum(axis=0)
             if not sector or (m_soft > 0 and s_soft >= 0):
-                return m_soft * s_soft, [(s_soft, w), (m_soft, cs)]
+                return m_soft * s_soft, [(s_soft, w, True), (m_soft, cs, False)]
             if m_soft <= SECTOR_PULL * self.scale * s_soft:
-                return m_soft, [(None, w)]  # unstable and no further outside the region
+                return m_soft, [(None, w, True)]  # unstable and no further outside it
             # outside the damping sector: m·s would reward a smaller margin, and
             # stable points off the sector would sit below the unstable ones next
             # to them; min(m, c·s) is continuous and pulls into the sector first
             pull = SECTOR_PULL * self.scale
-            return pull * s_soft, [(pull, cs)]
-        return m_soft, [(None, w)]
+            return pull * s_soft, [(pull, cs, False)]
+        return m_soft, [(None, w, True)]
 
     def _selected_gradients(self, spectrum, terms):
         """G for the eigenvalues the terms weight (at least SELECT_RTOL of the largest
@@ -267,7 +293,7 @@ class Objective:
         when the inverse iteration fails (a nearly orthogonal pair of vectors shows as
         non-finite derivatives instead)."""
         support = np.zeros(self.k, dtype=bool)
-        for _, c in terms:
+        for _, c, _ in terms:
             mag = np.abs(c)
             support |= mag > SELECT_RTOL * mag.max()
         vectors = spectrum.vectors(support)
@@ -479,8 +505,12 @@ def optimise(
     workers=1,
     screen_share=0.4,
     polish_shares=None,
+    objective=None,
 ):
     """Screen every start, polish the best ``survivors``; returns (d, value, f).
+
+    ``objective``: the class (or factory with its signature) of the objective, default
+    :class:`Objective`; :class:`RobustObjective` for the robust margin.
 
     ``evals`` is split by count: ``screen_share`` for the screening (equally among the
     starts and its two temperatures), the rest for the polish, the best screened start
@@ -503,13 +533,14 @@ def optimise(
         from concurrent.futures import ThreadPoolExecutor
 
         pool = ThreadPoolExecutor(max_workers=workers)
-    f = Objective(a, bound, region, max_evals=evals, deadline=deadline)
+    make = Objective if objective is None else objective
+    f = make(a, bound, region, max_evals=evals, deadline=deadline)
     ends = []
     try:
         if pool is not None and len(starts) > 1 and len(starts) * screen * 2 <= evals:
 
             def run(d0):
-                g = Objective(a, bound, region, max_evals=evals, deadline=deadline)
+                g = make(a, bound, region, max_evals=evals, deadline=deadline)
                 try:
                     x = _stages(g, a, g.x_of(d0), SCREEN_TEMPERATURES, screen)
                 except BudgetExhausted:  # the time cap
@@ -574,6 +605,7 @@ def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0, sh
             cap = evals_each
         else:
             cap = max(4, int((total - f.evals) * shares[j] / sum(shares[j:])))
+        f.refresh(x)
         d = f.d_of(x)
         scale = float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a)))) or 1.0
         f.tau = rel * scale
@@ -616,15 +648,15 @@ class SectorObjective(Objective):
         """Signed distances of every eigenvalue to the two edges, stacked (2k,)."""
         return (self.turn[:, None] * lam[None, :]).real.ravel()
 
-    def true_value(self, d, lam) -> float:
+    def true_value(self, d, lam, values=None) -> float:
         return float(self.distances(lam).min())
 
-    def _terms(self, lam):
+    def _terms(self, lam, values=None):
         """The soft-min of the distances and its gradient's term: Re(e^{jψ}λ_j) has
         derivative Re(e^{jψ}·∂λ_j), so the weights on ∂λ_j are e^{±jψ}."""
         k = self.k
         v, w = _softmin(self.distances(lam), self.tau)
-        return v, [(None, w[:k] * self.turn[0] + w[k:] * self.turn[1])]
+        return v, [(None, w[:k] * self.turn[0] + w[k:] * self.turn[1], False)]
 
 
 #: Soft-min temperatures (relative to the median |λ|) of :func:`sector_entry`, each
@@ -678,3 +710,159 @@ def sector_entries(a, bound, jobs, damping, *, evals, deadline, workers=1):
         with ThreadPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
             return list(pool.map(run, jobs))
     return [run(job) for job in jobs]
+
+
+#: Saturation scalings a RobustObjective keeps, and the search for a new one at the
+#: start of each stage: its starts (leftmost modes) and steps, and the
+#: eigen-decompositions it is counted as (one, then one per start and step).
+MAX_SCALINGS = 2
+REFRESH_MODES = 2
+REFRESH_ITERATIONS = 4
+REFRESH_COST = 1 + REFRESH_MODES * REFRESH_ITERATIONS
+
+
+class RobustObjective(Objective):
+    """The worst first-order margin under relative gain errors, and under saturation.
+
+    With relative errors d_i -> d_i(1 + δ_i), |δ_i| <= ε, mode k moves to first order by
+    Σ_i z_ik δ_i with z_ik = d_i·∂λ_k/∂d_i = d_i G_ik, so its worst first-order real part
+    is r_k = Re λ_k − ε Σ_i |z_ik| = Re λ_k − ε c_k |λ_k| (c_k the structured condition
+    number). The margin term of :class:`Objective` is the soft-min of r_k instead of
+    Re λ_k. Its gradient needs the derivative of G, the eigenvalues' Hessian: for mode
+    k and u_i = d_i·conj(z_ik)/|z_ik|,
+
+        Σ_i u_i ∂²λ_k/∂d_i∂d_j = Q_jk (Pᵀ(α∘ρ))_j + P_kj (Q(β∘ρ))_j,
+
+    with X the right eigenvectors, P = X⁻¹, Q = A X, α_m = Σ_i u_i P_ki Q_im,
+    β_m = Σ_i P_mi u_i Q_ik and ρ_m = 1/(λ_k − λ_m) (0 at m = k): O(k²) per weighted mode,
+    so an evaluation costs one eigen-decomposition with its inverse and a few products.
+
+    ``scalings`` (real vectors s_j in [s_min, 1]^k, the worst saturation scalings found
+    so far) add the margins of diag(s_j)·D·A divided by s_min to the soft-min: a
+    uniform scaling s_min keeps exactly s_min times the margin, so the quotient is at
+    most the nominal margin and the objective weighs saturation in the margin's own
+    units. Each costs one more eigen-decomposition, counted.
+    """
+
+    chosen_vectors = False
+
+    def __init__(
+        self,
+        a,
+        bound,
+        region,
+        *,
+        max_evals,
+        deadline,
+        relative_error: float,
+        min_scaling: float = 1.0,
+        scalings=(),
+    ):
+        super().__init__(a, bound, region, max_evals=max_evals, deadline=deadline)
+        self.eps = float(relative_error)
+        self.s_min = float(min_scaling)
+        self.scalings = [np.asarray(s, dtype=float) for s in scalings]
+
+    def _record(self, result):
+        out = super()._record(result)
+        self.evals += len(self.scalings)  # one eigen-decomposition per scaling
+        return out
+
+    def refresh(self, x: np.ndarray) -> None:
+        """Add the worst saturation scaling found at x to ``scalings`` (the newest
+        MAX_SCALINGS kept); where they change, the best values seen so far were of
+        another objective, so they are forgotten."""
+        if self.s_min >= 1:
+            return
+        from ._robust import worst_scaling
+
+        if self.evals + REFRESH_COST >= self.max_evals:
+            return
+        d = self.d_of(x)
+        m = d[:, None] * self.a
+        try:
+            _, s = worst_scaling(
+                m,
+                self.s_min,
+                modes=REFRESH_MODES,
+                iterations=REFRESH_ITERATIONS,
+                draws=0,
+                rng=None,
+            )
+        except np.linalg.LinAlgError:
+            return
+        self.evals += REFRESH_COST
+        if np.all(s == self.s_min) or any(np.array_equal(s, t) for t in self.scalings):
+            return
+        self.scalings = [*self.scalings, s][-MAX_SCALINGS:]
+        self.best_value, self.best_d = -math.inf, None
+        self.reset_run()
+
+    def _admit(self) -> None:
+        if self.evals + len(self.scalings) >= self.max_evals:
+            raise BudgetExhausted
+        super()._admit()
+
+    def _decompose(self, d):
+        lam, right = np.linalg.eig(d[:, None] * self.a)
+        with np.errstate(all="ignore"):
+            p = np.linalg.inv(right)
+            q = self.a @ right
+            grads = p.T * q
+        if not (np.all(np.isfinite(grads)) and np.all(np.isfinite(p))):
+            return lam, None, None
+        return lam, grads, (p, q)
+
+    def true_value(self, d, lam, values=None) -> float:
+        if values is None:  # derivatives not finite: first order says nothing
+            return -math.inf
+        return super().true_value(d, lam, values)
+
+    def _margins(self, lam, d, grads, ctx):
+        if grads is None:
+            return None, None
+        k = self.k
+        p, q = ctx
+        eps = self.eps
+        z = d[:, None] * grads  # z[i, k] = ∂λ_k/∂δ_i
+        mag = np.abs(z)
+        values = [lam.real - eps * mag.sum(axis=0)]
+        with np.errstate(all="ignore"):
+            phase = np.where(mag > 0, np.conj(z) / mag, 0.0)
+        scaled = []
+        for s in self.scalings:
+            try:
+                lam_s, g_s = eig_and_gradients(self.a, s * d)
+            except np.linalg.LinAlgError:
+                return None, None
+            if g_s is None:
+                return None, None
+            # above zero in the margin's units; below it as it is, so that an unstable
+            # scaled loop never ranks below a nominally unstable one
+            unit = np.where(lam_s.real > 0, 1 / self.s_min, 1.0)
+            values.append(lam_s.real * unit)
+            scaled.append((s[:, None] * g_s) * unit[None, :])
+        values = np.concatenate(values)
+
+        def gradient(c):
+            c0 = c[:k]
+            out = (grads * (1 - eps * phase)) @ c0
+            sup = np.flatnonzero(np.abs(c0) > SELECT_RTOL * np.abs(c0).max())
+            if sup.size:
+                u = phase[:, sup] * d[:, None]  # (i, s)
+                cw = c0[sup]
+                rho = np.zeros((sup.size, k), dtype=complex)
+                with np.errstate(all="ignore"):
+                    diff = lam[sup, None] - lam[None, :]
+                    rho = np.where(diff != 0, 1 / np.where(diff != 0, diff, 1), 0)
+                rho[np.arange(sup.size), sup] = 0
+                alpha = (u.T * p[sup, :]) @ q  # (s, m)
+                beta = p @ (u * q[:, sup])  # (m, s)
+                h1 = q[:, sup] * (p.T @ (alpha * rho).T)  # (j, s)
+                h2 = p[sup, :].T * (q @ (beta * rho.T))  # (j, s)
+                out = out - eps * ((h1 + h2) @ cw)
+            for j, g_s in enumerate(scaled):
+                out = out + g_s @ c[(j + 1) * k : (j + 2) * k]
+            return out
+
+        return values, gradient

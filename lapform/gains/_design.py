@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
@@ -14,6 +15,7 @@ from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, Lap
 from ..solver import SolverStats
 from ._bfgs import MAX_WORKERS, default_workers
 from ._region import Region, as_region, spectrum_limits
+from ._robust import RobustMargin, check_min_scaling, check_relative_error, robust_score
 from ._spectrum import follower_block, loop_eigvals
 from ._spectrum import margin as _margin
 
@@ -188,12 +190,19 @@ class GainDesign:
     lower_bound : float or None
         A certified lower bound on the margin from an LMI certificate (``"sdp"``).
     candidates : dict
-        ``{candidate: margin kept in the region}`` for every candidate evaluated.
+        ``{candidate: margin kept in the region}`` for every candidate evaluated; for a
+        robust design (``relative_error`` > 0 or ``min_scaling`` < 1) the robust score
+        the choice was made by (:func:`~lapform.gains._robust.robust_score`).
     order : tuple of int or None
         The pivoted Ballantine follower order (agent indices).
     notes : tuple of str
         What the user should know (an infeasible relaxation, a time cap that fired, a
-        velocity loop outside the region).
+        velocity loop outside the region, a fragile design).
+    relative_error, min_scaling : float
+        The gain errors |δ_i| <= relative_error and saturation scalings in
+        [min_scaling, 1] the design was made to survive (0 and 1: the nominal design).
+    robust : RobustMargin or None
+        What survives them (:func:`~lapform.robust_margin`), for a robust design.
     """
 
     d: np.ndarray = field(repr=False)
@@ -212,9 +221,23 @@ class GainDesign:
     candidates: dict = field(default_factory=dict, repr=False)
     order: tuple[int, ...] | None = field(default=None, repr=False)
     notes: tuple[str, ...] = field(default=(), repr=False)
+    relative_error: float = 0.0
+    min_scaling: float = 1.0
+    robust: RobustMargin | None = field(default=None, repr=False)
 
     def __bool__(self) -> bool:
         return self.margin > 0
+
+    @property
+    def fragile(self) -> bool:
+        """Whether the robust check found the design fragile (False for a nominal
+        design, whose margin was already checked against its rounding error)."""
+        return self.robust is not None and self.robust.fragile
+
+    @property
+    def ok(self) -> bool:
+        """Stable, and not fragile under the errors it was designed for."""
+        return self.stable and not self.fragile
 
     @property
     def stable(self) -> bool:
@@ -238,6 +261,8 @@ class GainDesign:
             lines.append(f"  d[{i}] = {z.real:+.4f} {z.imag:+.4f}j{tag}")
         if self.lower_bound is not None:
             lines.append(f"  certified lower bound (LMI): {self.lower_bound:.6g}")
+        if self.robust is not None:
+            lines.extend("  " + line for line in self.robust.summary().splitlines())
         if len(self.candidates) > 1:
             lines.append(
                 "  candidates: " + ", ".join(f"{k} {v:.4g}" for k, v in self.candidates.items())
@@ -268,6 +293,9 @@ class GainDesign:
             "candidates": {k: num(v) for k, v in self.candidates.items()},
             "order": None if self.order is None else list(self.order),
             "notes": list(self.notes),
+            "relative_error": self.relative_error,
+            "min_scaling": self.min_scaling,
+            "robust": None if self.robust is None else self.robust.to_dict(),
         }
 
 
@@ -313,6 +341,8 @@ def design_gains(
     solver: str = "CLARABEL",
     time_budget: float | None = DEFAULT_TIME_CAP,
     workers: int | None = None,
+    relative_error: float = 0.0,
+    min_scaling: float = 1.0,
 ) -> GainDesign:
     """Choose diagonal gains D that stabilise the follower loop with the largest margin.
 
@@ -376,6 +406,19 @@ def design_gains(
         this process may use, at most 4). Each start counts its own evaluations, so the
         result is the same for any number of workers; pass 1 where the caller already
         runs one design per core (a campaign).
+    relative_error : float
+        ε in [0, 1): design for the worst margin under complex relative gain errors
+        d_i -> d_i(1 + δ_i), |δ_i| <= ε (calibration, rounding). ``"nlp"``'s BFGS then
+        maximises the worst first-order margin min_k [Re λ_k − ε c_k |λ_k|] (c_k the
+        structured condition number) and every candidate is ranked by the worst margin
+        an error search finds. Default 0: the nominal margin.
+    min_scaling : float
+        s_min in (0, 1]: keep the loop stable under constant per-robot scalings s_i in
+        [s_min, 1] of the command (per-robot saturation): the worst scalings found are
+        added to the objective as the search goes, and candidates are ranked by the worst
+        scaled margin found too. Default 1: no saturation. The result's ``robust`` holds
+        what the design keeps (:func:`~lapform.robust_margin`); a design that a found
+        error or scaling destabilises is ``fragile`` and says so in its notes.
 
     Returns
     -------
@@ -468,6 +511,8 @@ def design_gains(
         time_budget = as_float(time_budget, "time_budget", positive=True)
     if workers is not None:
         workers = as_int(workers, "workers", minimum=1, maximum=MAX_WORKERS)
+    relative_error = check_relative_error(relative_error)
+    min_scaling = check_min_scaling(min_scaling)
     region = as_region(
         region,
         delay=delay,
@@ -538,6 +583,8 @@ def design_gains(
             solver=solver,
             time_cap=math.inf if time_budget is None else float(time_budget),
             workers=default_workers() if workers is None else int(workers),
+            relative_error=relative_error,
+            min_scaling=min_scaling,
         )
         if singles.size + len(blocks) > 1:
             parts = (singles, blocks)
@@ -545,7 +592,46 @@ def design_gains(
         else:
             design = _design_block(a.toarray(), f, leaders, options, h_ff)
     slow = _slow_note(design)
-    return design if slow is None else replace(design, notes=(*design.notes, slow))
+    if slow is not None:
+        design = replace(design, notes=(*design.notes, slow))
+    return _with_robust(design, laplacian, leaders, relative_error, min_scaling, seed)
+
+
+def _with_robust(design, laplacian, leaders, eps: float, s_min: float, seed: int):
+    """The design with what it keeps under its errors, and a note where it is fragile."""
+    if eps == 0 and s_min == 1:
+        return design
+    from ._robust import robust_margin
+
+    r = robust_margin(
+        laplacian, design, relative_error=eps, min_scaling=s_min, leaders=leaders, seed=seed
+    )
+    notes = design.notes
+    if r.fragile:
+        import warnings
+
+        from ..exceptions import LapformWarning
+
+        why = r._why_fragile()
+        notes = (*notes, "FRAGILE: " + why)
+        warnings.warn(f"the gain design is fragile: {why}", LapformWarning, stacklevel=3)
+    kept = (
+        f"robust: {100 * r.kept:.1f} % of the margin kept at relative gain error {eps:g} "
+        f"(worst found {r.worst:.4g})"
+        + (
+            f", worst margin under saturation scalings in [{s_min:g}, 1] {r.scaled_worst:.4g}"
+            if s_min < 1
+            else ""
+        )
+        + "; the nominal margin traded for it shows against relative_error=0, min_scaling=1"
+    )
+    return replace(
+        design,
+        notes=(*notes, kept),
+        relative_error=eps,
+        min_scaling=s_min,
+        robust=r,
+    )
 
 
 #: Margins below this fraction of the median |λ| of D_f L_ff get a note: the slowest
@@ -601,6 +687,12 @@ class _Options:
     solver: str
     time_cap: float
     workers: int = 1
+    relative_error: float = 0.0
+    min_scaling: float = 1.0
+
+    @property
+    def robust(self) -> bool:
+        return self.relative_error > 0 or self.min_scaling < 1
 
 
 def _design_by_blocks(a, f, leaders, parts, options: _Options, h_ff):
@@ -865,7 +957,14 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
                 "screen_share": SCREEN_SHARE_SMALL if small else SCREEN_SHARE,
                 "polish_shares": POLISH_SHARES,
             }
-            lp_steps = polish_steps(budget, k)
+            # the LP polish raises the nominal margin only, which a robust design trades
+            lp_steps = 0 if options.robust else polish_steps(budget, k)
+            if options.robust:
+                run["objective"] = partial(
+                    _bfgs.RobustObjective,
+                    relative_error=options.relative_error,
+                    min_scaling=options.min_scaling,
+                )
             spent = 0
             d_n = None
             restored = None  # the Gauss-Newton point inside the sector, if any
@@ -1029,6 +1128,21 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
     pool = [c for c in pool if c in candidates]
     if not pool and method == "nlp":
         pool = [c for c in candidates]
+    if options.robust:
+        # ranked by what survives the errors; an unstable candidate keeps its value
+        for c in pool:
+            if candidates[c] > 0:
+                m = points[c][:, None] * a
+                candidates[c] = robust_score(m, options.relative_error, options.min_scaling)
+        if (
+            pool
+            and not any(candidates[c] > 0 for c in pool)
+            and any(_in_region(a, points[c], region)[1] > 0 for c in pool)
+        ):
+            # every stable candidate is destabilised by some error: take the least fragile
+            # (the design's robust check names it fragile)
+            best = max(pool, key=lambda c: candidates[c])
+            candidates[best] = _in_region(a, points[best], region)[1]
     best = max(pool, key=lambda c: candidates[c], default=None)
     if best is None or not candidates[best] > 0:
         if method in ("ballantine", "sdp"):

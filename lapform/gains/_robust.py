@@ -1,0 +1,853 @@
+"""The margin a gain design keeps under the errors real robots add (:ref:`concepts-robust`).
+
+A robot never applies exactly d_i: calibration errors, rounding and per-robot saturation
+perturb each gain. With relative errors d_i -> d_i(1 + δ_i) and A = D_f L_ff the loop is
+(I + Δ)A, Δ = diag(δ). This module measures how much of the margin min Re λ(A) survives:
+
+- **first order**: ∂λ_k/∂δ_i = λ_k ȳ_ki x_ki / (y_kᴴ x_k), so the worst first-order
+  margin at |δ_i| <= ε is α₁(ε) = min_k [Re λ_k − ε c_k |λ_k|] with the structured
+  condition number c_k = Σ_i |y_ki||x_ki| / |y_kᴴ x_k| (1 <= c_k <= κ_k);
+- **the same error on every robot** (δ_i = δ) maps λ to (1 + δ)λ, so the robust margin
+  is at most min_k [Re λ_k − ε|λ_k|] (exactly attained);
+- **attained worst case**: the fixed-point iteration δ_i <- −ε·conj(g_i)/|g_i| with
+  g_i = ∂λ/∂δ_i at the perturbed loop, from the leftmost modes, plus random draws on the
+  boundary |δ_i| = ε; every value it reaches is the margin of an admissible error, so
+  it bounds the true worst case from above;
+- **rigorous lower bound**: relative Bauer–Fike with diagonal scalings and the
+  eigenvector residual, or a Lyapunov matrix P of the nominal loop with
+  (I+Δ)ᴴ... bounded through Young's inequality (see :func:`lyapunov_bound`); the
+  larger of the two;
+- **saturation**: a robot that saturates scales its command by s_i in [s_min, 1]; the
+  worst constant scaling is searched over the box (a sign iteration from the leftmost
+  modes, random vertices and interior points), and where a diagonal Lyapunov matrix
+  exists (an SDP, small blocks) a bound is certified for every scaling in the box.
+
+The loop is block triangular in the strongly connected components of the follower graph,
+and so is (I + Δ)A: every number is the least over the blocks, and single followers are
+exact in closed form.
+
+References
+----------
+.. [1] J. V. Burke, A. S. Lewis, M. L. Overton, "Optimal stability and eigenvalue
+   multiplicity", Found. Comput. Math. 1, 2001.
+.. [2] S. C. Eisenstat, I. C. F. Ipsen, "Three absolute perturbation bounds for matrix
+   eigenvalues imply relative bounds", SIAM J. Matrix Anal. Appl. 20(1), 1998.
+.. [3] F. L. Bauer, C. T. Fike, "Norms and exclusion theorems", Numer. Math. 2, 1960.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validation import as_float, as_int
+from ..exceptions import InputError
+
+__all__ = ["RobustMargin", "robust_margin"]
+
+#: Default relative gain error and smallest saturation scaling of the robust design.
+DEFAULT_RELATIVE_ERROR = 1e-2
+DEFAULT_MIN_SCALING = 0.1
+#: Leftmost modes (by first-order robust value) the worst-case iteration starts from.
+DEFAULT_MODES = 3
+#: Steps of the worst-case iteration per start.
+DEFAULT_ITERATIONS = 8
+#: Random draws of each kind (errors on the boundary |δ_i| = ε; scalings in the box).
+DEFAULT_DRAWS = 20
+#: Most entries of one stacked batch of draws (draws x k x k): about 160 MB of complex.
+BATCH_ENTRIES = 10_000_000
+#: Largest block whose saturation bound is certified by the diagonal-Lyapunov SDP.
+SDP_MAX_FOLLOWERS = 30
+#: Largest block the module analyses dense.
+DENSE_MAX_FOLLOWERS = 3000
+
+_EPS = np.finfo(float).eps
+
+
+def check_relative_error(value, name: str = "relative_error") -> float:
+    """ε in [0, 1) as a float; InputError naming the range otherwise."""
+    try:
+        v = as_float(value, name)
+    except InputError:
+        raise InputError(
+            f"{name} must be a finite number in [0, 1) (a relative gain error), got {value!r}"
+        ) from None
+    if not 0 <= v < 1:
+        raise InputError(
+            f"{name} must be in [0, 1) (a relative gain error; 0 designs for the nominal "
+            f"loop), got {v:g}"
+        )
+    return v
+
+
+def check_min_scaling(value, name: str = "min_scaling") -> float:
+    """s_min in (0, 1] as a float; InputError naming the range otherwise."""
+    try:
+        v = as_float(value, name)
+    except InputError:
+        raise InputError(
+            f"{name} must be a finite number in (0, 1] (the smallest per-robot saturation "
+            f"scaling), got {value!r}"
+        ) from None
+    if not 0 < v <= 1:
+        raise InputError(
+            f"{name} must be in (0, 1] (the smallest per-robot saturation scaling; 1 "
+            f"ignores saturation), got {v:g}"
+        )
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class RobustMargin:
+    """How much of a design's margin survives per-robot gain errors and saturation.
+
+    Attributes
+    ----------
+    margin : float
+        The nominal margin min Re λ(D_f L_ff).
+    relative_error : float
+        ε: complex relative errors |δ_i| <= ε on every follower gain.
+    min_scaling : float
+        s_min: real per-robot scalings s_i in [s_min, 1] (saturation).
+    first_order : float
+        α₁(ε) = min_k [Re λ_k − ε c_k |λ_k|], the first-order worst case.
+    uniform : float
+        min_k [Re λ_k − ε|λ_k|]: the margin under the worst error common to every robot,
+        an upper bound on the worst case.
+    worst : float
+        The least margin of the admissible errors evaluated (iteration, uniform error,
+        random draws): an upper bound on the true worst case, attained by ``worst_error``.
+    worst_error : ndarray of complex, shape (n,)
+        The δ that attains ``worst`` (0 on the leaders).
+    lower_bound : float
+        A rigorous lower bound on the margin of every admissible error (−inf when the
+        bounds prove nothing); ``lower_method`` names the bound.
+    lower_method : str
+    scaled_worst : float
+        The least margin over the scalings evaluated (``min_scaling`` < 1), attained by
+        ``worst_scaling``; the margin itself when ``min_scaling`` is 1.
+    worst_scaling : ndarray of float, shape (n,)
+        1 on the leaders.
+    scaled_lower_bound : float or None
+        A margin certified for every constant scaling in the box by a diagonal Lyapunov
+        matrix, where one was found (blocks up to 30 followers); None otherwise.
+    eigenvalues : ndarray of complex
+        The spectrum of D_f L_ff, sorted by real part.
+    structured_condition, condition : ndarray of float
+        c_k and κ_k of each eigenvalue, in the order of ``eigenvalues`` (inf where the
+        eigenvectors are numerically dependent).
+    rounding_floor : float
+        max_k κ_k·u·‖D_f L_ff‖ over the blocks: margins below it are rounding, not margin.
+    notes : tuple of str
+    """
+
+    margin: float
+    relative_error: float
+    min_scaling: float
+    first_order: float
+    uniform: float
+    worst: float
+    worst_error: np.ndarray = field(repr=False)
+    lower_bound: float
+    lower_method: str
+    scaled_worst: float
+    worst_scaling: np.ndarray = field(repr=False)
+    scaled_lower_bound: float | None
+    eigenvalues: np.ndarray = field(repr=False)
+    structured_condition: np.ndarray = field(repr=False)
+    condition: np.ndarray = field(repr=False)
+    rounding_floor: float = 0.0
+    notes: tuple[str, ...] = field(default=(), repr=False)
+
+    @property
+    def kept(self) -> float:
+        """``worst / margin``: the share of the nominal margin kept at ε."""
+        return self.worst / self.margin if self.margin > 0 else -math.inf
+
+    @property
+    def scaled_kept(self) -> float:
+        """``scaled_worst / (min_scaling·margin)``: the share a uniform saturation keeps
+        (1 when the worst scaling is the uniform one)."""
+        ref = self.min_scaling * self.margin
+        return self.scaled_worst / ref if ref > 0 else -math.inf
+
+    @property
+    def fragile(self) -> bool:
+        """Whether the design is fragile: unstable at some admissible error or scaling
+        found, or a margin below the rounding floor."""
+        return (
+            not self.worst > 0 or not self.scaled_worst > 0 or not self.margin > self.rounding_floor
+        )
+
+    @property
+    def ok(self) -> bool:
+        """Not fragile."""
+        return not self.fragile
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    @property
+    def max_structured_condition(self) -> float:
+        return float(np.max(self.structured_condition)) if self.structured_condition.size else 1.0
+
+    def summary(self) -> str:
+        """A short human-readable account."""
+        eps, s = self.relative_error, self.min_scaling
+        lines = [
+            f"robust margin: nominal {self.margin:.6g}; at relative gain error {eps:g}: "
+            f"worst found {self.worst:.6g} ({100 * self.kept:.1f} % kept), first order "
+            f"{self.first_order:.6g}, uniform error {self.uniform:.6g}, rigorous lower bound "
+            + (
+                f"{self.lower_bound:.6g} ({self.lower_method})"
+                if math.isfinite(self.lower_bound)
+                else "none"
+            )
+        ]
+        if s < 1:
+            cert = (
+                f", certified >= {self.scaled_lower_bound:.6g} (diagonal Lyapunov)"
+                if self.scaled_lower_bound is not None
+                else ""
+            )
+            lines.append(
+                f"  saturation scalings in [{s:g}, 1]: worst margin found "
+                f"{self.scaled_worst:.6g} (a uniform {s:g} keeps {s * self.margin:.6g}){cert}"
+            )
+        lines.append(
+            f"  largest structured condition number c_k {self.max_structured_condition:.3g}, "
+            f"eigenvalue condition κ_k {float(np.max(self.condition)):.3g}"
+        )
+        if self.fragile:
+            lines.append("  FRAGILE: " + self._why_fragile())
+        lines.extend(f"  note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+    def _why_fragile(self) -> str:
+        why = []
+        if not self.margin > self.rounding_floor:
+            why.append(
+                f"the margin {self.margin:.3g} is below the rounding floor "
+                f"{self.rounding_floor:.3g} (κ·u·‖D L_ff‖): it is not a margin"
+            )
+        if not self.worst > 0:
+            why.append(
+                f"a relative gain error of {self.relative_error:g} makes the loop unstable "
+                f"(margin {self.worst:.3g})"
+            )
+        if not self.scaled_worst > 0:
+            why.append(
+                f"per-robot saturation scalings in [{self.min_scaling:g}, 1] make the loop "
+                f"unstable (margin {self.scaled_worst:.3g})"
+            )
+        return "; ".join(why) + "; design with relative_error and min_scaling set"
+
+    def to_dict(self) -> dict:
+        """JSON-safe form."""
+
+        def num(v):
+            return None if v is None or not math.isfinite(v) else float(v)
+
+        return {
+            "margin": num(self.margin),
+            "relative_error": self.relative_error,
+            "min_scaling": self.min_scaling,
+            "first_order": num(self.first_order),
+            "uniform": num(self.uniform),
+            "worst": num(self.worst),
+            "kept": num(self.kept),
+            "worst_error": [[float(z.real), float(z.imag)] for z in self.worst_error],
+            "lower_bound": num(self.lower_bound),
+            "lower_method": self.lower_method,
+            "scaled_worst": num(self.scaled_worst),
+            "worst_scaling": [float(v) for v in self.worst_scaling],
+            "scaled_lower_bound": num(self.scaled_lower_bound),
+            "structured_condition": [num(v) for v in self.structured_condition],
+            "condition": [num(v) for v in self.condition],
+            "rounding_floor": num(self.rounding_floor),
+            "fragile": self.fragile,
+            "notes": list(self.notes),
+        }
+
+
+# ---------------------------------------------------------------------------- kernels
+
+
+def eigentriples(m: np.ndarray):
+    """``(λ, X, P)`` of a dense matrix: right vectors X and P = X⁻¹ (its rows are the
+    left vectors, scaled so that p_k x_k = 1); P is None where X is singular."""
+    lam, x = np.linalg.eig(m)
+    try:
+        with np.errstate(all="ignore"):
+            p = np.linalg.inv(x)
+    except np.linalg.LinAlgError:
+        return lam, x, None
+    if not np.all(np.isfinite(p)):
+        return lam, x, None
+    return lam, x, p
+
+
+def error_sensitivities(m: np.ndarray, lam, x, p) -> np.ndarray:
+    """Z[i, k] = ∂λ_k/∂δ_i for the loop (I + Δ)M at Δ = 0: λ_k·p_ki·x_ik."""
+    return p.T * x * lam[None, :]
+
+
+def structured_conditions(lam, x, p) -> tuple[np.ndarray, np.ndarray]:
+    """(c_k, κ_k): Σ_i |p_ki x_ik| and ‖p_k‖‖x_k‖ (p_k x_k = 1); inf without P."""
+    if p is None:
+        inf = np.full(lam.size, math.inf)
+        return inf, inf
+    c = np.abs(p.T * x).sum(axis=0)
+    kappa = np.linalg.norm(p, axis=1) * np.linalg.norm(x, axis=0)
+    return c, kappa
+
+
+def _batched_min_real(stack: np.ndarray) -> np.ndarray:
+    """min Re λ of each matrix of a (b, k, k) stack (−inf where eig fails)."""
+    try:
+        lam = np.linalg.eigvals(stack)
+    except np.linalg.LinAlgError:
+        return np.full(stack.shape[0], -math.inf)
+    out = lam.real.min(axis=1)
+    out[~np.all(np.isfinite(lam), axis=1)] = -math.inf
+    return out
+
+
+def _chunks(total: int, k: int):
+    size = max(1, BATCH_ENTRIES // max(k * k, 1))
+    for start in range(0, total, size):
+        yield start, min(total, start + size)
+
+
+def worst_error(m: np.ndarray, eps: float, *, modes: int, iterations: int, draws: int, rng):
+    """The least margin found over errors |δ_i| <= ε of (I + Δ)M, and its δ.
+
+    The uniform error, then the fixed-point iteration from the ``modes`` leftmost
+    modes (by first-order value), all starts stepped together as one stack of
+    eigen-decompositions, then ``draws`` random errors on the boundary.
+    """
+    k = m.shape[0]
+    rng = np.random.default_rng(0) if rng is None else rng
+    lam, x, p = eigentriples(m)
+    j0 = int(np.argmin(lam.real - eps * np.abs(lam)))
+    best_delta = np.full(k, -eps * np.conj(lam[j0]) / abs(lam[j0]) if lam[j0] != 0 else 0j)
+    best = float(((1 + best_delta[0]) * lam).real.min())
+    if eps == 0:
+        return float(lam.real.min()), np.zeros(k, dtype=complex)
+    if p is not None and modes > 0:
+        z = error_sensitivities(m, lam, x, p)
+        first = lam.real - eps * np.abs(z).sum(axis=0)
+        start = np.argsort(first)[: min(modes, k)]
+        g = z[:, start].T  # (s, k): the derivatives of each tracked mode
+        target = lam[start]
+        delta = np.zeros_like(g)
+        for _ in range(iterations):
+            mag = np.abs(g)
+            with np.errstate(all="ignore"):
+                step = np.where(mag > 0, -eps * np.conj(g) / mag, 0.0)
+            if np.array_equal(step, delta):
+                break
+            delta = step
+            stack = (1 + delta)[:, :, None] * m[None, :, :]
+            try:
+                lam_s, x_s = np.linalg.eig(stack)
+                p_s = np.linalg.inv(x_s)
+            except np.linalg.LinAlgError:
+                break
+            lows = lam_s.real.min(axis=1)
+            i = int(np.argmin(lows))
+            if lows[i] < best:
+                best, best_delta = float(lows[i]), delta[i].copy()
+            # follow each start's mode: the eigenvalue nearest its last value
+            idx = np.argmin(np.abs(lam_s - target[:, None]), axis=1)
+            rows = np.arange(idx.size)
+            target = lam_s[rows, idx]
+            xs = x_s[rows, :, idx]  # (s, k)
+            ps = p_s[rows, idx, :]
+            g = target[:, None] * ps * xs / (1 + delta)
+            if not np.all(np.isfinite(g)):
+                break
+    for lo, hi in _chunks(draws, k):
+        theta = rng.uniform(0, 2 * np.pi, size=(hi - lo, k))
+        deltas = eps * np.exp(1j * theta)
+        lows = _batched_min_real((1 + deltas)[:, :, None] * m[None, :, :])
+        i = int(np.argmin(lows))
+        if lows[i] < best:
+            best, best_delta = float(lows[i]), deltas[i]
+    return best, best_delta
+
+
+def worst_scaling(m: np.ndarray, s_min: float, *, modes: int, iterations: int, draws: int, rng):
+    """The least margin found over constant scalings s_i in [s_min, 1] of S·M, and its s.
+
+    The uniform scaling s_min (which keeps the spectrum's shape), then a sign iteration
+    from the ``modes`` leftmost modes (each step puts s_i at the end of [s_min, 1] that
+    lowers Re λ to first order), random vertices and random interior points.
+    """
+    k = m.shape[0]
+    rng = np.random.default_rng(0) if rng is None else rng
+    lam, x, p = eigentriples(m)
+    best = float(s_min * lam.real.min())
+    best_s = np.full(k, s_min)
+    if s_min == 1:
+        return float(lam.real.min()), np.ones(k)
+    if p is not None and modes > 0:
+        start = np.argsort(lam.real)[: min(modes, k)]
+        g = (lam[start, None] * p[start, :] * x[:, start].T).real  # (s, k) ∂Re λ/∂s_i at s=1
+        target = lam[start]
+        s = np.ones_like(g)
+        for _ in range(iterations):
+            step = np.where(g > 0, s_min, 1.0)
+            if np.array_equal(step, s):
+                break
+            s = step
+            stack = s[:, :, None] * m[None, :, :]
+            try:
+                lam_s, x_s = np.linalg.eig(stack)
+                p_s = np.linalg.inv(x_s)
+            except np.linalg.LinAlgError:
+                break
+            lows = lam_s.real.min(axis=1)
+            i = int(np.argmin(lows))
+            if lows[i] < best:
+                best, best_s = float(lows[i]), s[i].copy()
+            idx = np.argmin(np.abs(lam_s - target[:, None]), axis=1)
+            rows = np.arange(idx.size)
+            target = lam_s[rows, idx]
+            g = (target[:, None] * p_s[rows, idx, :] * x_s[rows, :, idx] / s).real
+            if not np.all(np.isfinite(g)):
+                break
+    for lo, hi in _chunks(draws, k):
+        b = hi - lo
+        vertices = np.where(rng.random((b, k)) < 0.5, s_min, 1.0)
+        interior = rng.uniform(s_min, 1.0, size=(b, k))
+        for scal in (vertices, interior):
+            lows = _batched_min_real(scal[:, :, None] * m[None, :, :])
+            i = int(np.argmin(lows))
+            if lows[i] < best:
+                best, best_s = float(lows[i]), scal[i].copy()
+    return best, best_s
+
+
+def bauer_fike_bound(m: np.ndarray, eps: float, lam, x) -> float:
+    """min_k [Re λ_k − ρ|λ_k|], ρ = ε·κ₂(W) + (1 + ε)‖W⁻¹‖‖R̃Λ⁻¹‖: every eigenvalue of
+    (I + Δ)M, |δ_i| <= ε, lies in a disk about some λ_k of radius ρ|λ_k|.
+
+    W = S⁻¹XC is the eigenvector matrix X with its rows and columns equilibrated by
+    diagonal S and C (the bound holds for any: S commutes with Δ, C with Λ), and
+    R̃ = S⁻¹(MX − XΛ)C the residual of the computed eigen-decomposition, enlarged by a
+    bound on its own rounding, so the bound holds for the matrix as given, not only for
+    its computed eigenvectors. −inf when W is numerically singular.
+    """
+    k = m.shape[0]
+    if np.any(lam == 0):
+        return -math.inf
+    row = np.ones(k)
+    col = np.ones(k)
+    ax = np.abs(x)
+    for _ in range(6):  # a few passes of row and column equilibration
+        scaled = ax / row[:, None] * col[None, :]
+        col = col / np.maximum(np.linalg.norm(scaled, axis=0), 1e-300)
+        scaled = ax / row[:, None] * col[None, :]
+        row = row * np.maximum(np.linalg.norm(scaled, axis=1), 1e-300)
+    w = x / row[:, None] * col[None, :]
+    sv = np.linalg.svd(w, compute_uv=False)
+    sigma_min = sv[-1] - 4 * k * _EPS * sv[0]
+    if not sigma_min > 0:
+        return -math.inf
+    kappa = sv[0] * (1 + 4 * k * _EPS) / sigma_min
+    resid = m @ x - x * lam[None, :]
+    rounding = 2 * k * _EPS * (np.abs(m) @ ax + ax * np.abs(lam)[None, :])
+    r_t = (np.abs(resid) + rounding) / row[:, None] * col[None, :] / np.abs(lam)[None, :]
+    rho = eps * kappa + (1 + eps) * float(np.linalg.norm(r_t)) / sigma_min
+    rho *= 1 + 1e-10
+    return float(np.min(lam.real - rho * np.abs(lam)))
+
+
+#: Factors of the Young parameter t0 = ε‖M‖/‖P‖ tried by :func:`lyapunov_bound`.
+YOUNG_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
+
+
+def lyapunov_data(m: np.ndarray, eps: float):
+    """The Lyapunov matrix P and Young parameter t of :func:`lyapunov_bound`, with the
+    numeric bound they give: ``(bound, P, t)``, bound −inf when they prove nothing."""
+    import scipy.linalg
+
+    k = m.shape[0]
+    lam = np.linalg.eigvals(m)
+    gamma0 = 0.5 * float(lam.real.min())
+    if not gamma0 > 0:
+        return -math.inf, None, None
+    shifted = m - gamma0 * np.eye(k)
+    try:
+        p = scipy.linalg.solve_continuous_lyapunov(shifted.conj().T, np.eye(k))
+    except (np.linalg.LinAlgError, ValueError):
+        return -math.inf, None, None
+    p = 0.5 * (p + p.conj().T)
+    if not np.all(np.isfinite(p)):
+        return -math.inf, None, None
+    best = (-math.inf, None, None)
+    base = m.conj().T @ p + p @ m
+    mhm = m.conj().T @ m
+    norm_m = float(np.linalg.norm(m, 2))
+    norm_p = float(np.linalg.norm(p, 2))
+    try:
+        chol = np.linalg.cholesky(p)
+    except np.linalg.LinAlgError:
+        return -math.inf, None, None
+    inv_chol = scipy.linalg.solve_triangular(chol, np.eye(k), lower=True)
+    ts = [eps * norm_m / norm_p * f for f in YOUNG_FACTORS] if eps > 0 else [0.0]
+    for t in ts:
+        c = base - t * (p @ p) - (eps * eps / t * mhm if t > 0 else 0)
+        c = 0.5 * (c + c.conj().T)
+        # the largest γ with C − 2γP ≻ 0: half the least eigenvalue of L⁻¹CL⁻ᴴ
+        g = inv_chol @ c @ inv_chol.conj().T
+        g = 0.5 * (g + g.conj().T)
+        low = float(np.linalg.eigvalsh(g)[0])
+        # the Hermitian eigensolver's error, and that of forming g
+        low -= 8 * k * _EPS * float(np.linalg.norm(g, 2))
+        gamma = 0.5 * low
+        if gamma > best[0]:
+            best = (gamma, p, t)
+    return best
+
+
+def lyapunov_bound(m: np.ndarray, eps: float) -> float:
+    """A margin γ that holds for every (I + Δ)M, |δ_i| <= ε, from a Lyapunov matrix.
+
+    P solves (M − γ₀)ᴴP + P(M − γ₀) = I (γ₀ half the nominal margin). For any t > 0,
+    PΔM + MᴴΔᴴP ≽ −tP² − (ε²/t)MᴴM (Young's inequality; Δ diagonal, |δ_i| <= ε), so
+    when C = MᴴP + PM − tP² − (ε²/t)MᴴM ≻ 2γP every perturbed loop satisfies
+    ((I+Δ)M)ᴴP + P(I+Δ)M ≻ 2γP, and every eigenvalue has Re > γ. The best γ over a few t
+    is returned (−inf when none is positive).
+    """
+    return lyapunov_data(m, eps)[0]
+
+
+def diagonal_lyapunov_bound(m: np.ndarray, s_min: float) -> float | None:
+    """A margin certified for every S·M, S = diag(s), s_i in [s_min, 1].
+
+    A diagonal P ≻ 0 with MᴴP + PM ≻ 0 (found by an SDP, cvxpy + Clarabel) gives the
+    Lyapunov matrix PS⁻¹ of S·M for every positive diagonal S:
+    (SM)ᴴPS⁻¹ + PS⁻¹SM = MᴴP + PM. Since PS⁻¹ ≼ P/s_min, every eigenvalue of S·M has
+    Re λ >= s_min·γ_P with γ_P the least eigenvalue of P^{-1/2}(MᴴP + PM)P^{-1/2}/2.
+    None when no such P is found (M need not be diagonally stable).
+    """
+    k = m.shape[0]
+    try:
+        import cvxpy as cp
+    except ImportError:  # pragma: no cover - a dependency
+        return None
+    re, im = m.real, m.imag
+    pv = cp.Variable(k)
+    t = cp.Variable()
+    pd = cp.diag(pv)
+    # the real embedding of MᴴP + PM (Hermitian) as a symmetric 2k x 2k matrix
+    a_re = re.T @ pd + pd @ re
+    a_im = pd @ im - im.T @ pd
+    big = cp.bmat([[a_re, -a_im], [a_im, a_re]])
+    big = 0.5 * (big + big.T)
+    cons = [big >> t * np.eye(2 * k), pv >= 1e-6, pv <= 1]
+    prob = cp.Problem(cp.Maximize(t), cons)
+    try:
+        prob.solve(solver="CLARABEL")
+    except (cp.error.SolverError, ValueError, ArithmeticError):
+        return None
+    if prob.status not in ("optimal", "optimal_inaccurate") or pv.value is None:
+        return None
+    p = np.maximum(np.asarray(pv.value, dtype=float), 0)
+    if not np.all(p > 0):
+        return None
+    # recomputed from P, never the solver's t
+    root = 1 / np.sqrt(p)
+    h = m.conj().T * p[None, :] + p[:, None] * m
+    g = root[:, None] * h * root[None, :]
+    low = float(np.linalg.eigvalsh(0.5 * (g + g.conj().T))[0])
+    low -= 8 * k * _EPS * float(np.linalg.norm(g, 2))
+    if not low > 0:
+        return None
+    return s_min * 0.5 * low
+
+
+#: Starts and steps of the worst-case searches that rank a design's candidates.
+SCORE_MODES = 2
+SCORE_ITERATIONS = 4
+
+
+def robust_score(m: np.ndarray, eps: float, s_min: float) -> float:
+    """The value robust designs are ranked by: the least of the worst margin found at
+    relative error ε and the worst found over scalings in [s_min, 1] in the margin's
+    units (divided by s_min where positive); −inf for an unstable loop. Short searches
+    (no random draws): the same loop always gets the same score."""
+    lam = np.linalg.eigvals(m)
+    if not (np.all(np.isfinite(lam)) and lam.real.min() > 0):
+        return -math.inf
+    score = float(lam.real.min())
+    try:
+        if eps > 0:
+            w, _ = worst_error(
+                m, eps, modes=SCORE_MODES, iterations=SCORE_ITERATIONS, draws=0, rng=None
+            )
+            score = min(score, w)
+        if s_min < 1:
+            v, _ = worst_scaling(
+                m, s_min, modes=SCORE_MODES, iterations=SCORE_ITERATIONS, draws=0, rng=None
+            )
+            score = min(score, v / s_min if v > 0 else v)
+    except np.linalg.LinAlgError:
+        return -math.inf
+    return score
+
+
+# --------------------------------------------------------------------------- analysis
+
+
+@dataclass
+class _BlockResult:
+    lam: np.ndarray
+    c: np.ndarray
+    kappa: np.ndarray
+    margin: float
+    first_order: float
+    uniform: float
+    worst: float
+    delta: np.ndarray
+    lower: float
+    lower_method: str
+    scaled: float
+    scaling: np.ndarray
+    scaled_lower: float | None
+    floor: float
+
+
+def analyse_block(
+    m: np.ndarray,
+    eps: float,
+    s_min: float,
+    *,
+    modes: int = DEFAULT_MODES,
+    iterations: int = DEFAULT_ITERATIONS,
+    draws: int = DEFAULT_DRAWS,
+    rng=None,
+    certify_scaling: bool = True,
+) -> _BlockResult:
+    """The robust numbers of one dense loop block M = D_b L_bb."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    k = m.shape[0]
+    lam, x, p = eigentriples(m)
+    c, kappa = structured_conditions(lam, x, p)
+    margin = float(lam.real.min())
+    first = float(np.min(lam.real - eps * c * np.abs(lam)))
+    uniform = float(np.min(lam.real - eps * np.abs(lam)))
+    floor = float(np.max(kappa) * _EPS * np.linalg.norm(m, 2)) if k > 1 else 0.0
+    if margin > 0:
+        worst, delta = worst_error(m, eps, modes=modes, iterations=iterations, draws=draws, rng=rng)
+        worst = min(worst, uniform)
+        lowers = {"relative Bauer-Fike": bauer_fike_bound(m, eps, lam, x)}
+        if k <= DENSE_MAX_FOLLOWERS:
+            lowers["Lyapunov"] = lyapunov_bound(m, eps)
+        method = max(lowers, key=lowers.get)
+        lower = min(lowers[method], worst)
+        scaled, scaling = worst_scaling(
+            m, s_min, modes=modes, iterations=iterations, draws=draws, rng=rng
+        )
+        scaled_lower = None
+        if s_min < 1 and certify_scaling and k <= SDP_MAX_FOLLOWERS:
+            scaled_lower = diagonal_lyapunov_bound(m, s_min)
+            if scaled_lower is not None:
+                scaled_lower = min(scaled_lower, scaled)
+        elif s_min == 1:
+            scaled_lower = None
+    else:
+        worst, delta = margin, np.zeros(k, dtype=complex)
+        lower, method = -math.inf, "none (unstable)"
+        scaled, scaling, scaled_lower = margin, np.ones(k), None
+    return _BlockResult(
+        lam,
+        c,
+        kappa,
+        margin,
+        first,
+        uniform,
+        worst,
+        delta,
+        lower,
+        method,
+        scaled,
+        scaling,
+        scaled_lower,
+        floor,
+    )
+
+
+def _single_results(values: np.ndarray, eps: float, s_min: float):
+    """Closed forms for 1 x 1 blocks λ = d_i a_ii: (1 + δ)λ and s·λ exactly."""
+    re, mag = values.real, np.abs(values)
+    uniform = re - eps * mag
+    scaled = np.where(re > 0, s_min * re, re)
+    return uniform, scaled
+
+
+def robust_margin(
+    laplacian,
+    gains,
+    *,
+    relative_error: float = DEFAULT_RELATIVE_ERROR,
+    min_scaling: float = DEFAULT_MIN_SCALING,
+    leaders=None,
+    modes: int = DEFAULT_MODES,
+    iterations: int = DEFAULT_ITERATIONS,
+    draws: int = DEFAULT_DRAWS,
+    seed: int = 0,
+    certify_scaling: bool = True,
+) -> RobustMargin:
+    """How much of the formation margin survives per-robot gain errors and saturation.
+
+    Parameters
+    ----------
+    laplacian : ComplexLaplacian or (n, n) array_like or sparse matrix
+        The complex Laplacian L.
+    gains : GainDesign or array_like of complex
+        n gains (one per agent) or one per follower.
+    relative_error : float
+        ε in [0, 1): complex relative errors d_i -> d_i(1 + δ_i), |δ_i| <= ε.
+    min_scaling : float
+        s_min in (0, 1]: per-robot saturation scalings s_i in [s_min, 1].
+    leaders : pair of int, optional
+    modes, iterations : int
+        Starts (the leftmost modes) and steps of the worst-case iterations.
+    draws : int
+        Random errors (on |δ_i| = ε) and random scalings (vertices and interior points)
+        tried on top of the iterations.
+    seed : int
+        Seed of the random draws.
+    certify_scaling : bool
+        Look for a diagonal Lyapunov matrix (an SDP) on blocks of up to 30 followers.
+
+    Returns
+    -------
+    RobustMargin
+
+    Notes
+    -----
+    Each strongly connected block of k followers costs one eigen-decomposition with
+    inverse, ``iterations`` stacked decompositions of ``modes`` matrices per kind of
+    error, ``draws`` batched eigenvalue problems per kind, an SVD (Bauer–Fike), a
+    Lyapunov solve with a Hermitian eigenproblem, and for k <= 30 one SDP: O(k³) each.
+
+    Examples
+    --------
+    >>> import lapform
+    >>> s = lapform.load_scenario("paper-six")
+    >>> r = lapform.robust_margin(s.position_laplacian, s.gains, relative_error=1e-2)
+    >>> bool(r.lower_bound <= r.worst <= r.uniform <= r.margin)
+    True
+    """
+    from ..graph import strong_blocks
+    from ._spectrum import follower_block, follower_gains
+
+    eps = check_relative_error(relative_error)
+    s_min = check_min_scaling(min_scaling)
+    modes = as_int(modes, "modes", minimum=0)
+    iterations = as_int(iterations, "iterations", minimum=0)
+    draws = as_int(draws, "draws", minimum=0)
+    seed = as_int(seed, "seed", minimum=0)
+    a, f, leaders = follower_block(laplacian, leaders, sparse=True)
+    n = f.size + 2
+    d = follower_gains(gains, n, f)
+    if not np.all(np.isfinite(d)):
+        raise InputError("gains: every gain must be finite")
+    k = f.size
+    singles, _, blocks = strong_blocks(a)
+    largest = max((b.size for b in blocks), default=1)
+    if largest > DENSE_MAX_FOLLOWERS:
+        raise InputError(
+            f"robust_margin analyses each strongly connected block dense, and this team has "
+            f"a block of {largest} followers (at most {DENSE_MAX_FOLLOWERS})"
+        )
+    rng = np.random.default_rng(seed)
+    diag = np.asarray(a.diagonal(), dtype=complex)
+    lam_all, c_all, kappa_all = [], [], []
+    delta = np.zeros(k, dtype=complex)
+    scaling = np.ones(k)
+    margin = first = uniform = worst = lower = scaled = math.inf
+    scaled_lower: float | None = math.inf if s_min < 1 else None
+    lower_method = "exact (single followers)"
+    floor = 0.0
+    if singles.size:
+        vals = d[singles] * diag[singles]
+        uni, sc = _single_results(vals, eps, s_min)
+        lam_all.append(vals)
+        c_all.append(np.ones(singles.size))
+        kappa_all.append(np.ones(singles.size))
+        margin = float(vals.real.min())
+        first = uniform = worst = lower = float(uni.min())
+        j = int(np.argmin(uni))
+        if eps > 0 and vals[j] != 0:
+            delta[singles] = -eps * np.conj(vals) / np.maximum(np.abs(vals), 1e-300)
+        scaled = float(sc.min())
+        scaling[singles] = np.where(vals.real > 0, s_min, 1.0)
+        if scaled_lower is not None:
+            scaled_lower = scaled if scaled > 0 else None
+    for idx in blocks:
+        sub = a[idx][:, idx].toarray()
+        m = d[idx, None] * sub
+        r = analyse_block(
+            m,
+            eps,
+            s_min,
+            modes=modes,
+            iterations=iterations,
+            draws=draws,
+            rng=rng,
+            certify_scaling=certify_scaling,
+        )
+        lam_all.append(r.lam)
+        c_all.append(r.c)
+        kappa_all.append(r.kappa)
+        margin = min(margin, r.margin)
+        first = min(first, r.first_order)
+        uniform = min(uniform, r.uniform)
+        floor = max(floor, r.floor)
+        # each block's worst error is its own: together they attain the least
+        delta[idx] = r.delta
+        worst = min(worst, r.worst)
+        if r.lower < lower:
+            lower, lower_method = r.lower, r.lower_method
+        scaling[idx] = r.scaling
+        scaled = min(scaled, r.scaled)
+        if scaled_lower is not None:
+            scaled_lower = None if r.scaled_lower is None else min(scaled_lower, r.scaled_lower)
+    lam = np.concatenate(lam_all)
+    order = np.argsort(lam.real, kind="stable")
+    notes = []
+    if s_min < 1 and scaled_lower is None and largest > SDP_MAX_FOLLOWERS and certify_scaling:
+        notes.append(
+            f"the saturation bound is certified by an SDP on blocks of at most "
+            f"{SDP_MAX_FOLLOWERS} followers; this team has a block of {largest}"
+        )
+    full_delta = np.zeros(n, dtype=complex)
+    full_delta[f] = delta
+    full_s = np.ones(n)
+    full_s[f] = scaling
+    return RobustMargin(
+        margin=margin,
+        relative_error=eps,
+        min_scaling=s_min,
+        first_order=first,
+        uniform=uniform,
+        worst=worst,
+        worst_error=full_delta,
+        lower_bound=lower if math.isfinite(lower) else -math.inf,
+        lower_method=lower_method,
+        scaled_worst=scaled,
+        worst_scaling=full_s,
+        scaled_lower_bound=scaled_lower,
+        eigenvalues=lam[order],
+        structured_condition=np.concatenate(c_all)[order],
+        condition=np.concatenate(kappa_all)[order],
+        rounding_floor=floor,
+        notes=tuple(notes),
+    )
