@@ -244,3 +244,19 @@ class TestRobustDesign:
         b = lapform.design_gains(lap, **kw)
         assert np.array_equal(a.d, b.d)
         assert a.robust.scaled_worst == b.robust.scaled_worst
+
+
+class TestDeploymentLimits:
+    def test_the_robust_margin_rides_along_when_asked(self, paper):
+        lap, d = paper
+        plain = lapform.deployment_limits(lap, d)
+        assert plain.robust is None and plain.to_dict()["robust"] is None
+        lim = lapform.deployment_limits(lap, d, relative_error=1e-2, min_scaling=0.1)
+        r = robust_margin(lap, d, relative_error=1e-2, min_scaling=0.1)
+        assert lim.robust.worst == r.worst and lim.robust.scaled_worst == r.scaled_worst
+        assert "robust margin" in lim.summary() and lim.to_dict()["robust"]["fragile"]
+
+    def test_a_bad_error_is_refused_before_any_work(self, paper):
+        lap, d = paper
+        with pytest.raises(InputError, match="relative_error"):
+            lapform.deployment_limits(lap, d, relative_error=-1)

@@ -192,7 +192,8 @@ class GainDesign:
     candidates : dict
         ``{candidate: margin kept in the region}`` for every candidate evaluated; for a
         robust design (``relative_error`` > 0 or ``min_scaling`` < 1) the robust score
-        the choice was made by (:func:`~lapform.gains._robust.robust_score`).
+        the choice was made by: the least of the worst margin found at the relative
+        error and the worst scaled margin found divided by ``min_scaling``.
     order : tuple of int or None
         The pivoted Ballantine follower order (agent indices).
     notes : tuple of str

@@ -27,12 +27,16 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
 
 from ..exceptions import InputError, LapformWarning
 from ._spectrum import follower_block, follower_gains, loop_eigvals
+
+if TYPE_CHECKING:
+    from ._robust import RobustMargin
 
 __all__ = ["DeploymentLimits", "Region", "deployment_limits", "spectrum_limits"]
 
@@ -281,6 +285,9 @@ class DeploymentLimits:
         ``"2"``: both transient numbers are in the spectral norm; ``None``: the transient
         was not computed (more than TRANSIENT_MAX_FOLLOWERS followers by default, or
         ``transient=False``).
+    robust : RobustMargin or None
+        What the loop keeps under relative gain errors and saturation scalings, when
+        asked for (``relative_error`` or ``min_scaling``; :func:`~lapform.robust_margin`).
     """
 
     margin: float
@@ -291,9 +298,16 @@ class DeploymentLimits:
     transient_peak: float
     transient_path: float
     transient_norm: str | None = "2"
+    robust: RobustMargin | None = None
 
     def summary(self) -> str:
         """A short human-readable account."""
+        text = self._head()
+        if self.robust is not None:
+            text += "\n" + self.robust.summary()
+        return text
+
+    def _head(self) -> str:
         head = (
             f"margin {self.margin:.4g} 1/s, delay margin {self.delay_margin:.4g} s, "
             f"max sample period {self.max_sample_period:.4g} s, damping "
@@ -317,6 +331,7 @@ class DeploymentLimits:
             "transient_peak": None if math.isnan(self.transient_peak) else self.transient_peak,
             "transient_path": None if math.isnan(self.transient_path) else self.transient_path,
             "transient_norm": self.transient_norm,
+            "robust": None if self.robust is None else self.robust.to_dict(),
         }
 
 
@@ -391,7 +406,13 @@ def _transient(m: np.ndarray, margin: float, rho: float) -> tuple[float, float]:
 
 
 def deployment_limits(
-    laplacian, gains, *, leaders=None, transient: bool | None = None
+    laplacian,
+    gains,
+    *,
+    leaders=None,
+    transient: bool | None = None,
+    relative_error: float | None = None,
+    min_scaling: float | None = None,
 ) -> DeploymentLimits:
     """Delay margin, sample-period bound, damping, speed and transient of a gain choice.
 
@@ -406,6 +427,9 @@ def deployment_limits(
         Compute the transient (peak and path). Default: up to TRANSIENT_MAX_FOLLOWERS
         (200) followers; above, its O(k³) cost per time point is skipped unless asked
         for, and the transient fields are NaN.
+    relative_error, min_scaling : float, optional
+        When either is given, ``robust`` holds :func:`~lapform.robust_margin` at them
+        (the other one at its neutral value: 0 or 1).
 
     Returns
     -------
@@ -441,6 +465,12 @@ def deployment_limits(
     """
     if transient is not None and not isinstance(transient, (bool, np.bool_)):
         raise InputError(f"transient must be True, False or None, got {transient!r}")
+    from ._robust import check_min_scaling, check_relative_error
+
+    if relative_error is not None:
+        check_relative_error(relative_error)
+    if min_scaling is not None:
+        check_min_scaling(min_scaling)
     ff, f, _ = follower_block(laplacian, leaders, sparse=True)
     d = follower_gains(gains, f.size + 2, f)
     lam = loop_eigvals(ff, d)
@@ -465,10 +495,22 @@ def deployment_limits(
         peak, path = _transient(
             d[:, None] * ff.toarray(), float(lam.real.min()), lim["max_modulus"]
         )
+    robust = None
+    if relative_error is not None or min_scaling is not None:
+        from ._robust import robust_margin
+
+        robust = robust_margin(
+            laplacian,
+            gains,
+            leaders=leaders,
+            relative_error=0.0 if relative_error is None else relative_error,
+            min_scaling=1.0 if min_scaling is None else min_scaling,
+        )
     return DeploymentLimits(
         margin=float(lam.real.min()),
         transient_peak=peak,
         transient_path=path,
         transient_norm="2" if transient else None,
+        robust=robust,
         **lim,
     )
