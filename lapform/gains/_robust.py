@@ -66,37 +66,42 @@ DENSE_MAX_FOLLOWERS = 3000
 _EPS = np.finfo(float).eps
 
 
-def check_relative_error(value, name: str = "relative_error") -> float:
-    """ε in [0, 1) as a float; InputError naming the range otherwise."""
+def _in_range(value, name: str, inside, interval: str, meaning: str, neutral: str) -> float:
+    """``value`` as a float when ``inside(value)``; InputError naming the interval."""
     try:
         v = as_float(value, name)
     except InputError:
+        v = None
+    if v is None or not inside(v):
+        got = repr(value) if v is None else f"{v:g}"
         raise InputError(
-            f"{name} must be a finite number in [0, 1) (a relative gain error), got {value!r}"
-        ) from None
-    if not 0 <= v < 1:
-        raise InputError(
-            f"{name} must be in [0, 1) (a relative gain error; 0 designs for the nominal "
-            f"loop), got {v:g}"
+            f"{name} must be a finite number in {interval} ({meaning}; {neutral}), got {got}"
         )
     return v
+
+
+def check_relative_error(value, name: str = "relative_error") -> float:
+    """ε in [0, 1) as a float; InputError naming the range otherwise."""
+    return _in_range(
+        value,
+        name,
+        lambda v: 0 <= v < 1,
+        "[0, 1)",
+        "a relative gain error",
+        "0 designs for the nominal loop",
+    )
 
 
 def check_min_scaling(value, name: str = "min_scaling") -> float:
     """s_min in (0, 1] as a float; InputError naming the range otherwise."""
-    try:
-        v = as_float(value, name)
-    except InputError:
-        raise InputError(
-            f"{name} must be a finite number in (0, 1] (the smallest per-robot saturation "
-            f"scaling), got {value!r}"
-        ) from None
-    if not 0 < v <= 1:
-        raise InputError(
-            f"{name} must be in (0, 1] (the smallest per-robot saturation scaling; 1 "
-            f"ignores saturation), got {v:g}"
-        )
-    return v
+    return _in_range(
+        value,
+        name,
+        lambda v: 0 < v <= 1,
+        "(0, 1]",
+        "the smallest per-robot saturation scaling",
+        "1 ignores saturation",
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -321,6 +326,42 @@ def _chunks(total: int, k: int):
         yield start, min(total, start + size)
 
 
+def _follow(m: np.ndarray, target, g, step, iterations: int):
+    """The iteration both worst-case searches run: ``(least margin, its factors)``.
+
+    Each tracked mode s has the derivatives g[s] of its eigenvalue with respect to
+    per-robot factors f_i of the loop diag(f)·M; ``step(g)`` gives the next factors
+    (one row per mode), and the loops of all modes are decomposed as one stack. Each
+    mode is followed to the eigenvalue nearest its last value, whose derivatives are
+    λ·p_i·x_i/f_i (p the left vector with p x = 1). Stops when the factors repeat, the
+    count is spent, or the derivatives stop being finite.
+    """
+    best, best_f = math.inf, None
+    factors = None
+    for _ in range(iterations):
+        nxt = step(g)
+        if factors is not None and np.array_equal(nxt, factors):
+            break
+        factors = nxt
+        try:
+            lam_s, x_s = np.linalg.eig(factors[:, :, None] * m[None, :, :])
+            p_s = np.linalg.inv(x_s)
+        except np.linalg.LinAlgError:
+            break
+        lows = lam_s.real.min(axis=1)
+        i = int(np.argmin(lows))
+        if lows[i] < best:
+            best, best_f = float(lows[i]), factors[i].copy()
+        idx = np.argmin(np.abs(lam_s - target[:, None]), axis=1)
+        rows = np.arange(idx.size)
+        target = lam_s[rows, idx]
+        with np.errstate(all="ignore"):
+            g = target[:, None] * p_s[rows, idx, :] * x_s[rows, :, idx] / factors
+        if not np.all(np.isfinite(g)):
+            break
+    return best, best_f
+
+
 def worst_error(m: np.ndarray, eps: float, *, modes: int, iterations: int, draws: int, rng):
     """The least margin found over errors |δ_i| <= ε of (I + Δ)M, and its δ.
 
@@ -341,34 +382,15 @@ def worst_error(m: np.ndarray, eps: float, *, modes: int, iterations: int, draws
         first = lam.real - eps * np.abs(z).sum(axis=0)
         start = np.argsort(first)[: min(modes, k)]
         g = z[:, start].T  # (s, k): the derivatives of each tracked mode
-        target = lam[start]
-        delta = np.zeros_like(g)
-        for _ in range(iterations):
+
+        def step(g):
             mag = np.abs(g)
             with np.errstate(all="ignore"):
-                step = np.where(mag > 0, -eps * np.conj(g) / mag, 0.0)
-            if np.array_equal(step, delta):
-                break
-            delta = step
-            stack = (1 + delta)[:, :, None] * m[None, :, :]
-            try:
-                lam_s, x_s = np.linalg.eig(stack)
-                p_s = np.linalg.inv(x_s)
-            except np.linalg.LinAlgError:
-                break
-            lows = lam_s.real.min(axis=1)
-            i = int(np.argmin(lows))
-            if lows[i] < best:
-                best, best_delta = float(lows[i]), delta[i].copy()
-            # follow each start's mode: the eigenvalue nearest its last value
-            idx = np.argmin(np.abs(lam_s - target[:, None]), axis=1)
-            rows = np.arange(idx.size)
-            target = lam_s[rows, idx]
-            xs = x_s[rows, :, idx]  # (s, k)
-            ps = p_s[rows, idx, :]
-            g = target[:, None] * ps * xs / (1 + delta)
-            if not np.all(np.isfinite(g)):
-                break
+                return 1 + np.where(mag > 0, -eps * np.conj(g) / mag, 0.0)
+
+        low, factor = _follow(m, lam[start], g, step, iterations)
+        if low < best:
+            best, best_delta = low, factor - 1
     for lo, hi in _chunks(draws, k):
         theta = rng.uniform(0, 2 * np.pi, size=(hi - lo, k))
         deltas = eps * np.exp(1j * theta)
@@ -395,30 +417,14 @@ def worst_scaling(m: np.ndarray, s_min: float, *, modes: int, iterations: int, d
         return float(lam.real.min()), np.ones(k)
     if p is not None and modes > 0:
         start = np.argsort(lam.real)[: min(modes, k)]
-        g = (lam[start, None] * p[start, :] * x[:, start].T).real  # (s, k) ∂Re λ/∂s_i at s=1
-        target = lam[start]
-        s = np.ones_like(g)
-        for _ in range(iterations):
-            step = np.where(g > 0, s_min, 1.0)
-            if np.array_equal(step, s):
-                break
-            s = step
-            stack = s[:, :, None] * m[None, :, :]
-            try:
-                lam_s, x_s = np.linalg.eig(stack)
-                p_s = np.linalg.inv(x_s)
-            except np.linalg.LinAlgError:
-                break
-            lows = lam_s.real.min(axis=1)
-            i = int(np.argmin(lows))
-            if lows[i] < best:
-                best, best_s = float(lows[i]), s[i].copy()
-            idx = np.argmin(np.abs(lam_s - target[:, None]), axis=1)
-            rows = np.arange(idx.size)
-            target = lam_s[rows, idx]
-            g = (target[:, None] * p_s[rows, idx, :] * x_s[rows, :, idx] / s).real
-            if not np.all(np.isfinite(g)):
-                break
+        g = lam[start, None] * p[start, :] * x[:, start].T  # (s, k): ∂λ/∂s_i at s = 1
+
+        def step(g):
+            return np.where(g.real > 0, s_min, 1.0)
+
+        low, factor = _follow(m, lam[start], g, step, iterations)
+        if low < best:
+            best, best_s = low, factor
     for lo, hi in _chunks(draws, k):
         b = hi - lo
         vertices = np.where(rng.random((b, k)) < 0.5, s_min, 1.0)
