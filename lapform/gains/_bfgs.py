@@ -135,8 +135,15 @@ class Objective:
     def reset_run(self) -> None:
         self.run_value, self.run_d = -math.inf, None
 
-    def refresh(self, x: np.ndarray) -> None:
-        """Update the objective at the start of a stage from x (nothing to update)."""
+    def refresh(self, x: np.ndarray) -> bool:
+        """Update the objective at the start of a stage from x; whether it changed
+        (never here)."""
+        return False
+
+    def changed(self, x: np.ndarray) -> bool:
+        """Called by :func:`bfgs` after each step it accepts: whether the objective was
+        updated at x (never here), so that the search re-evaluates it there."""
+        return False
 
     def d_of(self, x: np.ndarray) -> np.ndarray:
         k = self.k
@@ -470,6 +477,13 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
         x, fx, gx = xn, fn, gn
         if fx <= best_f:
             best_x, best_f = x, fx
+        if f.changed(x):
+            # another objective from here on: its value at x, and a fresh model
+            fx, gx = f(x)
+            best_x, best_f = x, fx
+            hinv, last_t = np.eye(n), None
+            recent.clear()
+            continue
         recent.append(fx)
         stalled = len(recent) == recent.maxlen and recent[0] - fx < STALL_RTOL * abs(fx)
         if adaptive and stalled and kicks < MAX_KICKS:
@@ -715,10 +729,13 @@ def sector_entries(a, bound, jobs, damping, *, evals, deadline, workers=1):
 #: Saturation scalings a RobustObjective keeps, and the search for a new one at the
 #: start of each stage: its starts (leftmost modes) and steps, and the
 #: eigen-decompositions it is counted as (one, then one per start and step).
-MAX_SCALINGS = 2
-REFRESH_MODES = 2
-REFRESH_ITERATIONS = 4
-REFRESH_COST = 1 + REFRESH_MODES * REFRESH_ITERATIONS
+MAX_SCALINGS = 3
+REFRESH_MODES = 4
+REFRESH_ITERATIONS = 6
+REFRESH_DRAWS = 8
+#: Accepted BFGS steps between two searches for a worse scaling within a stage.
+REFRESH_EVERY = 10
+REFRESH_COST = 1 + REFRESH_MODES * REFRESH_ITERATIONS + 2 * REFRESH_DRAWS
 
 
 class RobustObjective(Objective):
@@ -762,22 +779,23 @@ class RobustObjective(Objective):
         self.eps = float(relative_error)
         self.s_min = float(min_scaling)
         self.scalings = [np.asarray(s, dtype=float) for s in scalings]
+        self.steps = 0  # steps accepted by bfgs, for the refreshes within a stage
 
     def _record(self, result):
         out = super()._record(result)
         self.evals += len(self.scalings)  # one eigen-decomposition per scaling
         return out
 
-    def refresh(self, x: np.ndarray) -> None:
+    def refresh(self, x: np.ndarray) -> bool:
         """Add the worst saturation scaling found at x to ``scalings`` (the newest
-        MAX_SCALINGS kept); where they change, the best values seen so far were of
-        another objective, so they are forgotten."""
+        MAX_SCALINGS kept); where they change, the best points seen so far are valued
+        again under the new objective (one more evaluation each, counted)."""
         if self.s_min >= 1:
-            return
+            return False
         from ._robust import worst_scaling
 
-        if self.evals + REFRESH_COST >= self.max_evals:
-            return
+        if self.evals + REFRESH_COST + 2 * (1 + MAX_SCALINGS) >= self.max_evals:
+            return False
         d = self.d_of(x)
         m = d[:, None] * self.a
         try:
@@ -786,17 +804,36 @@ class RobustObjective(Objective):
                 self.s_min,
                 modes=REFRESH_MODES,
                 iterations=REFRESH_ITERATIONS,
-                draws=0,
-                rng=None,
+                draws=REFRESH_DRAWS,
+                rng=np.random.default_rng([KICK_SEED, self.steps]),
             )
         except np.linalg.LinAlgError:
-            return
+            return False
         self.evals += REFRESH_COST
-        if np.all(s == self.s_min) or any(np.array_equal(s, t) for t in self.scalings):
-            return
+        if s is None or np.all(s == self.s_min) or any(np.array_equal(s, t) for t in self.scalings):
+            return False
         self.scalings = [*self.scalings, s][-MAX_SCALINGS:]
-        self.best_value, self.best_d = -math.inf, None
-        self.reset_run()
+        self.best_value = self._revalue(self.best_d)
+        self.run_value = self._revalue(self.run_d)
+        return True
+
+    def _revalue(self, d) -> float:
+        """The true value of ``d`` under the current objective (counted)."""
+        if d is None:
+            return -math.inf
+        self.evals += 1 + len(self.scalings)
+        try:
+            lam, grads, ctx = self._decompose(d)
+        except np.linalg.LinAlgError:
+            return -math.inf
+        if not np.all(np.isfinite(lam)):
+            return -math.inf
+        values, _ = self._margins(lam, d, grads, ctx)
+        return self.true_value(d, lam, values)
+
+    def changed(self, x: np.ndarray) -> bool:
+        self.steps += 1
+        return self.steps % REFRESH_EVERY == 0 and self.refresh(x)
 
     def _admit(self) -> None:
         if self.evals + len(self.scalings) >= self.max_evals:

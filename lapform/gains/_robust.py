@@ -578,8 +578,9 @@ def diagonal_lyapunov_bound(m: np.ndarray, s_min: float) -> float | None:
 
 
 #: Starts and steps of the worst-case searches that rank a design's candidates.
-SCORE_MODES = 2
-SCORE_ITERATIONS = 4
+SCORE_MODES = 4
+SCORE_ITERATIONS = 8
+SCORE_DRAWS = 16
 
 
 def robust_score(m: np.ndarray, eps: float, s_min: float) -> float:
@@ -599,7 +600,8 @@ def robust_score(m: np.ndarray, eps: float, s_min: float) -> float:
             score = min(score, w)
         if s_min < 1:
             v, _ = worst_scaling(
-                m, s_min, modes=SCORE_MODES, iterations=SCORE_ITERATIONS, draws=0, rng=None
+                m, s_min, modes=SCORE_MODES, iterations=SCORE_ITERATIONS, draws=SCORE_DRAWS,
+                rng=None,
             )
             score = min(score, v / s_min if v > 0 else v)
     except np.linalg.LinAlgError:
