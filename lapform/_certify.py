@@ -452,6 +452,7 @@ def certify(
     gain_digits: int = 6,
     sample_period: float | None = None,
     delay: float | None = None,
+    relative_error: float | None = None,
 ) -> Certificate:
     """Certify a formation system's stability, numerically and (optionally) exactly.
 
@@ -482,6 +483,11 @@ def certify(
     delay : float, optional
         Uniform feedback delay τ (s): the exact delay claim then also shows τ < τ_lo.
         Needs ``exact=True`` (the numeric limit is :attr:`Certificate.delay_margin`).
+    relative_error : float, optional
+        ε in [0, 1): the exact proof then also shows Re λ((I + Δ)D_f L_ff) > γ for every
+        complex diagonal Δ with |δ_i| <= ε, the loop every per-robot relative gain
+        error of at most ε gives (see :func:`~lapform.robust_margin`). Needs
+        ``exact=True``; ε is taken as its shortest decimal (0.01 as 1/100).
 
     Returns
     -------
@@ -531,12 +537,26 @@ def certify(
     gain_digits = as_int(gain_digits, "gain_digits", minimum=0, maximum=MAX_GAIN_DIGITS)
     sample_period = _positive(sample_period, "sample_period")
     delay = _positive(delay, "delay")
-    numeric_limit = {"sample_period": "max_sample_period", "delay": "delay_margin"}
-    for name, value in (("sample_period", sample_period), ("delay", delay)):
+    if relative_error is not None:
+        from .gains._robust import check_relative_error
+
+        relative_error = check_relative_error(relative_error)
+    numeric_limit = {
+        "sample_period": "max_sample_period",
+        "delay": "delay_margin",
+        "relative_error": "robust margin, lapform.robust_margin",
+    }
+    for name, value in (
+        ("sample_period", sample_period),
+        ("delay", delay),
+        ("relative_error", relative_error),
+    ):
         if value is not None and not exact:
             raise InputError(
                 f"{name}={value} is proven only by the exact certificate: pass exact=True "
-                f"(the numeric limit is Certificate.{numeric_limit[name]})"
+                f"(the numeric limit is "
+                + ("" if name == "relative_error" else "Certificate.")
+                + f"{numeric_limit[name]})"
             )
     system = _as_system(system, gains, velocity_laplacian, leaders)
     if system.followers.size > DENSE_SYSTEM_MAX:
@@ -566,7 +586,9 @@ def certify(
                 LapformWarning,
                 stacklevel=2,
             )
-        exact_cert = _exact_certificate(system, num, gain_digits, sample_period, delay)
+        exact_cert = _exact_certificate(
+            system, num, gain_digits, sample_period, delay, relative_error
+        )
         exact_ok = all(step["ok"] for step in exact_cert["steps"])
     t2 = time.perf_counter()
     return Certificate(
@@ -677,7 +699,12 @@ DELAY_PRECISION = 128
 
 
 def _exact_certificate(
-    system, num: dict, gain_digits: int, sample_period: float | None, delay: float | None
+    system,
+    num: dict,
+    gain_digits: int,
+    sample_period: float | None,
+    delay: float | None,
+    relative_error: float | None = None,
 ) -> dict:
     from . import _exact
     from .gains._region import spectrum_limits
@@ -758,6 +785,8 @@ def _exact_certificate(
             },
         )
     data["delay"] = _delay_data(data, delay)
+    if relative_error is not None:
+        data["robust"] = _robust_data(m_num, relative_error)
     checked = _check_claims(data)
     steps.extend(checked["steps"])
     data["digest"] = _digest(data)
@@ -807,6 +836,29 @@ def _delay_data(data: dict, delay: float | None) -> dict:
             if lower is not None and lower > 0:
                 bound = _rational_below(lower)
         out[f"{name}_bound"] = bound
+    return out
+
+
+def _robust_data(m: np.ndarray, eps: float) -> dict:
+    """The robust part of a certificate: ε, and P, t and γ with
+    MᴴP + PM − 2γP − tP² − (ε²/t)MᴴM ≻ 0 (see :func:`~lapform.gains._robust.lyapunov_bound`);
+    P, t and γ are None where the numeric bound is not positive."""
+    from .gains._robust import lyapunov_data
+
+    eps_q = Fraction(repr(float(eps)))
+    out: dict = {
+        "model": "relative gain errors d_i -> d_i(1 + δ_i), complex, |δ_i| <= ε, every follower",
+        "relative_error": str(eps_q),
+        "bound": None,
+        "t": None,
+        "P": None,
+    }
+    bound, p, t = lyapunov_data(m, float(eps_q))
+    if not bound > 0 or p is None:
+        return out
+    out["bound"] = _rational_bound(bound)
+    out["t"] = str(Fraction(t).limit_denominator(10**9)) if t > 0 else "0"
+    out["P"] = [[_pair(q) for q in row] for row in _hermitian_rational(p)]
     return out
 
 
@@ -872,6 +924,7 @@ class _Body:
     h_fl: list
     sampled: dict | None
     delay: dict | None
+    robust: dict | None = None
 
 
 def _where(path: tuple) -> str:
@@ -1080,6 +1133,18 @@ def _read_delay(value) -> dict:
     return out
 
 
+def _read_robust(value, k: int) -> dict:
+    path = ("robust",)
+    robust = _object(value, path)
+    out: dict = {
+        "relative_error": _scalar(_field(robust, "relative_error", path), (*path, "relative_error"))
+    }
+    for key in ("bound", "t"):
+        out[key] = _optional(_field(robust, key, path, required=False), _scalar, (*path, key))
+    out["P"] = _lyapunov(robust, "P", path, k)
+    return out
+
+
 def _read_body(data: dict) -> _Body:
     """Check a certificate body's types, shapes and number sizes; read its numbers exactly.
 
@@ -1129,6 +1194,7 @@ def _read_body(data: dict) -> _Body:
         _cap_height((key,), entries, MAX_MATRIX_DIGITS, _MATRIX_RULE)
     sampled = _field(data, "sampled", required=False)
     delay = _field(data, "delay", required=False)
+    robust = _field(data, "robust", required=False)
     return _Body(
         n=n,
         leaders=leaders,
@@ -1146,6 +1212,7 @@ def _read_body(data: dict) -> _Body:
         h_fl=h_fl,
         sampled=None if sampled is None else _read_sampled(sampled, k),
         delay=None if delay is None else _read_delay(delay),
+        robust=None if robust is None else _read_robust(robust, k),
     )
 
 
@@ -1241,6 +1308,8 @@ def _claims(body: _Body) -> list[dict]:
         _sampled_claims(step, body.sampled, loops)
     if body.delay is not None:
         _delay_claims(step, body.delay, loops)
+    if body.robust is not None:
+        _robust_claim(step, body.robust, m)
     return steps
 
 
@@ -1433,6 +1502,50 @@ def _definite_claim(step, m, p, gamma, template: str) -> None:
     q = emb_m.transpose() * emb_p + emb_p * emb_m
     ok_q, idx_q = _exact.positive_definite(q)
     step(claim, ok_q, f"(M − γI)ᴴP + P(M − γI) is not positive definite ({_pivot(idx_q)})")
+
+
+def _robust_claim(step, robust: dict, m) -> None:
+    """Re λ((I + Δ)M) > γ for every complex diagonal |δ_i| <= ε.
+
+    With P ≻ 0 and t > 0, Young's inequality gives PΔM + MᴴΔᴴP ≽ −tP² − MᴴΔᴴΔM/t ≽
+    −tP² − (ε²/t)MᴴM, so N = MᴴP + PM − 2γP − tP² − (ε²/t)MᴴM ≻ 0 makes
+    ((I+Δ)M)ᴴP + P(I+Δ)M − 2γP ≻ 0 for every such Δ: every eigenvalue of (I + Δ)M has
+    real part above γ. Checked on the real embeddings, in rationals.
+    """
+    from . import _exact
+
+    eps, gamma, t, p = robust["relative_error"], robust["bound"], robust["t"], robust["P"]
+    claim = (
+        f"robust formation: Re λ((I + Δ)D_f L_ff) > {gamma} for every complex diagonal Δ "
+        f"with |δ_i| <= {eps}: P ≻ 0 and MᴴP + PM − 2γP − tP² − (ε²/t)MᴴM ≻ 0 (t = {t})"
+    )
+    if not (0 <= eps < 1):
+        step(claim, False, f"the relative error ε = {eps} must lie in [0, 1)")
+        return
+    if p is None or gamma is None or t is None:
+        step(claim, False, "no Lyapunov matrix: the numeric robust bound is not positive")
+        return
+    if not gamma > 0:
+        step(claim, False, f"the claimed margin bound γ = {gamma} must be positive")
+        return
+    if not t > 0:
+        step(claim, False, f"the Young parameter t = {t} must be positive")
+        return
+    emb_m = _exact.embed(m)
+    emb_p = _exact.embed(p)
+    ok_p, idx_p = _exact.positive_definite(emb_p)
+    if not ok_p:
+        step(claim, False, f"P is not positive definite ({_pivot(idx_p)})")
+        return
+    mt = emb_m.transpose()
+    big = mt * emb_p + emb_p * emb_m - 2 * gamma * emb_p - t * (emb_p * emb_p)
+    big -= (eps * eps / t) * (mt * emb_m)
+    ok_n, idx_n = _exact.positive_definite(big)
+    step(
+        claim,
+        ok_n,
+        f"MᴴP + PM − 2γP − tP² − (ε²/t)MᴴM is not positive definite ({_pivot(idx_n)})",
+    )
 
 
 # ------------------------------------------------------------------------------ recheck

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -260,3 +261,41 @@ class TestDeploymentLimits:
         lap, d = paper
         with pytest.raises(InputError, match="relative_error"):
             lapform.deployment_limits(lap, d, relative_error=-1)
+
+
+@pytest.fixture(scope="module")
+def cert():
+    return lapform.certify(lapform.design("paper-six"), exact=True, relative_error=0.01)
+
+
+class TestExactProof:
+    def test_paper_six_is_proven_robust_and_the_bound_is_attainable(self, cert, paper):
+        assert cert.exact_ok
+        robust = cert.exact["robust"]
+        assert robust["relative_error"] == "1/100"
+        claims = [s["claim"] for s in cert.exact["steps"] if s["claim"].startswith("robust")]
+        assert len(claims) == 1
+        gamma = float(Fraction(robust["bound"]))
+        # a proof can never claim more than an admissible error attains
+        lap, d = paper
+        r = robust_margin(lap, d, relative_error=0.01, min_scaling=1, draws=50)
+        assert 0 < gamma <= r.worst
+
+    def test_recheck_reproves_it_and_catches_tampering(self, cert):
+        import json
+
+        assert lapform.recheck(cert).ok
+        assert any(p.startswith("robust") for p in lapform.recheck(cert).proven)
+        for key, value in (("relative_error", "1/10"), ("bound", "10"), ("t", "0")):
+            data = json.loads(json.dumps(cert.exact))
+            data["robust"][key] = value
+            result = lapform.recheck(data)
+            assert not result.ok
+            assert any(p.startswith("robust") for p in result.problems)
+
+    def test_it_needs_the_exact_proof_and_a_valid_error(self):
+        system = lapform.design("paper-six")
+        with pytest.raises(InputError, match="exact=True"):
+            lapform.certify(system, relative_error=0.01)
+        with pytest.raises(InputError, match=r"relative_error .*\[0, 1\)"):
+            lapform.certify(system, exact=True, relative_error=1.5)
