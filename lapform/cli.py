@@ -417,6 +417,17 @@ def _load(args, name: str):
             raise InputError(
                 f"--{key.replace('_', '-')} must be between {low:g} and {high:g}, got {value:g}"
             )
+    for key, low, high, closed in (
+        ("relative_error", 0.0, 1.0, "[0, 1)"),
+        ("min_scaling", 0.0, 1.0, "(0, 1]"),
+    ):
+        value = getattr(args, key, None)
+        if value is None:
+            continue
+        inside = low <= value < high if key == "relative_error" else low < value <= high
+        if not (math.isfinite(value) and inside):
+            raise InputError(f"--{key.replace('_', '-')} must be in {closed}, got {value}")
+        region[key] = value
     slack = getattr(args, "slack", None)
     if slack is not None:
         if not (math.isfinite(slack) and 0 <= slack <= _MAX_SLACK):
@@ -462,6 +473,22 @@ def _region_options(parser) -> None:
         type=float,
         help="hold the loop stable up to (1 + SLACK) x the delay and the period (design "
         "default 0.1; given gains are checked at the stated values unless set)",
+    )
+    robust = parser.add_argument_group(
+        "robustness", "per-robot errors the gains must survive (override [gains])"
+    )
+    robust.add_argument(
+        "--relative-error",
+        dest="relative_error",
+        type=float,
+        help="relative gain error |δ_i| <= E in [0, 1) (designs: maximise the worst margin; "
+        "with --exact, certify proves the robust margin)",
+    )
+    robust.add_argument(
+        "--min-scaling",
+        dest="min_scaling",
+        type=float,
+        help="per-robot saturation scalings s_i in [S, 1], S in (0, 1]",
     )
 
 

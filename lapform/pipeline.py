@@ -304,11 +304,23 @@ def analyse(
             )
     system = FormationSystem(lap, d, h)
     res["system"] = system
+    eps = scenario.gain_options.get("relative_error")
+    s_min = scenario.gain_options.get("min_scaling")
+    if eps is not None or s_min is not None:
+        # the deployed gains must survive the errors the scenario declares
+        robust = gains_mod.robust_margin(
+            lap,
+            d,
+            relative_error=0.0 if eps is None else eps,
+            min_scaling=1.0 if s_min is None else s_min,
+        )
+        if robust.fragile:
+            failures.append("the deployed gains are fragile: " + robust.why_fragile)
 
     # the exact proof also covers the sampled and the delayed loop the region names
     deployed = {
         key: scenario.gain_options[key]
-        for key in ("sample_period", "delay")
+        for key in ("sample_period", "delay", "relative_error")
         if exact and scenario.gain_options.get(key) is not None
     }
     with step("certificate (exact)" if exact else "certificate"):

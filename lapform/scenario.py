@@ -37,6 +37,8 @@ Schema (every key outside this list is an error)::
     max_modulus = 20.0               # |λ| <= max_modulus
     slack = 0.1                      # stable up to (1 + slack) x delay and sample period
                                      # (designs: 0.1 by default; given d: 0 unless set)
+    relative_error = 0.01            # robust to per-robot gain errors |δ_i| <= 0.01
+    min_scaling = 0.1                # and to saturation scalings s_i in [0.1, 1]
 
     [initial]
     positions = [...]                # one point per agent
@@ -142,6 +144,22 @@ def _non_negative(value, name: str) -> float:
     return as_float(value, name, minimum=0.0)
 
 
+def _relative_error(value, name: str) -> float:
+    v = as_float(value, name)
+    if not 0 <= v < 1:
+        raise InputError(f"{name} must be in [0, 1) (a relative gain error), got {v:g}")
+    return v
+
+
+def _scaling(value, name: str) -> float:
+    v = as_float(value, name)
+    if not 0 < v <= 1:
+        raise InputError(
+            f"{name} must be in (0, 1] (the smallest per-robot saturation scaling), got {v:g}"
+        )
+    return v
+
+
 def _count(minimum: int, maximum: int | None = None) -> Callable[[object, str], int]:
     def check(value, name: str) -> int:
         return as_int(value, name, minimum=minimum, maximum=maximum)
@@ -187,6 +205,8 @@ _SCHEMA: dict[str, dict[str, _Check] | _Check] = {
         "damping": _positive,
         "max_modulus": _positive,
         "slack": _non_negative,
+        "relative_error": _relative_error,
+        "min_scaling": _scaling,
     },
     "initial": {"positions": _array, "velocities": _array},
     "motion": {"leader_velocity": as_point, "duration": _positive},

@@ -299,3 +299,44 @@ class TestExactProof:
             lapform.certify(system, relative_error=0.01)
         with pytest.raises(InputError, match=r"relative_error .*\[0, 1\)"):
             lapform.certify(system, exact=True, relative_error=1.5)
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "lapform", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+class TestCommandLine:
+    def test_a_fragile_deployment_fails_verification(self):
+        r = _cli("certify", "paper-six", "--min-scaling", "0.1")
+        assert r.returncode == 1, r.stdout + r.stderr
+        assert "fragile" in r.stdout and "saturation" in r.stdout
+
+    @pytest.mark.parametrize(
+        ("flag", "value"),
+        [("--relative-error", "1.5"), ("--min-scaling", "0"), ("--min-scaling", "nan")],
+    )
+    def test_a_bad_value_exits_2_without_a_traceback(self, flag, value, tmp_path):
+        out = tmp_path / "team.toml"
+        r = _cli("design", "paper-six", "-o", str(out), flag, value)
+        assert r.returncode == 2 and flag in r.stderr and "Traceback" not in r.stderr
+        assert not out.exists()
+
+    def test_the_scenario_keys_reach_the_design(self, tmp_path):
+        s = lapform.load_scenario("paper-six")
+        text = lapform.scenario.scenario_to_toml(s)
+        assert "[gains]" in text
+        text = text.replace("[gains]\n", "[gains]\nrelative_error = 0.01\nmin_scaling = 0.2\n", 1)
+        path = tmp_path / "robust.toml"
+        path.write_text(text, encoding="utf-8")
+        loaded = lapform.load_scenario(path)
+        assert loaded.gain_options["relative_error"] == 0.01
+        assert loaded.gain_options["min_scaling"] == 0.2
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text.replace("min_scaling = 0.2", "min_scaling = 2"), encoding="utf-8")
+        with pytest.raises(InputError, match=r"min_scaling\] must be in \(0, 1\]"):
+            lapform.load_scenario(bad)

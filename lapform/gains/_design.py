@@ -613,7 +613,7 @@ def _with_robust(design, laplacian, leaders, eps: float, s_min: float, seed: int
 
         from ..exceptions import LapformWarning
 
-        why = r._why_fragile()
+        why = r.why_fragile
         notes = (*notes, "FRAGILE: " + why)
         warnings.warn(f"the gain design is fragile: {why}", LapformWarning, stacklevel=3)
     kept = (

@@ -226,11 +226,15 @@ class RobustMargin:
             f"eigenvalue condition κ_k {float(np.max(self.condition)):.3g}"
         )
         if self.fragile:
-            lines.append("  FRAGILE: " + self._why_fragile())
+            lines.append("  FRAGILE: " + self.why_fragile)
         lines.extend(f"  note: {n}" for n in self.notes)
         return "\n".join(lines)
 
-    def _why_fragile(self) -> str:
+    @property
+    def why_fragile(self) -> str:
+        """Why the design is fragile, in words ("" when it is not)."""
+        if not self.fragile:
+            return ""
         why = []
         if not self.margin > self.rounding_floor:
             why.append(
@@ -600,7 +604,11 @@ def robust_score(m: np.ndarray, eps: float, s_min: float) -> float:
             score = min(score, w)
         if s_min < 1:
             v, _ = worst_scaling(
-                m, s_min, modes=SCORE_MODES, iterations=SCORE_ITERATIONS, draws=SCORE_DRAWS,
+                m,
+                s_min,
+                modes=SCORE_MODES,
+                iterations=SCORE_ITERATIONS,
+                draws=SCORE_DRAWS,
                 rng=None,
             )
             score = min(score, v / s_min if v > 0 else v)
