@@ -561,8 +561,10 @@ def diagonal_lyapunov_bound(m: np.ndarray, s_min: float) -> float | None:
     big = 0.5 * (big + big.T)
     cons = [big >> t * np.eye(2 * k), pv >= 1e-6, pv <= 1]
     prob = cp.Problem(cp.Maximize(t), cons)
+    from ..solver import solve_quietly
+
     try:
-        prob.solve(solver="CLARABEL")
+        solve_quietly(prob, "CLARABEL")  # no inaccuracy warning: the point is re-verified below
     except (cp.error.SolverError, ValueError, ArithmeticError):
         return None
     if prob.status not in ("optimal", "optimal_inaccurate") or pv.value is None:

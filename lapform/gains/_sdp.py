@@ -14,6 +14,7 @@ import numpy as np
 import scipy.linalg
 
 from ..exceptions import InfeasibleError
+from ..solver import solve_quietly
 from ._spectrum import margin as _margin
 
 __all__: list[str] = []
@@ -82,33 +83,13 @@ def _lmi_max_gamma(basis: np.ndarray, q: np.ndarray, bound: float, solver: str):
     prob = cp.Problem(cp.Maximize(gamma), cons)
     t0 = time.perf_counter()
     try:
-        _solve(prob, solver)
+        solve_quietly(prob, solver)
     except cp.error.SolverError:
         return None, None, "solver_error", time.perf_counter() - t0
     elapsed = time.perf_counter() - t0
     if a.value is None or prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         return None, None, prob.status, elapsed
     return a.value + 1j * b.value, float(gamma.value), prob.status, elapsed
-
-
-def _solve(prob, solver: str) -> None:
-    """``prob.solve(solver=solver)`` in its documented steps, without the inaccuracy warning.
-
-    ``Problem.solve`` ends in ``unpack_results``, which warns (UserWarning) on an
-    inaccurate or infeasible-or-unbounded status. Here the status is read and the point
-    re-verified from eigenvalues anyway, and only a process-wide warnings filter could
-    hide that warning, which is not thread-safe; so the solution is inverted and
-    unpacked directly, and a solver error is raised as ``unpack_results`` raises it.
-    """
-    import cvxpy as cp
-
-    opts: dict = {}  # the solver options prob.solve(solver=solver) passes on: none
-    data, chain, inverse = prob.get_problem_data(solver, solver_opts=opts)
-    raw = chain.solve_via_data(prob, data, solver_opts=opts)
-    solution = chain.invert(raw, inverse)
-    if solution.status in cp.settings.ERROR:
-        raise cp.error.SolverError(f"solver {solver!r} failed")
-    prob.unpack(solution)
 
 
 def _hermitian_certificate(x: np.ndarray, q: np.ndarray) -> float:
