@@ -216,6 +216,74 @@ def _deployment(analysis, region) -> dict | None:
     return out
 
 
+#: The errors the report measures the deployed gains against when the scenario names none.
+REPORT_RELATIVE_ERROR = 1e-2
+REPORT_MIN_SCALING = 0.1
+
+
+def _robust(analysis) -> dict | None:
+    """What the deployed gains keep under per-robot errors (``report.json["robust"]``):
+    :func:`~lapform.robust_margin` at the scenario's ``relative_error`` and
+    ``min_scaling``, else at 1 % and [0.1, 1]; ``None`` without a stable system."""
+    from .exceptions import InputError
+    from .gains import robust_margin
+
+    sysm, lap = analysis.system, analysis.laplacian
+    if sysm is None or lap is None or not sysm.formation_margin() > 0:
+        return None
+    opts = analysis.scenario.gain_options
+    eps = opts.get("relative_error", REPORT_RELATIVE_ERROR)
+    s_min = opts.get("min_scaling", REPORT_MIN_SCALING)
+    try:
+        r = robust_margin(lap, sysm.d, relative_error=eps, min_scaling=s_min)
+    except InputError:  # a block too large to analyse dense
+        return None
+    out = r.to_dict()
+    # the per-robot vectors stay in the analysis; the report keeps the numbers
+    for key in ("worst_error", "worst_scaling", "structured_condition", "condition"):
+        out.pop(key)
+    out["max_structured_condition"] = r.max_structured_condition
+    out["why_fragile"] = r.why_fragile
+    out["declared"] = "relative_error" in opts or "min_scaling" in opts
+    return out
+
+
+def _robust_html(rob: dict) -> list[str]:
+    """The paragraph and table of what survives per-robot errors."""
+    eps, s_min = rob["relative_error"], rob["min_scaling"]
+    source = "the scenario's [gains]" if rob["declared"] else "lapform's defaults"
+    out = [
+        "<h3>What survives on robots</h3>",
+        f"<p>Each robot's gain off by a complex relative error of up to {eps:g}, and each "
+        f"robot's command scaled by its own saturation factor in [{s_min:g}, 1] ({_e(source)}; "
+        f"see <code>lapform.robust_margin</code>).</p>",
+    ]
+
+    def pct(v):
+        return "–" if v is None else f"{100 * v:.1f} %"
+
+    rows = [
+        ["nominal margin", _e(_g(rob["margin"]))],
+        [f"worst margin found at relative error {eps:g}", _e(_g(rob["worst"]))],
+        ["share of the margin kept", pct(rob["kept"])],
+        ["first-order estimate", _e(_g(rob["first_order"]))],
+        [
+            f"rigorous lower bound ({_e(rob['lower_method'])})",
+            _e(_g(rob["lower_bound"])),
+        ],
+        [f"worst margin found under scalings in [{s_min:g}, 1]", _e(_g(rob["scaled_worst"]))],
+        ["largest structured condition number c_k", _e(_g(rob["max_structured_condition"]))],
+    ]
+    if rob["scaled_lower_bound"] is not None:
+        rows.append(
+            ["certified under every scaling (diagonal Lyapunov)", _e(_g(rob["scaled_lower_bound"]))]
+        )
+    out.append(_table(["", "value"], rows, left=(0,)))
+    if rob["fragile"]:
+        out.append(f"<p><b>Fragile:</b> {_e(rob['why_fragile'])}.</p>")
+    return out
+
+
 def _deployment_html(dep: dict) -> list[str]:
     """The deployment paragraph and table of the gains section."""
     out = ["<h3>Deployment limits</h3>"]
@@ -529,6 +597,8 @@ def _sections(analysis, data: dict, figs: dict[str, str]) -> list[str]:
             out.append("<ul>" + "".join(f"<li>{_e(n)}</li>" for n in gd.notes) + "</ul>")
         if data.get("deployment") is not None:
             out.extend(_deployment_html(data["deployment"]))
+        if data.get("robust") is not None:
+            out.extend(_robust_html(data["robust"]))
         out.append(figs.get("eigenvalues", ""))
         out.append(figs.get("eigenvalues_designed", ""))
     # certificate
@@ -637,8 +707,10 @@ def build_report(analysis, out_dir) -> Path:
     ``report.json`` is ``analysis.to_dict()`` with ``versions`` and ``deployment``: the
     delay margin and largest sample period of both loops, each loop's four deployment
     numbers, and the region the scenario's ``[gains]`` ask for with its verdict and the
-    deployed gains' transient (see ``_deployment``); ``None`` without a system. It is
-    strict JSON: an infinite or undefined number (an unstable loop's damping) is ``null``.
+    deployed gains' transient (see ``_deployment``); ``None`` without a system; and
+    ``robust``, what the deployed gains keep under per-robot gain errors and saturation
+    scalings (see ``_robust``). It is strict JSON: an infinite or undefined number (an
+    unstable loop's damping) is ``null``.
     """
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -650,6 +722,7 @@ def build_report(analysis, out_dir) -> Path:
         figs = {p.stem: _figure_html(p, cap) for p, cap in made}
         data = analysis.to_dict()
         data["deployment"] = _deployment(analysis, region)
+        data["robust"] = _robust(analysis)
         data["versions"] = versions()
         (tmp / "report.json").write_text(
             json.dumps(_json_safe(data), indent=1, allow_nan=False), encoding="utf-8"

@@ -205,3 +205,19 @@ def test_the_region_is_judged_on_the_certified_gains_even_when_a_design_ran():
     dep = _deployment(a, lapform.Region(sample_period=0.033))
     assert dep["region"]["deployed_gains"] == "system" and dep["region"]["satisfied"] is False
     assert dep["designed"]["max_sample_period"] >= 0.033  # the design would have met it
+
+
+def test_the_report_says_what_the_gains_keep_on_robots(plain_report, tmp_path):
+    # the paper's D2 at lapform's defaults (1 % errors, scalings in [0.1, 1]): the numbers
+    # are robust_margin's, and a saturating robot destabilising it is called fragile
+    a, page, data = plain_report
+    rob = data["robust"]
+    r = lapform.robust_margin(a.laplacian, a.system.d, relative_error=0.01, min_scaling=0.1)
+    assert rob["worst"] == r.worst and rob["scaled_worst"] == r.scaled_worst
+    assert rob["declared"] is False and rob["fragile"] is True
+    assert "What survives on robots" in page and "<b>Fragile:</b>" in page
+    # declared errors are the scenario's own
+    b = _analysis(relative_error=0.02, min_scaling=1.0)
+    _, data = _read(build_report(b, tmp_path / "declared"))
+    assert data["robust"]["declared"] is True and data["robust"]["relative_error"] == 0.02
+    assert data["robust"]["min_scaling"] == 1.0
