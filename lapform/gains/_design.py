@@ -1130,22 +1130,19 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
     if not pool and method == "nlp":
         pool = [c for c in candidates]
     if options.robust:
-        # ranked by what survives the errors; an unstable candidate keeps its value
-        for c in pool:
-            if candidates[c] > 0:
-                m = points[c][:, None] * a
-                candidates[c] = robust_score(m, options.relative_error, options.min_scaling)
-        if (
-            pool
-            and not any(candidates[c] > 0 for c in pool)
-            and any(_in_region(a, points[c], region)[1] > 0 for c in pool)
-        ):
-            # every stable candidate is destabilised by some error: take the least fragile
-            # (the design's robust check names it fragile)
-            best = max(pool, key=lambda c: candidates[c])
-            candidates[best] = _in_region(a, points[best], region)[1]
-    best = max(pool, key=lambda c: candidates[c], default=None)
-    if best is None or not candidates[best] > 0:
+        # the stable candidates ranked by what survives the errors (the best one even
+        # where every one is destabilised by some error: its robust check then names it
+        # fragile); an unstable candidate keeps its margin
+        stable = [c for c in pool if candidates[c] > 0]
+        for c in stable:
+            m = points[c][:, None] * a
+            candidates[c] = robust_score(m, options.relative_error, options.min_scaling)
+        best = max(stable, key=lambda c: candidates[c], default=None)
+    else:
+        best = max(pool, key=lambda c: candidates[c], default=None)
+        if best is not None and not candidates[best] > 0:
+            best = None
+    if best is None:
         if method in ("ballantine", "sdp"):
             hint = "use method='auto', which searches inside the region"
         elif nlp_solver == "ipopt":
