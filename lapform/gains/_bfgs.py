@@ -401,6 +401,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     n = x.size
     hinv = np.eye(n)
     adaptive = f.adaptive_steps and f.k >= ADAPTIVE_MIN_FOLLOWERS
+    changed = getattr(f, "changed", None)  # objectives that update themselves as they go
     last_t = None  # the step last accepted since the inverse Hessian was reset
     kicks = 0
     rng = np.random.default_rng(KICK_SEED)
@@ -477,7 +478,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
         x, fx, gx = xn, fn, gn
         if fx <= best_f:
             best_x, best_f = x, fx
-        if f.changed(x):
+        if changed is not None and changed(x):
             # another objective from here on: its value at x, and a fresh model
             fx, gx = f(x)
             best_x, best_f = x, fx
@@ -619,7 +620,8 @@ def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0, sh
             cap = evals_each
         else:
             cap = max(4, int((total - f.evals) * shares[j] / sum(shares[j:])))
-        f.refresh(x)
+        if hasattr(f, "refresh"):
+            f.refresh(x)
         d = f.d_of(x)
         scale = float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a)))) or 1.0
         f.tau = rel * scale
