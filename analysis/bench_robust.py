@@ -54,6 +54,7 @@ for _var in THREAD_VARS:
 import argparse  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
@@ -127,6 +128,7 @@ class Row:
     fragile: bool | None = None
     rm_fragile: bool | None = None
     error: str = ""
+    message: str = ""
 
     @property
     def ok(self) -> bool:
@@ -175,16 +177,18 @@ def evaluate(prob, gains, eps: float, draws: int, seed: int):
 
 def run_contender(prob, seed: int, name: str, draws: int) -> Row:
     row = Row(prob.n, seed, name)
+    t0 = time.perf_counter()
     try:
         gains, row.t_design, row.fragile = design(prob, name)
     except lapform.LapformError as err:
-        row.error = type(err).__name__
+        row.t_design = time.perf_counter() - t0
+        row.error, row.message = type(err).__name__, str(err)
         return row
     try:
         r1, row.t_eval1 = evaluate(prob, gains, EPS_SMALL, draws, seed)
         r5, row.t_eval5 = evaluate(prob, gains, EPS_LARGE, draws, seed)
     except lapform.LapformError as err:
-        row.error = f"{type(err).__name__} (robust_margin)"
+        row.error, row.message = f"{type(err).__name__} (robust_margin)", str(err)
         return row
     row.margin = r1.margin
     row.worst1, row.kept1 = r1.worst, r1.kept
@@ -422,6 +426,24 @@ def target_block(n: int, by_seed: dict[int, dict[str, Row]], verdicts: Verdicts)
                     verdicts.add(f"3 {row.contender} time", label, "error", False)
 
 
+def source_state() -> str:
+    """The git commit of the checkout and whether lapform/ differs from it (the numbers
+    belong to the code as it was when the modules were imported)."""
+    root = Path(__file__).resolve().parent.parent
+
+    def git(*cmd: str) -> str:
+        return subprocess.run(
+            ["git", *cmd], cwd=root, capture_output=True, text=True, check=True, timeout=30
+        ).stdout.strip()
+
+    try:
+        commit = git("rev-parse", "--short", "HEAD")
+        dirty = git("status", "--porcelain", "--", "lapform")
+    except (OSError, subprocess.SubprocessError):
+        return "git commit unknown"
+    return f"git {commit}" + (" + uncommitted changes in lapform/" if dirty else "")
+
+
 # ------------------------------------------------------------------------------ main
 
 
@@ -447,7 +469,7 @@ def main(argv=None) -> int:
     print(
         f"{os.cpu_count()} CPUs, load average at start {os.getloadavg()[0]:.2f}; "
         f"lapform {lapform.__version__}, numpy {np.__version__}, scipy {scipy.__version__}, "
-        f"Python {platform.python_version()}, {platform.machine()}"
+        f"Python {platform.python_version()}, {platform.machine()}; {source_state()}"
     )
     print(
         "times depend on the machine's load; margins depend only on the counts (effort, "
@@ -534,7 +556,7 @@ def main(argv=None) -> int:
         print("lapform raised:")
         for r in errors:
             opts = CONTENDERS[r.contender]
-            print(f"  n={r.n}, seed={r.seed}, {r.contender} {opts}: {r.error}")
+            print(f"  n={r.n}, seed={r.seed}, {r.contender} {opts}: {r.error}: {r.message}")
     print()
     print("targets tally (PASS / FAIL over the seeds and sizes)")
     for key, (passed, failed) in verdicts.tally.items():
