@@ -233,6 +233,10 @@ class Objective:
         if spectrum is not None:
             neg_g = self._selected_neg_gradient(x, e, d, spectrum, terms)
             return (math.inf, np.zeros(2 * k), value, d) if neg_g is None else (-v, neg_g, value, d)
+        if margin_grad is not None and lazy:
+            # the margin term's own gradient (the robust objective's second derivatives)
+            # is computed only for a trial that passes the sufficient decrease
+            return -v, lambda: self._neg_gradient(x, e, d, grads, terms, margin_grad), value, d
         return -v, self._neg_gradient(x, e, d, grads, terms, margin_grad), value, d
 
     def _decompose(self, d: np.ndarray):
