@@ -477,7 +477,11 @@ def bauer_fike_bound(m: np.ndarray, eps: float, lam, x) -> float:
 
 
 #: Factors of the Young parameter t0 = ε‖M‖/‖P‖ tried by :func:`lyapunov_bound`.
-YOUNG_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
+YOUNG_FACTORS = tuple(2.0**e for e in range(-4, 5))
+#: Shifts γ₀ of the Lyapunov equations tried, as fractions of the nominal margin (on the
+#: paper's six-robot team at ε = 1 %: 0.25 proves 0.213, 0.5 0.379, 0.75 0.510 and 0.9
+#: 0.439 over these Young parameters, where the worst error found leaves 0.981).
+LYAPUNOV_SHIFTS = (0.5, 0.75, 0.9)
 
 
 def lyapunov_data(m: np.ndarray, eps: float):
@@ -487,51 +491,50 @@ def lyapunov_data(m: np.ndarray, eps: float):
 
     k = m.shape[0]
     lam = np.linalg.eigvals(m)
-    gamma0 = 0.5 * float(lam.real.min())
-    if not gamma0 > 0:
-        return -math.inf, None, None
-    shifted = m - gamma0 * np.eye(k)
-    try:
-        p = scipy.linalg.solve_continuous_lyapunov(shifted.conj().T, np.eye(k))
-    except (np.linalg.LinAlgError, ValueError):
-        return -math.inf, None, None
-    p = 0.5 * (p + p.conj().T)
-    if not np.all(np.isfinite(p)):
-        return -math.inf, None, None
+    margin = float(lam.real.min())
     best = (-math.inf, None, None)
-    base = m.conj().T @ p + p @ m
+    if not margin > 0:
+        return best
     mhm = m.conj().T @ m
     norm_m = float(np.linalg.norm(m, 2))
-    norm_p = float(np.linalg.norm(p, 2))
-    try:
-        chol = np.linalg.cholesky(p)
-    except np.linalg.LinAlgError:
-        return -math.inf, None, None
-    inv_chol = scipy.linalg.solve_triangular(chol, np.eye(k), lower=True)
-    ts = [eps * norm_m / norm_p * f for f in YOUNG_FACTORS] if eps > 0 else [0.0]
-    for t in ts:
-        c = base - t * (p @ p) - (eps * eps / t * mhm if t > 0 else 0)
-        c = 0.5 * (c + c.conj().T)
-        # the largest γ with C − 2γP ≻ 0: half the least eigenvalue of L⁻¹CL⁻ᴴ
-        g = inv_chol @ c @ inv_chol.conj().T
-        g = 0.5 * (g + g.conj().T)
-        low = float(np.linalg.eigvalsh(g)[0])
-        # the Hermitian eigensolver's error, and that of forming g
-        low -= 8 * k * _EPS * float(np.linalg.norm(g, 2))
-        gamma = 0.5 * low
-        if gamma > best[0]:
-            best = (gamma, p, t)
+    for frac in LYAPUNOV_SHIFTS:
+        shifted = m - frac * margin * np.eye(k)
+        try:
+            p = scipy.linalg.solve_continuous_lyapunov(shifted.conj().T, np.eye(k))
+            p = 0.5 * (p + p.conj().T)
+            chol = np.linalg.cholesky(p)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        if not np.all(np.isfinite(chol)):
+            continue
+        base = m.conj().T @ p + p @ m
+        inv_chol = scipy.linalg.solve_triangular(chol, np.eye(k), lower=True)
+        norm_p = float(np.linalg.norm(p, 2))
+        ts = [eps * norm_m / norm_p * f for f in YOUNG_FACTORS] if eps > 0 else [0.0]
+        pp = p @ p
+        for t in ts:
+            c = base - t * pp - (eps * eps / t * mhm if t > 0 else 0)
+            # the largest γ with C − 2γP ≻ 0: half the least eigenvalue of L⁻¹CL⁻ᴴ
+            g = inv_chol @ c @ inv_chol.conj().T
+            g = 0.5 * (g + g.conj().T)
+            low = float(np.linalg.eigvalsh(g)[0])
+            # the Hermitian eigensolver's error, and that of forming g
+            low -= 8 * k * _EPS * float(np.linalg.norm(g, 2))
+            gamma = 0.5 * low
+            if gamma > best[0]:
+                best = (gamma, p, t)
     return best
 
 
 def lyapunov_bound(m: np.ndarray, eps: float) -> float:
     """A margin γ that holds for every (I + Δ)M, |δ_i| <= ε, from a Lyapunov matrix.
 
-    P solves (M − γ₀)ᴴP + P(M − γ₀) = I (γ₀ half the nominal margin). For any t > 0,
+    P solves (M − γ₀)ᴴP + P(M − γ₀) = I (γ₀ a fraction of the nominal margin, see
+    LYAPUNOV_SHIFTS). For any t > 0,
     PΔM + MᴴΔᴴP ≽ −tP² − (ε²/t)MᴴM (Young's inequality; Δ diagonal, |δ_i| <= ε), so
     when C = MᴴP + PM − tP² − (ε²/t)MᴴM ≻ 2γP every perturbed loop satisfies
-    ((I+Δ)M)ᴴP + P(I+Δ)M ≻ 2γP, and every eigenvalue has Re > γ. The best γ over a few t
-    is returned (−inf when none is positive).
+    ((I+Δ)M)ᴴP + P(I+Δ)M ≻ 2γP, and every eigenvalue has Re > γ. The best γ over the
+    shifts and a few t is returned (−inf when none is positive).
     """
     return lyapunov_data(m, eps)[0]
 
