@@ -1394,10 +1394,8 @@ def _sampled_claims(step, sampled: dict, loops: dict) -> None:
             for r in range(k)
         ]
         emb_a = _exact.embed(a)
-        emb_p = _exact.embed(p)
-        ok_p, idx_p = _exact.positive_definite(emb_p)
-        if not ok_p:
-            step(claim, False, f"P is not positive definite ({_pivot(idx_p)}); {near}")
+        emb_p = _definite_p(step, claim, p, f"; {near}")
+        if emb_p is None:
             continue
         ok_q, idx_q = _exact.positive_definite(emb_p - emb_a.transpose() * emb_p * emb_a)
         step(claim, ok_q, f"P − AᴴPA is not positive definite ({_pivot(idx_q)}); {near}")
@@ -1478,6 +1476,19 @@ def _pivot(index: int | None) -> str:
     return "it is not symmetric" if index is None else f"pivot {index} of its real embedding"
 
 
+def _definite_p(step, claim: str, p, why: str = ""):
+    """The real embedding of P when P ≻ 0; else the claim's failed step (``why``
+    appended to its reason) and None."""
+    from . import _exact
+
+    emb_p = _exact.embed(p)
+    ok_p, idx_p = _exact.positive_definite(emb_p)
+    if not ok_p:
+        step(claim, False, f"P is not positive definite ({_pivot(idx_p)})" + why)
+        return None
+    return emb_p
+
+
 def _definite_claim(step, m, p, gamma, template: str) -> None:
     """Re λ(m) > γ: P ≻ 0 and (m − γI)ᴴP + P(m − γI) ≻ 0 on the real embeddings."""
     from . import _exact
@@ -1494,10 +1505,8 @@ def _definite_claim(step, m, p, gamma, template: str) -> None:
         [(m[r][c][0] - (gamma if r == c else 0), m[r][c][1]) for c in range(k)] for r in range(k)
     ]
     emb_m = _exact.embed(shifted)
-    emb_p = _exact.embed(p)
-    ok_p, idx_p = _exact.positive_definite(emb_p)
-    if not ok_p:
-        step(claim, False, f"P is not positive definite ({_pivot(idx_p)})")
+    emb_p = _definite_p(step, claim, p)
+    if emb_p is None:
         return
     q = emb_m.transpose() * emb_p + emb_p * emb_m
     ok_q, idx_q = _exact.positive_definite(q)
@@ -1532,10 +1541,8 @@ def _robust_claim(step, robust: dict, m) -> None:
         step(claim, False, f"the Young parameter t = {t} must be positive")
         return
     emb_m = _exact.embed(m)
-    emb_p = _exact.embed(p)
-    ok_p, idx_p = _exact.positive_definite(emb_p)
-    if not ok_p:
-        step(claim, False, f"P is not positive definite ({_pivot(idx_p)})")
+    emb_p = _definite_p(step, claim, p)
+    if emb_p is None:
         return
     mt = emb_m.transpose()
     big = mt * emb_p + emb_p * emb_m - 2 * gamma * emb_p - t * (emb_p * emb_p)

@@ -15,7 +15,13 @@ from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, Lap
 from ..solver import SolverStats
 from ._bfgs import MAX_WORKERS, default_workers
 from ._region import Region, as_region, spectrum_limits
-from ._robust import RobustMargin, check_min_scaling, check_relative_error, robust_score
+from ._robust import (
+    RobustMargin,
+    check_min_scaling,
+    check_relative_error,
+    robust_margin,
+    robust_score,
+)
 from ._spectrum import follower_block, loop_eigvals
 from ._spectrum import margin as _margin
 
@@ -602,8 +608,6 @@ def _with_robust(design, laplacian, leaders, eps: float, s_min: float, seed: int
     """The design with what it keeps under its errors, and a note where it is fragile."""
     if eps == 0 and s_min == 1:
         return design
-    from ._robust import robust_margin
-
     r = robust_margin(
         laplacian, design, relative_error=eps, min_scaling=s_min, leaders=leaders, seed=seed
     )
