@@ -53,6 +53,10 @@ class Analysis:
     system_gains : str or None
         Whose gains ``system`` uses: ``"scenario"`` or ``"designed"``.
     certificate : Certificate or None
+    robust : RobustMargin or None
+        What the system's gains keep under the per-robot errors the scenario's
+        ``[gains]`` declare (``relative_error``, ``min_scaling``); None when it declares
+        none.
     trajectory : Trajectory or None
     navigation : object or None
     failures : tuple of str
@@ -72,6 +76,7 @@ class Analysis:
     system: object = None
     system_gains: str | None = None
     certificate: object = None
+    robust: object = None
     trajectory: object = None
     navigation: object = None
     failures: tuple[str, ...] = ()
@@ -314,6 +319,7 @@ def analyse(
             relative_error=0.0 if eps is None else eps,
             min_scaling=1.0 if s_min is None else s_min,
         )
+        res["robust"] = robust
         if robust.fragile:
             failures.append("the deployed gains are fragile: " + robust.why_fragile)
 

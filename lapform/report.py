@@ -224,7 +224,8 @@ REPORT_MIN_SCALING = 0.1
 def _robust(analysis) -> dict | None:
     """What the deployed gains keep under per-robot errors (``report.json["robust"]``):
     :func:`~lapform.robust_margin` at the scenario's ``relative_error`` and
-    ``min_scaling``, else at 1 % and [0.1, 1]; ``None`` without a stable system."""
+    ``min_scaling``, else at 1 % and [0.1, 1] (the analysis's own when it was made at
+    those); ``None`` without a stable system."""
     from .exceptions import InputError
     from .gains import robust_margin
 
@@ -234,10 +235,12 @@ def _robust(analysis) -> dict | None:
     opts = analysis.scenario.gain_options
     eps = opts.get("relative_error", REPORT_RELATIVE_ERROR)
     s_min = opts.get("min_scaling", REPORT_MIN_SCALING)
-    try:
-        r = robust_margin(lap, sysm.d, relative_error=eps, min_scaling=s_min)
-    except InputError:  # a block too large to analyse dense
-        return None
+    r = analysis.robust
+    if r is None or (r.relative_error, r.min_scaling) != (eps, s_min):
+        try:
+            r = robust_margin(lap, sysm.d, relative_error=eps, min_scaling=s_min)
+        except InputError:  # a block too large to analyse dense
+            return None
     out = r.to_dict()
     # the per-robot vectors stay in the analysis; the report keeps the numbers
     for key in ("worst_error", "worst_scaling", "structured_condition", "condition"):

@@ -107,6 +107,7 @@ from .exceptions import InputError, ScenarioError
 from .formation import Formation
 from .gains._bfgs import MAX_WORKERS
 from .gains._design import MAX_STARTS, METHODS
+from .gains._robust import check_min_scaling, check_relative_error
 from .graph import EdgeList, as_edge_list
 from .weights import laplacian_from_matrix
 
@@ -142,22 +143,6 @@ def _positive(value, name: str) -> float:
 
 def _non_negative(value, name: str) -> float:
     return as_float(value, name, minimum=0.0)
-
-
-def _relative_error(value, name: str) -> float:
-    v = as_float(value, name)
-    if not 0 <= v < 1:
-        raise InputError(f"{name} must be in [0, 1) (a relative gain error), got {v:g}")
-    return v
-
-
-def _scaling(value, name: str) -> float:
-    v = as_float(value, name)
-    if not 0 < v <= 1:
-        raise InputError(
-            f"{name} must be in (0, 1] (the smallest per-robot saturation scaling), got {v:g}"
-        )
-    return v
 
 
 def _count(minimum: int, maximum: int | None = None) -> Callable[[object, str], int]:
@@ -205,8 +190,8 @@ _SCHEMA: dict[str, dict[str, _Check] | _Check] = {
         "damping": _positive,
         "max_modulus": _positive,
         "slack": _non_negative,
-        "relative_error": _relative_error,
-        "min_scaling": _scaling,
+        "relative_error": check_relative_error,
+        "min_scaling": check_min_scaling,
     },
     "initial": {"positions": _array, "velocities": _array},
     "motion": {"leader_velocity": as_point, "duration": _positive},

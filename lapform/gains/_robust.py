@@ -74,9 +74,7 @@ def _in_range(value, name: str, inside, interval: str, meaning: str, neutral: st
         v = None
     if v is None or not inside(v):
         got = repr(value) if v is None else f"{v:g}"
-        raise InputError(
-            f"{name} must be a finite number in {interval} ({meaning}; {neutral}), got {got}"
-        )
+        raise InputError(f"{name} must be in {interval} ({meaning}; {neutral}), got {got}")
     return v
 
 
