@@ -894,10 +894,8 @@ class RobustObjective(Objective):
             if sup.size:
                 u = phase[:, sup] * d[:, None]  # (i, s)
                 cw = c0[sup]
-                rho = np.zeros((sup.size, k), dtype=complex)
-                with np.errstate(all="ignore"):
-                    diff = lam[sup, None] - lam[None, :]
-                    rho = np.where(diff != 0, 1 / np.where(diff != 0, diff, 1), 0)
+                diff = lam[sup, None] - lam[None, :]
+                rho = np.where(diff != 0, 1 / np.where(diff != 0, diff, 1), 0)
                 rho[np.arange(sup.size), sup] = 0
                 alpha = (u.T * p[sup, :]) @ q  # (s, m)
                 beta = p @ (u * q[:, sup])  # (m, s)
