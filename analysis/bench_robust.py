@@ -100,6 +100,7 @@ TIME_LIMIT = {60: 10.0, 120: 30.0}  # n: seconds
 LOWER_METHODS = {
     "relative Bauer-Fike": "B-F",
     "Lyapunov": "Lyap",
+    "Riccati": "Ric",
     "exact (single followers)": "exact",
     "none (unstable)": "none",
 }

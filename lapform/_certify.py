@@ -840,10 +840,12 @@ def _delay_data(data: dict, delay: float | None) -> dict:
 
 
 def _robust_data(m: np.ndarray, eps: float) -> dict:
-    """The robust part of a certificate: ε, and P, t and γ with
-    MᴴP + PM − 2γP − tP² − (ε²/t)MᴴM ≻ 0 (see :func:`~lapform.gains._robust.lyapunov_bound`);
-    P, t and γ are None where the numeric bound is not positive."""
-    from .gains._robust import lyapunov_data
+    """The robust part of a certificate: ε, and P, t, γ and a diagonal scaling S with
+    M̂ᴴP + PM̂ − 2γP − tP² − (ε²/t)M̂ᴴM̂ ≻ 0 for M̂ = S⁻¹MS (see
+    :func:`~lapform.gains._robust.riccati_data` and ``lyapunov_bound``, the better of
+    the two); P, t and γ are None where the numeric bound is not positive, and S is
+    None when it is the identity."""
+    from .gains._robust import RICCATI_MAX_FOLLOWERS, lyapunov_data, riccati_data
 
     eps_q = Fraction(repr(float(eps)))
     out: dict = {
@@ -852,13 +854,21 @@ def _robust_data(m: np.ndarray, eps: float) -> dict:
         "bound": None,
         "t": None,
         "P": None,
+        "scaling": None,
     }
     bound, p, t = lyapunov_data(m, float(eps_q))
+    scaling = None
+    if m.shape[0] <= RICCATI_MAX_FOLLOWERS:
+        r_bound, r_p, r_s = riccati_data(m, float(eps_q))
+        if r_bound > bound:
+            bound, p, t, scaling = r_bound, r_p, 1.0, r_s
     if not bound > 0 or p is None:
         return out
     out["bound"] = _rational_bound(bound)
     out["t"] = str(Fraction(t).limit_denominator(10**9)) if t > 0 else "0"
     out["P"] = [[_pair(q) for q in row] for row in _hermitian_rational(p)]
+    if scaling is not None and not np.all(scaling == 1.0):
+        out["scaling"] = [str(Fraction(float(v))) for v in scaling]
     return out
 
 
@@ -1142,6 +1152,17 @@ def _read_robust(value, k: int) -> dict:
     for key in ("bound", "t"):
         out[key] = _optional(_field(robust, key, path, required=False), _scalar, (*path, key))
     out["P"] = _lyapunov(robust, "P", path, k)
+    where = (*path, "scaling")
+    out["scaling"] = _optional(
+        _field(robust, "scaling", path, required=False),
+        _vector,
+        where,
+        k,
+        "a positive rational per follower",
+        _rational,
+    )
+    if out["scaling"] is not None:
+        _cap_height(where, out["scaling"], MAX_MATRIX_DIGITS, _MATRIX_RULE)
     return out
 
 
@@ -1519,14 +1540,19 @@ def _robust_claim(step, robust: dict, m) -> None:
     With P ≻ 0 and t > 0, Young's inequality gives PΔM + MᴴΔᴴP ≽ −tP² − MᴴΔᴴΔM/t ≽
     −tP² − (ε²/t)MᴴM, so N = MᴴP + PM − 2γP − tP² − (ε²/t)MᴴM ≻ 0 makes
     ((I+Δ)M)ᴴP + P(I+Δ)M − 2γP ≻ 0 for every such Δ: every eigenvalue of (I + Δ)M has
-    real part above γ. Checked on the real embeddings, in rationals.
+    real part above γ. With a positive diagonal scaling S in the certificate the same is
+    proven for M̂ = S⁻¹MS: S commutes with Δ, so (I + Δ)M̂ = S⁻¹(I + Δ)MS has the
+    eigenvalues of (I + Δ)M. Checked on the real embeddings, in rationals.
     """
     from . import _exact
 
     eps, gamma, t, p = robust["relative_error"], robust["bound"], robust["t"], robust["P"]
+    scaling = robust.get("scaling")
+    on = "M" if scaling is None else "M̂ = S⁻¹MS (S the certificate's diagonal scaling)"
     claim = (
         f"robust formation: Re λ((I + Δ)D_f L_ff) > {gamma} for every complex diagonal Δ "
-        f"with |δ_i| <= {eps}: P ≻ 0 and MᴴP + PM − 2γP − tP² − (ε²/t)MᴴM ≻ 0 (t = {t})"
+        f"with |δ_i| <= {eps}: P ≻ 0 and MᴴP + PM − 2γP − tP² − (ε²/t)MᴴM ≻ 0 on {on} "
+        f"(t = {t})"
     )
     if not (0 <= eps < 1):
         step(claim, False, f"the relative error ε = {eps} must lie in [0, 1)")
@@ -1541,6 +1567,19 @@ def _robust_claim(step, robust: dict, m) -> None:
         step(claim, False, f"the Young parameter t = {t} must be positive")
         return
     emb_m = _exact.embed(m)
+    if scaling is not None:
+        if not all(v > 0 for v in scaling):
+            step(claim, False, "every entry of the diagonal scaling S must be positive")
+            return
+        # S⁻¹MS has the spectrum of M, and (I + Δ)S⁻¹MS = S⁻¹(I + Δ)MS (S, Δ diagonal)
+        k = len(scaling)
+        s_emb = _exact.flint.fmpq_mat(2 * k, 2 * k)
+        s_inv = _exact.flint.fmpq_mat(2 * k, 2 * k)
+        for i, v in enumerate(scaling):
+            for j in (i, k + i):
+                s_emb[j, j] = v
+                s_inv[j, j] = 1 / v
+        emb_m = s_inv * emb_m * s_emb
     emb_p = _definite_p(step, claim, p)
     if emb_p is None:
         return

@@ -172,6 +172,28 @@ class TestBounds:
         worst, _ = _robust.worst_error(m, 1e-3, modes=3, iterations=8, draws=20, rng=None)
         assert low <= worst
 
+    @pytest.mark.parametrize("eps", [1e-3, 1e-2])
+    def test_riccati_bound_holds_for_attained_errors(self, eps):
+        # on an optimised (near-defective) design, where the first-order estimate and
+        # Bauer-Fike say little, the bound still holds for every perturbation drawn
+        lap = _team(12, 3)
+        g = lapform.design_gains(lap, bound=5, relative_error=0, min_scaling=1)
+        m, _ = _loop(lap, g)
+        bound, p, s = _robust.riccati_data(m, eps)
+        worst, delta = _robust.worst_error(m, eps, modes=3, iterations=8, draws=20, rng=None)
+        rng = np.random.default_rng(1)
+        k = m.shape[0]
+        deltas = eps * rng.uniform(0, 1, size=(200, k)) ** 0.5
+        deltas = deltas * np.exp(2j * np.pi * rng.random((200, k)))
+        deltas[0] = delta
+        attained = np.linalg.eigvals((1 + deltas)[:, :, None] * m[None]).real.min(axis=1)
+        assert bound <= min(attained.min(), worst) + 1e-12
+        if bound > -np.inf:
+            # the matrix and scaling returned prove the bound again
+            ms = m / s[:, None] * s[None, :]
+            assert _robust._young_gamma(ms, p, eps, (1.0,))[0] == pytest.approx(bound)
+            assert np.all(s > 0)
+
 
 class TestRobustObjective:
     @pytest.mark.parametrize("scalings", [0, 1])
@@ -286,7 +308,11 @@ class TestExactProof:
 
         assert lapform.recheck(cert).ok
         assert any(p.startswith("robust") for p in lapform.recheck(cert).proven)
-        for key, value in (("relative_error", "1/10"), ("bound", "10"), ("t", "0")):
+        tampered = [("relative_error", "1/10"), ("bound", "10"), ("t", "0")]
+        if cert.exact["robust"].get("scaling"):
+            k = len(cert.exact["robust"]["scaling"])
+            tampered += [("scaling", ["1000"] + ["1"] * (k - 1)), ("scaling", ["-1"] * k)]
+        for key, value in tampered:
             data = json.loads(json.dumps(cert.exact))
             data["robust"][key] = value
             result = lapform.recheck(data)

@@ -14,9 +14,11 @@ perturb each gain. With relative errors d_i -> d_i(1 + δ_i) and A = D_f L_ff th
   boundary |δ_i| = ε; every value it reaches is the margin of an admissible error, so
   it bounds the true worst case from above;
 - **rigorous lower bound**: relative Bauer–Fike with diagonal scalings and the
-  eigenvector residual, or a Lyapunov matrix P of the nominal loop with
-  (I+Δ)ᴴ... bounded through Young's inequality (see :func:`lyapunov_bound`); the
-  larger of the two;
+  eigenvector residual, and a Lyapunov matrix P with the perturbation bounded through
+  Young's inequality: the stabilising solution of the bounded-real Riccati equation
+  (:func:`riccati_data`, the complex stability radius after a diagonal similarity) on
+  blocks of up to ``RICCATI_MAX_FOLLOWERS``, the nominal Lyapunov solution
+  (:func:`lyapunov_bound`) above; the larger;
 - **saturation**: a robot that saturates scales its command by s_i in [s_min, 1]; the
   worst constant scaling is searched over the box (a sign iteration from the leftmost
   modes, random vertices and interior points), and where a diagonal Lyapunov matrix
@@ -480,6 +482,48 @@ YOUNG_FACTORS = tuple(2.0**e for e in range(-4, 5))
 #: paper's six-robot team at ε = 1 %: 0.25 proves 0.213, 0.5 0.379, 0.75 0.510 and 0.9
 #: 0.439 over these Young parameters, where the worst error found leaves 0.981).
 LYAPUNOV_SHIFTS = (0.5, 0.75, 0.9)
+#: Relative slack η/(ε²‖M‖²) of the Riccati equation (strictness of its inequality).
+RICCATI_SLACK = 1e-9
+#: Levels γ₀ tried by the Riccati bound, as fractions of the least margin found under
+#: the errors (the bound cannot exceed it), from the top: the first one met is kept.
+RICCATI_LEVELS = (0.99, 0.95, 0.9, 0.8, 0.6, 0.4, 0.2, 0.0)
+#: Leftmost modes whose vectors give the Riccati bound's diagonal scalings.
+RICCATI_MODES = 3
+#: Largest block the Riccati bound is tried on (a 2k x 2k complex Schur per step).
+RICCATI_MAX_FOLLOWERS = 600
+
+
+def _young_gamma(m: np.ndarray, p: np.ndarray, eps: float, ts, mhm=None):
+    """The largest γ, over the Young parameters ``ts``, with
+    C − 2γP ≻ 0, C = MᴴP + PM − tP² − (ε²/t)MᴴM: ``(γ, t)``, γ −inf when P is not
+    numerically positive definite. The Hermitian eigensolver's error and that of forming
+    the matrix are subtracted, so a positive γ holds for the matrix as given."""
+    import scipy.linalg
+
+    k = m.shape[0]
+    p = 0.5 * (p + p.conj().T)
+    try:
+        chol = np.linalg.cholesky(p)
+    except np.linalg.LinAlgError:
+        return -math.inf, None
+    if not np.all(np.isfinite(chol)):
+        return -math.inf, None
+    mhm = m.conj().T @ m if mhm is None else mhm
+    base = m.conj().T @ p + p @ m
+    inv_chol = scipy.linalg.solve_triangular(chol, np.eye(k), lower=True)
+    pp = p @ p
+    best = (-math.inf, None)
+    for t in ts:
+        c = base - t * pp - (eps * eps / t * mhm if t > 0 else 0)
+        # the largest γ with C − 2γP ≻ 0: half the least eigenvalue of L⁻¹CL⁻ᴴ
+        g = inv_chol @ c @ inv_chol.conj().T
+        g = 0.5 * (g + g.conj().T)
+        low = float(np.linalg.eigvalsh(g)[0])
+        # the Hermitian eigensolver's error, and that of forming g
+        low -= 8 * k * _EPS * float(np.linalg.norm(g, 2))
+        if 0.5 * low > best[0]:
+            best = (0.5 * low, t)
+    return best
 
 
 def lyapunov_data(m: np.ndarray, eps: float):
@@ -499,28 +543,119 @@ def lyapunov_data(m: np.ndarray, eps: float):
         shifted = m - frac * margin * np.eye(k)
         try:
             p = scipy.linalg.solve_continuous_lyapunov(shifted.conj().T, np.eye(k))
-            p = 0.5 * (p + p.conj().T)
-            chol = np.linalg.cholesky(p)
         except (np.linalg.LinAlgError, ValueError):
             continue
-        if not np.all(np.isfinite(chol)):
+        if not np.all(np.isfinite(p)):
             continue
-        base = m.conj().T @ p + p @ m
-        inv_chol = scipy.linalg.solve_triangular(chol, np.eye(k), lower=True)
         norm_p = float(np.linalg.norm(p, 2))
         ts = [eps * norm_m / norm_p * f for f in YOUNG_FACTORS] if eps > 0 else [0.0]
-        pp = p @ p
-        for t in ts:
-            c = base - t * pp - (eps * eps / t * mhm if t > 0 else 0)
-            # the largest γ with C − 2γP ≻ 0: half the least eigenvalue of L⁻¹CL⁻ᴴ
-            g = inv_chol @ c @ inv_chol.conj().T
-            g = 0.5 * (g + g.conj().T)
-            low = float(np.linalg.eigvalsh(g)[0])
-            # the Hermitian eigensolver's error, and that of forming g
-            low -= 8 * k * _EPS * float(np.linalg.norm(g, 2))
-            gamma = 0.5 * low
-            if gamma > best[0]:
-                best = (gamma, p, t)
+        gamma, t = _young_gamma(m, p, eps, ts, mhm)
+        if gamma > best[0]:
+            best = (gamma, 0.5 * (p + p.conj().T), t)
+    return best
+
+
+def _bounded_real_p(m: np.ndarray, eps: float, gamma0: float):
+    """The stabilising solution P of the bounded-real Riccati equation at γ₀, or None.
+
+    With Â = γ₀I − M (Hurwitz when γ₀ is below the margin), P solves
+    ÂᴴP + PÂ + P² + ε²MᴴM + ηI = 0 (η a small fraction of ε²‖M‖²). It exists, and is
+    positive definite, exactly when ε‖M(sI − Â)⁻¹‖∞ < 1, the complex stability radius
+    condition (the bounded-real lemma); then C − 2γ₀P = ηI ≻ 0 in :func:`_young_gamma`
+    at t = 1. Found from the stable invariant subspace of the Hamiltonian
+    [[Â, I], [−Q, −Âᴴ]] (an ordered complex Schur form).
+    """
+    import scipy.linalg
+
+    k = m.shape[0]
+    a_hat = gamma0 * np.eye(k) - m
+    q = eps * eps * (m.conj().T @ m)
+    q += (RICCATI_SLACK * float(np.linalg.norm(q, 2)) + _EPS) * np.eye(k)
+    ham = np.block([[a_hat, np.eye(k)], [-q, -a_hat.conj().T]])
+    try:
+        _, z, sdim = scipy.linalg.schur(ham, output="complex", sort="lhp")
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    if sdim != k:
+        return None  # eigenvalues on the imaginary axis: the level is not met
+    u1, u2 = z[:k, :k], z[k:, :k]
+    try:
+        p = np.linalg.solve(u1.conj().T, u2.conj().T).conj().T
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(p)):
+        return None
+    return 0.5 * (p + p.conj().T)
+
+
+def _balancing_scalings(x: np.ndarray, p: np.ndarray | None, lam: np.ndarray) -> list:
+    """Diagonal similarity scalings S for the Riccati bound: from the leftmost mode and
+    from the leftmost modes together, s_i = sqrt(|x_i|/|y_i|), which makes the scaled
+    right and left vectors equal in modulus (their condition number becomes c_k); then
+    the identity."""
+    k = x.shape[0]
+    out = []
+    if p is None:
+        return [np.ones(k)]
+    order = np.argsort(lam.real, kind="stable")[:RICCATI_MODES]
+    ax = np.abs(x[:, order])
+    ay = np.abs(p[order, :]).T
+    ax = ax / np.maximum(ax.max(axis=0), 1e-300)
+    ay = ay / np.maximum(ay.max(axis=0), 1e-300)
+    for cols in ([0], slice(None)):
+        num = ax[:, cols].sum(axis=1)
+        den = ay[:, cols].sum(axis=1)
+        s = np.sqrt(np.maximum(num, 1e-150) / np.maximum(den, 1e-150))
+        s = np.clip(s / np.exp(np.mean(np.log(s))), 1e-6, 1e6)
+        # short dyadic numbers (12 significant bits), exact in a certificate
+        mant, expo = np.frexp(s)
+        out.append(np.ldexp(np.round(mant * 4096.0), expo - 12))
+    out.append(np.ones(k))
+    return out
+
+
+def riccati_data(m: np.ndarray, eps: float, lam=None, x=None, p=None, *, upper=None):
+    """A margin γ for every (I + Δ)M, |δ_i| <= ε, from the bounded-real Riccati equation.
+
+    For a diagonal similarity S (which commutes with Δ, so (I + Δ)S⁻¹MS has the spectrum
+    of (I + Δ)M), the largest γ₀ at which the Riccati equation of S⁻¹MS has a positive
+    definite stabilising solution P is found by bisection; P is then checked exactly as
+    the Lyapunov bound's matrix is (:func:`_young_gamma`, t = 1). γ₀ runs down
+    ``RICCATI_LEVELS`` (fractions of ``upper``, the least margin found, or of the margin)
+    and stops at the first level met. Without S this is the
+    complex stability radius of M under multiplicative perturbations, the best any single
+    quadratic Lyapunov function proves through Young's inequality; the scalings from the
+    leftmost modes (tried first) bring it towards the structured (diagonal) case.
+
+    Returns
+    -------
+    (bound, P, s) : float, ndarray or None, ndarray or None
+        The bound (−inf when nothing is proved), the Lyapunov matrix of S⁻¹MS and the
+        diagonal of S.
+    """
+    if lam is None:
+        lam, x, p = eigentriples(m)
+    margin = float(lam.real.min())
+    best = (-math.inf, None, None)
+    if not margin > 0 or eps <= 0:
+        return best
+    hi = margin if upper is None else min(margin, upper)
+    for s in _balancing_scalings(x, p, lam):
+        ms = m / s[:, None] * s[None, :]
+        mhm = ms.conj().T @ ms
+        # feasibility is monotone in γ₀: the first level met, from the top, is the best
+        for frac in RICCATI_LEVELS:
+            g0 = frac * hi
+            if g0 <= best[0]:
+                break  # this scaling cannot prove more than one tried before
+            pm = _bounded_real_p(ms, eps, g0)
+            if pm is None:
+                continue
+            gamma = _young_gamma(ms, pm, eps, (1.0,), mhm)[0]
+            if gamma > -math.inf:
+                if gamma > best[0]:
+                    best = (gamma, pm, s)
+                break
     return best
 
 
@@ -665,7 +800,9 @@ def analyse_block(
         worst, delta = worst_error(m, eps, modes=modes, iterations=iterations, draws=draws, rng=rng)
         worst = min(worst, uniform)
         lowers = {"relative Bauer-Fike": bauer_fike_bound(m, eps, lam, x)}
-        if k <= DENSE_MAX_FOLLOWERS:
+        if k <= RICCATI_MAX_FOLLOWERS:
+            lowers["Riccati"] = riccati_data(m, eps, lam, x, p, upper=worst)[0]
+        else:
             lowers["Lyapunov"] = lyapunov_bound(m, eps)
         method = max(lowers, key=lowers.get)
         lower = min(lowers[method], worst)
