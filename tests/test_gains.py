@@ -318,7 +318,7 @@ class TestProperties:
         a, _, _ = lapform.follower_block(lap)
         a = a.toarray() if sp.issparse(a) else a
         try:
-            d, _ = real(a, 3.0)
+            d = real(a, 3.0).d
         except DegenerateDesignError:  # a zero leading minor in every order
             return
         assert np.abs(d).max() == pytest.approx(3.0, rel=1e-12)

@@ -89,7 +89,9 @@ def test_ipopt_reaches_the_chains_best_margin():
     # with the overflowing inverse every run ended at once (Invalid_Number_Detected)
     k = 40
     starts = [np.ones(k, dtype=complex), np.full(k, 2.0 + 1j)]
-    d, margin, *_ = _ipopt.design(chain(k, 1e9), 10.0, starts, deadline=time.perf_counter() + 60)
+    a = chain(k, 1e9)
+    d = _ipopt.design(a, 10.0, starts, deadline=time.perf_counter() + 60).d
+    margin = np.linalg.eigvals(d[:, None] * a).real.min()
     assert margin == pytest.approx(10.0, rel=1e-6)  # λ_1 = d_1 · 1 with |d_1| <= 10
     assert np.abs(d).max() <= 10.0 * (1 + 1e-9)
 

@@ -44,12 +44,13 @@ def unstable_block():
 
 def test_nested_construction_stabilises_within_the_bound(unstable_block):
     a = unstable_block
-    d, solves, evals = _ballantine.nested(a, BOUND, deadline=time.perf_counter() + 60)
+    built = _ballantine.nested(a, BOUND, deadline=time.perf_counter() + 60)
+    d, solves, evals = built.d, built.iterations, built.evaluations
     assert np.abs(d).max() == pytest.approx(BOUND, rel=1e-12)
     margin = np.linalg.eigvals(d[:, None] * a).real.min()  # recomputed, not trusted
     assert margin > 0
     assert solves > 1 and evals > 0
-    again, _, _ = _ballantine.nested(a, BOUND, deadline=time.perf_counter() + 60)
+    again = _ballantine.nested(a, BOUND, deadline=time.perf_counter() + 60).d
     assert np.array_equal(d, again)  # counts only: the same D to the last bit
 
 

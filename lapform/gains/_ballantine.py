@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from ..exceptions import DegenerateDesignError, InfeasibleError
+from ._problem import Candidate
 from ._spectrum import eig_and_gradients
 from ._spectrum import margin as _margin
 
@@ -159,10 +160,12 @@ def _induction(block_of, k: int, first, propose, tries: int, what: str, deadline
     return d, mu, solves
 
 
-def pivoted(
-    a: np.ndarray, bound: float, *, deadline: float = float("inf")
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """Follower gains by Ballantine's induction; returns (d_f, order, eigen-solves)."""
+def pivoted(a: np.ndarray, bound: float, *, deadline: float = float("inf")) -> Candidate:
+    """Follower gains by Ballantine's induction in the pivoted order.
+
+    Returns a ``Candidate`` with the gains, the follower order and the
+    eigen-solves (``iterations``).
+    """
     k = a.shape[0]
     order, pivots = pivot_order(a)
     b = a[np.ix_(order, order)]
@@ -183,13 +186,14 @@ def pivoted(
     )
     out = np.empty(k, dtype=complex)
     out[order] = d
-    return out * (bound / np.abs(out).max()), order, solves
+    return Candidate(out * (bound / np.abs(out).max()), iterations=solves, order=order)
 
 
-def plain(a: np.ndarray, bound: float, *, deadline: float = float("inf")) -> tuple[np.ndarray, int]:
+def plain(a: np.ndarray, bound: float, *, deadline: float = float("inf")) -> Candidate:
     """The textbook construction: natural order, d_m = e·phase, e = 1 halved until stable.
 
-    Returns ``(d_f, eigen-solves)``; raises DegenerateDesignError on a zero leading minor.
+    Returns a ``Candidate`` with the gains and the eigen-solves
+    (``iterations``); raises DegenerateDesignError on a zero leading minor.
     """
     k = a.shape[0]
     m = a.copy()
@@ -214,7 +218,7 @@ def plain(a: np.ndarray, bound: float, *, deadline: float = float("inf")) -> tup
         "the plain Ballantine construction",
         deadline,
     )
-    return d * (bound / np.abs(d).max()), solves
+    return Candidate(d * (bound / np.abs(d).max()), iterations=solves)
 
 
 #: Relative imaginary part |Im λ|/|λ| below which :func:`real` counts an eigenvalue real.
@@ -235,7 +239,7 @@ REAL_SPREAD = 1e5
 
 def real(
     a: np.ndarray, bound: float, *, deadline: float = float("inf"), tol: float = REAL_TOL
-) -> tuple[np.ndarray, int]:
+) -> Candidate:
     """A D whose every eigenvalue of DA is positive real, to ``tol`` (Ballantine's theorem).
 
     The pivoted induction, each new follower's gain placing its eigenvalue near half the
@@ -249,8 +253,9 @@ def real(
     lies inside every sector c > ``tol``, however narrow: a start for a design in one.
     Its margin is small; the design raises it.
 
-    Returns ``(d_f, eigen-decompositions)``; raises DegenerateDesignError on a zero leading
-    minor and InfeasibleError where the steps fail at every gain tried (a spectrum too
+    Returns a ``Candidate`` with the gains and the eigen-decompositions
+    (``iterations``); raises DegenerateDesignError on a zero leading minor and
+    InfeasibleError where the steps fail at every gain tried (a spectrum too
     ill-conditioned to be made real in floating point) or at the time cap.
     """
     k = a.shape[0]
@@ -341,7 +346,7 @@ def real(
         mu = lo
     out = np.empty(k, dtype=complex)
     out[order] = d
-    return out * (bound / np.abs(out).max()), solves
+    return Candidate(out * (bound / np.abs(out).max()), iterations=solves)
 
 
 #: Largest block the nested construction polishes after joining its two halves.
@@ -350,7 +355,7 @@ NESTED_POLISH_MAX = 256
 NESTED_POLISH_EVALS = 100
 
 
-def nested(a: np.ndarray, bound: float, *, deadline: float) -> tuple[np.ndarray, int, int]:
+def nested(a: np.ndarray, bound: float, *, deadline: float) -> Candidate:
     """Ballantine's induction by halves over Schur complements; for large blocks.
 
     Splits the followers into a leading half S and the rest T. With gains
@@ -360,9 +365,10 @@ def nested(a: np.ndarray, bound: float, *, deadline: float) -> tuple[np.ndarray,
     halving from min(1, margin_S / margin_T). Each half is made stable the same way
     unless its conjugate-phase diagonal already is, and every joined block up to
     NESTED_POLISH_MAX followers is polished by a counted BFGS run, so the gains do not
-    decay follower by follower as in the one-at-a-time induction. Returns
-    ``(d_f, eigen-solves, polish evaluations)``; raises DegenerateDesignError on a
-    singular leading block and InfeasibleError when the scales fall below roundoff.
+    decay follower by follower as in the one-at-a-time induction. Returns a
+    ``Candidate`` with the gains, the eigen-solves (``iterations``) and
+    the polish's evaluations; raises DegenerateDesignError on a singular leading block
+    and InfeasibleError when the scales fall below roundoff.
     """
     from ._bfgs import optimise
     from ._region import Region
@@ -422,4 +428,4 @@ def nested(a: np.ndarray, bound: float, *, deadline: float) -> tuple[np.ndarray,
         return d, val
 
     d, _ = rec(np.asarray(a, dtype=complex))
-    return d * (bound / np.abs(d).max()), counts[0], counts[1]
+    return Candidate(d * (bound / np.abs(d).max()), iterations=counts[0], evaluations=counts[1])

@@ -887,17 +887,17 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
 
     # constructive candidates: cheap, always evaluated (they also start "nlp")
     try:
-        d_b, order_b, solves = _ballantine.pivoted(a, bound, deadline=deadline)
-        order = tuple(int(v) for v in f[order_b])
-        iterations += solves
-        offer("ballantine", d_b)
+        built = _ballantine.pivoted(a, bound, deadline=deadline)
+        order = tuple(int(v) for v in f[built.order])
+        iterations += built.iterations
+        offer("ballantine", built.d)
     except (DegenerateDesignError, InfeasibleError) as err:
         degenerate = err
         notes.append(f"pivoted Ballantine: {err}")
     try:
-        d_p, solves = _ballantine.plain(a, bound, deadline=deadline)
-        iterations += solves
-        offer("ballantine-plain", d_p)
+        built = _ballantine.plain(a, bound, deadline=deadline)
+        iterations += built.iterations
+        offer("ballantine-plain", built.d)
     except (DegenerateDesignError, InfeasibleError):
         pass
     if method != "ballantine":
@@ -909,21 +909,21 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
         # Ballantine's theorem: some D makes every eigenvalue positive real, so every
         # sector can be met; this construction is inside it (see _ballantine.real)
         try:
-            d_r, solves = _ballantine.real(
+            built = _ballantine.real(
                 a, bound, deadline=deadline, tol=min(_ballantine.REAL_TOL, 0.5 * region.damping)
             )
-            iterations += solves
-            offer(REAL_CANDIDATE, d_r)
+            iterations += built.iterations
+            offer(REAL_CANDIDATE, built.d)
         except (DegenerateDesignError, InfeasibleError) as err:
             notes.append(f"real-spectrum Ballantine: {err}")
     if not any(v > 0 or _margin(a, points[c]) > 0 for c, v in candidates.items()):
         # nothing simple is stable (large blocks, where the one-at-a-time inductions
         # lose their margins in roundoff): the induction by halves
         try:
-            d_h, solves, evals = _ballantine.nested(a, bound, deadline=deadline)
-            iterations += solves
-            evaluations += evals
-            offer("ballantine-nested", d_h)
+            built = _ballantine.nested(a, bound, deadline=deadline)
+            iterations += built.iterations
+            evaluations += built.evaluations
+            offer("ballantine-nested", built.d)
         except (DegenerateDesignError, InfeasibleError) as err:
             notes.append(f"nested Ballantine: {err}")
 
@@ -931,14 +931,14 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
         from . import _sdp
 
         start = points.get("ballantine", np.full(k, bound, dtype=complex))
-        d_s, _, lb, calls, st, sdp_notes = _sdp.design(
+        run = _sdp.design(
             a, bound, start, iterations=options.sdp_iterations, deadline=deadline, solver=solver
         )
-        notes += sdp_notes
-        iterations += calls
-        status = st
-        offer("sdp", d_s)
-        lower = lb if region.active is False else None
+        notes += run.notes
+        iterations += run.iterations
+        status = run.status
+        offer("sdp", run.d)
+        lower = run.lower_bound if region.active is False else None
 
     if method in ("nlp", "auto"):
         rng = np.random.default_rng(seed)
@@ -1106,15 +1106,13 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
         else:
             from . import _ipopt
 
-            d_n, _, iters, statuses, capped, evals, ipopt_notes = _ipopt.design(
-                a, bound, pts[: 2 + starts], deadline=deadline
-            )
-            iterations += iters
-            evaluations += evals
-            notes += ipopt_notes
-            timed_out |= capped
-            counts = {s: statuses.count(s) for s in dict.fromkeys(statuses)}
-            status = "IPOPT " + ", ".join(f"{s} x{c}" for s, c in counts.items())
+            found = _ipopt.design(a, bound, pts[: 2 + starts], deadline=deadline)
+            d_n = found.d
+            iterations += found.iterations
+            evaluations += found.evaluations
+            notes += found.notes
+            timed_out |= found.timed_out
+            status = found.status
         if d_n is not None:
             offer("nlp", d_n)
     if time.perf_counter() > deadline:

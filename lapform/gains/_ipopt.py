@@ -20,6 +20,7 @@ import time
 import numpy as np
 import scipy.linalg
 
+from ._problem import Candidate
 from ._slp import slp_polish
 from ._spectrum import margin as _margin
 
@@ -220,14 +221,16 @@ def _ipopt_run(solver_cache, soft, a, bound, x0, rel, max_iter, deadline):
     return xn, int(stats.get("iter_count", 0)), str(stats.get("return_status", "?"))
 
 
-def design(a, bound, starts, *, deadline, screen_iter=30, polish_iter=200):
+def design(a, bound, starts, *, deadline, screen_iter=30, polish_iter=200) -> Candidate:
     """IPOPT on the soft-min margin: screen every start, then polish the best two.
 
     The temperature falls from 0.1 to 0.001 of the spectrum's scale, so that eigenvalues
     about to cross are all pushed before the objective sharpens to the min; a
-    sequential-LP polish on the active eigenvalues finishes the best point. Returns
-    ``(d, margin, iterations, statuses, timed_out, evaluations, notes)``: evaluations of
-    the soft-min, and what to report about them.
+    sequential-LP polish on the active eigenvalues finishes the best point. Returns a
+    ``Candidate``: the best feasible point seen, polished (None when no evaluation gave
+    one), the IPOPT iterations and LP steps, the evaluations of the soft-min, the IPOPT
+    return statuses counted (``"IPOPT Solve_Succeeded x3, ..."``), what to report about
+    the evaluations, and whether the time cap fired.
     """
     k = a.shape[0]
     soft = _SoftMin(a, bound)
@@ -259,9 +262,25 @@ def design(a, bound, starts, *, deadline, screen_iter=30, polish_iter=200):
             f"representable in floating point (left and right eigenvectors too close to "
             f"orthogonal) and ended their runs (Invalid_Number_Detected)"
         )
+    counts = {s: statuses.count(s) for s in dict.fromkeys(statuses)}
+    status = "IPOPT " + ", ".join(f"{s} x{c}" for s, c in counts.items())
     if soft.best_x is None:
-        return None, -np.inf, iters, statuses, timed_out, soft.evals, notes
+        return Candidate(
+            None,
+            iterations=iters,
+            evaluations=soft.evals,
+            status=status,
+            notes=tuple(notes),
+            timed_out=timed_out,
+        )
     d = bound * (soft.best_x[:k] + 1j * soft.best_x[k:])
-    d, margin, steps = slp_polish(a, bound, d, deadline=deadline)
+    d, _, steps = slp_polish(a, bound, d, deadline=deadline)
     timed_out = timed_out or time.perf_counter() > deadline
-    return d, margin, iters + steps, statuses, timed_out, soft.evals, notes
+    return Candidate(
+        d,
+        iterations=iters + steps,
+        evaluations=soft.evals,
+        status=status,
+        notes=tuple(notes),
+        timed_out=timed_out,
+    )

@@ -15,6 +15,7 @@ import scipy.linalg
 
 from ..exceptions import InfeasibleError
 from ..solver import solve_quietly
+from ._problem import Candidate
 from ._spectrum import margin as _margin
 
 __all__: list[str] = []
@@ -98,8 +99,13 @@ def _hermitian_certificate(x: np.ndarray, q: np.ndarray) -> float:
     return float(scipy.linalg.eigh(h, (q + q.conj().T) / 2, eigvals_only=True)[0])
 
 
-def design(a, bound, start, *, iterations, deadline, solver):
-    """Hermitian-part SDP, then Lyapunov iterations from the best stabilising point."""
+def design(a, bound, start, *, iterations, deadline, solver) -> Candidate:
+    """Hermitian-part SDP, then Lyapunov iterations from the best stabilising point.
+
+    Returns a ``Candidate``: the best point (``start`` when no SDP point beats it), the
+    SDP solves (``iterations``), the Hermitian-part SDP's status, the notes and the
+    certified lower bound of the best point, where there is one.
+    """
     k = a.shape[0]
     basis = np.zeros((k, k, k), dtype=complex)
     basis[np.arange(k), np.arange(k), :] = a  # X(d) = D A: row l of A scaled by d_l
@@ -133,7 +139,9 @@ def design(a, bound, start, *, iterations, deadline, solver):
             if m_h > best_m:
                 best_d, best_m, best_lb = d_h, m_h, cert
     if best_m <= 0:
-        return best_d, best_m, best_lb, calls, status, notes
+        return Candidate(
+            best_d, iterations=calls, status=status, notes=tuple(notes), lower_bound=best_lb
+        )
     for _ in range(iterations):
         if time.perf_counter() > deadline:
             notes.append("Lyapunov iteration stopped at the time budget")
@@ -153,4 +161,6 @@ def design(a, bound, start, *, iterations, deadline, solver):
             break
         best_d, best_m = d_new, m_new
         best_lb = lb if lb > 0 and lb <= m_new * (1 + 1e-9) else best_lb
-    return best_d, best_m, best_lb, calls, status, notes
+    return Candidate(
+        best_d, iterations=calls, status=status, notes=tuple(notes), lower_bound=best_lb
+    )
