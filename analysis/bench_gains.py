@@ -153,7 +153,7 @@ def run_lapform(prob: Problem, method: str, **kwargs) -> tuple[Row, object]:
             method="nlp",
             seed=int(method[len("reference s") :]) if method != "reference" else NLP_SEED,
             effort=REFERENCE_FACTOR * lapform.gains.default_effort(k),
-            starts=REFERENCE_FACTOR * lapform.gains._design.DEFAULT_STARTS,
+            starts=REFERENCE_FACTOR * lapform.gains._nlp.DEFAULT_STARTS,
         )
     t0 = time.perf_counter()
     try:

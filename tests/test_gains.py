@@ -255,7 +255,7 @@ class TestErrors:
     def test_unreachable_sector_names_damping(self, l2, monkeypatch):
         # without the real-spectrum construction (as on blocks above its size limit) no
         # construction lies in a sector of slope 0.5, and none of them searches
-        monkeypatch.setattr(lapform.gains._design, "REAL_MAX_FOLLOWERS", 0)
+        monkeypatch.setattr(lapform.gains._ballantine, "REAL_MAX_FOLLOWERS", 0)
         with pytest.raises(InfeasibleError, match="damping sector") as err:
             design_gains(l2, bound=4, method="ballantine", damping=0.5)
         assert "found no D" in str(err.value) and "closest design reached" in str(err.value)
@@ -953,10 +953,10 @@ class TestSectorEntry:
     def test_it_leads_the_design_where_no_real_spectrum_start_exists(self, team, monkeypatch):
         # with the real-spectrum construction withheld (as above 64 followers), the
         # 30-robot team's sector c = 0.3 is reached only through the entry
-        from lapform.gains import _design
+        from lapform.gains import _ballantine
 
         lap = team[0]
-        monkeypatch.setattr(_design, "REAL_MAX_FOLLOWERS", 0)
+        monkeypatch.setattr(_ballantine, "REAL_MAX_FOLLOWERS", 0)
         g = design_gains(lap, bound=10, seed=0, damping=0.3)
         assert_verified(g, lap, 10)
         assert "ballantine-real" not in g.candidates
@@ -1285,11 +1285,11 @@ class TestSelectedEigenvectors:
 
 @pytest.mark.parametrize("k", [40, 70])
 def test_random_starts_centre_on_the_conjugate_phase_only_on_large_blocks(k):
-    from lapform.gains import _design
+    from lapform.gains import _nlp
 
     a = _random_block(k, 5)
-    starts = _design._random_starts(a, 10.0, 6, np.random.default_rng(3))
-    again = _design._random_starts(a, 10.0, 6, np.random.default_rng(3))
+    starts = _nlp._random_starts(a, 10.0, 6, np.random.default_rng(3))
+    again = _nlp._random_starts(a, 10.0, 6, np.random.default_rng(3))
     assert len(starts) == 6
     assert all(np.array_equal(s, t) for s, t in zip(starts, again, strict=True))
     for s in starts:
@@ -1298,8 +1298,8 @@ def test_random_starts_centre_on_the_conjugate_phase_only_on_large_blocks(k):
     # σ = 0.5 about the conjugate phase, about 1/sqrt(6k) for uniform ones
     rotated = np.concatenate([s * np.diagonal(a) for s in starts])
     resultant = abs(np.mean(rotated / np.abs(rotated)))
-    if k >= _design.CENTRED_MIN_FOLLOWERS:
-        assert resultant == pytest.approx(np.exp(-(_design.CENTRED_SPREAD**2) / 2), abs=0.05)
+    if k >= _nlp.CENTRED_MIN_FOLLOWERS:
+        assert resultant == pytest.approx(np.exp(-(_nlp.CENTRED_SPREAD**2) / 2), abs=0.05)
     else:
         assert resultant < 0.15
 

@@ -101,11 +101,12 @@ def test_an_unrepresentable_gradient_is_counted_not_printed(capfd):
     # in floating point, so some gradients are NaN on purpose and end their IPOPT runs
     # the chain is acyclic, which design_gains solves in closed form block by block:
     # its one-block path is what runs IPOPT on a strongly connected block
-    from lapform.gains._design import _design_block, _Options
+    from lapform.gains._design import _design_block
+    from lapform.gains._problem import DesignOptions
     from lapform.gains._region import Region
 
     a = chain_laplacian(50, 1e9)[2:, 2:]
-    options = _Options("nlp", 10.0, 0, None, 1, Region(), "ipopt", 5, "CLARABEL", 300.0)
+    options = DesignOptions("nlp", 10.0, 0, None, 1, Region(), "ipopt", 5, "CLARABEL", 300.0)
     g = _design_block(a, np.arange(2, 52), (0, 1), options, None)
     err = capfd.readouterr().err
     assert "NaN detected" not in err

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import lapform
-from lapform.gains import _ballantine, _design
+from lapform.gains import _ballantine, _design, _nlp
 from lapform.graph import strong_blocks
 
 BOUND = 10.0
@@ -100,8 +100,8 @@ def test_a_capped_search_says_so_in_its_status():
 
 
 def test_slp_polish_is_skipped_above_its_size():
-    assert _design.polish_steps(4000, 10) == 100
-    assert _design.polish_steps(4000, _design.SLP_MAX_FOLLOWERS + 1) == 0
+    assert _nlp.polish_steps(4000, 10) == 100
+    assert _nlp.polish_steps(4000, _nlp.SLP_MAX_FOLLOWERS + 1) == 0
 
 
 class TestFragileMargin:

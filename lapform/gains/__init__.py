@@ -7,11 +7,14 @@ under a bound |d_i| <= bound and, optionally, inside a deployment region (delay,
 period, damping, speed).
 
 One dispatcher, :func:`design_gains`, and one private module per method, the way
-``scipy.optimize.minimize`` dispatches: ``_ballantine`` (Ballantine's induction),
-``_bfgs`` (nonsmooth BFGS on a soft-min continuation), ``_ipopt`` (CasADi/IPOPT),
-``_sdp`` (cvxpy + Clarabel LMIs), ``_slp`` (a sequential-LP polish), ``_region``
-(deployment regions and limits), ``_robust`` (the margin that survives gain errors and
-saturation).
+``scipy.optimize.minimize`` dispatches: each method is ``design(problem, options)`` on
+one block of L_ff, returns the candidates it evaluated and declares the options it
+reads (``_problem``): ``_ballantine`` (Ballantine's induction, and the candidate stage
+every method starts from), ``_nlp`` (multi-start local search: ``_bfgs``, nonsmooth BFGS
+on a soft-min continuation, or ``_ipopt``, CasADi/IPOPT), ``_sdp`` (cvxpy + Clarabel
+LMIs) and ``_auto`` (all of them but the SDP). Besides: ``_slp`` (a sequential-LP
+polish), ``_region`` (deployment regions and limits), ``_robust`` (the margin that
+survives gain errors and saturation).
 """
 
 from ._design import METHODS, GainDesign, default_effort, design_gains

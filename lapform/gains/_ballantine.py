@@ -12,6 +12,10 @@ Ballantine's theorem says more: some D makes every eigenvalue of DA positive *re
 and simple, so every damping sector |Im λ| <= c·Re λ (c > 0) can be met; :func:`real`
 constructs such a D, the start of a design in a damping sector.
 
+:func:`candidates` is the candidate stage of every method: the constructions of a
+block, and for the methods that search, the two simple baselines; the ``"ballantine"``
+method (:func:`design_block`) chooses the best construction.
+
 References
 ----------
 .. [1] C. S. Ballantine, "Stabilization by a diagonal matrix", Proc. AMS 25, 1970.
@@ -21,11 +25,20 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from ..exceptions import DegenerateDesignError, InfeasibleError
-from ._problem import Candidate
+from ._problem import (
+    AUTO_HINT,
+    BlockProblem,
+    Candidate,
+    Candidates,
+    DesignOptions,
+    Method,
+    in_region,
+)
 from ._spectrum import eig_and_gradients
 from ._spectrum import margin as _margin
 
@@ -429,3 +442,118 @@ def nested(a: np.ndarray, bound: float, *, deadline: float) -> Candidate:
 
     d, _ = rec(np.asarray(a, dtype=complex))
     return Candidate(d * (bound / np.abs(d).max()), iterations=counts[0], evaluations=counts[1])
+
+
+#: The constructive candidate whose spectrum is real (:func:`real`), made only for a
+#: damping sector and for blocks of at most REAL_MAX_FOLLOWERS followers: on seeded
+#: 120-robot teams (blocks of 93-98) its Newton steps failed at follower 65-78 after
+#: 0.4-1.3 s, the margins having spread beyond what floating point keeps real. The
+#: search without the sector does not start from it, so a sector that does not bind
+#: gives the design made without it.
+REAL_CANDIDATE = "ballantine-real"
+REAL_MAX_FOLLOWERS = 64
+#: The candidates the ``"ballantine"`` method chooses among, ties to the first.
+CONSTRUCTIONS = ("ballantine", "ballantine-plain", "ballantine-nested", REAL_CANDIDATE)
+
+
+def candidates(problem: BlockProblem, *, baselines: bool) -> Candidates:
+    """The candidate stage: every constructive candidate of a block, scaled into its region.
+
+    The pivoted construction (``"ballantine"``, which also gives the follower order) and
+    the plain one (``"ballantine-plain"``); with ``baselines``, D = bound·I
+    (``"uniform"``) and, where no diagonal entry is zero, the conjugate phase
+    bound·conj(a_ii)/|a_ii| (``"conjugate-phase"``); with a damping sector, on blocks of
+    at most REAL_MAX_FOLLOWERS followers, the real-spectrum construction
+    (REAL_CANDIDATE), which lies in every sector; and where none of these is stable,
+    the nested construction by halves (``"ballantine-nested"``). A construction that
+    fails adds a note instead (the pivoted one's failure is kept, to be raised when
+    nothing is stable).
+
+    Parameters
+    ----------
+    problem : BlockProblem
+        The block, its bound, region and time cap.
+    baselines : bool
+        Whether to add the two baselines (every method but ``"ballantine"`` does).
+
+    Returns
+    -------
+    Candidates
+        The candidates in the order above, with the eigen-solves (``iterations``), the
+        nested construction's polish evaluations, the notes, the follower order and the
+        pivoted construction's failure; the pool is empty (the method sets it).
+    """
+    a, bound, region, deadline = problem.a, problem.bound, problem.region, problem.deadline
+    points: dict[str, np.ndarray] = {}
+    values: dict[str, float] = {}
+    notes: list[str] = []
+    runs: list[Candidate] = []
+    order = degenerate = None
+
+    def offer(name: str, run: Candidate) -> None:
+        points[name], values[name] = in_region(a, run.d, region)
+        runs.append(run)
+
+    try:
+        built = pivoted(a, bound, deadline=deadline)
+        order = built.order
+        offer("ballantine", built)
+    except (DegenerateDesignError, InfeasibleError) as err:
+        degenerate = err
+        notes.append(f"pivoted Ballantine: {err}")
+    try:
+        offer("ballantine-plain", plain(a, bound, deadline=deadline))
+    except (DegenerateDesignError, InfeasibleError):
+        pass
+    if baselines:
+        offer("uniform", Candidate(np.full(problem.k, bound, dtype=complex)))
+        diag = np.diagonal(a)
+        if np.all(np.abs(diag) > 0):
+            offer("conjugate-phase", Candidate(bound * np.conj(diag) / np.abs(diag)))
+    if region.damping is not None and problem.k <= REAL_MAX_FOLLOWERS:
+        # Ballantine's theorem: some D makes every eigenvalue positive real, so every
+        # sector can be met; this construction is inside it (see real)
+        try:
+            tol = min(REAL_TOL, 0.5 * region.damping)
+            offer(REAL_CANDIDATE, real(a, bound, deadline=deadline, tol=tol))
+        except (DegenerateDesignError, InfeasibleError) as err:
+            notes.append(f"real-spectrum Ballantine: {err}")
+    if not any(v > 0 or _margin(a, points[c]) > 0 for c, v in values.items()):
+        # nothing simple is stable (large blocks, where the one-at-a-time inductions
+        # lose their margins in roundoff): the induction by halves
+        try:
+            offer("ballantine-nested", nested(a, bound, deadline=deadline))
+        except (DegenerateDesignError, InfeasibleError) as err:
+            notes.append(f"nested Ballantine: {err}")
+    return Candidates(
+        points=points,
+        values=values,
+        iterations=sum(run.iterations for run in runs),
+        evaluations=sum(run.evaluations for run in runs),
+        notes=tuple(notes),
+        order=order,
+        degenerate=degenerate,
+    )
+
+
+def design_block(problem: BlockProblem, options: DesignOptions) -> Candidates:
+    """The ``"ballantine"`` method: the constructions, without the baselines.
+
+    Parameters
+    ----------
+    problem : BlockProblem
+    options : DesignOptions
+        Read for nothing beyond the problem: the constructions have no options.
+
+    Returns
+    -------
+    Candidates
+        Those of :func:`candidates`, choosing among CONSTRUCTIONS.
+    """
+    found = candidates(problem, baselines=False)
+    pool = tuple(c for c in CONSTRUCTIONS if c in found.points)
+    return replace(found, pool=pool, hint=AUTO_HINT)
+
+
+#: The ``"ballantine"`` method reads none of the options only some methods read.
+METHOD = Method("ballantine", design_block, options=())

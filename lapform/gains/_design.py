@@ -1,11 +1,17 @@
-"""The gain-design dispatcher: one public function, one private module per method."""
+"""The gain-design dispatcher: one public function, one private module per method.
+
+:func:`design_gains` checks its arguments, splits L_ff into its strongly connected
+blocks and designs each block with its method's implementation (a ``Method`` of
+``_problem``: ``design(problem, options)``, declaring the options it reads):
+``_ballantine``, ``_nlp``, ``_sdp`` and ``_auto``. Then it chooses the block's best
+candidate among those the method offers, and verifies it from its recomputed spectrum.
+"""
 
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass, field, replace
-from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
@@ -13,7 +19,10 @@ import scipy.sparse as sp
 from .._validation import _given, as_choice, as_float, as_int
 from ..exceptions import DegenerateDesignError, InfeasibleError, InputError, LapformError
 from ..solver import SolverStats
+from . import _auto, _ballantine, _nlp, _sdp
 from ._bfgs import MAX_WORKERS, default_workers
+from ._nlp import default_effort, default_starts  # noqa: F401 (default_starts: analysis)
+from ._problem import SCALE_SAFETY, BlockProblem, Candidates, DesignOptions, Method
 from ._region import Region, as_region, spectrum_limits
 from ._robust import (
     RobustMargin,
@@ -27,29 +36,16 @@ from ._spectrum import margin as _margin
 
 __all__ = ["METHODS", "GainDesign", "default_effort", "design_gains"]
 
+#: The implementation of each method and the options it declares, by name.
+_IMPLEMENTATIONS: dict[str, Method] = {
+    m.name: m for m in (_auto.METHOD, _ballantine.METHOD, _nlp.METHOD, _sdp.METHOD)
+}
 #: Gain design methods.
-METHODS = ("auto", "ballantine", "nlp", "sdp")
+METHODS = tuple(_IMPLEMENTATIONS)
 #: Local solvers of ``"nlp"``.
 NLP_SOLVERS = ("bfgs", "ipopt")
-#: Random starting points of ``"nlp"`` besides the constructive candidates.
-DEFAULT_STARTS = 6
-#: Followers from which the random starts centre their phases on the conjugate phase
-#: (d_i L_ii real), spread CENTRED_SPREAD rad: there the default effort falls with k and
-#: a start with uniform phases is far from stable for its short screening. On 24 seeded
-#: teams of 90, 120 and 150 robots (blocks of 56-122 followers) the mean margin rose
-#: 5.5 % (62.58 to 66.01 in sum; ten higher, six lower, eight equal, where a
-#: constructive start won; the gains reach +0.78 and +1.01, the losses -0.45): n = 90
-#: +6.7 % (six teams, none lower), n = 120 +7.0 % (twelve teams; on six of them spreads
-#: 0.3 and 0.8 gave +8.7 % and +9.2 % against +11 % for 0.5), n = 150 -0.9 % (six
-#: teams). On eight 60-robot teams (43-49 followers) the same starts lost 4.4 % (4.559
-#: to 4.357), so smaller blocks keep uniform phases. Alternating the two kinds gave
-#: +3.4 % over eighteen of the teams.
-CENTRED_MIN_FOLLOWERS = 64
-CENTRED_SPREAD = 0.5
 #: Most random starting points accepted (each one is built before the search starts).
 MAX_STARTS = 10_000
-#: Relative distance kept from the region's boundary when D is scaled into it.
-SCALE_SAFETY = 1e-7
 #: Largest gain bound: beyond it the spectrum's limits (delay margin, sample period)
 #: underflow.
 MAX_BOUND = 1e12
@@ -68,105 +64,9 @@ DENSE_WARN_FOLLOWERS = 1500
 DENSE_BYTES_PER_ENTRY = 96
 
 
-def default_effort(k: int) -> int:
-    """Eigen-decompositions ``"nlp"`` may spend on k followers by default.
-
-    4000 up to k = 64, then 4000·64/k up to k = 128 (so the default design of a 60-robot
-    team takes a few seconds and a 120-robot team about 20 s on one core), then
-    2000·(128/k)^3.75, at least 24: each evaluation costs O(k³), so the evaluations'
-    total falls like k^-0.75; a strongly connected block of 250 followers spends about
-    15 s in them, and a 300-robot team with one extra edge per robot designs in 21-24 s
-    on one core (with ^3.5 it took 30-32 s, over the half-minute target).
-    """
-    if k <= 64:
-        return 4000
-    if k <= 128:
-        return int(4000 * 64 / k)
-    return max(24, int(2000 * (128 / k) ** 3.75))
-
-
-def default_starts(k: int) -> int:
-    """Random starting points of ``"nlp"`` by default: DEFAULT_STARTS, none above 200
-    followers (where the budget of :func:`default_effort` is better spent on the
-    constructive starts)."""
-    return DEFAULT_STARTS if k <= 200 else 0
-
-
 #: Margins below this fraction of the spectrum's radius are compared with the rounding
 #: error of their eigenvalue (and the design is refused when they do not exceed it).
 FRAGILE_MARGIN = 1e-8
-
-#: Followers above which the trust-region LP polish is skipped: each of its steps is an
-#: LP of 8k + 1 rows in 2k variables. After BFGS it raised no margin measurably: on
-#: eight seeded 60-robot teams (blocks of 36-49 followers) it accepted no step, and on
-#: eight 45-robot teams one, by 1.3e-5; on blocks of 34 to 93 followers it cost 0.2-0.9 s
-#: a design. Below, it is cheap (0.1-0.2 s) and gained up to 0.004 on 30-robot teams.
-SLP_MAX_FOLLOWERS = 31
-
-
-#: Screened starts polished on blocks below PARALLEL_MIN_FOLLOWERS followers: the second
-#: polish runs only on the evaluations the first leaves (a BFGS run that stops at a
-#: nonsmooth point), so it never lowers the margin. On eight seeded 30-robot teams it
-#: raised it on four (mean +2.3 %, up to +16 %) for 0.2-0.9 s; a third polish found
-#: nothing more. On five 60-robot teams a second polish gained nothing and took the
-#: design from 3.5-6.5 s to 5.2-9.9 s, so larger blocks polish one start.
-SMALL_BLOCK_SURVIVORS = 2
-#: Share of the nlp evaluations spent screening the starts, on blocks of at least
-#: PARALLEL_MIN_FOLLOWERS followers and below. The polish temperatures (0.004, 0.001,
-#: 0) of the median |λ| take POLISH_SHARES of the rest, each passing on what it leaves.
-#: On four seeded 60-robot teams (a 43-follower block) the first polish temperature
-#: was still improving when an equal third of the polish ran out; with these shares the
-#: default margins rose by 16 % on average (3.654 to 4.234; seed 0: 3.433 to 3.799) and
-#: on three 120-robot teams by 7 % (2.301 to 2.454). On 30-robot teams (19-follower
-#: blocks, whose first polish stage ends by itself) a 25 % screening lost 5 % against
-#: 40 %, so small blocks keep 40 %. The later temperatures gain little: on a 120-robot
-#: team the 0.001 and 0 stages of (0.85, 0.10, 0.05) raised the margin by nothing, and
-#: with (0.98, 0.01, 0.01) no seeded team designed lower and most higher (8 teams: n =
-#: 30 mean 5.523 to 5.534, n = 60 4.5425 to 4.5589; 3 teams at n = 120: 2.475 to 2.510;
-#: 4 teams at n = 60 with delay 0.05: 3.040 to 3.064, damping 2: 3.449 to 3.461).
-SCREEN_SHARE = 0.25
-SCREEN_SHARE_SMALL = 0.4
-POLISH_SHARES = (0.98, 0.01, 0.01)
-
-
-#: The constructive candidate whose spectrum is real (:func:`._ballantine.real`), made
-#: only for a damping sector and for blocks of at most REAL_MAX_FOLLOWERS followers: on
-#: seeded 120-robot teams (blocks of 93-98) its Newton steps failed at follower 65-78
-#: after 0.4-1.3 s, the margins having spread beyond what floating point keeps real. The
-#: search without the sector does not start from it, so a sector that does not bind
-#: gives the design made without it.
-REAL_CANDIDATE = "ballantine-real"
-REAL_MAX_FOLLOWERS = 64
-#: Share of the effort spent raising that candidate inside the sector, on its own, when
-#: the design without the sector could not be moved into it. Over four 30-robot and two
-#: 60-robot teams at c = 0.3, 0.1, 0.01 (bound 10), the margins summed to 3.62 and 0
-#: with a share of 0.001, 6.61 and 0.214 with 0.15, 7.54 and 0.394 with 0.3, 8.10 and
-#: 0.271 with 0.5 (the paper's team at bound 4 and c = 0.3 ... 0.001: 21.2, 26.4, 26.4,
-#: 25.7).
-REAL_LIFT_SHARE = 0.3
-
-
-#: Share of the effort of each of the two BFGS runs on the spectrum's distance to the
-#: sector's edges (:func:`._bfgs.sector_entries`), from the design without the sector
-#: and from the pivoted construction, made where the Gauss-Newton steps do not lead into
-#: a damping sector (the only way in above REAL_MAX_FOLLOWERS followers); the points they
-#: reach inside lead the search there, with the raised real-spectrum candidate.
-SECTOR_ENTRY_SHARE = 0.3
-#: What the InfeasibleError calls the starts of those two runs.
-ENTRY_NAMES = ("the design without the sector", "the pivoted Ballantine design")
-
-
-#: Most eigen-decompositions of the Gauss-Newton steps that move the design without a
-#: damping sector into it (9-29 on the paper's team for sectors c = 0.01-0.3).
-SECTOR_RESTORE_EVALS = 60
-
-
-def polish_steps(budget: int, k: int = 0) -> int:
-    """Trust-region LP steps after BFGS: 100, fewer when the evaluation budget is small,
-    none above SLP_MAX_FOLLOWERS followers."""
-    if k > SLP_MAX_FOLLOWERS:
-        return 0
-    return min(100, max(10, budget // 8))
 
 
 @dataclass(frozen=True, eq=False)
@@ -304,27 +204,6 @@ class GainDesign:
             "min_scaling": self.min_scaling,
             "robust": None if self.robust is None else self.robust.to_dict(),
         }
-
-
-def _in_region(a: np.ndarray, d: np.ndarray, region: Region) -> tuple[np.ndarray, float]:
-    """d scaled down into the region's scaling conditions, and the margin it keeps.
-
-    −inf when d is unstable or breaks the damping sector (which scaling cannot mend).
-    """
-    try:
-        lam = np.linalg.eigvals(d[:, None] * a)
-    except np.linalg.LinAlgError:
-        return d, -math.inf
-    if not np.all(np.isfinite(lam)):
-        return d, -math.inf
-    m = float(lam.real.min())
-    if m <= 0 or not region.active:
-        return d, m
-    # a hair inside the boundary: the rescaled spectrum is recomputed, with rounding
-    s = region.scale_factor(lam, safety=SCALE_SAFETY)
-    if s is None:
-        return d, -math.inf
-    return d * s, m * s
 
 
 def design_gains(
@@ -499,7 +378,8 @@ def design_gains(
     >>> bool(g.max_sample_period >= 0.055 and g.delay_margin >= 0.033)
     True
     """
-    method = as_choice(method, "method", METHODS)
+    implementation = _IMPLEMENTATIONS[as_choice(method, "method", METHODS)]
+    method = implementation.name
     nlp_solver = as_choice(nlp_solver, "nlp_solver", NLP_SOLVERS)
     bound = as_float(bound, "bound", positive=True, minimum=MIN_BOUND, maximum=MAX_BOUND)
     seed = as_int(seed, "seed", minimum=0)
@@ -508,10 +388,7 @@ def design_gains(
     sdp_iterations = as_int(sdp_iterations, "sdp_iterations", minimum=0)
     if not isinstance(solver, str):
         raise InputError(f"solver must be a cvxpy solver's name (a str), got {_given(solver)}")
-    if method == "sdp":
-        from ._sdp import check_solver
-
-        solver = check_solver(solver)
+    solver = implementation.check("solver", solver)
     if effort is not None:
         effort = as_int(effort, "effort", minimum=1)
     if time_budget is not None:
@@ -528,28 +405,16 @@ def design_gains(
         max_modulus=max_modulus,
         slack=slack,
     )
-    unused = _unused_options(
-        method,
+    _warn_ignored(
+        implementation,
+        region,
+        slack,
         effort=effort,
         starts=starts,
         nlp_solver=nlp_solver,
         sdp_iterations=sdp_iterations,
         solver=solver,
     )
-    ignored = []
-    if unused:
-        them = "them" if len(unused) > 1 else "it"
-        ignored.append(f"{', '.join(unused)} (method={method!r} does not use {them})")
-    if region.delay is None and region.sample_period is None and slack is not None:
-        ignored.append(f"slack={slack!r} (no delay or sample_period)")
-    if ignored:
-        import warnings
-
-        from ..exceptions import LapformWarning
-
-        warnings.warn("ignored: " + "; ".join(ignored), LapformWarning, stacklevel=2)
-    from ..graph import strong_blocks
-
     a, f, leaders = follower_block(laplacian, leaders, sparse=True)
     if f.size == 0:
         raise InputError("the team has no followers: there are no gains to design")
@@ -558,6 +423,94 @@ def design_gains(
         if velocity_laplacian is None
         else _velocity_block(velocity_laplacian, f.size + 2, leaders)
     )
+    options = DesignOptions(
+        method=method,
+        bound=float(bound),
+        seed=int(seed),
+        effort=effort,
+        starts=starts,
+        region=region,
+        nlp_solver=nlp_solver,
+        sdp_iterations=int(sdp_iterations),
+        solver=solver,
+        time_cap=math.inf if time_budget is None else float(time_budget),
+        workers=default_workers() if workers is None else int(workers),
+        relative_error=relative_error,
+        min_scaling=min_scaling,
+    )
+    design = _dispatch(a, f, leaders, options, h_ff)
+    slow = _slow_note(design)
+    if slow is not None:
+        design = replace(design, notes=(*design.notes, slow))
+    return _with_robust(design, laplacian, leaders, relative_error, min_scaling, seed)
+
+
+def _warn_ignored(method: Method, region: Region, slack, **given) -> None:
+    """Warn of the options given that the design does not use (LapformWarning).
+
+    Parameters
+    ----------
+    method : Method
+        The method, whose declared options are used.
+    region : Region
+        The checked region: without a delay or a sample period, ``slack`` is unused.
+    slack : float or None
+        The ``slack`` given.
+    **given
+        The options only some methods read, as checked.
+    """
+    unused = _unused_options(method, **given)
+    ignored = []
+    if unused:
+        them = "them" if len(unused) > 1 else "it"
+        ignored.append(f"{', '.join(unused)} (method={method.name!r} does not use {them})")
+    if region.delay is None and region.sample_period is None and slack is not None:
+        ignored.append(f"slack={slack!r} (no delay or sample_period)")
+    if ignored:
+        import warnings
+
+        from ..exceptions import LapformWarning
+
+        warnings.warn("ignored: " + "; ".join(ignored), LapformWarning, stacklevel=3)
+
+
+def _unused_options(method: Method, **given) -> list[str]:
+    """The options given away from their defaults that ``method`` does not declare."""
+    import inspect
+
+    params = inspect.signature(design_gains).parameters
+    return [
+        f"{name}={value!r}"
+        for name, value in given.items()
+        if name not in method.options and value != params[name].default
+    ]
+
+
+def _dispatch(a, f, leaders, options: DesignOptions, h_ff) -> GainDesign:
+    """The design of L_ff: block by block where it is reducible, else as one block.
+
+    Parameters
+    ----------
+    a : sparse array, shape (k, k)
+        L_ff.
+    f : ndarray of int
+        The followers' agent indices.
+    leaders : tuple of int
+    options : DesignOptions
+    h_ff : sparse array or None
+        The velocity loop's block, for the notes.
+
+    Returns
+    -------
+    GainDesign
+        Without the notes on a slow or fragile design (:func:`design_gains` adds them).
+        BLAS runs on one thread inside the design; a warning (LapformWarning) tells of
+        the memory a large dense block takes.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from ..graph import strong_blocks
+
     singles, _, blocks = strong_blocks(a)
     # only a strongly connected block is ever held dense: the largest one sets the memory
     largest = max((p.size for p in blocks), default=1)
@@ -573,35 +526,12 @@ def design_gains(
             + ("follower block" if whole else "strongly connected block of the followers")
             + f": about {gib:.1f} GiB of memory and O(k³) time per eigen-decomposition",
             LapformWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(limits=1, user_api="blas"):
-        options = _Options(
-            method=method,
-            bound=float(bound),
-            seed=int(seed),
-            effort=effort,
-            starts=starts,
-            region=region,
-            nlp_solver=nlp_solver,
-            sdp_iterations=int(sdp_iterations),
-            solver=solver,
-            time_cap=math.inf if time_budget is None else float(time_budget),
-            workers=default_workers() if workers is None else int(workers),
-            relative_error=relative_error,
-            min_scaling=min_scaling,
-        )
         if singles.size + len(blocks) > 1:
-            parts = (singles, blocks)
-            design = _design_by_blocks(a, f, leaders, parts, options, h_ff)
-        else:
-            design = _design_block(a.toarray(), f, leaders, options, h_ff)
-    slow = _slow_note(design)
-    if slow is not None:
-        design = replace(design, notes=(*design.notes, slow))
-    return _with_robust(design, laplacian, leaders, relative_error, min_scaling, seed)
+            return _design_by_blocks(a, f, leaders, (singles, blocks), options, h_ff)
+        return _design_block(a.toarray(), f, leaders, options, h_ff)
 
 
 def _with_robust(design, laplacian, leaders, eps: float, s_min: float, seed: int):
@@ -659,48 +589,7 @@ def _slow_note(design: GainDesign) -> str | None:
     )
 
 
-def _unused_options(method: str, **given) -> list[str]:
-    """The options given away from their defaults that ``method`` does not use."""
-    import inspect
-
-    params = inspect.signature(design_gains).parameters
-    used = {
-        "auto": ("effort", "starts", "nlp_solver"),
-        "nlp": ("effort", "starts", "nlp_solver"),
-        "sdp": ("sdp_iterations", "solver"),
-        "ballantine": (),
-    }[method]
-    return [
-        f"{name}={value!r}"
-        for name, value in given.items()
-        if name not in used and value != params[name].default
-    ]
-
-
-@dataclass(frozen=True)
-class _Options:
-    """The checked settings of one design, shared by the whole and block-wise paths."""
-
-    method: str
-    bound: float
-    seed: int
-    effort: int | None
-    starts: int | None
-    region: Region
-    nlp_solver: str
-    sdp_iterations: int
-    solver: str
-    time_cap: float
-    workers: int = 1
-    relative_error: float = 0.0
-    min_scaling: float = 1.0
-
-    @property
-    def robust(self) -> bool:
-        return self.relative_error > 0 or self.min_scaling < 1
-
-
-def _design_by_blocks(a, f, leaders, parts, options: _Options, h_ff):
+def _design_by_blocks(a, f, leaders, parts, options: DesignOptions, h_ff):
     """Design each strongly connected block of L_ff on its own.
 
     In the components' order L_ff is block triangular, so the spectrum of D_f L_ff is
@@ -850,309 +739,107 @@ def _check_rank(a: np.ndarray) -> None:
         )
 
 
-def _design_block(a, f, leaders, options: _Options, h_ff):
-    from . import _ballantine
+def _design_block(a, f, leaders, options: DesignOptions, h_ff) -> GainDesign:
+    """Design the gains of one strongly connected block with the method of ``options``.
 
-    method, bound, seed, effort, starts, region = (
-        options.method,
-        options.bound,
-        options.seed,
-        options.effort,
-        options.starts,
-        options.region,
-    )
-    nlp_solver, solver, time_cap = options.nlp_solver, options.solver, options.time_cap
+    The method's implementation gives the candidates (the candidate stage and its
+    search), the best of its pool is chosen (:func:`_choose`) and verified from its
+    recomputed spectrum (:func:`_verified`).
 
-    k = f.size
-    n = k + 2
+    Parameters
+    ----------
+    a : ndarray of complex, shape (k, k)
+        The block, dense.
+    f : ndarray of int
+        Its followers' agent indices.
+    leaders : tuple of int
+    options : DesignOptions
+    h_ff : sparse array or None
+        The velocity loop's block, for the notes.
+
+    Returns
+    -------
+    GainDesign
+
+    Raises
+    ------
+    DegenerateDesignError
+        The block is singular, or no follower order gives nonzero leading minors and
+        nothing else is stable.
+    InfeasibleError
+        No candidate of the pool is usable (:func:`_raise_infeasible`), or the chosen
+        one's recomputed spectrum leaves the region.
+    """
     _check_rank(a)
     t0 = time.perf_counter()
-    deadline = t0 + time_cap
-    notes: list[str] = []
-    points: dict[str, np.ndarray] = {}
-    candidates: dict[str, float] = {}
-    iterations = 0
-    evaluations = 0
-    status = "optimal"
-    timed_out = False
-    lower = None
-    order = None
-    degenerate = None
-    near: dict[str, np.ndarray] = {}
-
-    def offer(name, d):
-        d_in, value = _in_region(a, d, region)
-        points[name] = d_in
-        candidates[name] = value
-
-    # constructive candidates: cheap, always evaluated (they also start "nlp")
-    try:
-        built = _ballantine.pivoted(a, bound, deadline=deadline)
-        order = tuple(int(v) for v in f[built.order])
-        iterations += built.iterations
-        offer("ballantine", built.d)
-    except (DegenerateDesignError, InfeasibleError) as err:
-        degenerate = err
-        notes.append(f"pivoted Ballantine: {err}")
-    try:
-        built = _ballantine.plain(a, bound, deadline=deadline)
-        iterations += built.iterations
-        offer("ballantine-plain", built.d)
-    except (DegenerateDesignError, InfeasibleError):
-        pass
-    if method != "ballantine":
-        offer("uniform", np.full(k, bound, dtype=complex))
-        diag = np.diagonal(a)
-        if np.all(np.abs(diag) > 0):
-            offer("conjugate-phase", bound * np.conj(diag) / np.abs(diag))
-    if region.damping is not None and k <= REAL_MAX_FOLLOWERS:
-        # Ballantine's theorem: some D makes every eigenvalue positive real, so every
-        # sector can be met; this construction is inside it (see _ballantine.real)
-        try:
-            built = _ballantine.real(
-                a, bound, deadline=deadline, tol=min(_ballantine.REAL_TOL, 0.5 * region.damping)
-            )
-            iterations += built.iterations
-            offer(REAL_CANDIDATE, built.d)
-        except (DegenerateDesignError, InfeasibleError) as err:
-            notes.append(f"real-spectrum Ballantine: {err}")
-    if not any(v > 0 or _margin(a, points[c]) > 0 for c, v in candidates.items()):
-        # nothing simple is stable (large blocks, where the one-at-a-time inductions
-        # lose their margins in roundoff): the induction by halves
-        try:
-            built = _ballantine.nested(a, bound, deadline=deadline)
-            iterations += built.iterations
-            evaluations += built.evaluations
-            offer("ballantine-nested", built.d)
-        except (DegenerateDesignError, InfeasibleError) as err:
-            notes.append(f"nested Ballantine: {err}")
-
-    if method == "sdp":
-        from . import _sdp
-
-        start = points.get("ballantine", np.full(k, bound, dtype=complex))
-        run = _sdp.design(
-            a, bound, start, iterations=options.sdp_iterations, deadline=deadline, solver=solver
-        )
-        notes += run.notes
-        iterations += run.iterations
-        status = run.status
-        offer("sdp", run.d)
-        lower = run.lower_bound if region.active is False else None
-
-    if method in ("nlp", "auto"):
-        rng = np.random.default_rng(seed)
-        starts = default_starts(k) if starts is None else starts
-        randoms = _random_starts(a, bound, starts, rng)
-        # the real-spectrum candidate starts the search only through its own run (below)
-        pts = (
-            _start_points(a, points, {c: v for c, v in candidates.items() if c != REAL_CANDIDATE})
-            + randoms
-        )
-        budget = default_effort(k) if effort is None else effort
-        if nlp_solver == "bfgs":
-            from . import _bfgs, _slp
-
-            small = k < _bfgs.PARALLEL_MIN_FOLLOWERS
-            run = {
-                "evals": budget,
-                "deadline": deadline,
-                "survivors": SMALL_BLOCK_SURVIVORS if small else 1,
-                "workers": 1 if small else options.workers,
-                "screen_share": SCREEN_SHARE_SMALL if small else SCREEN_SHARE,
-                "polish_shares": POLISH_SHARES,
-            }
-            # the LP polish raises the nominal margin only, which a robust design trades
-            lp_steps = 0 if options.robust else polish_steps(budget, k)
-            if options.robust:
-                run["objective"] = partial(
-                    _bfgs.RobustObjective,
-                    relative_error=options.relative_error,
-                    min_scaling=options.min_scaling,
-                )
-            spent = 0
-            d_n = None
-            restored = None  # the Gauss-Newton point inside the sector, if any
-            if region.damping is not None:
-                # the sector does not change with scale: search without it first, and
-                # keep that design when it lies inside (a sector that does not bind
-                # then costs nothing); otherwise it starts the search in the sector
-                loose = replace(region, damping=None)
-                values = {
-                    c: _in_region(a, points[c], loose)[1] for c in points if c != REAL_CANDIDATE
-                }  # (so a sector that does not bind gives the design made without it)
-                d_n, _, obj = _bfgs.optimise(
-                    a, bound, loose, _start_points(a, points, values) + randoms, **run
-                )
-                spent, timed_out = obj.evals, timed_out or obj.timed_out
-                if d_n is not None and not loose.active and lp_steps:
-                    d_p, _, steps = _slp.slp_polish(
-                        a, bound, d_n, deadline=deadline, max_iter=lp_steps
-                    )
-                    iterations += steps
-                    if _in_region(a, d_p, region)[1] > 0:
-                        d_n = d_p
-                if d_n is not None and not _in_region(a, d_n, region)[1] > 0:
-                    # Gauss-Newton steps from that design into the sector: a start
-                    # inside it for the search (where they fail from it, on one seeded
-                    # 60-robot team, they failed from the constructive starts too)
-                    d_r, ratio, evals = _slp.sector_restore(
-                        a, bound, d_n, region.damping, max_evals=SECTOR_RESTORE_EVALS
-                    )
-                    spent += evals
-                    near = {
-                        "the design without the sector": d_n,
-                        "it moved towards the sector": d_r,
-                    }
-                    inside = ratio <= region.damping
-                    lifted, lift_evals = None, 0
-                    if not inside and math.isfinite(candidates.get(REAL_CANDIDATE, -math.inf)):
-                        # its margin is small and the search from it slow to start
-                        # (shared with the other starts, it raised nothing on two of
-                        # four 30-robot teams): a run of its own raises it first
-                        d_l, v_l, obj = _bfgs.optimise(
-                            a,
-                            bound,
-                            region,
-                            [points[REAL_CANDIDATE]],
-                            evals=max(4, int(REAL_LIFT_SHARE * budget)),
-                            deadline=deadline,
-                            screen_share=SCREEN_SHARE_SMALL,
-                            polish_shares=POLISH_SHARES,
-                        )
-                        lift_evals = obj.evals
-                        spent, timed_out = spent + obj.evals, timed_out or obj.timed_out
-                        if d_l is not None and v_l > candidates[REAL_CANDIDATE]:
-                            lifted = d_l
-                    entered, entry_evals = [], 0
-                    if not inside:
-                        # BFGS on the spectrum's distance to the sector's edges, from the
-                        # design without the sector and from the pivoted construction:
-                        # the only way in above REAL_MAX_FOLLOWERS followers, and below
-                        # often a start with a larger margin than the real spectrum's
-                        jobs = [(d_n, _bfgs.ENTRY_TEMPERATURES)]
-                        if "ballantine" in points:
-                            jobs.append((points["ballantine"], _bfgs.ENTRY_HOT_TEMPERATURES))
-                        runs = _bfgs.sector_entries(
-                            a,
-                            bound,
-                            jobs,
-                            region.damping * (1 - _bfgs.DAMPING_TIGHTEN),
-                            evals=max(4, int(SECTOR_ENTRY_SHARE * budget)),
-                            deadline=deadline,
-                            workers=run["workers"],
-                        )
-                        for i, (d_e, dist, obj) in enumerate(runs):
-                            entry_evals += obj.evals
-                            timed_out |= obj.timed_out
-                            if d_e is None:
-                                continue
-                            value = _in_region(a, d_e, region)[1]
-                            if dist > 0 and value > 0:
-                                entered.append((value, i + 1, d_e))
-                            elif _margin(a, d_e) > 0:
-                                near[ENTRY_NAMES[i] + " raised towards the sector"] = d_e
-                        spent += entry_evals
-                    if lifted is not None:
-                        entered.append((_in_region(a, lifted, region)[1], 0, lifted))
-                    # the points inside the sector lead the starts, the best first (on
-                    # four 30-robot teams at c = 0.3, 0.1, 0.01 the margins summed to
-                    # 7.54 with the lifted point leading, against 7.17 with it only kept
-                    # as a candidate)
-                    ranked = sorted(entered, key=lambda e: (-e[0], e[1]))
-                    lead = [d_r] if inside else [d for _, _, d in ranked]
-                    restored = lead[0] if lead else None
-                    entries = sum(1 for _, i, _ in entered if i > 0)
-                    pts, d_n = [*lead, d_n, *pts], None
-                    notes.append(
-                        f"the design without the damping sector leaves it: searched again "
-                        f"inside the sector ({budget + lift_evals + entry_evals} more "
-                        f"evaluations), from "
-                        + ("that design moved into the sector, " if inside else "")
-                        + (
-                            f"{'two points' if entries > 1 else 'a point'} brought into the "
-                            f"sector by BFGS on the spectrum's distance to its edges "
-                            f"({entry_evals} of them), "
-                            if entries
-                            else ""
-                        )
-                        + (
-                            f"the real-spectrum Ballantine design raised in it ({lift_evals} "
-                            f"of them), "
-                            if lifted is not None
-                            else ""
-                        )
-                        + "that design and the other starts"
-                    )
-            if d_n is None and not timed_out:
-                d_n, _, obj = _bfgs.optimise(a, bound, region, pts, **run)
-                spent += obj.evals
-                timed_out |= obj.timed_out
-            if restored is not None and (
-                d_n is None or _in_region(a, restored, region)[1] > _in_region(a, d_n, region)[1]
-            ):
-                # the search starts from its variables, d = bound·sin(u)·e^{jφ}, which
-                # move d by about 1e-6 of the bound: in a sector narrow enough that is
-                # outside it, and the search never sees its own start as inside
-                d_n = restored
-            evaluations += spent
-            if d_n is not None and not region.active and lp_steps:
-                d_n, _, steps = _slp.slp_polish(a, bound, d_n, deadline=deadline, max_iter=lp_steps)
-                iterations += steps
-            if timed_out:
-                status = "BFGS: stopped by the time cap"
-            else:
-                status = "BFGS: effort spent" if spent >= budget else "BFGS: converged"
-        else:
-            from . import _ipopt
-
-            found = _ipopt.design(a, bound, pts[: 2 + starts], deadline=deadline)
-            d_n = found.d
-            iterations += found.iterations
-            evaluations += found.evaluations
-            notes += found.notes
-            timed_out |= found.timed_out
-            status = found.status
-        if d_n is not None:
-            offer("nlp", d_n)
-    if time.perf_counter() > deadline:
-        timed_out = True
+    problem = BlockProblem(a, options.bound, options.region, t0 + options.time_cap)
+    found = _IMPLEMENTATIONS[options.method].design(problem, options)
+    timed_out = found.timed_out or time.perf_counter() > problem.deadline
+    notes = list(found.notes)
     if timed_out:
         notes.append(
-            f"the wall-time safety cap ({time_cap:g} s) stopped the design before its "
-            f"counts ran out: this result depends on the machine's speed; raise "
+            f"the wall-time safety cap ({options.time_cap:g} s) stopped the design before "
+            f"its counts ran out: this result depends on the machine's speed; raise "
             f"time_budget or lower effort"
         )
-    pool = {
-        "ballantine": ("ballantine", "ballantine-plain", "ballantine-nested", REAL_CANDIDATE),
-        "sdp": ("sdp",),
-        "nlp": ("nlp",),
-    }.get(method, tuple(candidates))
-    pool = [c for c in pool if c in candidates]
-    if not pool and method == "nlp":
-        pool = [c for c in candidates]
-    if options.robust:
-        # the stable candidates ranked by what survives the errors (the best one even
-        # where every one is destabilised by some error: its robust check then names it
-        # fragile); an unstable candidate keeps its margin
-        stable = [c for c in pool if candidates[c] > 0]
-        for c in stable:
-            m = points[c][:, None] * a
-            candidates[c] = robust_score(m, options.relative_error, options.min_scaling)
-        best = max(stable, key=lambda c: candidates[c], default=None)
-    else:
-        best = max(pool, key=lambda c: candidates[c], default=None)
-        if best is not None and not candidates[best] > 0:
-            best = None
+    values = dict(found.values)
+    best = _choose(problem, found, values, options)
     if best is None:
-        if method in ("ballantine", "sdp"):
-            hint = "use method='auto', which searches inside the region"
-        elif nlp_solver == "ipopt":
-            hint = "use nlp_solver='bfgs', which moves its design into the sector"
-        else:
-            hint = ""
-        _raise_infeasible(a, points, candidates, pool, region, bound, degenerate, notes, near, hint)
-    d_f = points[best]
+        _raise_infeasible(
+            a,
+            found.points,
+            values,
+            found.pool,
+            problem.region,
+            problem.bound,
+            found.degenerate,
+            notes,
+            found.near,
+            found.hint,
+        )
+    return _verified(problem, f, leaders, found, values, best, notes, h_ff, t0, timed_out)
+
+
+def _choose(
+    problem: BlockProblem, found: Candidates, values: dict[str, float], options: DesignOptions
+) -> str | None:
+    """The best candidate of the pool, or None where none is stable.
+
+    By the margin kept in the region; for a robust design, among the stable candidates
+    by their robust score, which replaces their ``values`` (the best one even where every
+    one is destabilised by some error: its robust check then names it fragile; an
+    unstable candidate keeps its margin).
+    """
+    pool = found.pool
+    if options.robust:
+        stable = [c for c in pool if values[c] > 0]
+        for c in stable:
+            m = found.points[c][:, None] * problem.a
+            values[c] = robust_score(m, options.relative_error, options.min_scaling)
+        return max(stable, key=lambda c: values[c], default=None)
+    best = max(pool, key=lambda c: values[c], default=None)
+    return best if best is not None and values[best] > 0 else None
+
+
+def _verified(
+    problem: BlockProblem,
+    f,
+    leaders,
+    found: Candidates,
+    values: dict[str, float],
+    best: str,
+    notes: list[str],
+    h_ff,
+    t0: float,
+    timed_out: bool,
+) -> GainDesign:
+    """The design of the chosen candidate, its spectrum recomputed and checked.
+
+    Raises InfeasibleError where the recomputed spectrum leaves the region, or where the
+    margin is within its eigenvalue's rounding error (:func:`_fragility_note`).
+    """
+    a, bound, region = problem.a, problem.bound, problem.region
+    d_f = found.points[best]
     over = float(np.abs(d_f).max()) / bound
     if over > 1:
         d_f = d_f / over
@@ -1168,18 +855,15 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
         notes.append(_fragility_note(a, d_f, lam[0]))
     if h_ff is not None:
         notes += _velocity_notes(h_ff, region)
-    d = np.ones(n, dtype=complex)
+    d = np.ones(f.size + 2, dtype=complex)
     d[f] = d_f
-    limits = spectrum_limits(lam)
     stats = SolverStats(
-        solver={"nlp": "BFGS" if nlp_solver == "bfgs" else "IPOPT", "sdp": solver}.get(
-            best, "constructive"
-        ),
-        status=status,
+        solver=found.solvers.get(best, "constructive"),
+        status=found.status,
         solve_time=time.perf_counter() - t0,
-        iterations=iterations,
-        problems=len(candidates),
-        evaluations=evaluations,
+        iterations=found.iterations,
+        problems=len(values),
+        evaluations=found.evaluations,
         time_capped=timed_out,
     )
     return GainDesign(
@@ -1191,40 +875,12 @@ def _design_block(a, f, leaders, options: _Options, h_ff):
         eigenvalues=lam,
         stats=stats,
         region=region,
-        lower_bound=lower if best == "sdp" else None,
-        candidates=candidates,
-        order=order,
+        lower_bound=found.lower_bound if best == "sdp" else None,
+        candidates=values,
+        order=None if found.order is None else tuple(int(v) for v in f[found.order]),
         notes=tuple(notes),
-        **limits,
+        **spectrum_limits(lam),
     )
-
-
-def _random_starts(a, bound: float, count: int, rng) -> list:
-    """``count`` random starts of ``"nlp"``, |d_i| = bound/2: uniform phases below
-    CENTRED_MIN_FOLLOWERS followers, above it phases spread CENTRED_SPREAD (rad, normal)
-    around the conjugate phase's, which makes the diagonal of D_f L_ff real."""
-    k = a.shape[0]
-    if k < CENTRED_MIN_FOLLOWERS:
-        return [0.5 * bound * np.exp(2j * np.pi * rng.random(k)) for _ in range(count)]
-    centre = -np.angle(np.diagonal(a))
-    return [
-        0.5 * bound * np.exp(1j * (centre + CENTRED_SPREAD * rng.standard_normal(k)))
-        for _ in range(count)
-    ]
-
-
-def _start_points(a, points, values) -> list:
-    """The constructive candidates as starts of ``"nlp"``: best ``values`` first (ties
-    keep their order), then the stable ones with no finite value (off a damping
-    sector); a candidate equal to an earlier one adds no start."""
-    names = [c for c in values if math.isfinite(values[c])]
-    names.sort(key=lambda c: -values[c])
-    names += [c for c in values if c not in names and _margin(a, points[c]) > 0]
-    pts: list = []
-    for c in names:
-        if not any(np.array_equal(points[c], q) for q in pts):
-            pts.append(points[c])
-    return pts
 
 
 def _fragility_note(a, d_f, lam0) -> str:
@@ -1295,12 +951,12 @@ def _raise_infeasible(
         if ratios[name] > region.damping:
             k = a.shape[0]
             exists = ""
-            if REAL_CANDIDATE not in points:
+            if _ballantine.REAL_CANDIDATE not in points:
                 exists = (
                     "; some D makes every eigenvalue positive real, inside any sector "
                     "(Ballantine's theorem), but lapform constructs one only on blocks of at "
-                    f"most {REAL_MAX_FOLLOWERS} followers (this one has {k})"
-                    if k > REAL_MAX_FOLLOWERS
+                    f"most {_ballantine.REAL_MAX_FOLLOWERS} followers (this one has {k})"
+                    if k > _ballantine.REAL_MAX_FOLLOWERS
                     else "; some D makes every eigenvalue positive real, inside any sector "
                     "(Ballantine's theorem), but its construction failed here in floating "
                     "point (see the notes)"

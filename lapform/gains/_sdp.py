@@ -4,18 +4,21 @@ max γ s.t. Herm(D L_ff) ⪰ γI is a certified lower bound on the margin (often
 infeasible); the Lyapunov iteration fixes P from a Lyapunov equation and maximises γ over
 D with Herm(P D L_ff) ⪰ γP. Both are LMIs of size 2k in the real embedding; their cost
 grows about like k⁶, which is why ``"auto"`` does not run them (see :ref:`concepts-gains`).
+The ``"sdp"`` method (:func:`design_block`) runs them from the pivoted construction.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import scipy.linalg
 
 from ..exceptions import InfeasibleError
 from ..solver import solve_quietly
-from ._problem import Candidate
+from . import _ballantine
+from ._problem import AUTO_HINT, BlockProblem, Candidate, Candidates, DesignOptions, Method
 from ._spectrum import margin as _margin
 
 __all__: list[str] = []
@@ -164,3 +167,51 @@ def design(a, bound, start, *, iterations, deadline, solver) -> Candidate:
     return Candidate(
         best_d, iterations=calls, status=status, notes=tuple(notes), lower_bound=best_lb
     )
+
+
+def design_block(problem: BlockProblem, options: DesignOptions) -> Candidates:
+    """The ``"sdp"`` method: :func:`design` from the pivoted construction.
+
+    Parameters
+    ----------
+    problem : BlockProblem
+    options : DesignOptions
+        ``sdp_iterations`` (the Lyapunov iterations) and ``solver`` (cvxpy's name).
+
+    Returns
+    -------
+    Candidates
+        The constructive candidates (:func:`._ballantine.candidates`, with the
+        baselines) and ``"sdp"``, which alone is chosen; the certified lower bound is
+        kept only outside a region (scaling into one would void it).
+    """
+    found = _ballantine.candidates(problem, baselines=True)
+    start = found.points.get("ballantine", np.full(problem.k, problem.bound, dtype=complex))
+    run = design(
+        problem.a,
+        problem.bound,
+        start,
+        iterations=options.sdp_iterations,
+        deadline=problem.deadline,
+        solver=options.solver,
+    )
+    found = found.add(
+        problem,
+        "sdp",
+        run,
+        status=run.status,
+        lower_bound=run.lower_bound if problem.region.active is False else None,
+        solvers={"sdp": options.solver},
+        hint=AUTO_HINT,
+    )
+    return replace(found, pool=tuple(c for c in ("sdp",) if c in found.points))
+
+
+#: The ``"sdp"`` method reads the Lyapunov iterations and the solver, which must be an
+#: installed cvxpy solver that takes semidefinite constraints.
+METHOD = Method(
+    "sdp",
+    design_block,
+    options=("sdp_iterations", "solver"),
+    checks=(("solver", check_solver),),
+)
