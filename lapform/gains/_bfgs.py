@@ -431,37 +431,9 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
             slope = float(gx @ p)
             if not slope < 0:
                 break
-        lo, hi = 0.0, math.inf
         t = 1.0 if last_t is None else min(1.0, STEP_GROWTH * last_t)
-        found = False
-        ahead_of = {}
-        for _ in range(30):
-            if f.evals >= stop_at:
-                break
-            xn = x + t * p
-            if pool is None:
-                fn, gn = f(xn, lazy=True)
-            else:
-                job = ahead_of.pop(t, None) or pool.submit(f.evaluate, xn, lazy=True)
-                nxt = t
-                for _ in range(ahead):
-                    nxt = 0.5 * (lo + nxt)  # the trial after a failed decrease
-                    if nxt not in ahead_of:
-                        ahead_of[nxt] = pool.submit(f.evaluate, x + nxt * p, lazy=True)
-                fn, gn = f.take(job.result())
-            if fn <= fx + 1e-4 * t * slope:
-                fn, gn = resolve(fn, gn)
-            if not fn <= fx + 1e-4 * t * slope:
-                hi = t
-            elif float(gn @ p) < 0.9 * slope:
-                lo = t
-            else:
-                found = True
-                break
-            t = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * lo
-        for job in ahead_of.values():
-            job.cancel()
-        if not found:
+        t, lo, xn, fn, gn = _line_search(f, x, fx, p, slope, t, stop_at, pool, ahead)
+        if t is None:
             if lo > 0:  # a point with sufficient decrease exists: take it and restart
                 xn = x + lo * p
                 fn, gn = f(xn) if f.evals < stop_at else (fx, gx)
@@ -504,6 +476,71 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
         if float(np.abs(s).max()) < 1e-12:
             break
     return best_x
+
+
+def _line_search(f: Objective, x, fx: float, p, slope: float, t: float, stop_at: int, pool, ahead):
+    """The weak-Wolfe bisection of :func:`bfgs` along ``p`` from the first trial ``t``.
+
+    At most 30 trials, none once ``f`` has spent ``stop_at`` evaluations; with a thread
+    ``pool``, each trial is computed together with the next ``ahead`` ones the bisection
+    would try after a failed sufficient decrease (only those it uses are counted).
+
+    Parameters
+    ----------
+    f : Objective
+    x : ndarray
+        The current point, of value ``fx``.
+    fx : float
+    p : ndarray
+        The descent direction, whose slope ``slope`` (< 0) is the gradient's along it.
+    slope : float
+    t : float
+        The first trial step.
+    stop_at : int
+        The evaluation count at which the search stops.
+    pool : ThreadPoolExecutor or None
+    ahead : int
+
+    Returns
+    -------
+    t : float or None
+        The step that meets both Wolfe conditions; None where none was found.
+    lo : float
+        The largest step with sufficient decrease seen (0: none).
+    xn, fn, gn
+        The point at ``t``, its value and gradient (None where no step was found).
+    """
+    lo, hi = 0.0, math.inf
+    ahead_of = {}
+    found = (None, None, None, None)
+    for _ in range(30):
+        if f.evals >= stop_at:
+            break
+        xn = x + t * p
+        if pool is None:
+            fn, gn = f(xn, lazy=True)
+        else:
+            job = ahead_of.pop(t, None) or pool.submit(f.evaluate, xn, lazy=True)
+            nxt = t
+            for _ in range(ahead):
+                nxt = 0.5 * (lo + nxt)  # the trial after a failed decrease
+                if nxt not in ahead_of:
+                    ahead_of[nxt] = pool.submit(f.evaluate, x + nxt * p, lazy=True)
+            fn, gn = f.take(job.result())
+        if fn <= fx + 1e-4 * t * slope:
+            fn, gn = resolve(fn, gn)
+        if not fn <= fx + 1e-4 * t * slope:
+            hi = t
+        elif float(gn @ p) < 0.9 * slope:
+            lo = t
+        else:
+            found = (t, xn, fn, gn)
+            break
+        t = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * lo
+    for job in ahead_of.values():
+        job.cancel()
+    t, xn, fn, gn = found
+    return t, lo, xn, fn, gn
 
 
 #: Soft-min temperatures of the screening and the polishing stages, relative to the

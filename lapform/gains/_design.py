@@ -606,19 +606,7 @@ def _design_by_blocks(a, f, leaders, parts, options: DesignOptions, h_ff):
     k = a.shape[0]
     d_f = np.empty(k, dtype=complex)
     singles, blocks = parts
-    diag = a.diagonal()[singles]
-    if np.any(diag == 0):
-        i = int(f[singles[np.flatnonzero(diag == 0)[0]]])
-        raise DegenerateDesignError(
-            f"follower {i} hears no follower that hears it back and its diagonal entry of "
-            f"L_ff is zero, so L_ff is singular (check rank L = n − 2)"
-        )
-    d1 = bound * np.conj(diag) / np.abs(diag)
-    if region.active and singles.size:
-        caps = region.scale_caps(bound * np.abs(diag) + 0j, each=True)
-        if caps:
-            low = np.minimum.reduce([np.asarray(c, dtype=float) for c in caps.values()])
-            d1 = d1 * np.minimum(1.0, low * (1 - SCALE_SAFETY))
+    d1, diag = _single_gains(a, f, singles, bound, region)
     d_f[singles] = d1
     cubes = np.array([p.size**3 for p in blocks], dtype=float)
     designs = []
@@ -658,20 +646,7 @@ def _design_by_blocks(a, f, leaders, parts, options: DesignOptions, h_ff):
     single_margin = float((d1 * diag).real.min()) if singles.size else math.inf
     worst = min(designs, key=lambda pg: pg[1].margin, default=None)
     binding = worst[1] if worst is not None and worst[1].margin < single_margin else None
-    sizes = sorted((p.size for p in blocks), reverse=True)
-    notes.insert(
-        0,
-        f"designed block by block over the {singles.size + len(blocks)} strongly connected "
-        f"components of "
-        f"the follower graph ({singles.size} single followers"
-        + (
-            f", blocks of {', '.join(map(str, sizes[:5]))}{'...' if len(sizes) > 5 else ''}"
-            if sizes
-            else ""
-        )
-        + "); the margin is set by "
-        + ("a single follower" if binding is None else f"the block of {worst[0].size}"),
-    )
+    notes.insert(0, _blocks_note(singles.size, blocks, None if binding is None else worst[0]))
     if h_ff is not None:
         notes += _velocity_notes(h_ff, region)
     d = np.ones(k + 2, dtype=complex)
@@ -705,6 +680,69 @@ def _design_by_blocks(a, f, leaders, parts, options: DesignOptions, h_ff):
         order=None,
         notes=tuple(notes),
         **spectrum_limits(lam),
+    )
+
+
+def _single_gains(a, f, singles, bound: float, region: Region) -> tuple[np.ndarray, np.ndarray]:
+    """The gains of the single followers (one-follower blocks), in closed form.
+
+    Follower i's eigenvalue d_i·a_ii is largest in real part at
+    d_i = bound·conj(a_ii)/|a_ii|, scaled down into the region where it needs.
+
+    Parameters
+    ----------
+    a : sparse array
+        L_ff.
+    f : ndarray of int
+        The followers' agent indices (for the error).
+    singles : ndarray of int
+        The single followers' positions in L_ff.
+    bound : float
+    region : Region
+
+    Returns
+    -------
+    d : ndarray of complex
+        Their gains.
+    diag : ndarray of complex
+        Their diagonal entries a_ii.
+
+    Raises
+    ------
+    DegenerateDesignError
+        A single follower's diagonal entry is zero (L_ff is singular).
+    """
+    diag = a.diagonal()[singles]
+    if np.any(diag == 0):
+        i = int(f[singles[np.flatnonzero(diag == 0)[0]]])
+        raise DegenerateDesignError(
+            f"follower {i} hears no follower that hears it back and its diagonal entry of "
+            f"L_ff is zero, so L_ff is singular (check rank L = n − 2)"
+        )
+    d1 = bound * np.conj(diag) / np.abs(diag)
+    if region.active and singles.size:
+        caps = region.scale_caps(bound * np.abs(diag) + 0j, each=True)
+        if caps:
+            low = np.minimum.reduce([np.asarray(c, dtype=float) for c in caps.values()])
+            d1 = d1 * np.minimum(1.0, low * (1 - SCALE_SAFETY))
+    return d1, diag
+
+
+def _blocks_note(singles: int, blocks, binding) -> str:
+    """The note of a block-wise design: its components, and which one sets the margin
+    (``binding``: the block's positions, or None for a single follower)."""
+    sizes = sorted((p.size for p in blocks), reverse=True)
+    return (
+        f"designed block by block over the {singles + len(blocks)} strongly connected "
+        f"components of "
+        f"the follower graph ({singles} single followers"
+        + (
+            f", blocks of {', '.join(map(str, sizes[:5]))}{'...' if len(sizes) > 5 else ''}"
+            if sizes
+            else ""
+        )
+        + "); the margin is set by "
+        + ("a single follower" if binding is None else f"the block of {binding.size}")
     )
 
 
