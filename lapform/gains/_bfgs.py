@@ -577,11 +577,11 @@ def optimise(
     60, three graphs) polishing only the best screened start gave a larger margin on
     every graph (+3 % to +6 %) than splitting the polish evenly between the best two.
 
-    The screenings are independent, each with its own count, so they run on ``workers``
-    threads (LAPACK releases the GIL) and give bit for bit what one thread gives: the
-    best value is the first one reached in start order, as in a sequential run. When the
-    screenings could together exceed ``evals`` (tiny budgets) they run one after the
-    other under the shared count instead.
+    The screenings are independent, each with its own objective and count, so they run
+    on ``workers`` threads (LAPACK releases the GIL) and give bit for bit what one thread
+    gives: the best value is the first one reached in start order. When the screenings
+    could together exceed ``evals`` (tiny budgets) they run one after the other on one
+    objective under the shared count instead.
     """
     screen = max(4, int(screen_share * evals / max(len(starts), 1) / len(SCREEN_TEMPERATURES)))
     pool = None
@@ -593,7 +593,10 @@ def optimise(
     f = make(a, bound, region, max_evals=evals, deadline=deadline)
     ends = []
     try:
-        if pool is not None and len(starts) > 1 and len(starts) * screen * 2 <= evals:
+        if len(starts) > 1 and len(starts) * screen * 2 <= evals:
+            # each start screened by its own objective, on threads or one after the
+            # other: the same result either way, also for objectives that update
+            # themselves as they go (the robust one's saturation scalings)
 
             def run(d0):
                 g = make(a, bound, region, max_evals=evals, deadline=deadline)
@@ -603,7 +606,8 @@ def optimise(
                     x = None
                 return g, x
 
-            for i, (g, x) in enumerate(pool.map(run, starts)):
+            screened = map(run, starts) if pool is None else pool.map(run, starts)
+            for i, (g, x) in enumerate(screened):
                 f.evals += g.evals
                 f.timed_out |= g.timed_out
                 if g.best_value > f.best_value:
