@@ -13,10 +13,14 @@ on 2 cores.
 
 Contenders (design seed 0):
 
-  nominal      ``design_gains(lap, bound=10)``: maximises the margin min Re λ(D_f L_ff)
-  robust       ``relative_error=1e-2``: the worst first-order margin at |δ_i| <= 1e-2
-  robust+sat   ``relative_error=1e-2, min_scaling=0.1``: also stable under per-robot
-               saturation scalings s_i in [0.1, 1] (the intended default)
+  nominal      ``relative_error=0, min_scaling=1``: maximises the margin min Re λ(D_f L_ff)
+  robust       ``relative_error=1e-2, min_scaling=1``: the worst first-order margin at
+               |δ_i| <= 1e-2
+  robust+sat   ``design_gains(lap, bound=10)``, the default (``relative_error=1e-2,
+               min_scaling=0.1``): also stable under per-robot saturation scalings s_i
+               in [0.1, 1]
+  robust+sat xF  with ``--effort-factor F``: the default with F times the default
+               evaluations (``effort``) and random starts (``starts``)
   ballantine   ``method="ballantine"``: the constructive baseline
   uniform      D = 10·I (``np.full(n, 10+0j)``), the baseline without any design
 
@@ -84,12 +88,15 @@ MODES = 4
 ITERATIONS = 20
 #: contender -> design_gains keywords (None: the uniform D = 10·I, no design)
 CONTENDERS = {
-    "nominal": {},
-    "robust": {"relative_error": EPS_SMALL},
-    "robust+sat": {"relative_error": EPS_SMALL, "min_scaling": MIN_SCALING},
+    "nominal": {"relative_error": 0.0, "min_scaling": 1.0},
+    "robust": {"relative_error": EPS_SMALL, "min_scaling": 1.0},
+    "robust+sat": {},
     "ballantine": {"method": "ballantine"},
     "uniform": None,
 }
+#: The extra contender of ``--effort-factor F``: the default with F times the evaluations
+#: and random starts.
+EFFORT_NAME = "robust+sat xF"
 BASELINES = ("ballantine", "uniform")
 KEPT_SMALL = 0.80  # kept at 1e-2
 KEPT_LARGE = 0.60  # kept at 5e-2 (robust+sat)
@@ -148,9 +155,18 @@ class Row:
         return self.scaled
 
 
-def design(prob, name: str):
+def design(prob, name: str, factor: float = 1.0):
     """``(gains, seconds, fragile)`` of one contender; raises LapformError."""
-    opts = CONTENDERS[name]
+    from lapform.gains._design import default_effort, default_starts
+
+    if name == EFFORT_NAME:
+        k = prob.n - 2
+        opts = {
+            "effort": int(factor * default_effort(k)),
+            "starts": int(factor * default_starts(k)),
+        }
+    else:
+        opts = CONTENDERS[name]
     t0 = time.perf_counter()
     if opts is None:
         gains = np.full(prob.n, BOUND + 0j)
@@ -176,11 +192,11 @@ def evaluate(prob, gains, eps: float, draws: int, seed: int):
     return r, time.perf_counter() - t0
 
 
-def run_contender(prob, seed: int, name: str, draws: int) -> Row:
+def run_contender(prob, seed: int, name: str, draws: int, factor: float = 1.0) -> Row:
     row = Row(prob.n, seed, name)
     t0 = time.perf_counter()
     try:
-        gains, row.t_design, row.fragile = design(prob, name)
+        gains, row.t_design, row.fragile = design(prob, name, factor)
     except lapform.LapformError as err:
         row.t_design = time.perf_counter() - t0
         row.error, row.message = type(err).__name__, str(err)
@@ -448,6 +464,58 @@ def source_state() -> str:
 # ------------------------------------------------------------------------------ main
 
 
+LARGE_EPS = 1e-3
+LARGE_TIME = {300: 30.0, 1000: 120.0}
+
+
+def large_teams(sizes, seed: int = 0) -> None:
+    """``--large``: the robust design at ε = 1e-3 (min_scaling 1) of big teams and the
+    rigorous lower bound its own ``robust`` check reports, against the nominal design."""
+    rows = []
+    for n in sizes:
+        prob = bench_gains.make_problem(n, seed)
+        for name, opts in (
+            ("nominal", {"relative_error": 0.0, "min_scaling": 1.0}),
+            ("robust 1e-3", {"relative_error": LARGE_EPS, "min_scaling": 1.0}),
+        ):
+            t0 = time.perf_counter()
+            try:
+                g = lapform.design_gains(prob.lap, bound=BOUND, seed=DESIGN_SEED, **opts)
+            except lapform.LapformError as err:
+                rows.append([str(n), name] + ["-"] * 5 + [f"{type(err).__name__}: {err}"])
+                continue
+            t_design = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            r = lapform.robust_margin(
+                prob.lap, g, relative_error=LARGE_EPS, min_scaling=1.0, seed=seed
+            )
+            t_eval = time.perf_counter() - t0
+            limit = LARGE_TIME.get(n)
+            verdict = ""
+            if name != "nominal":
+                ok = r.lower_bound > 0 and (limit is None or t_design <= limit)
+                verdict = ("PASS" if ok else "FAIL") + (
+                    f" (lower > 0, design <= {limit:g} s)" if limit else " (lower > 0)"
+                )
+            rows.append(
+                [
+                    str(n),
+                    name,
+                    fmt_num(r.margin),
+                    fmt_num(r.worst),
+                    fmt_num(r.lower_bound),
+                    LOWER_METHODS.get(r.lower_method, r.lower_method),
+                    f"{fmt_time(t_design)} / {fmt_time(t_eval)}",
+                    verdict,
+                ]
+            )
+            print(f"  n={n} {name} done", file=sys.stderr, flush=True)
+    head = ["n", "design", "margin", "worst@1e-3", "lower@1e-3", "by", "design / eval [s]", ""]
+    print(f"large teams (graph seed {seed}, ε = {LARGE_EPS:g}, min_scaling 1)")
+    print(_common.table(head, rows, left=(1, 5, 7)))
+    print()
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", help="team sizes n (default 30 60 120)")
@@ -457,6 +525,18 @@ def main(argv=None) -> int:
     )
     parser.add_argument(
         "--quick", action="store_true", help="n = 30, seed 0, 20 draws (a smoke check)"
+    )
+    parser.add_argument(
+        "--large",
+        type=int,
+        nargs="*",
+        help="only the big teams (default 300 1000): rigorous bound at 1e-3 and design time",
+    )
+    parser.add_argument(
+        "--effort-factor",
+        type=float,
+        default=0.0,
+        help="also design the default with this many times its evaluations and starts",
     )
     args = parser.parse_args(argv)
     sizes = sorted(set(args.sizes or (QUICK["sizes"] if args.quick else SIZES)))
@@ -482,6 +562,9 @@ def main(argv=None) -> int:
         f"draws {draws}, seed = graph seed, certify_scaling=False"
     )
     _common.print_machine(THREAD_VARS)
+    if args.large is not None:
+        large_teams(args.large or (300, 1000))
+        return 0
     print(f"warm-up (every contender and its evaluation on n=8): {warm_up():.2f} s")
     print(flush=True)
 
@@ -495,8 +578,9 @@ def main(argv=None) -> int:
             prob = bench_gains.make_problem(n, seed)
             edges[seed] = prob.edges
             by_seed[seed] = {}
-            for name in CONTENDERS:
-                by_seed[seed][name] = run_contender(prob, seed, name, draws)
+            names = list(CONTENDERS) + ([EFFORT_NAME] if args.effort_factor else [])
+            for name in names:
+                by_seed[seed][name] = run_contender(prob, seed, name, draws, args.effort_factor)
                 print(
                     f"  n={n} seed={seed} {name} done ({time.perf_counter() - t_start:.1f} s)",
                     file=sys.stderr,
@@ -556,7 +640,7 @@ def main(argv=None) -> int:
     if errors:
         print("lapform raised:")
         for r in errors:
-            opts = CONTENDERS[r.contender]
+            opts = CONTENDERS.get(r.contender, {"effort factor": args.effort_factor})
             print(f"  n={r.n}, seed={r.seed}, {r.contender} {opts}: {r.error}: {r.message}")
     print()
     print("targets tally (PASS / FAIL over the seeds and sizes)")

@@ -21,6 +21,9 @@ from lapform import (
     gain_spectrum,
 )
 
+#: The nominal design (the default designs for gain errors and saturation).
+NOMINAL = {"relative_error": 0.0, "min_scaling": 1.0}
+
 D2 = [1, 1, -4j, -2, -2j, 1]
 
 
@@ -338,19 +341,44 @@ class TestProperties:
         lap = random_design(case, seed)
         if lap is None:
             return
-        opts = {"bound": 5.0, "seed": seed % 1000, "starts": 2, "effort": 400}
+        opts = {"bound": 5.0, "seed": seed % 1000, "starts": 2, "effort": 400, **NOMINAL}
         auto = design_gains(lap, **opts)
         again = design_gains(lap, **opts)
         np.testing.assert_array_equal(auto.d, again.d)
         assert_verified(auto, lap, 5.0)
         for method in ("ballantine", "nlp"):
             # the constructions take no effort or starts (and would warn of them)
-            own = opts if method == "nlp" else {"bound": 5.0, "seed": opts["seed"]}
+            own = opts if method == "nlp" else {"bound": 5.0, "seed": opts["seed"], **NOMINAL}
             single = design_gains(lap, method=method, **own)
             assert auto.margin >= single.margin * (1 - 1e-12)
         for name in ("ballantine-plain", "uniform"):
             if name in auto.candidates:
                 assert auto.margin >= auto.candidates[name]
+
+    @settings(max_examples=8, deadline=None)
+    @given(two_rooted_graphs(max_n=10), st.integers(0, 2**32 - 1))
+    def test_the_robust_default_picks_its_best_scored_candidate(self, case, seed):
+        # by default every candidate is ranked by what survives (robust_score); the one
+        # returned is the best stable one, its score recomputed from its own gains
+        from lapform.gains._robust import robust_score
+        from lapform.graph import strong_blocks
+
+        lap = random_design(case, seed)
+        if lap is None:
+            return
+        g = design_gains(lap, bound=5.0, seed=seed % 1000, starts=2, effort=400)
+        assert (g.relative_error, g.min_scaling) == (0.01, 0.1)
+        assert_verified(g, lap, 5.0)
+        assert g.robust is not None and g.robust.margin == pytest.approx(g.margin)
+        a, f, _ = lapform.follower_block(lap)
+        a = np.asarray(a.todense() if hasattr(a, "todense") else a)
+        singles, _, blocks = strong_blocks(a)
+        if singles.size or len(blocks) != 1:
+            return  # block-wise designs rank each block's candidates on their own
+        assert g.method in g.candidates
+        assert g.candidates[g.method] == max(g.candidates.values())
+        score = robust_score(g.d[f][:, None] * a, 0.01, 0.1)
+        assert score == pytest.approx(g.candidates[g.method], rel=1e-9)
 
     @settings(max_examples=12, deadline=None)
     @given(
@@ -770,11 +798,13 @@ def test_a_sector_the_design_already_meets_gives_that_design(seed):
     rng = np.random.default_rng(seed)
     edges = lapform.random_two_rooted(16, extra=16, seed=rng)
     lap = design_weights(edges, rng.normal(size=16) + 1j * rng.normal(size=16))
-    free = design_gains(lap, bound=10, effort=800)
+    # (the nominal design: a robust one is chosen among candidates by its robust score,
+    # and a sector adds the real-spectrum candidate, which may score better)
+    free = design_gains(lap, bound=10, effort=800, **NOMINAL)
     assert free.damping > 0.1
-    kept = design_gains(lap, bound=10, effort=800, damping=1.2 * free.damping)
+    kept = design_gains(lap, bound=10, effort=800, damping=1.2 * free.damping, **NOMINAL)
     np.testing.assert_array_equal(kept.d, free.d)
-    tight = design_gains(lap, bound=10, effort=800, damping=0.7 * free.damping)
+    tight = design_gains(lap, bound=10, effort=800, damping=0.7 * free.damping, **NOMINAL)
     assert_verified(tight, lap, 10)
     assert tight.damping <= 0.7 * free.damping * (1 + 1e-9)
     assert any("leaves it" in note for note in tight.notes)
@@ -895,7 +925,7 @@ def team():
     """The seeded 30-robot team, its L_ff and its design without a region."""
     lap = _seeded_team(30)
     a, f, _ = lapform.follower_block(lap)
-    return lap, a, design_gains(lap, bound=10, seed=0).d[f]
+    return lap, a, design_gains(lap, bound=10, seed=0, **NOMINAL).d[f]
 
 
 class TestSectorEntry:
@@ -1199,7 +1229,8 @@ class TestSelectedEigenvectors:
         rng = np.random.default_rng(11)
         edges = lapform.random_two_rooted(44, extra=44, seed=rng)
         lap = lapform.design_weights(edges, rng.normal(size=44) + 1j * rng.normal(size=44))
-        g = design_gains(lap, method="nlp", effort=400, time_budget=None)
+        # the nominal polish (the robust objective needs every mode's left vectors)
+        g = design_gains(lap, method="nlp", effort=400, time_budget=None, **NOMINAL)
         assert g.margin > 0 and len(built) > 50 and min(built) >= 32
 
     def test_failed_inverse_iteration_steps_back(self, monkeypatch):

@@ -240,7 +240,7 @@ class TestRobustObjective:
 class TestRobustDesign:
     def test_a_robust_design_reports_what_it_keeps(self):
         lap = _team(12, 2)
-        g = lapform.design_gains(lap, bound=10, relative_error=1e-2, effort=600)
+        g = lapform.design_gains(lap, bound=10, relative_error=1e-2, min_scaling=1, effort=600)
         assert g.relative_error == 1e-2 and g.min_scaling == 1
         r = g.robust
         assert r is not None and r.relative_error == 1e-2
@@ -254,11 +254,15 @@ class TestRobustDesign:
         assert any("kept at relative gain error" in n for n in g.notes)
         assert g.to_dict()["robust"]["relative_error"] == 1e-2
 
-    def test_the_nominal_design_is_unchanged_by_the_zero_error(self):
+    def test_the_default_is_robust_and_zero_error_gives_the_nominal_design(self):
         lap = _team(12, 2)
         a = lapform.design_gains(lap, bound=10, effort=300)
+        assert (a.relative_error, a.min_scaling) == (0.01, 0.1)
+        assert a.robust is not None and a.robust.min_scaling == 0.1
+        assert any("trades nominal margin" in n for n in a.notes)
         b = lapform.design_gains(lap, bound=10, effort=300, relative_error=0, min_scaling=1)
-        assert np.array_equal(a.d, b.d) and b.robust is None and not b.fragile
+        assert b.robust is None and not b.fragile
+        assert (b.relative_error, b.min_scaling) == (0, 1)
 
     def test_same_seed_same_robust_design(self):
         lap = _team(12, 4)

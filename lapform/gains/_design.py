@@ -25,6 +25,8 @@ from ._nlp import default_effort, default_starts  # noqa: F401 (default_starts: 
 from ._problem import SCALE_SAFETY, BlockProblem, Candidates, DesignOptions, Method
 from ._region import Region, as_region, spectrum_limits
 from ._robust import (
+    DEFAULT_MIN_SCALING,
+    DEFAULT_RELATIVE_ERROR,
     RobustMargin,
     check_min_scaling,
     check_relative_error,
@@ -227,8 +229,8 @@ def design_gains(
     solver: str = "CLARABEL",
     time_budget: float | None = DEFAULT_TIME_CAP,
     workers: int | None = None,
-    relative_error: float = 0.0,
-    min_scaling: float = 1.0,
+    relative_error: float = DEFAULT_RELATIVE_ERROR,
+    min_scaling: float = DEFAULT_MIN_SCALING,
 ) -> GainDesign:
     """Choose diagonal gains D that stabilise the follower loop with the largest margin.
 
@@ -236,7 +238,12 @@ def design_gains(
     deployment region for every eigenvalue λ of D_f L_ff: a uniform feedback delay τ
     (|arg λ| + τ'|λ| <= π/2), a sample period h (|1 − h'λ| <= 1), with τ' and h' the
     delay and period times (1 + slack); a damping sector (|Im λ| <= c·Re λ) and a speed
-    limit (|λ| <= ρ). See :ref:`concepts-region`.
+    limit (|λ| <= ρ). See :ref:`concepts-region`. By default the margin maximised is the
+    one that survives what robots add: relative gain errors of 1 % on every robot and
+    per-robot saturation down to a tenth of the command (``relative_error=0.01,
+    min_scaling=0.1``, see :ref:`concepts-robust`); ``relative_error=0,
+    min_scaling=1`` gives the nominal design, with the largest margin and no such
+    guarantee.
 
     Parameters
     ----------
@@ -297,12 +304,13 @@ def design_gains(
         d_i -> d_i(1 + δ_i), |δ_i| <= ε (calibration, rounding). ``"nlp"``'s BFGS then
         maximises the worst first-order margin min_k [Re λ_k − ε c_k |λ_k|] (c_k the
         structured condition number) and every candidate is ranked by the worst margin
-        an error search finds. Default 0: the nominal margin.
+        an error search finds. Default 0.01; 0 (with ``min_scaling=1``) designs for the
+        nominal margin alone.
     min_scaling : float
         s_min in (0, 1]: keep the loop stable under constant per-robot scalings s_i in
         [s_min, 1] of the command (per-robot saturation): the worst scalings found are
         added to the objective as the search goes, and candidates are ranked by the worst
-        scaled margin found too. Default 1: no saturation. The result's ``robust`` holds
+        scaled margin found too. Default 0.1; 1: no saturation. The result's ``robust`` holds
         what the design keeps (:func:`~lapform.robust_margin`); a design that a found
         error or scaling destabilises is ``fragile`` and says so in its notes.
 
@@ -547,7 +555,11 @@ def _with_robust(design, laplacian, leaders, eps: float, s_min: float, seed: int
 
         from ..exceptions import LapformWarning
 
-        why = r.why_fragile
+        why = (
+            r.fragile_reasons() + "; no candidate the design ranked survives them (the "
+            "notes say what it kept): a team-wide saturation (Controller(saturation='team')) "
+            "scales every robot alike and keeps the spectrum's shape"
+        )
         notes = (*notes, "FRAGILE: " + why)
         warnings.warn(f"the gain design is fragile: {why}", LapformWarning, stacklevel=3)
     kept = (
@@ -558,7 +570,8 @@ def _with_robust(design, laplacian, leaders, eps: float, s_min: float, seed: int
             if s_min < 1
             else ""
         )
-        + "; the nominal margin traded for it shows against relative_error=0, min_scaling=1"
+        + f"; it trades nominal margin (here {r.margin:.4g}) for these: relative_error=0, "
+        "min_scaling=1 designs for the largest nominal margin without them"
     )
     return replace(
         design,

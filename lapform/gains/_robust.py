@@ -235,6 +235,10 @@ class RobustMargin:
         """Why the design is fragile, in words ("" when it is not)."""
         if not self.fragile:
             return ""
+        return self.fragile_reasons() + "; design with relative_error and min_scaling set"
+
+    def fragile_reasons(self) -> str:
+        """What makes the design fragile, without advice ("" when it is not)."""
         why = []
         if not self.margin > self.rounding_floor:
             why.append(
@@ -251,7 +255,7 @@ class RobustMargin:
                 f"per-robot saturation scalings in [{self.min_scaling:g}, 1] make the loop "
                 f"unstable (margin {self.scaled_worst:.3g})"
             )
-        return "; ".join(why) + "; design with relative_error and min_scaling set"
+        return "; ".join(why)
 
     def to_dict(self) -> dict:
         """JSON-safe form."""
@@ -805,7 +809,7 @@ def analyse_block(
         else:
             lowers["Lyapunov"] = lyapunov_bound(m, eps)
         method = max(lowers, key=lowers.get)
-        lower = min(lowers[method], worst)
+        lower = float(min(lowers[method], worst))
         scaled, scaling = worst_scaling(
             m, s_min, modes=modes, iterations=iterations, draws=draws, rng=rng
         )
