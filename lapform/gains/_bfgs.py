@@ -785,6 +785,40 @@ REFRESH_EVERY = 10
 REFRESH_COST = 1 + REFRESH_MODES * REFRESH_ITERATIONS + 2 * REFRESH_DRAWS
 
 
+def initial_scalings(a, points: dict, values: dict, s_min: float) -> list:
+    """The worst saturation scalings of the stable constructive candidates, for every
+    screening to start from (the newest MAX_SCALINGS distinct ones, in candidate order).
+
+    Each screening then sees the saturation the starts are known to suffer from its first
+    step, whatever thread it runs on and in whatever order: the same for any number of
+    workers. One short worst-scaling search per stable candidate (REFRESH_COST
+    eigen-decompositions each), outside the search's count.
+    """
+    if s_min >= 1:
+        return []
+    from ._robust import worst_scaling
+
+    found: list = []
+    for j, (name, d) in enumerate(points.items()):
+        if not values.get(name, -math.inf) > 0:
+            continue
+        try:
+            _, s = worst_scaling(
+                d[:, None] * a,
+                s_min,
+                modes=REFRESH_MODES,
+                iterations=REFRESH_ITERATIONS,
+                draws=REFRESH_DRAWS,
+                rng=np.random.default_rng([KICK_SEED, j]),
+            )
+        except np.linalg.LinAlgError:
+            continue
+        if s is None or np.all(s == s_min) or any(np.array_equal(s, t) for t in found):
+            continue
+        found.append(s)
+    return found[-MAX_SCALINGS:]
+
+
 class RobustObjective(Objective):
     """The worst first-order margin under relative gain errors, and under saturation.
 

@@ -238,6 +238,7 @@ def _search_bfgs(
             _bfgs.RobustObjective,
             relative_error=options.relative_error,
             min_scaling=options.min_scaling,
+            scalings=_bfgs.initial_scalings(a, found.points, found.values, options.min_scaling),
         )
     iterations, spent, timed_out = 0, 0, False
     notes: list[str] = []
