@@ -481,14 +481,16 @@ def _region_options(parser) -> None:
         "--relative-error",
         dest="relative_error",
         type=float,
-        help="relative gain error |δ_i| <= E in [0, 1) (designs: maximise the worst margin; "
-        "with --exact, certify proves the robust margin)",
+        help="relative gain error |δ_i| <= E in [0, 1) (designs maximise the worst margin, "
+        "0.01 by default, 0 with --min-scaling 1 for the nominal design; with --exact, "
+        "certify proves the robust margin)",
     )
     robust.add_argument(
         "--min-scaling",
         dest="min_scaling",
         type=float,
-        help="per-robot saturation scalings s_i in [S, 1], S in (0, 1]",
+        help="per-robot saturation scalings s_i in [S, 1], S in (0, 1] (designs: 0.1 by "
+        "default, 1 ignores saturation)",
     )
 
 
