@@ -605,7 +605,7 @@ def main(argv=None) -> int:
     )
     print(
         "kept = worst / margin; lower@1e-2 = rigorous lower bound (by: B-F relative "
-        "Bauer-Fike, Lyap Lyapunov, exact single followers);"
+        "Bauer-Fike, Lyap Lyapunov, Ric Riccati, exact single followers);"
     )
     print(
         f"scaled = least margin found over constant scalings in [{MIN_SCALING:g}, 1] (the "

@@ -900,7 +900,7 @@ def test_sector_restore_moves_a_stable_design_into_the_sector(l2):
     from lapform.gains._slp import sector_restore
 
     a, f, _ = lapform.follower_block(l2)
-    d0 = design_gains(l2, bound=4, seed=0).d[f]
+    d0 = design_gains(l2, bound=4, seed=0, **NOMINAL).d[f]
     lam0 = np.linalg.eigvals(d0[:, None] * a)
     assert np.max(np.abs(lam0.imag) / lam0.real) > 1
     d, ratio, evals = sector_restore(a, 4.0, d0, 0.01, max_evals=60)
