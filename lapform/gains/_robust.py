@@ -842,12 +842,34 @@ def analyse_block(
     )
 
 
-def _single_results(values: np.ndarray, eps: float, s_min: float):
-    """Closed forms for 1 x 1 blocks λ = d_i a_ii: (1 + δ)λ and s·λ exactly."""
+def _single_block(values: np.ndarray, eps: float, s_min: float) -> _BlockResult:
+    """The single followers together, in closed form: each 1 x 1 block λ = d_i a_ii
+    becomes (1 + δ)λ and s·λ exactly, worst at δ = −ε·conj(λ)/|λ| and s = s_min."""
     re, mag = values.real, np.abs(values)
-    uniform = re - eps * mag
-    scaled = np.where(re > 0, s_min * re, re)
-    return uniform, scaled
+    uni = re - eps * mag
+    sc = np.where(re > 0, s_min * re, re)
+    ones = np.ones(values.size)
+    worst = float(uni.min())
+    delta = np.zeros(values.size, dtype=complex)
+    if eps > 0 and values[int(np.argmin(uni))] != 0:
+        delta = -eps * np.conj(values) / np.maximum(mag, 1e-300)
+    scaled = float(sc.min())
+    return _BlockResult(
+        values,
+        ones,
+        ones,
+        float(re.min()),
+        worst,
+        worst,
+        worst,
+        delta,
+        worst,
+        "exact (single followers)",
+        scaled,
+        np.where(re > 0, s_min, 1.0),
+        scaled if s_min < 1 and scaled > 0 else None,
+        0.0,
+    )
 
 
 def robust_margin(
@@ -928,32 +950,12 @@ def robust_margin(
             f"a block of {largest} followers (at most {DENSE_MAX_FOLLOWERS})"
         )
     rng = np.random.default_rng(seed)
-    diag = np.asarray(a.diagonal(), dtype=complex)
-    lam_all, c_all, kappa_all = [], [], []
-    delta = np.zeros(k, dtype=complex)
-    scaling = np.ones(k)
-    margin = first = uniform = worst = lower = scaled = math.inf
-    scaled_lower: float | None = math.inf if s_min < 1 else None
-    lower_method = "exact (single followers)"
-    floor = 0.0
+    parts = []  # (followers, block result)
     if singles.size:
-        vals = d[singles] * diag[singles]
-        uni, sc = _single_results(vals, eps, s_min)
-        lam_all.append(vals)
-        c_all.append(np.ones(singles.size))
-        kappa_all.append(np.ones(singles.size))
-        margin = float(vals.real.min())
-        first = uniform = worst = lower = float(uni.min())
-        j = int(np.argmin(uni))
-        if eps > 0 and vals[j] != 0:
-            delta[singles] = -eps * np.conj(vals) / np.maximum(np.abs(vals), 1e-300)
-        scaled = float(sc.min())
-        scaling[singles] = np.where(vals.real > 0, s_min, 1.0)
-        if scaled_lower is not None:
-            scaled_lower = scaled if scaled > 0 else None
+        diag = np.asarray(a.diagonal(), dtype=complex)
+        parts.append((singles, _single_block(d[singles] * diag[singles], eps, s_min)))
     for idx in blocks:
-        sub = a[idx][:, idx].toarray()
-        m = d[idx, None] * sub
+        m = d[idx, None] * a[idx][:, idx].toarray()
         r = analyse_block(
             m,
             eps,
@@ -964,22 +966,29 @@ def robust_margin(
             rng=rng,
             certify_scaling=certify_scaling,
         )
-        lam_all.append(r.lam)
-        c_all.append(r.c)
-        kappa_all.append(r.kappa)
-        margin = min(margin, r.margin)
-        first = min(first, r.first_order)
-        uniform = min(uniform, r.uniform)
-        floor = max(floor, r.floor)
-        # each block's worst error is its own: together they attain the least
+        parts.append((idx, r))
+    delta = np.zeros(k, dtype=complex)
+    scaling = np.ones(k)
+    lower, lower_method = math.inf, "exact (single followers)"
+    scaled_lower: float | None = math.inf if s_min < 1 else None
+    for idx, r in parts:
+        # each block's worst error and scaling are its own: together they attain the least
         delta[idx] = r.delta
-        worst = min(worst, r.worst)
+        scaling[idx] = r.scaling
         if r.lower < lower:
             lower, lower_method = r.lower, r.lower_method
-        scaling[idx] = r.scaling
-        scaled = min(scaled, r.scaled)
         if scaled_lower is not None:
             scaled_lower = None if r.scaled_lower is None else min(scaled_lower, r.scaled_lower)
+    results = [r for _, r in parts]
+    lam_all = [r.lam for r in results]
+    c_all = [r.c for r in results]
+    kappa_all = [r.kappa for r in results]
+    margin = min(r.margin for r in results)
+    first = min(r.first_order for r in results)
+    uniform = min(r.uniform for r in results)
+    worst = min(r.worst for r in results)
+    scaled = min(r.scaled for r in results)
+    floor = max(r.floor for r in results)
     lam = np.concatenate(lam_all)
     order = np.argsort(lam.real, kind="stable")
     notes = []
