@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ._validation import as_choice, as_float
+from ._validation import as_choice, as_complex_vector, as_float, as_int
 from .exceptions import InputError
 
 __all__ = ["SafetyFilter", "SafetyStep"]
@@ -148,6 +148,7 @@ class SafetyFilter:
         if self.gamma > 1:
             raise InputError(f"gamma must be in (0, 1], got {self.gamma}")
         self.solver = as_choice(self.solver, "solver", ("osqp", "clarabel"))
+        self.walls_per_robot = as_int(self.walls_per_robot, "walls_per_robot", minimum=1)
         if self.wall_distance is None:
             self.wall_distance = self.safety_distance / 2
         else:
@@ -289,10 +290,20 @@ class SafetyFilter:
         -----
         The pairs come from a k-d tree (O(n log n)); the QP has 2n variables, one row per
         constrained pair or wall cell and 4n speed rows, and is solved only on the steps
-        where the nominal command breaks a barrier.
+        where the nominal command breaks a barrier. Positions and commands must be finite
+        and as many, and dt positive and small enough that a step's reach is finite
+        (InputError otherwise); a solver that fails stops the team with the reason.
         """
-        z = np.asarray(positions, dtype=complex)
-        u0 = limit_speed(np.asarray(nominal, dtype=complex), self.max_speed)
+        z = as_complex_vector(positions, "positions", noun="positions")
+        u0 = as_complex_vector(nominal, "nominal", length=z.size, noun="commands")
+        dt = as_float(dt, "dt", positive=True)
+        reach = 4 * self.max_speed * dt
+        if not math.isfinite(reach) or not math.isfinite(float(np.abs(z).max(initial=0.0)) + reach):
+            raise InputError(
+                f"dt = {dt:g} s is too large: a robot at {self.max_speed:g} m/s would move "
+                f"{self.max_speed * dt:g} m in one step"
+            )
+        u0 = limit_speed(u0, self.max_speed)
         gmat, b, h, barrier = self.constraints(z, dt)
         x0 = np.concatenate([u0.real, u0.imag])
         min_h = float(h.min()) if h.size else math.inf
@@ -373,6 +384,14 @@ def _csc32(mat) -> sp.csc_matrix:
 def _solve_osqp(gmat, b, speed, cap, x0):
     import osqp
 
+    try:
+        return _run_osqp(osqp, gmat, b, speed, cap, x0)
+    except Exception as err:  # the solver's own failure: the step stops with it
+        return None, f"the safety QP solver OSQP failed ({type(err).__name__}: {err})"
+
+
+def _run_osqp(osqp, gmat, b, speed, cap, x0):
+
     size = x0.size
     amat = _csc32(sp.vstack([gmat, speed]))
     lo = np.concatenate([b, np.full(speed.shape[0], -cap)])
@@ -400,6 +419,14 @@ def _solve_osqp(gmat, b, speed, cap, x0):
 
 def _solve_clarabel(gmat, b, speed, cap, x0):
     import clarabel
+
+    try:
+        return _run_clarabel(clarabel, gmat, b, speed, cap, x0)
+    except Exception as err:  # the solver's own failure: the step stops with it
+        return None, f"the safety QP solver Clarabel failed ({type(err).__name__}: {err})"
+
+
+def _run_clarabel(clarabel, gmat, b, speed, cap, x0):
 
     size = x0.size
     # clarabel: A x + s = b, s in the nonnegative cone  <=>  A x <= b

@@ -281,6 +281,51 @@ def test_bad_filter_settings_are_refused():
         SafetyFilter(0.5, max_speed=1.0, solver="gurobi")
 
 
+@pytest.mark.parametrize(
+    ("positions", "nominal", "dt", "match"),
+    [
+        ([0, 1, 2j], [1, np.nan, 0], 0.1, r"nominal: entry 1 .* not finite"),
+        ([0, 1, 2j], [1, 0], 0.1, r"nominal: expected 3 commands"),
+        ([0, np.nan, 2j], [0, 0, 0], 0.1, r"positions: entry 1 .* not finite"),
+        ([0, 1, 2j], [0, 0, 0], 0.0, r"dt must be a positive number"),
+        ([0, 1, 2j], [0, 0, 0], -0.1, r"dt must be a positive number"),
+        ([0, 1, 2j], [0, 0, 0], math.nan, r"dt must be a finite number"),
+        ([0, 1, 2j], [0, 0, 0], 1e308, r"dt = 1e\+308 s is too large"),
+        ([0, 1, 2j], [0, 0, 0], "0.1", r"dt must be a number"),
+    ],
+)
+def test_bad_data_is_refused_not_passed_as_inactive(positions, nominal, dt, match):
+    # NaN commands came back unchanged as "inactive", a short command list was
+    # returned short, dt = 0 or NaN gave the nominal command, and dt = 1e308 made the
+    # QP solver raise its own error
+    fil = SafetyFilter(0.5, max_speed=1.0)
+    with pytest.raises(InputError, match=match):
+        fil.filter(np.array(positions, dtype=complex), np.array(nominal, dtype=complex), dt=dt)
+
+
+@pytest.mark.parametrize("count", [-3, 0, "x", 2.5, True])
+def test_walls_per_robot_must_be_a_positive_count(count):
+    with pytest.raises(InputError, match="walls_per_robot"):
+        SafetyFilter(0.5, max_speed=1.0, walls_per_robot=count)
+
+
+@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+def test_a_solver_that_fails_stops_the_team_with_its_reason(solver, monkeypatch):
+    from lapform import safety
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("factorisation failed")
+
+    monkeypatch.setattr(safety, "_run_osqp", broken)
+    monkeypatch.setattr(safety, "_run_clarabel", broken)
+    fil = SafetyFilter(0.5, max_speed=1.0, solver=solver)
+    p = np.array([0.0, 0.8])
+    u, info = fil.filter(p, np.array([1.0, -1.0]), dt=0.1)
+    assert info.status == "stopped"
+    np.testing.assert_array_equal(u, np.zeros(2))
+    assert "failed (RuntimeError: factorisation failed)" in info.message
+
+
 # --------------------------------------------------------------------------- property
 
 
