@@ -555,6 +555,24 @@ def _cmd_certify(args) -> int:
     return _finish(analysis, args, extra)
 
 
+def _cmd_recheck(args) -> int:
+    path = Path(args.certificate)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a certificate (not UTF-8 text)") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
+    from ._certify import recheck
+
+    try:
+        result = recheck(text)
+    except InputError as err:
+        raise InputError(f"{path}: {err}") from None
+    print(result.summary())
+    return EXIT_OK if result.ok else EXIT_FAILED
+
+
 def _cmd_simulate(args) -> int:
     out = _check_output(args.output, folder=True)
     scenario = _load(args, args.scenario)
@@ -876,6 +894,16 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--output", help="write the certificate as JSON to this file")
     _region_options(f)
     _workers_option(f)
+
+    r = add(
+        "recheck",
+        _cmd_recheck,
+        "prove a certificate's claims again from its JSON",
+        "Re-prove every claim of an exact certificate (lapform certify --exact -o FILE) "
+        "from its own data, in rational arithmetic: exit 0 when every claim holds, 1 when "
+        "one fails or the certificate was altered, 2 when the file is not a certificate.",
+    )
+    r.add_argument("certificate", help="the certificate's JSON file")
 
     m = add(
         "simulate",

@@ -339,6 +339,21 @@ def test_certify_exact_proves_the_sampled_and_delayed_loop(square, tmp_path):
     data = json.loads(out.read_text())
     assert data["exact"]["sampled"]["period"] == "1/2" and data["exact"]["delay"]["tau"] == "1/2"
     assert lapform.recheck(out.read_text()).ok
+    # the command: every claim proven again (0), an altered claim (1), not a certificate (2)
+    r = run("recheck", str(out))
+    assert r.returncode == 0 and "every claim PROVEN again" in r.stdout, r.stdout + r.stderr
+    data["exact"]["sampled"]["period"] = "3/2"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    r = run("recheck", str(bad))
+    assert r.returncode == 1 and "FAILED" in r.stdout and "digest mismatch" in r.stdout
+    for name, content in (("text.json", "not json"), ("binary.json", b"\xff\xfe\x00")):
+        junk = tmp_path / name
+        junk.write_bytes(content if isinstance(content, bytes) else content.encode())
+        r = run("recheck", str(junk))
+        assert r.returncode == 2 and name in r.stderr and "Traceback" not in r.stderr
+    r = run("recheck", str(tmp_path / "missing.json"))
+    assert r.returncode == 2 and "cannot read it" in r.stderr
 
 
 def test_certify_exact_fails_beyond_the_sample_period(square):
