@@ -175,6 +175,18 @@ class SafetyFilter:
 
     # ------------------------------------------------------------------ constraints
 
+    def _checked(self, positions, dt) -> tuple[np.ndarray, float]:
+        """Finite positions as a complex vector and a positive dt whose step is finite."""
+        z = as_complex_vector(positions, "positions", noun="positions")
+        dt = as_float(dt, "dt", positive=True)
+        reach = 4 * self.max_speed * dt
+        if not math.isfinite(reach) or not math.isfinite(float(np.abs(z).max(initial=0.0)) + reach):
+            raise InputError(
+                f"dt = {dt:g} s is too large: a robot at {self.max_speed:g} m/s would move "
+                f"{self.max_speed * dt:g} m in one step"
+            )
+        return z, dt
+
     def radius(self, dt: float) -> float:
         """The sensing radius used at sample period dt."""
         reach = self.safety_distance + 2 * self.max_speed * dt
@@ -192,7 +204,7 @@ class SafetyFilter:
         """Index pairs (i < j) closer than the sensing radius, shape (m, 2)."""
         from scipy.spatial import cKDTree
 
-        z = np.asarray(positions, dtype=complex)
+        z, dt = self._checked(positions, dt)
         tree = cKDTree(np.column_stack([z.real, z.imag]))
         return tree.query_pairs(self.radius(dt), output_type="ndarray").reshape(-1, 2)
 
@@ -214,7 +226,7 @@ class SafetyFilter:
         Returns ``(G, b, h, barrier)``: G sparse (m, 2n), b (m,), the barriers h (m,) and
         ``barrier(q)``, the same m barriers evaluated at other positions q.
         """
-        z = np.asarray(positions, dtype=complex)
+        z, dt = self._checked(positions, dt)
         n = z.size
         pr = self.pairs(z, dt)
         i, j = pr[:, 0], pr[:, 1]
@@ -294,15 +306,8 @@ class SafetyFilter:
         and as many, and dt positive and small enough that a step's reach is finite
         (InputError otherwise); a solver that fails stops the team with the reason.
         """
-        z = as_complex_vector(positions, "positions", noun="positions")
+        z, dt = self._checked(positions, dt)
         u0 = as_complex_vector(nominal, "nominal", length=z.size, noun="commands")
-        dt = as_float(dt, "dt", positive=True)
-        reach = 4 * self.max_speed * dt
-        if not math.isfinite(reach) or not math.isfinite(float(np.abs(z).max(initial=0.0)) + reach):
-            raise InputError(
-                f"dt = {dt:g} s is too large: a robot at {self.max_speed:g} m/s would move "
-                f"{self.max_speed * dt:g} m in one step"
-            )
         u0 = limit_speed(u0, self.max_speed)
         gmat, b, h, barrier = self.constraints(z, dt)
         x0 = np.concatenate([u0.real, u0.imag])

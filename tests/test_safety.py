@@ -303,6 +303,14 @@ def test_bad_data_is_refused_not_passed_as_inactive(positions, nominal, dt, matc
         fil.filter(np.array(positions, dtype=complex), np.array(nominal, dtype=complex), dt=dt)
 
 
+def test_the_barrier_rows_check_their_inputs_too():
+    fil = SafetyFilter(0.5, max_speed=1.0)
+    with pytest.raises(InputError, match="positions: entry 0"):
+        fil.pairs(np.array([np.inf, 1.0]), dt=0.1)
+    with pytest.raises(InputError, match="dt must be a positive number"):
+        fil.constraints(np.array([0.0, 1.0]), dt=-1.0)
+
+
 @pytest.mark.parametrize("count", [-3, 0, "x", 2.5, True])
 def test_walls_per_robot_must_be_a_positive_count(count):
     with pytest.raises(InputError, match="walls_per_robot"):
