@@ -363,14 +363,33 @@ def _set(data: dict, path: tuple, value) -> dict:
     return out
 
 
-def _refused(certificate, match: str, seconds: float = 0.5) -> lapform.InputError:
-    """recheck raises InputError matching ``match``, and does so quickly."""
-    import time
+#: The exact arithmetic a recheck runs after reading: a refusal must come before any.
+_ELIMINATIONS = (
+    "least_norm_weights",
+    "row_residuals",
+    "follower_block",
+    "solve_shape",
+    "embed",
+    "positive_definite",
+    "eigen_enclosures",
+    "delay_lower_bound",
+)
 
-    t0 = time.perf_counter()
-    with pytest.raises(lapform.InputError, match=match) as err:
-        recheck(certificate)
-    assert time.perf_counter() - t0 < seconds
+
+def _refused(certificate, match: str) -> lapform.InputError:
+    """recheck raises InputError matching ``match`` while reading, before any exact
+    arithmetic (which would raise here): the caps bound the work, whatever the machine's
+    speed."""
+    from unittest import mock
+
+    from lapform import _exact
+
+    def ran(*args, **kwargs):
+        raise AssertionError("the certificate was refused only after exact arithmetic ran")
+
+    with mock.patch.multiple(_exact, **{name: ran for name in _ELIMINATIONS}):
+        with pytest.raises(lapform.InputError, match=match) as err:
+            recheck(certificate)
     assert str(err.value).startswith("certificate: ")
     assert isinstance(err.value, ValueError)
     return err.value
