@@ -958,19 +958,39 @@ class Controller:
     def load(cls, folder, *, grid_map=None) -> Controller:
         """Read a folder written by :meth:`save` (or ``lapform deploy``)."""
         folder = Path(folder)
+        if not folder.is_dir():
+            what = "no such folder" if not folder.exists() else "not a folder"
+            raise InputError(f"{folder}: {what} (Controller.load reads what lapform deploy writes)")
         try:
-            team = json.loads((folder / "team.json").read_text(encoding="utf-8"))
+            team = _read_json(folder / "team.json")
             names = team.pop("robots")
-            team["agents"] = [
-                json.loads((folder / name).read_text(encoding="utf-8")) for name in names
-            ]
-        except FileNotFoundError as err:
-            raise InputError(
-                f"{err.filename}: no such file (a folder from lapform deploy?)"
-            ) from None
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
+            if not isinstance(names, list):
+                raise TypeError("'robots' must be a list of file names")
+            for i, name in enumerate(names):
+                # only files of this folder: an entry like "../other/robot_0.json" is refused
+                if not isinstance(name, str) or name in ("", ".", "..") or Path(name).name != name:
+                    raise InputError(
+                        f"{folder / 'team.json'}: robots[{i}] = {name!r} is not the name of a "
+                        "file in this folder"
+                    )
+            team["agents"] = [_read_json(folder / name) for name in names]
+        except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as err:
             raise InputError(f"{folder}: not a controller folder ({err})") from None
         return cls.from_dict(team, grid_map=grid_map)
+
+
+def _read_json(path: Path):
+    """A JSON file's content; InputError naming the file when it cannot be read."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file (a folder from lapform deploy?)") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a controller file (not UTF-8 text)") from None
+    except json.JSONDecodeError as err:
+        raise InputError(f"{path}: not valid JSON ({err})") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
 
 
 def _write_json(path: Path, data) -> Path:

@@ -261,6 +261,36 @@ def test_save_and_load_give_the_same_commands(paper, name, tmp_path):
     )
 
 
+def test_load_reads_only_its_own_folder_and_names_what_is_wrong(paper, tmp_path):
+    ctl, _, _ = build("plain", paper)
+    folder = tmp_path / "team"
+    ctl.save(folder)
+    other = tmp_path / "other"
+    ctl.save(other)
+    team = json.loads((folder / "team.json").read_text())
+    cases = {
+        "outside": ("../other/robot_0.json", r"robots\[0\] = '\.\./other/robot_0\.json' is not"),
+        "absolute": (str(other / "robot_0.json"), r"robots\[0\] = .* is not the name of a file"),
+        "parent": ("..", r"robots\[0\] = '\.\.' is not"),
+        "number": (3, r"robots\[0\] = 3 is not"),
+    }
+    for entry, match in cases.values():
+        edited = dict(team, robots=[entry, *team["robots"][1:]])
+        (folder / "team.json").write_text(json.dumps(edited))
+        with pytest.raises(InputError, match=match):
+            Controller.load(folder)
+    (folder / "team.json").write_bytes(b"\xff\xfe binary")
+    with pytest.raises(InputError, match=r"team\.json: not a controller file \(not UTF-8"):
+        Controller.load(folder)
+    (folder / "team.json").write_text("{not json")
+    with pytest.raises(InputError, match=r"team\.json: not valid JSON"):
+        Controller.load(folder)
+    with pytest.raises(InputError, match="not a folder"):
+        Controller.load(folder / "robot_0.json")
+    with pytest.raises(InputError, match="no such folder"):
+        Controller.load(tmp_path / "missing")
+
+
 def walled_controller(system):
     """A controller whose safety filter has non-default settings and walls."""
     gm = lapform.GridMap.from_shapes(40, 30, rectangles=[(30, 0, 40, 30)], resolution=0.5)
@@ -366,12 +396,12 @@ def test_malformed_folder_is_refused(paper, tmp_path):
     with pytest.raises(InputError, match="lapform-controller/1"):
         Controller.load(folder)
     robot.write_text("{not json")
-    with pytest.raises(InputError, match="not a controller folder"):
+    with pytest.raises(InputError, match=r"robot_2\.json: not valid JSON"):
         Controller.load(folder)
     robot.unlink()
     with pytest.raises(InputError, match=r"robot_2\.json"):
         Controller.load(folder)
-    with pytest.raises(InputError, match=r"team\.json"):
+    with pytest.raises(InputError, match=r"elsewhere: no such folder"):
         Controller.load(tmp_path / "elsewhere")
 
 
