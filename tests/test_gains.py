@@ -1026,6 +1026,10 @@ class _UphillObjective:
             self.at.append(self.evals)
         return self.value_and_gradient(x)
 
+    def changed(self, x):
+        """As Objective: the objective never updates itself."""
+        return False
+
 
 class _BowlObjective(_UphillObjective):
     """f = 1 + Σ w_i (x_i − 1)², w from 1 to 10⁴, with its true gradient."""

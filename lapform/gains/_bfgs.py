@@ -405,7 +405,6 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
     n = x.size
     hinv = np.eye(n)
     adaptive = f.adaptive_steps and f.k >= ADAPTIVE_MIN_FOLLOWERS
-    changed = getattr(f, "changed", None)  # objectives that update themselves as they go
     last_t = None  # the step last accepted since the inverse Hessian was reset
     kicks = 0
     rng = np.random.default_rng(KICK_SEED)
@@ -454,7 +453,7 @@ def bfgs(f: Objective, x: np.ndarray, max_evals: int, pool=None, ahead: int = 0)
         x, fx, gx = xn, fn, gn
         if fx <= best_f:
             best_x, best_f = x, fx
-        if changed is not None and changed(x):
+        if f.changed(x):
             # another objective from here on: its value at x, and a fresh model
             fx, gx = f(x)
             best_x, best_f = x, fx
@@ -665,8 +664,7 @@ def _stages(f: Objective, a, x, temperatures, evals_each, pool=None, ahead=0, sh
             cap = evals_each
         else:
             cap = max(4, int((total - f.evals) * shares[j] / sum(shares[j:])))
-        if hasattr(f, "refresh"):
-            f.refresh(x)
+        f.refresh(x)
         d = f.d_of(x)
         scale = float(np.median(np.abs(np.linalg.eigvals(d[:, None] * a)))) or 1.0
         f.tau = rel * scale
@@ -785,6 +783,26 @@ REFRESH_EVERY = 10
 REFRESH_COST = 1 + REFRESH_MODES * REFRESH_ITERATIONS + 2 * REFRESH_DRAWS
 
 
+def _short_worst_scaling(m: np.ndarray, s_min: float, seed: int, known) -> np.ndarray | None:
+    """The worst saturation scaling a short search (REFRESH_COST eigen-decompositions)
+    finds for the loop ``m``, when it is worth adding to the objective: None where the
+    search finds only the uniform s_min or one of ``known``. Raises LinAlgError where an
+    eigenproblem fails."""
+    from ._robust import worst_scaling
+
+    _, s = worst_scaling(
+        m,
+        s_min,
+        modes=REFRESH_MODES,
+        iterations=REFRESH_ITERATIONS,
+        draws=REFRESH_DRAWS,
+        rng=np.random.default_rng([KICK_SEED, seed]),
+    )
+    if s is None or np.all(s == s_min) or any(np.array_equal(s, t) for t in known):
+        return None
+    return s
+
+
 def initial_scalings(a, points: dict, values: dict, s_min: float) -> list:
     """The worst saturation scalings of the stable constructive candidates, for every
     screening to start from (the newest MAX_SCALINGS distinct ones, in candidate order).
@@ -796,26 +814,16 @@ def initial_scalings(a, points: dict, values: dict, s_min: float) -> list:
     """
     if s_min >= 1:
         return []
-    from ._robust import worst_scaling
-
     found: list = []
     for j, (name, d) in enumerate(points.items()):
         if not values.get(name, -math.inf) > 0:
             continue
         try:
-            _, s = worst_scaling(
-                d[:, None] * a,
-                s_min,
-                modes=REFRESH_MODES,
-                iterations=REFRESH_ITERATIONS,
-                draws=REFRESH_DRAWS,
-                rng=np.random.default_rng([KICK_SEED, j]),
-            )
+            s = _short_worst_scaling(d[:, None] * a, s_min, j, found)
         except np.linalg.LinAlgError:
             continue
-        if s is None or np.all(s == s_min) or any(np.array_equal(s, t) for t in found):
-            continue
-        found.append(s)
+        if s is not None:
+            found.append(s)
     return found[-MAX_SCALINGS:]
 
 
@@ -873,25 +881,15 @@ class RobustObjective(Objective):
         again under the new objective (one more evaluation each, counted)."""
         if self.s_min >= 1:
             return False
-        from ._robust import worst_scaling
-
         if self.evals + REFRESH_COST + 2 * (1 + MAX_SCALINGS) >= self.max_evals:
             return False
-        d = self.d_of(x)
-        m = d[:, None] * self.a
+        m = self.d_of(x)[:, None] * self.a
         try:
-            _, s = worst_scaling(
-                m,
-                self.s_min,
-                modes=REFRESH_MODES,
-                iterations=REFRESH_ITERATIONS,
-                draws=REFRESH_DRAWS,
-                rng=np.random.default_rng([KICK_SEED, self.steps]),
-            )
+            s = _short_worst_scaling(m, self.s_min, self.steps, self.scalings)
         except np.linalg.LinAlgError:
             return False
         self.evals += REFRESH_COST
-        if s is None or np.all(s == self.s_min) or any(np.array_equal(s, t) for t in self.scalings):
+        if s is None:
             return False
         self.scalings = [*self.scalings, s][-MAX_SCALINGS:]
         self.best_value = self._revalue(self.best_d)
