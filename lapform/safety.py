@@ -202,9 +202,11 @@ class SafetyFilter:
 
     def pairs(self, positions, dt: float) -> np.ndarray:
         """Index pairs (i < j) closer than the sensing radius, shape (m, 2)."""
+        return self._pairs(*self._checked(positions, dt))
+
+    def _pairs(self, z: np.ndarray, dt: float) -> np.ndarray:
         from scipy.spatial import cKDTree
 
-        z, dt = self._checked(positions, dt)
         tree = cKDTree(np.column_stack([z.real, z.imag]))
         return tree.query_pairs(self.radius(dt), output_type="ndarray").reshape(-1, 2)
 
@@ -226,9 +228,12 @@ class SafetyFilter:
         Returns ``(G, b, h, barrier)``: G sparse (m, 2n), b (m,), the barriers h (m,) and
         ``barrier(q)``, the same m barriers evaluated at other positions q.
         """
-        z, dt = self._checked(positions, dt)
+        return self._constraints(*self._checked(positions, dt))
+
+    def _constraints(self, z: np.ndarray, dt: float):
+        """:meth:`constraints` of checked positions and dt."""
         n = z.size
-        pr = self.pairs(z, dt)
+        pr = self._pairs(z, dt)
         i, j = pr[:, 0], pr[:, 1]
         robot, obst, dist = self._wall_points(z, dt)
         ds2 = self.safety_distance**2
@@ -309,7 +314,7 @@ class SafetyFilter:
         z, dt = self._checked(positions, dt)
         u0 = as_complex_vector(nominal, "nominal", length=z.size, noun="commands")
         u0 = limit_speed(u0, self.max_speed)
-        gmat, b, h, barrier = self.constraints(z, dt)
+        gmat, b, h, barrier = self._constraints(z, dt)
         x0 = np.concatenate([u0.real, u0.imag])
         min_h = float(h.min()) if h.size else math.inf
         if h.size == 0 or np.all(gmat @ x0 >= b):

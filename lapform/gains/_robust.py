@@ -622,11 +622,10 @@ def riccati_data(m: np.ndarray, eps: float, lam=None, x=None, p=None, *, upper=N
     """A margin γ for every (I + Δ)M, |δ_i| <= ε, from the bounded-real Riccati equation.
 
     For a diagonal similarity S (which commutes with Δ, so (I + Δ)S⁻¹MS has the spectrum
-    of (I + Δ)M), the largest γ₀ at which the Riccati equation of S⁻¹MS has a positive
-    definite stabilising solution P is found by bisection; P is then checked exactly as
-    the Lyapunov bound's matrix is (:func:`_young_gamma`, t = 1). γ₀ runs down
-    ``RICCATI_LEVELS`` (fractions of ``upper``, the least margin found, or of the margin)
-    and stops at the first level met. Without S this is the
+    of (I + Δ)M), γ₀ runs down ``RICCATI_LEVELS`` (fractions of ``upper``, the least
+    margin found, or of the margin) to the first level at which the Riccati equation of
+    S⁻¹MS has a positive definite stabilising solution P; P is then checked exactly as
+    the Lyapunov bound's matrix is (:func:`_young_gamma`, t = 1). Without S this is the
     complex stability radius of M under multiplicative perturbations, the best any single
     quadratic Lyapunov function proves through Young's inequality; the scalings from the
     leftmost modes (tried first) bring it towards the structured (diagonal) case.
