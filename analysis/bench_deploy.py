@@ -269,7 +269,7 @@ def osqp_alone(filt, z, u0, g, b, h, barrier) -> str:
         x, why = safety._solve_osqp(*filt._qp(g, b, z.size), x0)
         if x is None:
             return f"OSQP alone: not solved ({why}); the filter's time includes Clarabel"
-        bad = filt._unsafe(z, x[: z.size] + 1j * x[z.size :], DT, h, barrier)
+        bad = filt._unsafe(z, x[: z.size] + 1j * x[z.size :], DT, h, barrier, filt.gamma_at(DT))
     except (AttributeError, TypeError) as err:
         return f"OSQP alone: not checked (lapform's private QP helpers changed: {err})"
     if bad:

@@ -39,6 +39,7 @@ _SOURCES = {
         "sampled_limits",
     ),
     "formation": ("Formation", "SimilarityFit", "as_formation"),
+    "robot": ("Robot", "load_robot"),
     "gains": (
         "DeploymentLimits",
         "GainDesign",

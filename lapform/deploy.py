@@ -61,6 +61,18 @@ GOVERNOR_RECOVERY = 1.0
 GOVERNOR_HEADROOM = 0.05
 #: The leaders' default tracking gain (1/s), below 0.5/dt.
 DEFAULT_LEADER_GAIN = 5.0
+#: The governor "holds" the reference while g is below this; a hold of
+#: :data:`EVENT_TIME` seconds is an event.
+GOVERNOR_HOLD = 0.5
+#: A "stall": g below this for :data:`STALL_TIME` seconds (the reference all but frozen).
+STALL_LEVEL = 0.05
+#: Seconds of a stall before the controller resolves it.
+STALL_TIME = 2.0
+#: Seconds a governor hold or a saturation streak lasts before it is an event.
+EVENT_TIME = 1.0
+#: ``saturation="auto"`` looks for a per-robot scaling certificate up to this many
+#: followers (a diagonal Lyapunov SDP); larger teams scale as a team.
+AUTO_SATURATION_MAX = 30
 
 
 def _down(value: float, digits: int = 4) -> str:
@@ -193,6 +205,51 @@ def _closest_pair(z: np.ndarray) -> tuple[float, int, int]:
     d, idx = tree.query(np.column_stack([z.real, z.imag]), k=2)
     i = int(np.argmin(d[:, 1]))
     return float(d[i, 1]), i, int(idx[i, 1])
+
+
+#: Largest run :meth:`Controller.run` records (bytes of its arrays).
+MAX_RUN_BYTES = 4 * 2**30
+
+
+def _check_run_size(steps: int, n: int, dt: float, duration: float) -> None:
+    """Refuse a run whose record would not fit in memory, before allocating it."""
+    need = steps * n * 16 * 4.5
+    if need > MAX_RUN_BYTES:
+        from ._validation import _format_bytes
+
+        top = MAX_RUN_BYTES / (n * 16 * 4.5) * dt
+        raise InputError(
+            f"duration = {duration:g} s is {steps:.3g} steps of {dt:g} s for {n} robots: its "
+            f"record would take {_format_bytes(need)}; run at most {top:.4g} s at a time"
+        )
+
+
+def _as_robot(robot):
+    from .robot import Robot
+
+    if isinstance(robot, Robot):
+        return robot
+    if isinstance(robot, dict):
+        return Robot.from_dict(robot)
+    raise InputError(
+        f"robot must be a lapform.Robot (or a table of its limits), got {type(robot).__name__}"
+    )
+
+
+_CERTIFICATES: dict = {}
+
+
+def _scaling_certificate(system, s_min: float):
+    """The diagonal Lyapunov margin of D_f L_ff under per-robot scalings (cached)."""
+    from .gains._robust import diagonal_lyapunov_bound
+
+    lff = system.blocks()["L_ff"]
+    lff = lff.toarray() if sp.issparse(lff) else np.asarray(lff)
+    m = np.asarray(system.d, dtype=complex)[system.followers][:, None] * lff
+    key = (m.shape, m.tobytes(), s_min)
+    if key not in _CERTIFICATES:
+        _CERTIFICATES[key] = diagonal_lyapunov_bound(m, s_min)
+    return _CERTIFICATES[key]
 
 
 # --------------------------------------------------------------------------- one robot
@@ -334,10 +391,21 @@ class Controller:
     ----------
     system : FormationSystem, Scenario or scenario name/path
         The closed loop (a scenario is designed first with :func:`~lapform.design`).
+    robot : Robot, optional
+        The robots (:class:`~lapform.Robot`): its sample period, point speed,
+        kinematics, acceleration limit, delay, safety distance and arena set ``dt``,
+        ``max_speed``, ``unicycle`` and the safety filter, unless given; a given value
+        the robot cannot do is refused, naming the limit. Commands then respect the
+        point's acceleration limit, and with a delay the law and the filter act on the
+        positions predicted for when the command takes effect (the commands already
+        sent but not yet acting are known).
     dt : float
-        Sample period (s); refused at or above the largest stable one.
+        Sample period (s); refused at or above the largest stable one. Required
+        without ``robot``.
     max_speed : float, optional
-        Speed limit of every robot (m/s): commands are scaled to it, direction kept.
+        Speed limit of every controlled point (m/s): commands are scaled to it,
+        direction kept. With unicycles it may not exceed the wheels' ``max_speed`` nor
+        l·``max_turn_rate``.
     leader_velocity : complex, pair, callable or (times, values)
         The leaders' reference velocity V, as in :func:`~lapform.simulate`; a callable
         or schedule is evaluated at the governed reference time.
@@ -357,18 +425,24 @@ class Controller:
         most loaded follower's ratio |u_f| / (0.95·v_max) and restored smoothly, so it
         settles with every follower just below the limit (for a reference faster than
         the robots, at about 0.95·v_max / |V|).
-    saturation : {"robot", "team"}
+    saturation : {"auto", "robot", "team"}
         How commands meet ``max_speed``. ``"robot"``: each robot scales its own command
         (direction kept), and the governor slows the leaders by the most saturated
         follower's factor. ``"team"``: every command and the leaders' reference are
         scaled by one factor, so the team runs the nominal law in slower time and keeps
         its shape exactly (what a high-gain, rotating design such as the paper's D2
-        needs: per-robot saturation can destabilise it).
+        needs: per-robot saturation can destabilise it). ``"auto"`` (default): per-robot
+        when a diagonal Lyapunov matrix proves D_f L_ff stable under every constant
+        per-robot scaling in [0.1, 1] (teams of up to 30 followers), else team;
+        ``saturation_reason`` says which and why. A governor stall (g below 0.05 for
+        2 s) switches a per-robot team to team scaling, as an event.
     unicycle : Unicycle, optional
         Drive unicycles through their look-ahead points.
-    safety : SafetyFilter or float, optional
-        An inter-robot safety filter, or its safety distance d_s (m) (needs ``max_speed``;
-        with unicycles the look-ahead points keep d_s + 2l, so the bodies keep d_s).
+    safety : SafetyFilter, float or False, optional
+        An inter-robot safety filter, or its safety distance d_s (m) between robot
+        centres (needs ``max_speed``; unicycles' centres are constrained through their
+        headings). With ``robot`` the default is the robot's filter (its safety
+        distance, arena walls and acceleration); ``False`` switches it off.
     grid_map : GridMap, optional
         Walls for a filter built from a distance.
 
@@ -382,7 +456,15 @@ class Controller:
         The velocity estimates γ (leaders: their last reference velocity).
     last : dict
         What the last step did: ``governor``, ``saturated`` (robots), ``safety``
-        (:class:`~lapform.safety.SafetyStep` or None), ``nominal`` commands.
+        (:class:`~lapform.safety.SafetyStep` or None), ``nominal`` commands, ``points``
+        (the controlled points the law used), ``commands`` (the point velocities sent)
+        and ``events`` (those of this step).
+    events : list of (float, str, str)
+        (time, kind, message) of every governor hold, stall, saturation streak and
+        filter stop since the last reset; kinds ``"governor"``, ``"stall"``,
+        ``"saturation"``, ``"safety"``.
+    saturation_reason : str
+        Why ``saturation`` is what it is.
 
     Examples
     --------
@@ -402,13 +484,14 @@ class Controller:
         self,
         system,
         *,
-        dt: float,
+        robot=None,
+        dt: float | None = None,
         max_speed: float | None = None,
         leader_velocity=0j,
         leader_path=None,
         leader_gain: float | None = None,
         governor: bool = True,
-        saturation: str = "robot",
+        saturation: str = "auto",
         unicycle: Unicycle | None = None,
         safety=None,
         grid_map=None,
@@ -420,6 +503,8 @@ class Controller:
         if not isinstance(system, FormationSystem):
             system = build(system)
         self.system = system
+        self.robot = None if robot is None else _as_robot(robot)
+        dt, max_speed, unicycle = self._from_robot(dt, max_speed, unicycle)
         self.dt = as_float(dt, "dt", positive=True)
         self.max_speed = (
             None if max_speed is None else as_float(max_speed, "max_speed", positive=True)
@@ -435,18 +520,117 @@ class Controller:
         if unicycle is not None and not isinstance(unicycle, Unicycle):
             raise InputError("unicycle must be a lapform.Unicycle(lookahead, ...)")
         self.unicycle = unicycle
+        self._check_unicycle_speed()
         self.governor = as_bool(governor, "governor")
-        self.saturation = as_choice(saturation, "saturation", ("robot", "team"))
+        saturation = as_choice(saturation, "saturation", ("auto", "robot", "team"))
         self.limits = sampled_limits(system)
         self._check_dt()
+        self.saturation, self.saturation_reason = self._saturation(saturation)
         self._v_of, breaks = _schedule(leader_velocity, "leader_velocity", pair=True)
         self._v_constant = breaks is not None and len(breaks) == 0
         if leader_path is not None and not callable(leader_path):
             raise InputError("leader_path must be a callable σ -> the leaders' two positions")
         self._path = leader_path
+        self.max_acceleration = None if self.robot is None else self.robot.acceleration
+        self.delay = 0.0 if self.robot is None else self.robot.delay
+        # weights of the pending commands u[k-1], u[k-2], ... in the motion still to come
+        # before a new command acts: clip(τ − (i − 1)·dt, 0, dt)
+        count = math.ceil(self.delay / self.dt - 1e-9)
+        self._pending_weights = np.clip(self.delay - self.dt * np.arange(count), 0.0, self.dt)
         self.safety = self._safety(safety, grid_map)
         self._build()
         self.reset()
+
+    def _from_robot(self, dt, max_speed, unicycle):
+        """dt, max_speed and unicycle from the robot where not given; contradictions
+        refused, naming the limit."""
+        robot = self.robot
+        if robot is None:
+            if dt is None:
+                raise InputError(
+                    "dt is required: give the sample period, or robot=lapform.Robot(...)"
+                )
+            return dt, max_speed, unicycle
+        if dt is None:
+            dt = robot.sample_period
+        elif as_float(dt, "dt", positive=True) != robot.sample_period:
+            raise InputError(
+                f"dt = {dt:g} s contradicts the robot's sample_period = {robot.sample_period:g} "
+                "s; leave dt out (the robot sets it) or change the robot"
+            )
+        speed, why = robot.speed, robot.point_speed_limit[1]
+        if max_speed is None:
+            max_speed = speed
+        elif as_float(max_speed, "max_speed", positive=True) > speed * (1 + 1e-12):
+            raise InputError(
+                f"max_speed = {max_speed:g} m/s is more than the robot's point can do: "
+                f"{why if robot.point_speed is None else 'its point_speed'} allows at most "
+                f"{_down(speed)} m/s; set max_speed <= {_down(speed)} or leave it out"
+            )
+        if robot.kinematics == "unicycle":
+            if unicycle is None:
+                unicycle = Unicycle(
+                    robot.lookahead, max_speed=robot.max_speed, max_turn_rate=robot.max_turn_rate
+                )
+        elif unicycle is not None:
+            raise InputError(
+                "unicycle= was given but the robot's kinematics is 'point'; declare "
+                "kinematics = 'unicycle' with its lookahead in the robot instead"
+            )
+        return dt, max_speed, unicycle
+
+    def _check_unicycle_speed(self) -> None:
+        """A point speed the wheels or the turn rate cannot give is refused."""
+        uni, vmax = self.unicycle, self.max_speed
+        if uni is None or vmax is None:
+            return
+        caps = []
+        if uni.max_speed is not None:
+            caps.append((uni.max_speed, f"the unicycle's max_speed = {uni.max_speed:g} m/s"))
+        if uni.max_turn_rate is not None:
+            caps.append(
+                (
+                    uni.lookahead * uni.max_turn_rate,
+                    f"lookahead·max_turn_rate = {uni.lookahead:g} m x {uni.max_turn_rate:g} rad/s "
+                    "(a sideways point speed s needs ω = s / l)",
+                )
+            )
+        if caps:
+            cap, why = min(caps)
+            if vmax > cap * (1 + 1e-12):
+                raise InputError(
+                    f"max_speed = {vmax:g} m/s is more than a unicycle's point can do: {why} "
+                    f"allows at most {_down(cap)} m/s (a faster command is clipped and voids "
+                    f"the speed and safety guarantees); set max_speed <= {_down(cap)}"
+                )
+
+    def _saturation(self, choice: str) -> tuple[str, str]:
+        """The saturation mode and why."""
+        if choice != "auto":
+            return choice, f"saturation={choice!r} as given"
+        if self.max_speed is None:
+            return "robot", "no speed limit: nothing saturates"
+        nf = int(self.system.followers.size)
+        if nf > AUTO_SATURATION_MAX:
+            return "team", (
+                f"team scaling: {nf} followers is more than the {AUTO_SATURATION_MAX} a per-"
+                "robot scaling certificate is sought for; team scaling runs the nominal loop "
+                "in slower time, which is stable whenever the design is"
+            )
+        from .gains._robust import DEFAULT_MIN_SCALING
+
+        bound = _scaling_certificate(self.system, DEFAULT_MIN_SCALING)
+        if bound is not None and bound > 0:
+            return "robot", (
+                f"per-robot scaling: a diagonal Lyapunov matrix proves every constant "
+                f"per-robot scaling in [{DEFAULT_MIN_SCALING:g}, 1] keeps D_f L_ff stable "
+                f"(margin >= {bound:.3g})"
+            )
+        return "team", (
+            f"team scaling: no diagonal Lyapunov matrix proves per-robot scalings in "
+            f"[{DEFAULT_MIN_SCALING:g}, 1] stable for this design, so every command and the "
+            "leaders' reference are scaled by one factor (the nominal loop in slower time)"
+        )
 
     # -- construction
 
@@ -468,15 +652,37 @@ class Controller:
     def _safety(self, safety, grid_map):
         from .safety import SafetyFilter
 
-        if safety is None:
+        robot = self.robot
+        if safety is False:
+            return None
+        if safety is None and robot is None:
+            if grid_map is not None:
+                raise InputError(
+                    "grid_map= is for the safety filter's walls: give safety= (a distance "
+                    "or a SafetyFilter) too, or leave grid_map out"
+                )
             return None
         if isinstance(safety, SafetyFilter):
             return safety
         if self.max_speed is None:
             raise InputError("a safety filter needs max_speed (it bounds how far robots move)")
-        ds = as_float(safety, "safety", positive=True)
-        extra = 2 * self.unicycle.lookahead if self.unicycle is not None else 0.0
-        return SafetyFilter(ds + extra, max_speed=self.max_speed, grid_map=grid_map)
+        if safety is None:
+            ds = robot.safety_distance
+        else:
+            ds = as_float(safety, "safety", positive=True)
+            if robot is not None and ds < robot.safety_distance:
+                raise InputError(
+                    f"safety = {ds:g} m is below the robot's safety distance "
+                    f"{robot.safety_distance:g} m (2·radius + clearance); give at least that"
+                )
+        kw = {}
+        if robot is not None:
+            kw = {
+                "wall_distance": robot.wall_distance,
+                "max_acceleration": robot.acceleration,
+                "arena": None if grid_map is not None else robot.arena,
+            }
+        return SafetyFilter(ds, max_speed=self.max_speed, grid_map=grid_map, **kw)
 
     def _build(self) -> None:
         sysm = self.system
@@ -518,7 +724,8 @@ class Controller:
         return self.agents[i]
 
     def reset(self, velocities=None) -> None:
-        """Forget the estimates and the leaders' reference (the next step starts afresh)."""
+        """Forget the estimates, the leaders' reference, the commands sent and the events
+        (the next step starts afresh, robots at rest)."""
         n = self.system.n
         self.estimates = (
             np.zeros(n, dtype=complex)
@@ -528,56 +735,108 @@ class Controller:
         self.reference = None
         self.reference_time = 0.0
         self._pace = 1.0
+        self._mode = self.saturation
+        self._wait_off = False
         self.steps = 0
         self.last: dict = {}
+        self.events: list = []
+        self._sent = np.zeros(n, dtype=complex)
+        self._pending = np.zeros((self._pending_weights.size, n), dtype=complex)
+        self._pending_turn = np.zeros((self._pending_weights.size, n))
+        self._streaks = {"governor": None, "stall": None, "saturation": None, "safety": None}
 
     # -- one step
 
-    def step(self, positions, *, leader_velocity=None, headings=None):
-        """The velocity commands of every robot for one sample period.
+    def step(self, positions, *, leader_velocity=None, headings=None, per_robot: bool = False):
+        """The commands of every robot for one sample period.
 
         Parameters
         ----------
         positions : array_like
-            Measured positions: complex (n,), (n, 2) rows, (2, n) columns or (3, n)
-            poses (x, y, θ) as robot simulators use.
+            Measured positions: complex (n,), (n, 2) rows, (2, n) columns, or poses
+            (x, y, θ) as robot simulators use them: (3, n) columns or (n, 3) rows.
         leader_velocity : complex or pair, optional
             The leaders' reference velocity for this step (default: the controller's
             reference).
         headings : array_like, shape (n,), optional
-            θ of every robot (unicycles; or the third row of poses).
+            θ of every robot (unicycles; instead of poses).
+        per_robot : bool
+            Return a list with one command per robot (a complex velocity, or a (v, ω)
+            pair for unicycles) instead of an array.
 
         Returns
         -------
-        ndarray
+        ndarray or list
             Single integrators: commands in the layout of ``positions`` (complex (n,),
-            (n, 2) or (2, n)). Unicycles: a (2, n) array of [v; ω].
+            (n, 2) or (2, n)). Unicycles: a (2, n) array of [v; ω], or (n, 2) rows when
+            the poses came as (n, 3) rows.
         """
         n = self.system.n
         z, th, layout = _team_positions(positions, n)
         if headings is not None:
+            if self.unicycle is None:
+                raise InputError(
+                    "headings= is for unicycles; these robots are single integrators (give "
+                    "unicycle= or a unicycle robot, or leave headings out)"
+                )
             th = _headings(headings, n)
+        if self.unicycle is not None and th is None:
+            raise InputError("unicycles need headings: pass headings= or (3, n) poses")
+        u, v, w = self._step(z, th, leader_velocity)
         if self.unicycle is not None:
-            if th is None:
-                raise InputError("unicycles need headings: pass headings= or (3, n) poses")
-            q = self.unicycle.points(z, th)
-        else:
-            q = z
-        if self.steps == 0 and self.safety is not None:
-            self._check_spacing(q)
-        u = self._command(q, leader_velocity)
-        if self.unicycle is not None:
-            v, w = self.unicycle.commands(u, th)
-            return np.vstack([v, w])
-        if layout == "rows":
+            if per_robot:
+                return list(zip(v.tolist(), w.tolist(), strict=True))
+            return np.column_stack([v, w]) if layout == "poses" else np.vstack([v, w])
+        if per_robot:
+            return u.tolist()
+        if layout in ("rows", "poses"):
             return np.column_stack([u.real, u.imag])
         if layout == "columns":
             return np.vstack([u.real, u.imag])
         return u
 
-    def _lookahead_gap(self) -> float:
-        """What the filter's distance adds for the look-ahead points (2l, unicycles)."""
-        return 0.0 if self.unicycle is None else 2 * self.unicycle.lookahead
+    def points(self, positions, headings=None) -> np.ndarray:
+        """The controlled points of robots at ``positions`` (poses, or positions with
+        ``headings`` for unicycles): q = p + l·e^{jθ}, or p itself."""
+        z, th, _ = _team_positions(positions, self.system.n)
+        if self.unicycle is None:
+            return z
+        if headings is not None:
+            th = _headings(headings, self.system.n)
+        if th is None:
+            raise InputError("unicycles need headings: pass headings= or (3, n) poses")
+        return self.unicycle.points(z, th)
+
+    def _step(self, z, th, leader_velocity):
+        """(point commands u, v, ω) from measured positions and headings; the law and
+        the filter act on the positions predicted for when the command takes effect."""
+        uni = self.unicycle
+        q = z if uni is None else uni.points(z, th)
+        w = self._pending_weights
+        if w.size:
+            q_hat = q + w @ self._pending
+            if uni is None:
+                centres, th_hat = None, None
+            else:
+                c = np.exp(1j * th)
+                centres = z + w @ (c * (c.conj() * self._pending).real)
+                th_hat = th + w @ self._pending_turn
+        else:
+            q_hat, centres, th_hat = q, (None if uni is None else z), th
+        if self.steps == 0 and self.safety is not None:
+            self._check_spacing(q_hat if uni is None else centres)
+        u = self._command(q_hat, leader_velocity, centres, th_hat)
+        v = wr = None
+        if uni is not None:
+            v, wr = uni.commands(u, th_hat)
+        if w.size:
+            self._pending = np.roll(self._pending, 1, axis=0)
+            self._pending[0] = u
+            if uni is not None:
+                self._pending_turn = np.roll(self._pending_turn, 1, axis=0)
+                self._pending_turn[0] = wr
+        self.last["points"] = q
+        return u, v, wr
 
     def _leader_path(self, sigma: float) -> np.ndarray:
         ref = np.asarray(self._path(sigma), dtype=complex)
@@ -591,13 +850,13 @@ class Controller:
         ds = self.safety.safety_distance
         dist, i, j = _closest_pair(q)
         if dist < ds:
-            what = "look-ahead points" if self.unicycle is not None else "robots"
+            what = "centres" if self.unicycle is not None else "robots"
             raise InputError(
                 f"robots {min(i, j)} and {max(i, j)} start {dist:.3g} m apart ({what}), closer "
                 f"than the safety distance {ds:g} m; move them apart first"
             )
 
-    def _command(self, q: np.ndarray, leader_velocity) -> np.ndarray:
+    def _command(self, q: np.ndarray, leader_velocity, centres=None, headings=None) -> np.ndarray:
         f, lead, dt = self._f, self._lead, self.dt
         sigma = self.reference_time
         if self._path is not None:
@@ -622,8 +881,9 @@ class Controller:
         # robots held back by the filter: the plan waits for them
         wait = 1.0
         if self.governor and vmax is not None and held is not None and held.active:
-            wait = max(0.0, 1.0 - held.change / vmax)
-        team = self.saturation == "team" and vmax is not None
+            if not self._wait_off:
+                wait = max(0.0, 1.0 - held.change / vmax)
+        team = self._mode == "team" and vmax is not None
         if team:
             # everyone, leaders' reference included, slows by one factor: the nominal
             # loop in slower time, so the shape is kept exactly
@@ -660,19 +920,119 @@ class Controller:
         self.steps += 1
         info = None
         sent = g * nominal if team else nominal
+        acc = self.max_acceleration
         if self.safety is not None:
-            u, info = self.safety.filter(q, sent, dt=dt)
+            if centres is None:
+                u, info = self.safety.filter(q, sent, dt=dt, previous=self._sent)
+            else:
+                u, info = self.safety.filter(
+                    centres, sent, dt=dt, headings=headings, previous=self._sent
+                )
         elif vmax is not None:
             u = limit_speed(sent, vmax)
         else:
             u = sent
+        if acc is not None and self.safety is None:
+            u = self._sent + limit_speed(u - self._sent, acc * dt)
+        self._sent = u
         sat = (
             np.flatnonzero(np.abs(nominal) > vmax * (1 + 1e-12))
             if vmax is not None
             else np.zeros(0, dtype=np.int64)
         )
-        self.last = {"governor": g, "saturated": sat, "safety": info, "nominal": nominal}
+        events = self._watch(g, sat, info)
+        self.last = {
+            "governor": g,
+            "saturated": sat,
+            "safety": info,
+            "nominal": nominal,
+            "commands": u,
+            "events": events,
+        }
         return u
+
+    def _watch(self, g: float, sat: np.ndarray, info) -> list:
+        """Turn the step's governor factor, saturation and filter status into events;
+        resolve a stall. Returns this step's (time, kind, message) events."""
+        t = (self.steps - 1) * self.dt
+        out = []
+        streak = self._streaks
+
+        def track(kind, on, start_msg, end_msg, after=EVENT_TIME):
+            since = streak[kind]
+            if on:
+                if since is None:
+                    since = streak[kind] = [t, False]
+                if not since[1] and t - since[0] >= after - 1e-9:
+                    since[1] = True
+                    out.append((t, kind, start_msg(t - since[0])))
+                    return True
+            elif since is not None:
+                if since[1] and end_msg is not None:
+                    out.append((t, kind, end_msg(t - since[0])))
+                streak[kind] = None
+            return False
+
+        track(
+            "governor",
+            self.governor and g < GOVERNOR_HOLD,
+            lambda d: (
+                f"governor hold: the leaders' reference runs at g = {g:.3g} "
+                f"(< {GOVERNOR_HOLD:g}) for {d:.3g} s"
+            ),
+            lambda d: f"governor hold ended after {d:.3g} s (g = {g:.3g})",
+        )
+        if track(
+            "stall",
+            self.governor and g < STALL_LEVEL,
+            lambda d: (
+                f"governor stall: the leaders' reference all but frozen (g = {g:.3g} < "
+                f"{STALL_LEVEL:g}) for {d:.3g} s at reference time {self.reference_time:.4g} s"
+            ),
+            lambda d: f"governor stall ended after {d:.3g} s",
+            after=STALL_TIME,
+        ):
+            if self._mode == "robot" and self.max_speed is not None:
+                self._mode = "team"
+                out.append(
+                    (
+                        t,
+                        "stall",
+                        "stall resolved: per-robot saturation switched to team saturation "
+                        "(the nominal loop in slower time, which is stable whenever the "
+                        "design is)",
+                    )
+                )
+            elif not self._wait_off and info is not None:
+                self._wait_off = True
+                out.append(
+                    (
+                        t,
+                        "stall",
+                        "stall resolved: the governor no longer waits for robots the "
+                        "safety filter holds back",
+                    )
+                )
+        who = sat[:8].tolist()
+        track(
+            "saturation",
+            sat.size > 0,
+            lambda d: (
+                f"saturation: robots {who}{' ...' if sat.size > 8 else ''} at the speed "
+                f"limit for {d:.3g} s"
+            ),
+            lambda d: f"saturation streak ended after {d:.3g} s",
+        )
+        stopped = info is not None and info.status == "stopped"
+        track(
+            "safety",
+            stopped,
+            lambda d: f"safety filter stop: {info.message}",
+            lambda d: f"safety filter let go after {d:.3g} s of stops",
+            after=0.0,
+        )
+        self.events.extend(out)
+        return out
 
     # -- a whole run
 
@@ -714,6 +1074,11 @@ class Controller:
         n = self.system.n
         z, th, _ = _team_positions(positions, n)
         if headings is not None:
+            if self.unicycle is None:
+                raise InputError(
+                    "headings= is for unicycles; these robots are single integrators (give "
+                    "unicycle= or a unicycle robot, or leave headings out)"
+                )
             th = _headings(headings, n)
         if self.unicycle is not None and th is None:
             raise InputError("unicycles need headings: pass headings= or (3, n) poses")
@@ -723,56 +1088,76 @@ class Controller:
             cap = 4 * duration if max_duration is None else max_duration
             cap = as_float(cap, "max_duration", positive=True)
         steps = math.ceil(cap / self.dt - 1e-9)
+        _check_run_size(steps, n, self.dt, cap)
         self.reset(velocities)
+        uni = self.unicycle
         pos = np.empty((steps + 1, n), dtype=complex)
         pts = np.empty((steps + 1, n), dtype=complex)
-        heads = None if self.unicycle is None else np.empty((steps + 1, n))
+        heads = None if uni is None else np.empty((steps + 1, n))
         cmd = np.empty((steps, n), dtype=complex)
         nominal = np.empty((steps, n), dtype=complex)
         gov = np.empty(steps)
+        ref_time = np.empty(steps + 1)
         status = np.empty(steps, dtype=object)
         change = np.zeros(steps)
-        events = []
         pos[0] = z
         if heads is not None:
             heads[0] = th
+        ref_time[0] = 0.0
+        # the delay: a command acts from τ after it is computed; over one step the
+        # robots move (dt − r) on u[k − m] after r on u[k − m − 1], τ = m·dt + r
+        m_steps = math.floor(self.delay / self.dt + 1e-9)
+        r = self.delay - m_steps * self.dt
+        r = 0.0 if r < 1e-12 * self.dt else r
+        depth = m_steps + 2
+        hist_u = np.zeros((depth, n), dtype=complex)
+        hist_v = np.zeros((depth, n))
+        hist_w = np.zeros((depth, n))
         done = steps
         for k in range(steps):
             if wait_for_reference and self.reference_time >= duration - 1e-9 * duration:
                 done = k
                 break
-            if self.unicycle is not None:
-                q = self.unicycle.points(pos[k], heads[k])
-                pts[k] = q
-                if k == 0 and self.safety is not None:
-                    self._check_spacing(q)
-                u = self._command(q, None)
-                v, w = self.unicycle.commands(u, heads[k])
-                pos[k + 1], heads[k + 1] = Unicycle.integrate(pos[k], heads[k], v, w, self.dt)
+            u, v, w = self._step(pos[k], None if uni is None else heads[k], None)
+            pts[k] = self.last["points"]
+            hist_u = np.roll(hist_u, 1, axis=0)
+            hist_u[0] = u
+            if uni is not None:
+                hist_v, hist_w = np.roll(hist_v, 1, axis=0), np.roll(hist_w, 1, axis=0)
+                hist_v[0], hist_w[0] = v, w
+            # hist[i] is u[k − i]
+            late, older = m_steps, m_steps + 1
+            if uni is not None:
+                p1, h1 = pos[k], heads[k]
+                if r > 0:
+                    p1, h1 = Unicycle.integrate(p1, h1, hist_v[older], hist_w[older], r)
+                pos[k + 1], heads[k + 1] = Unicycle.integrate(
+                    p1, h1, hist_v[late], hist_w[late], self.dt - r
+                )
                 # the velocity the controlled point actually got
-                cmd[k] = (self.unicycle.points(pos[k + 1], heads[k + 1]) - q) / self.dt
+                cmd[k] = (uni.points(pos[k + 1], heads[k + 1]) - pts[k]) / self.dt
             else:
-                pts[k] = pos[k]
-                if k == 0 and self.safety is not None:
-                    self._check_spacing(pos[k])
-                u = self._command(pos[k], None)
-                pos[k + 1] = pos[k] + self.dt * u
-                cmd[k] = u
+                if r == 0:
+                    cmd[k] = hist_u[late]
+                else:
+                    cmd[k] = ((self.dt - r) * hist_u[late] + r * hist_u[older]) / self.dt
+                pos[k + 1] = pos[k] + self.dt * cmd[k]
             last = self.last
             nominal[k] = last["nominal"]
             gov[k] = last["governor"]
+            ref_time[k + 1] = self.reference_time
             info = last["safety"]
             if info is not None:
                 status[k] = info.status
                 change[k] = info.change
-                if info.status == "stopped":
-                    events.append((k * self.dt, info.message))
             else:
                 status[k] = "off"
+        events = list(self.events)
         if wait_for_reference and done == steps and self.reference_time < duration * (1 - 1e-9):
             events.append(
                 (
                     steps * self.dt,
+                    "reference",
                     f"the reference reached only {self.reference_time:.4g} s of {duration:g} s "
                     f"within max_duration = {cap:g} s",
                 )
@@ -780,11 +1165,10 @@ class Controller:
         steps = done
         pos, cmd, nominal, gov = pos[: steps + 1], cmd[:steps], nominal[:steps], gov[:steps]
         pts, status, change = pts[: steps + 1], status[:steps], change[:steps]
+        ref_time = ref_time[: steps + 1]
         if heads is not None:
             heads = heads[: steps + 1]
-        pts[steps] = (
-            pos[steps] if self.unicycle is None else self.unicycle.points(pos[steps], heads[steps])
-        )
+        pts[steps] = pos[steps] if uni is None else uni.points(pos[steps], heads[steps])
         from ._simulate import _shape_of as shape_of
 
         return DeployRun(
@@ -801,11 +1185,11 @@ class Controller:
             formation=shape_of(self.system),
             leaders=self.system.leaders,
             max_speed=self.max_speed,
-            safety_distance=None
-            if self.safety is None
-            else self.safety.safety_distance - self._lookahead_gap(),
-            lookahead=None if self.unicycle is None else self.unicycle.lookahead,
+            safety_distance=None if self.safety is None else self.safety.safety_distance,
+            lookahead=None if uni is None else uni.lookahead,
             dt=self.dt,
+            reference_time=ref_time,
+            saturation=self.saturation,
         )
 
     # -- files
@@ -860,16 +1244,24 @@ class Controller:
                 "wall_distance": self.safety.wall_distance,
                 "solver": self.safety.solver,
                 "walls_per_robot": self.safety.walls_per_robot,
+                "max_acceleration": self.safety.max_acceleration,
+                "arena": None if self.safety.arena is None else list(self.safety.arena),
                 "walls": self.safety.grid_map is not None,
             },
+            "robot": None if self.robot is None else self.robot.to_dict(),
             "agents": [a.to_dict() for a in self.agents],
         }
 
     @classmethod
-    def from_dict(cls, data: dict, *, grid_map=None) -> Controller:
-        """Rebuild from :meth:`to_dict`; the design's stability and dt are checked again.
+    def from_dict(cls, data: dict, *, grid_map=None, names=None) -> Controller:
+        """Rebuild from :meth:`to_dict`; what it holds is checked again.
 
-        A safety filter that had walls needs its ``grid_map`` again (maps are not stored).
+        Every robot entry must agree with the team (dt, speed limit, leader gain, role,
+        robot description), the Laplacian rebuilt from the robots' weights must pass its
+        own checks (L·1 = 0, L·ξ = 0 for the stored formation, rank n − 2), the stored
+        largest stable sample period must be the design's, and dt must be below it. A
+        safety filter that had walls needs its ``grid_map`` again (maps are not stored).
+        ``names`` (the files the entries came from) only makes the messages name them.
         """
         from .system import FormationSystem
         from .weights import laplacian_from_matrix
@@ -885,6 +1277,7 @@ class Controller:
             agents = [Agent.from_dict(a) for a in entries]
             if sorted(a.index for a in agents) != list(range(n)):
                 raise InputError(f"the controller needs one entry per robot 0..{n - 1}")
+            _check_agents(data, entries, agents, names)
             agents.sort(key=lambda a: a.index)
             lmat = np.zeros((n, n), dtype=complex)
             hmat = np.zeros((n, n))
@@ -908,7 +1301,23 @@ class Controller:
             if shape is not None:
                 shape = np.array([complex(x, y) for x, y in shape])
             lap = laplacian_from_matrix(lmat, shape, leaders=leaders)
+            if shape is not None:
+                check = lap.verify()
+                if not check.ok:
+                    raise InputError(
+                        "the controller's weights and formation disagree (tampered or mixed "
+                        f"files?): {'; '.join(check.problems)} (max |L·ξ| = "
+                        f"{check.max_shape_residual:.3g})"
+                    )
             system = FormationSystem(lap, d, hmat)
+            stored = data.get("max_sample_period")
+            if stored is not None:
+                actual = sampled_limits(system)["max_dt"]
+                if not math.isclose(float(stored), actual, rel_tol=1e-6, abs_tol=1e-12):
+                    raise InputError(
+                        f"max_sample_period = {stored!r} is not this design's largest stable "
+                        f"sample period ({actual:.6g} s): the gains or weights were edited"
+                    )
             uni = data.get("unicycle")
             safety = data.get("safety")
             if safety is not None:
@@ -923,8 +1332,10 @@ class Controller:
                         "grid_map= to load it"
                     )
                 safety = SafetyFilter(**safety, grid_map=grid_map)
+            robot = data.get("robot")
             return cls(
                 system,
+                robot=None if robot is None else _as_robot(robot),
                 dt=data["dt"],
                 max_speed=data["max_speed"],
                 leader_velocity=tuple(complex(x, y) for x, y in data["leader_velocity"]),
@@ -946,6 +1357,8 @@ class Controller:
         width = len(str(self.system.n - 1))
         names = []
         for a in data["agents"]:
+            if data.get("robot") is not None:
+                a = {**a, "robot_description": data["robot"]}
             name = f"robot_{a['robot']:0{width}d}.json"
             names.append(name)
             written.append(_write_json(folder / name, a))
@@ -976,7 +1389,38 @@ class Controller:
             team["agents"] = [_read_json(folder / name) for name in names]
         except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as err:
             raise InputError(f"{folder}: not a controller folder ({err})") from None
-        return cls.from_dict(team, grid_map=grid_map)
+        try:
+            return cls.from_dict(team, grid_map=grid_map, names=names)
+        except InputError as err:
+            raise InputError(f"{folder}: {err}") from None
+
+
+def _check_agents(team: dict, entries: list, agents: list, names=None) -> None:
+    """Every robot entry agrees with the team: dt, speed limit, leader gain, role and
+    robot description (a file edited on its own is caught, naming it)."""
+    leaders = set(team.get("leaders") or ())
+    for k, (raw, a) in enumerate(zip(entries, agents, strict=True)):
+        where = f"robots[{k}]" if names is None else names[k]
+        for key in ("dt", "max_speed", "leader_gain"):
+            mine, theirs = raw.get(key), team.get(key)
+            if (mine is None) != (theirs is None) or (
+                mine is not None and not math.isclose(float(mine), float(theirs), rel_tol=1e-12)
+            ):
+                raise InputError(
+                    f"{where}: {key} = {mine!r} disagrees with team.json's {key} = {theirs!r}; "
+                    "the files come from different deployments (or one was edited)"
+                )
+        role = "leader" if a.index in leaders else "follower"
+        if a.role != role:
+            raise InputError(
+                f"{where}: robot {a.index} says role {a.role!r}, but team.json makes it a {role}"
+            )
+        desc = raw.get("robot_description")
+        if desc is not None and desc != team.get("robot"):
+            raise InputError(
+                f"{where}: its robot description disagrees with team.json's robot; the files "
+                "come from different deployments (or one was edited)"
+            )
 
 
 def _read_json(path: Path):
@@ -1025,14 +1469,19 @@ class DeployRun:
         ``"off"``, ``"inactive"``, ``"solved"`` or ``"stopped"``.
     safety_change : ndarray, shape (T − 1,)
         max_i |u_i − u_i,nominal| the filter applied (m/s).
-    events : list of (float, str)
-        Times the filter stopped the team, and why.
+    events : list of (float, str, str)
+        (time, kind, message) of every governor hold, stall (and how it was resolved),
+        saturation streak and safety-filter stop (:attr:`Controller.events`), and
+        ``"reference"`` when ``wait_for_reference`` ran out of time.
     safety_distance : float or None
-        The distance the filter keeps between robot centres (for unicycles it keeps
-        this plus 2·lookahead between the look-ahead points; the points move on arcs
-        within a step, so the centres keep it up to a term of order (ω·dt)²·v·dt).
+        The distance the filter keeps between robot centres (unicycles' centres move
+        on arcs within a step, so they keep it up to a term of order (ω·dt)²·v·dt).
     lookahead : float or None
         l of unicycles.
+    reference_time : ndarray, shape (T,)
+        The leaders' governed reference time σ at every sample.
+    saturation : str
+        The saturation mode the run started with.
     """
 
     timepts: np.ndarray = field(repr=False)
@@ -1051,6 +1500,8 @@ class DeployRun:
     safety_distance: float | None = None
     dt: float = 0.0
     lookahead: float | None = None
+    reference_time: np.ndarray | None = field(default=None, repr=False)
+    saturation: str = "robot"
 
     def formation_error(self) -> np.ndarray:
         """Distance of the controlled points from the similar formations, over time."""
@@ -1092,31 +1543,111 @@ class DeployRun:
         k = max(1, round(window / self.dt))
         return bool(np.all(self.safety_status[-k:] == "stopped"))
 
+    @property
+    def stop_events(self) -> list:
+        """(time, message) of every stretch of safety-filter stops, at its start."""
+        stop = "safety filter stop"
+        return [(t, m) for t, k, m in self.events if k == "safety" and m.startswith(stop)]
+
+    @property
+    def stops(self) -> int:
+        """Steps on which the safety filter stopped (or braked) the team."""
+        return int(np.count_nonzero(self.safety_status == "stopped"))
+
+    def frozen(self, *, window: float = 5.0, rate: float = 0.05) -> float:
+        """The longest stretch (s) over which the leaders' reference advanced at less
+        than ``rate`` of real time, counted in whole ``window`` lengths or more (0 when
+        none is as long as ``window``)."""
+        if self.reference_time is None or self.timepts.size < 2:
+            return 0.0
+        k = max(1, round(window / self.dt))
+        sigma = self.reference_time
+        if sigma.size <= k:
+            return 0.0
+        slow = (sigma[k:] - sigma[:-k]) < rate * window
+        if not slow.any():
+            return 0.0
+        # longest run of consecutive slow windows, as a duration
+        edges = np.diff(np.concatenate([[0], slow.astype(np.int8), [0]]))
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        return float(((ends - starts).max() - 1) * self.dt + window)
+
+    def verdict(self, *, tol: float = 1e-2) -> tuple[str, str]:
+        """(``"converged"`` or what went wrong, why), judged on the run itself.
+
+        In this order: ``"distance undercut"`` (two robots closer than the filter's
+        safety distance, by more than 1 mm), ``"diverged"`` (the formation error grew
+        above its start and tol), ``"halted"`` (the filter stopped the team for the last
+        5 s), ``"deadlocked"`` (:meth:`deadlocked`), ``"frozen governor"`` (the leaders'
+        reference held for 5 s or more at the end), ``"not converged"`` (error still
+        above ``tol``), else ``"converged"``.
+        """
+        err = self.formation_error()
+        close = float(self.min_distance.min())
+        if self.safety_distance is not None and close < self.safety_distance - 1e-3:
+            return "distance undercut", (
+                f"two robots came {close:.3f} m apart, closer than the safety distance "
+                f"{self.safety_distance:g} m"
+            )
+        if err[-1] >= tol and err[-1] > 1.5 * err[0]:
+            return "diverged", (
+                f"the formation error grew from {err[0]:.3g} m to {err[-1]:.3g} m"
+                + (
+                    ""
+                    if self.max_speed is None
+                    else f" (saturated on {100 * self.saturated_share:.0f} % of steps)"
+                )
+            )
+        if self.safety_distance is not None and self.halted():
+            return "halted", "the safety filter stopped the team for the last 5 s"
+        if self.safety_distance is not None and self.deadlocked(tol=tol):
+            return "deadlocked", "the robots hold each other at their barriers"
+        k = max(1, round(5.0 / self.dt))
+        if self.reference_time is not None and self.reference_time.size > k:
+            tail = self.reference_time[-1] - self.reference_time[-1 - k]
+            if tail < 0.05 * 5.0 and err[-1] >= tol:
+                return "frozen governor", (
+                    f"the leaders' reference advanced {tail:.3g} s in the last 5 s"
+                )
+        if err[-1] >= tol:
+            return "not converged", f"the formation error ends at {err[-1]:.3g} m (tol {tol:g})"
+        return "converged", f"the formation error ends at {err[-1]:.3g} m"
+
+    def ok(self, *, tol: float = 1e-2) -> bool:
+        """The run converged within ``tol`` and kept the promised distances."""
+        return self.verdict(tol=tol)[0] == "converged"
+
+    @property
+    def saturated_share(self) -> float:
+        """Share of steps on which some command met the speed limit."""
+        if self.max_speed is None or self.nominal.size == 0:
+            return 0.0
+        return float(np.mean(np.abs(self.nominal).max(axis=1) > self.max_speed))
+
     def summary(self) -> str:
-        """A few lines: convergence, spacing, saturation, filter activity."""
+        """A few lines: convergence, spacing, saturation, filter activity, events."""
         err = self.formation_error()[-1] if self.formation is not None else float("nan")
         lines = [
             f"deployed run: {self.timepts.size - 1} steps of {self.dt:g} s; final formation "
             f"error {err:.3g} m; min distance between robots {self.min_distance.min():.3f} m",
         ]
         if self.max_speed is not None:
-            sat = float(np.mean(np.abs(self.nominal).max(axis=1) > self.max_speed))
             lines.append(
-                f"  speed limit {self.max_speed:g} m/s: saturated on {100 * sat:.1f} % of "
-                f"steps; governor min {self.governor.min():.3f}"
+                f"  speed limit {self.max_speed:g} m/s ({self.saturation} saturation): "
+                f"saturated on {100 * self.saturated_share:.1f} % of steps; governor min "
+                f"{self.governor.min():.3f}"
             )
         if self.safety_distance is not None:
-            extra = (
-                ""
-                if self.lookahead is None
-                else f" between centres, {self.safety_distance + 2 * self.lookahead:g} m "
-                f"between look-ahead points"
-            )
             lines.append(
-                f"  safety filter (d_s = {self.safety_distance:g} m{extra}): active on "
-                f"{100 * self.filter_active.mean():.1f} % of steps, max change "
-                f"{self.safety_change.max():.3g} m/s, {len(self.events)} stops"
+                f"  safety filter (d_s = {self.safety_distance:g} m between centres): active "
+                f"on {100 * self.filter_active.mean():.1f} % of steps, max change "
+                f"{self.safety_change.max():.3g} m/s, {self.stops} stopped steps"
             )
+        kinds: dict = {}
+        for _, kind, _ in self.events:
+            kinds[kind] = kinds.get(kind, 0) + 1
+        if kinds:
+            lines.append("  events: " + ", ".join(f"{v} x {k}" for k, v in sorted(kinds.items())))
         return "\n".join(lines)
 
     def to_dict(self, *, every: int = 1) -> dict:
@@ -1129,7 +1660,7 @@ class DeployRun:
             "governor": self.governor[sl].tolist(),
             "filter_active": self.filter_active[sl].tolist(),
             "filter_change": self.safety_change[sl].tolist(),
-            "events": [[t, m] for t, m in self.events],
+            "events": [[t, k, m] for t, k, m in self.events],
         }
 
 

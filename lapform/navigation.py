@@ -863,7 +863,7 @@ def _deployed_run(system, grid_map, p0, t, c_ref, pose, off, robot_radius, deplo
         "min_inter_robot_distance": float(run.min_distance.min()),
         "filter_active_fraction": float(active.mean()),
         "filter_max_change": float(run.safety_change.max()),
-        "stops": [[float(a), b] for a, b in run.events],
+        "stops": [[float(a), b] for a, b in run.stop_events],
         "governor_min": float(run.governor.min()),
         "activity": (run.timepts[1:], run.safety_change),
     }

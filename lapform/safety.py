@@ -18,6 +18,16 @@ nominal command breaks a constraint, checks the solver's answer against the barr
 itself, and stops the team (u = 0, always safe for h ≥ 0) when the QP is infeasible or
 its answer is not safe, recording the event.
 
+Robots that cannot change velocity at once (an acceleration limit a) get two more
+things: the QP keeps every command within a·h of the previous one, and γ is at most
+a·h / v_max, so a pair at the speed limit that meets its barrier can follow the
+barrier's exponential approach by braking within a (the approach asks for a
+deceleration of (γ/h)·v_max); the sensing radius covers every pair whose barrier can
+bind. A step whose QP has no answer within the acceleration limit brakes every robot as
+hard as allowed. Unicycles pass their headings: their centres move only along the
+heading, ṗ_i = e^{jθ_i}·Re(u_i e^{−jθ_i}) for a command u_i of the point ahead of the
+axle, and the barriers constrain that motion of the centres themselves.
+
 References
 ----------
 .. [1] L. Wang, A. D. Ames and M. Egerstedt, "Safety barrier certificates for collisions-
@@ -100,8 +110,9 @@ class SafetyFilter:
         R: pairs (and walls) farther than R are not constrained. Default
         ``max(2·d_s, d_s + 4·v_max·dt)`` at the step's dt; a given R below
         ``d_s + 2·v_max·dt`` is refused at the step (a pair could jump the barrier).
-    gamma : float
+    gamma : float, optional
         γ in (0, 1]: how fast a barrier may shrink per step, h[k+1] >= (1 − γ) h[k].
+        Default 0.3, or ``min(0.3, a·dt / v_max)`` with ``max_acceleration``.
     grid_map : GridMap, optional
         Walls: the occupied cells (each covered by a disk of half its diagonal) and the
         map's border (the outside counts as occupied).
@@ -115,6 +126,13 @@ class SafetyFilter:
         check, Clarabel (interior point) decides the step.
     walls_per_robot : int
         Nearest occupied cells constrained per robot.
+    max_acceleration : float, optional
+        a (m/s²): every command stays within a·dt of the previous one (pass
+        ``previous=`` to :meth:`filter`), and the default γ is ``min(0.3, a·dt /
+        v_max)`` at the step's dt.
+    arena : (x_min, y_min, x_max, y_max), optional
+        A box whose four sides are walls (no map needed); centres keep
+        ``wall_distance`` from them.
 
     Examples
     --------
@@ -131,11 +149,13 @@ class SafetyFilter:
     safety_distance: float
     max_speed: float
     sensing_radius: float | None = None
-    gamma: float = 0.3
+    gamma: float | None = None
     grid_map: object = None
     wall_distance: float | None = None
     solver: str = "osqp"
     walls_per_robot: int = 8
+    max_acceleration: float | None = None
+    arena: tuple | None = None
     _walls: object = field(default=None, init=False, repr=False)
     _border: object = field(default=None, init=False, repr=False)
 
@@ -144,9 +164,14 @@ class SafetyFilter:
         self.max_speed = as_float(self.max_speed, "max_speed", positive=True)
         if self.sensing_radius is not None:
             self.sensing_radius = as_float(self.sensing_radius, "sensing_radius", positive=True)
-        self.gamma = as_float(self.gamma, "gamma", positive=True)
-        if self.gamma > 1:
-            raise InputError(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.gamma is not None:
+            self.gamma = as_float(self.gamma, "gamma", positive=True)
+            if self.gamma > 1:
+                raise InputError(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.max_acceleration is not None:
+            self.max_acceleration = as_float(
+                self.max_acceleration, "max_acceleration", positive=True
+            )
         self.solver = as_choice(self.solver, "solver", ("osqp", "clarabel"))
         self.walls_per_robot = as_int(self.walls_per_robot, "walls_per_robot", minimum=1)
         if self.wall_distance is None:
@@ -172,6 +197,18 @@ class SafetyFilter:
             lo = gm.origin - half * (1 + 1j)
             hi = gm.origin + gm.resolution * ((c_max - 1) + 1j * (r_max - 1)) + half * (1 + 1j)
             self._border = (np.array([1, -1, 1j, -1j]), np.array([lo, hi, lo, hi]))
+        if self.arena is not None:
+            if self.grid_map is not None:
+                raise InputError("give the walls as grid_map or as arena, not both")
+            try:
+                box = tuple(as_float(v, "arena") for v in self.arena)
+            except TypeError:
+                raise InputError("arena must be (x_min, y_min, x_max, y_max)") from None
+            if len(box) != 4 or box[2] - box[0] <= 0 or box[3] - box[1] <= 0:
+                raise InputError(f"arena must be (x_min, y_min, x_max, y_max), got {self.arena!r}")
+            self.arena = box
+            lo, hi = complex(box[0], box[1]), complex(box[2], box[3])
+            self._border = (np.array([1, -1, 1j, -1j]), np.array([lo, hi, lo, hi]))
 
     # ------------------------------------------------------------------ constraints
 
@@ -187,11 +224,27 @@ class SafetyFilter:
             )
         return z, dt
 
+    def gamma_at(self, dt: float) -> float:
+        """γ used at sample period dt: the given one, else 0.3, or min(0.3, a·dt / v_max)
+        with an acceleration limit (braking within a follows the barrier)."""
+        if self.gamma is not None:
+            return self.gamma
+        if self.max_acceleration is None:
+            return 0.3
+        return min(0.3, self.max_acceleration * dt / self.max_speed)
+
     def radius(self, dt: float) -> float:
         """The sensing radius used at sample period dt."""
         reach = self.safety_distance + 2 * self.max_speed * dt
         if self.sensing_radius is None:
-            return max(2 * self.safety_distance, self.safety_distance + 4 * self.max_speed * dt)
+            out = max(2 * self.safety_distance, self.safety_distance + 4 * self.max_speed * dt)
+            if self.max_acceleration is not None:
+                # every pair whose barrier can bind closing at 2·v_max:
+                # 2·dt·r·2v >= γ (r² − d²)  <=>  r <= c + sqrt(c² + d²), c = 2·v·dt / γ
+                c = 2 * self.max_speed * dt / self.gamma_at(dt)
+                bind = c + math.sqrt(c * c + self.safety_distance**2)
+                out = max(out, bind + 2 * self.max_speed * dt)
+            return out
         if self.sensing_radius < reach:
             raise InputError(
                 f"sensing_radius {self.sensing_radius:g} m is too small for dt = {dt:g} s: two "
@@ -222,16 +275,37 @@ class SafetyFilter:
         robot, slot = np.nonzero(np.isfinite(d))
         return robot, centres[idx[robot, slot]], dist
 
-    def constraints(self, positions, dt: float):
+    def constraints(self, positions, dt: float, *, headings=None):
         """The barrier rows G u >= b on the stacked command [Re u; Im u].
 
         Returns ``(G, b, h, barrier)``: G sparse (m, 2n), b (m,), the barriers h (m,) and
-        ``barrier(q)``, the same m barriers evaluated at other positions q.
+        ``barrier(q)``, the same m barriers evaluated at other positions q. With
+        ``headings`` (unicycles) the rows constrain the centres' motion
+        e^{jθ}·Re(u e^{−jθ}).
         """
-        return self._constraints(*self._checked(positions, dt))
+        z, dt = self._checked(positions, dt)
+        return self._constraints(z, dt, self._directions(headings, z.size))
 
-    def _constraints(self, z: np.ndarray, dt: float):
-        """:meth:`constraints` of checked positions and dt."""
+    @staticmethod
+    def _directions(headings, n: int):
+        """e^{jθ} of checked headings, or None."""
+        if headings is None:
+            return None
+        th = np.asarray(headings, dtype=float) if not np.iscomplexobj(headings) else None
+        if th is None or th.shape != (n,) or not np.all(np.isfinite(th)):
+            raise InputError(
+                f"headings: expected {n} finite real angles (rad), one per position, got "
+                + (
+                    "complex values"
+                    if th is None
+                    else f"shape {th.shape}"
+                    + ("" if th.shape != (n,) else " with non-finite values")
+                )
+            )
+        return np.exp(1j * th)
+
+    def _constraints(self, z: np.ndarray, dt: float, c=None):
+        """:meth:`constraints` of checked positions, dt and heading directions c."""
         n = z.size
         pr = self._pairs(z, dt)
         i, j = pr[:, 0], pr[:, 1]
@@ -282,21 +356,38 @@ class SafetyFilter:
             ]
         )
         gmat = sp.csc_array((g, (rows, cols)), shape=(m + w + b, 2 * n))
+        if c is not None:
+            # the centre moves along c: ṗ = c·Re(conj(c)·u), so a row's (g_x, g_y) on
+            # robot i's motion becomes (g·c)(c_x, c_y) on its command
+            proj = gmat[:, :n] @ sp.diags_array(c.real) + gmat[:, n:] @ sp.diags_array(c.imag)
+            gmat = sp.hstack(
+                [proj @ sp.diags_array(c.real), proj @ sp.diags_array(c.imag)], format="csc"
+            )
         h = barrier(z)
-        return gmat, -self.gamma * h, h, barrier
+        return gmat, -self.gamma_at(dt) * h, h, barrier
 
     # ------------------------------------------------------------------ the filter
 
-    def filter(self, positions, nominal, *, dt: float) -> tuple[np.ndarray, SafetyStep]:
+    def filter(
+        self, positions, nominal, *, dt: float, headings=None, previous=None
+    ) -> tuple[np.ndarray, SafetyStep]:
         """The safe command nearest to ``nominal``.
 
         Parameters
         ----------
         positions : array_like of complex, shape (n,)
+            The robots' positions (unicycles with ``headings``: their centres).
         nominal : array_like of complex, shape (n,)
-            The commanded velocities; they are first scaled into |u_i| <= v_max.
+            The commanded velocities; they are first scaled into |u_i| <= v_max (and,
+            with ``max_acceleration`` and ``previous``, moved within a·dt of it).
         dt : float
             Sample period (s).
+        headings : array_like of float, shape (n,), optional
+            Unicycles: θ_i. The commands are then the velocities of points ahead of the
+            axles and the barriers keep the centres ``positions`` apart.
+        previous : array_like of complex, shape (n,), optional
+            The commands of the previous step (needed for the acceleration limit;
+            default: no limit on this step).
 
         Returns
         -------
@@ -306,71 +397,101 @@ class SafetyFilter:
         Notes
         -----
         The pairs come from a k-d tree (O(n log n)); the QP has 2n variables, one row per
-        constrained pair or wall cell and 4n speed rows, and is solved only on the steps
-        where the nominal command breaks a barrier. Positions and commands must be finite
-        and as many, and dt positive and small enough that a step's reach is finite
-        (InputError otherwise); a solver that fails stops the team with the reason.
+        constrained pair or wall cell, 4n speed rows (and 4n acceleration rows), and is
+        solved only on the steps where the nominal command breaks a barrier. Positions
+        and commands must be finite and as many, and dt positive and small enough that a
+        step's reach is finite (InputError otherwise); a solver that fails stops the team
+        with the reason (an acceleration-limited team brakes as hard as it may).
         """
         z, dt = self._checked(positions, dt)
-        u0 = as_complex_vector(nominal, "nominal", length=z.size, noun="commands")
+        n = z.size
+        u0 = as_complex_vector(nominal, "nominal", length=n, noun="commands")
+        c = self._directions(headings, n)
+        prev, step = None, None
+        if previous is not None:
+            prev = as_complex_vector(previous, "previous", length=n, noun="commands")
+        if prev is not None and self.max_acceleration is not None:
+            step = self.max_acceleration * dt
+            u0 = prev + limit_speed(u0 - prev, step)
         u0 = limit_speed(u0, self.max_speed)
-        gmat, b, h, barrier = self._constraints(z, dt)
+        gmat, b, h, barrier = self._constraints(z, dt, c)
         x0 = np.concatenate([u0.real, u0.imag])
         min_h = float(h.min()) if h.size else math.inf
         if h.size == 0 or np.all(gmat @ x0 >= b):
             return u0, SafetyStep("inactive", int(h.size), 0.0, min_h)
-        x, why = self._solve(gmat, b, x0, z.size)
+        gamma = self.gamma_at(dt)
+        x, why = self._solve(gmat, b, x0, n, prev, step)
         if x is not None:
-            u = x[: z.size] + 1j * x[z.size :]
-            why = self._unsafe(z, u, dt, h, barrier)
+            u = x[:n] + 1j * x[n:]
+            why = self._unsafe(z, u, dt, h, barrier, gamma, c, prev, step)
             if why and self.solver == "osqp":
-                retry, _ = _solve_clarabel(*self._qp(gmat, b, z.size), x0)
+                retry, _ = _solve_clarabel(*self._qp(gmat, b, n, prev, step), x0)
                 if retry is not None:
-                    u = retry[: z.size] + 1j * retry[z.size :]
-                    why = self._unsafe(z, u, dt, h, barrier)
+                    u = retry[:n] + 1j * retry[n:]
+                    why = self._unsafe(z, u, dt, h, barrier, gamma, c, prev, step)
             if not why:
                 change = float(np.abs(u - u0).max())
                 return u, SafetyStep("solved", int(h.size), change, min_h)
-        stop = np.zeros_like(u0)
-        return stop, SafetyStep("stopped", int(h.size), float(np.abs(u0).max()), min_h, why)
+        if step is None:
+            stop = np.zeros_like(u0)
+        else:  # brake as hard as the acceleration limit allows
+            stop = prev - limit_speed(prev, step)
+            why += f"; braking at {self.max_acceleration:g} m/s²"
+        change = float(np.abs(stop - u0).max())
+        return stop, SafetyStep("stopped", int(h.size), change, min_h, why)
 
-    def _unsafe(self, z, u, dt, h, barrier) -> str:
+    def _unsafe(self, z, u, dt, h, barrier, gamma, c=None, prev=None, step=None) -> str:
         """Check a solver's command against the barriers themselves ('' when safe)."""
         top = float(np.abs(u).max())
         if top > self.max_speed * (1 + 1e-6):
             return f"the QP answer exceeds the speed limit ({top:.4g} m/s)"
-        h_next = barrier(z + dt * u)
+        if step is not None:
+            jump = float(np.abs(u - prev).max())
+            if jump > step + 1e-6:
+                return f"the QP answer exceeds the acceleration limit ({jump / dt:.4g} m/s²)"
+        move = u if c is None else c * (c.conj() * u).real
+        h_next = barrier(z + dt * move)
         tol = 1e-9 * self.safety_distance**2
-        bad = np.flatnonzero(h_next < (1 - self.gamma) * h - tol)
+        bad = np.flatnonzero(h_next < (1 - gamma) * h - tol)
         if bad.size:
             return f"the QP answer breaks barrier {int(bad[0])} (h = {h_next[bad[0]]:.3g} m²)"
         return ""
 
-    def _qp(self, gmat, b, n):
-        """``(G, b tightened, speed rows, cap)`` of the QP."""
+    def _qp(self, gmat, b, n, prev=None, step=None):
+        """``(G, b tightened, box rows, box lower, box upper)`` of the QP: the speed
+        octagon (and the acceleration octagon around ``prev``) as two-sided rows."""
         k = np.arange(n)
         rows = np.concatenate([a * n + k for a in range(4)] * 2)
         cols = np.concatenate([k] * 4 + [n + k] * 4)
         vals = np.concatenate(
             [np.full(n, c) for c in _OCTAGON.real] + [np.full(n, s) for s in _OCTAGON.imag]
         )
-        speed = sp.csc_array((vals, (rows, cols)), shape=(4 * n, 2 * n))
+        octagon = sp.csc_array((vals, (rows, cols)), shape=(4 * n, 2 * n))
+        cap = np.full(4 * n, self.max_speed * _OCTAGON_HALF_WIDTH)
+        box, lo, hi = octagon, -cap, cap
+        if step is not None:
+            centre = octagon @ np.concatenate([prev.real, prev.imag])
+            # kept inside by the solver's absolute tolerance (1e-6)
+            reach = max(step * _OCTAGON_HALF_WIDTH - 2e-6, 0.5 * step * _OCTAGON_HALF_WIDTH)
+            box = sp.vstack([octagon, octagon], format="csc")
+            lo = np.concatenate([lo, centre - reach])
+            hi = np.concatenate([hi, centre + reach])
         # a small tightening keeps the solver's tolerance inside the true constraint
         tight = 1e-7 * max(1.0, float(np.abs(b).max()))
-        return gmat, b + tight, speed, self.max_speed * _OCTAGON_HALF_WIDTH
+        return gmat, b + tight, box, lo, hi
 
-    def _solve(self, gmat, b, x0, n):
+    def _solve(self, gmat, b, x0, n, prev=None, step=None):
         """Least-squares QP: min |x − x0|² s.t. G x >= b and the speed octagon."""
-        gmat, b, speed, cap = self._qp(gmat, b, n)
+        qp = self._qp(gmat, b, n, prev, step)
         if self.solver == "osqp":
-            x, why = _solve_osqp(gmat, b, speed, cap, x0)
+            x, why = _solve_osqp(*qp, x0)
             if x is not None:
                 return x, why
             # a first-order method can stall on a degenerate QP; the interior-point
             # solver decides it
-            x, why2 = _solve_clarabel(gmat, b, speed, cap, x0)
+            x, why2 = _solve_clarabel(*qp, x0)
             return x, (why2 if x is None else "")
-        return _solve_clarabel(gmat, b, speed, cap, x0)
+        return _solve_clarabel(*qp, x0)
 
 
 def _failure(status: str) -> str:
@@ -391,21 +512,21 @@ def _csc32(mat) -> sp.csc_matrix:
     return out
 
 
-def _solve_osqp(gmat, b, speed, cap, x0):
+def _solve_osqp(gmat, b, box, lo, hi, x0):
     import osqp
 
     try:
-        return _run_osqp(osqp, gmat, b, speed, cap, x0)
+        return _run_osqp(osqp, gmat, b, box, lo, hi, x0)
     except Exception as err:  # the solver's own failure: the step stops with it
         return None, f"the safety QP solver OSQP failed ({type(err).__name__}: {err})"
 
 
-def _run_osqp(osqp, gmat, b, speed, cap, x0):
+def _run_osqp(osqp, gmat, b, box, box_lo, box_hi, x0):
 
     size = x0.size
-    amat = _csc32(sp.vstack([gmat, speed]))
-    lo = np.concatenate([b, np.full(speed.shape[0], -cap)])
-    hi = np.concatenate([np.full(b.size, np.inf), np.full(speed.shape[0], cap)])
+    amat = _csc32(sp.vstack([gmat, box]))
+    lo = np.concatenate([b, box_lo])
+    hi = np.concatenate([np.full(b.size, np.inf), box_hi])
     solver = osqp.OSQP(algebra="builtin")  # no probing for GPU / MKL back-ends per step
     solver.setup(
         _csc32(sp.identity(size)),
@@ -427,21 +548,21 @@ def _run_osqp(osqp, gmat, b, speed, cap, x0):
     return np.asarray(res.x, dtype=float), ""
 
 
-def _solve_clarabel(gmat, b, speed, cap, x0):
+def _solve_clarabel(gmat, b, box, lo, hi, x0):
     import clarabel
 
     try:
-        return _run_clarabel(clarabel, gmat, b, speed, cap, x0)
+        return _run_clarabel(clarabel, gmat, b, box, lo, hi, x0)
     except Exception as err:  # the solver's own failure: the step stops with it
         return None, f"the safety QP solver Clarabel failed ({type(err).__name__}: {err})"
 
 
-def _run_clarabel(clarabel, gmat, b, speed, cap, x0):
+def _run_clarabel(clarabel, gmat, b, box, lo, hi, x0):
 
     size = x0.size
     # clarabel: A x + s = b, s in the nonnegative cone  <=>  A x <= b
-    amat = sp.vstack([-gmat, speed, -speed]).tocsc()
-    rhs = np.concatenate([-b, np.full(2 * speed.shape[0], cap)])
+    amat = sp.vstack([-gmat, box, -box]).tocsc()
+    rhs = np.concatenate([-b, hi, -lo])
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     solver = clarabel.DefaultSolver(

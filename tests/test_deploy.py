@@ -114,12 +114,16 @@ def test_agents_alone_compute_the_team_command(paper, team, max_speed):
     system = team_of(team, paper)
     n, lead = system.n, list(system.leaders)
     dt = 0.5 * lapform.sampled_limits(system)["max_dt"]
-    ctl = Controller(system, dt=dt, max_speed=max_speed, leader_velocity=turning)
+    ctl = Controller(
+        system, dt=dt, max_speed=max_speed, leader_velocity=turning, saturation="robot"
+    )
     rng = np.random.default_rng(11)
     p = 4 * (rng.normal(size=n) + 1j * rng.normal(size=n))
     est, ref, sigma, pace = np.zeros(n, dtype=complex), p[lead].copy(), 0.0, 1.0
     governed = False
     for _ in range(25):
+        if any(m.startswith("stall resolved") for _, _, m in ctl.events):
+            break  # the team switched to team saturation: no longer the per-robot law
         u_team = ctl.step(p)
         u, nominal, est, ref, sigma, g, pace = by_agents(ctl, p, est, ref, sigma, turning, pace)
         tol = roundoff(system, p, est, nominal)
@@ -210,13 +214,18 @@ CONTROLLERS = {
     "saturated": dict(dt=0.02, max_speed=0.7, leader_velocity=0.25 + 0.25j, governor=False),
     "unicycle": dict(
         dt=0.01,
-        max_speed=1.0,
+        max_speed=0.3,
         leader_velocity=0.2j,
         unicycle=Unicycle(0.15, max_speed=0.8, max_turn_rate=2.0),
     ),
     # the leaders drive at each other (no governor to slow them): the filter acts
     "safety": dict(
-        dt=0.02, max_speed=1.0, safety=0.85, governor=False, leader_velocity=(0.5j, -0.5j)
+        dt=0.02,
+        max_speed=1.0,
+        safety=0.85,
+        governor=False,
+        leader_velocity=(0.5j, -0.5j),
+        saturation="robot",
     ),
 }
 
@@ -519,10 +528,14 @@ def test_sampled_run_below_the_bound_converges_to_the_continuous_solution(paper)
 
 def test_saturation_keeps_the_direction_and_the_limit(designed):
     s, system = designed
-    run = Controller(system, dt=DT, max_speed=VMAX, leader_velocity=SLOW).run(
+    run = Controller(system, dt=DT, max_speed=VMAX, leader_velocity=SLOW, saturation="robot").run(
         s.initial_positions, duration=80.0
     )
     u, nom = run.commands, run.nominal
+    # up to a stall, when the controller switches to team saturation (an event)
+    switch = [t for t, _, m in run.events if m.startswith("stall resolved")]
+    end = round(switch[0] / DT) + 1 if switch else len(u)
+    u, nom = u[:end], nom[:end]
     assert np.all(np.abs(u) <= VMAX * (1 + 1e-12))
     over = np.abs(nom) > VMAX
     assert over.any() and (~over).any()
@@ -534,11 +547,11 @@ def test_saturation_keeps_the_direction_and_the_limit(designed):
     ratio = np.abs(nom[:, system.followers]).max(axis=1) / (
         (1 - lapform.deploy.GOVERNOR_HEADROOM) * VMAX
     )
-    g = run.governor
+    g = run.governor[:end]
     prev = np.concatenate([[1.0], g[:-1]])
     restored = np.minimum(1.0, prev + DT / lapform.deploy.GOVERNOR_RECOVERY * (1 - ratio))
     np.testing.assert_allclose(g, np.where(ratio > 1, prev / ratio, restored), rtol=1e-12)
-    assert np.all(g <= 1) and g.min() < 0.1 and g[-1] == 1
+    assert np.all(g <= 1) and g.min() < 0.1 and (g[-1] == 1 or switch)
 
 
 @pytest.mark.parametrize("saturation", ["robot", "team"])
@@ -712,10 +725,9 @@ def test_robots_starting_too_close_are_named(paper):
         ctl.step(p)
     with pytest.raises(InputError, match=message):
         ctl.run(p, duration=1.0)
-    # unicycles: the look-ahead points keep d_s + 2l, so the bodies keep d_s
-    p[1] += 1j  # robots 1 and 3 were 0.9 m apart
+    # unicycles: the filter keeps their centres apart, whatever the look-ahead
     uni = Controller(system, dt=0.01, max_speed=1.0, safety=0.5, unicycle=Unicycle(0.2))
-    with pytest.raises(InputError, match=r"robots 2 and 5 .*look-ahead points.* 0\.9 m"):
+    with pytest.raises(InputError, match=r"robots 2 and 5 start 0.3 m apart \(centres\)"):
         uni.step(np.vstack([p.real, p.imag, np.zeros(6)]))
 
 

@@ -231,6 +231,7 @@ def design_gains(
     workers: int | None = None,
     relative_error: float = DEFAULT_RELATIVE_ERROR,
     min_scaling: float = DEFAULT_MIN_SCALING,
+    robot=None,
 ) -> GainDesign:
     """Choose diagonal gains D that stabilise the follower loop with the largest margin.
 
@@ -313,6 +314,11 @@ def design_gains(
         scaled margin found too. Default 0.1; 1: no saturation. The result's ``robust`` holds
         what the design keeps (:func:`~lapform.robust_margin`); a design that a found
         error or scaling destabilises is ``fragile`` and says so in its notes.
+    robot : Robot, optional
+        The robots the design is for (:class:`~lapform.Robot`): the region comes from
+        it (:meth:`~lapform.Robot.region`: its sample period, its delay, and |λ| <= a/s
+        from its point's acceleration and speed), except the bounds given here, and
+        the notes say which limit set which bound and why.
 
     Returns
     -------
@@ -405,6 +411,11 @@ def design_gains(
         workers = as_int(workers, "workers", minimum=1, maximum=MAX_WORKERS)
     relative_error = check_relative_error(relative_error)
     min_scaling = check_min_scaling(min_scaling)
+    robot_note = None
+    if robot is not None:
+        sample_period, delay, max_modulus, robot_note = _robot_region(
+            robot, region, sample_period=sample_period, delay=delay, max_modulus=max_modulus
+        )
     region = as_region(
         region,
         delay=delay,
@@ -450,7 +461,34 @@ def design_gains(
     slow = _slow_note(design)
     if slow is not None:
         design = replace(design, notes=(*design.notes, slow))
+    if robot_note is not None:
+        design = replace(design, notes=(robot_note, *design.notes))
     return _with_robust(design, laplacian, leaders, relative_error, min_scaling, seed)
+
+
+def _robot_region(robot, region, **given):
+    """(sample_period, delay, max_modulus, note) from a robot, the given ones kept."""
+    from ..deploy import _as_robot
+
+    robot = _as_robot(robot)
+    if region is not None:
+        raise InputError(
+            "give the deployment region as robot= or as region=, not both (the robot "
+            "derives it; keywords such as sample_period= override single bounds)"
+        )
+    derived, reasons = robot.region()
+    keys = ("sample_period", "delay", "max_modulus")
+    lines = []
+    for key, why in zip([k for k in keys if k in derived], reasons, strict=True):
+        if given[key] is None:
+            given[key] = derived[key]
+            lines.append(why)
+        else:
+            lines.append(
+                f"{key} = {given[key]:g} as given (the robot alone would ask {derived[key]:.4g})"
+            )
+    note = "deployment region from the robot: " + "; ".join(lines)
+    return given["sample_period"], given["delay"], given["max_modulus"], note
 
 
 def _warn_ignored(method: Method, region: Region, slack, **given) -> None:

@@ -1,0 +1,190 @@
+"""A robot-in-the-loop harness that is not lapform's own model of the robots.
+
+lapform's :meth:`Controller.run` moves unicycles on exact arcs with velocities that
+change at once. Robot simulators do not: this harness steps differential-drive robots
+the way simple robot simulators do, and drives them with nothing but poses in and
+commands out, as a robot loop would:
+
+- **forward Euler**: x += v·cos θ·dt, y += v·sin θ·dt, θ += ω·dt;
+- **limits the robot enforces itself**: |v| <= v_max, |ω| <= ω_max, and the wheels'
+  acceleration, |Δv| <= a·dt, |Δω| <= α·dt (what is asked beyond them is clipped);
+- **one step of actuation delay**: the command computed from the poses at step k acts
+  during step k + 1 (the robot executes the previous command while the controller
+  computes);
+- **measurement noise**: every measured x, y carries Gaussian noise (5 mm by default),
+  θ a tenth of that in radians per metre of noise;
+- **walls**: a box; a body that would cross a wall is stopped at it (a contact,
+  counted).
+
+Point robots (``kinematics="point"``) get the same treatment on their velocity vector.
+:func:`run_start` runs one seeded start and returns what was measured; it imports only
+``lapform.Controller`` and the formation-error helper, and uses the controller exactly
+as a simulator would (``Controller.step(poses)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.distance import pdist
+
+#: Standard deviation of the position noise (m).
+NOISE = 0.005
+
+
+@dataclass
+class Outcome:
+    """What one start did, measured by the harness on the true robots."""
+
+    converged: bool
+    error: float  # final formation error of the true controlled points (m)
+    settle: float  # time the error last went below the threshold (s), nan when never
+    closest: float  # closest centre-to-centre distance over the run (m)
+    wall: float  # closest centre-to-wall distance (m)
+    contacts: int  # steps on which a body hit a wall
+    frozen: float  # longest stretch the leaders' reference was held without an event (s)
+    events: int  # the controller's events
+    steps: int
+
+
+def formation_error(points: np.ndarray, xi: np.ndarray) -> float:
+    """Distance of the points from the nearest similar copy of ξ (least squares)."""
+    xc = xi - xi.mean()
+    pc = points - points.mean()
+    a = np.vdot(xc, pc) / np.vdot(xc, xc)
+    return float(np.linalg.norm(pc - a * xc))
+
+
+def random_start(robot, targets, leaders, rng, *, gap: float, margin: float):
+    """Leaders on their targets, followers anywhere in the arena, all ``gap`` apart."""
+    x0, y0, x1, y1 = robot.arena
+    n = targets.size
+    follow = np.setdiff1d(np.arange(n), leaders)
+    for _ in range(100_000):
+        q = np.empty(n, dtype=complex)
+        q[list(leaders)] = targets[list(leaders)]
+        q[follow] = rng.uniform(x0 + margin, x1 - margin, follow.size) + 1j * rng.uniform(
+            y0 + margin, y1 - margin, follow.size
+        )
+        if pdist(np.column_stack([q.real, q.imag])).min() >= gap:
+            return q, rng.uniform(-np.pi, np.pi, n)
+    raise RuntimeError("no spaced start found")  # pragma: no cover
+
+
+def run_start(
+    controller,
+    robot,
+    xi,
+    centres,
+    headings,
+    *,
+    duration: float,
+    rng,
+    noise: float = NOISE,
+    tol: float = 0.02,
+    delay_steps: int = 1,
+) -> Outcome:
+    """Run one start in the harness; ``centres``/``headings`` are the true initial poses."""
+    dt = robot.sample_period
+    n = centres.size
+    unicycle = robot.kinematics == "unicycle"
+    x, y = centres.real.copy(), centres.imag.copy()
+    th = headings.copy()
+    v = np.zeros(n)
+    w = np.zeros(n)
+    vel = np.zeros(n, dtype=complex)  # point robots' velocity
+    queue = [np.zeros((2, n)) for _ in range(delay_steps)]
+    x0, y0, x1, y1 = robot.arena
+    r = robot.radius
+    steps = math.ceil(duration / dt - 1e-9)
+    closest, wall, contacts = math.inf, math.inf, 0
+    errors = np.empty(steps + 1)
+    sigma = np.empty(steps + 1)
+    evented = np.zeros(steps + 1, dtype=bool)
+    ahead = robot.lookahead if unicycle else 0.0
+    controller.reset()
+    for k in range(steps + 1):
+        q_true = x + 1j * y + ahead * np.exp(1j * th)
+        errors[k] = formation_error(q_true, xi)
+        closest = min(closest, float(pdist(np.column_stack([x, y])).min()))
+        wall = min(wall, float(np.min([x - x0, x1 - x, y - y0, y1 - y])))
+        sigma[k] = controller.reference_time
+        if k == steps:
+            break
+        mx = x + rng.normal(0, noise, n)
+        my = y + rng.normal(0, noise, n)
+        if unicycle:
+            mth = th + rng.normal(0, noise / 10, n)
+            cmd = np.asarray(controller.step(np.vstack([mx, my, mth])), dtype=float)
+        else:
+            u = controller.step(mx + 1j * my)
+            cmd = np.vstack([u.real, u.imag])
+        evented[k] = bool(controller.last.get("events"))
+        queue.append(cmd)
+        act = queue.pop(0)
+        if unicycle:
+            vt = np.clip(act[0], -robot.max_speed, robot.max_speed)
+            wt = act[1]
+            if robot.max_turn_rate is not None:
+                wt = np.clip(wt, -robot.max_turn_rate, robot.max_turn_rate)
+            if robot.max_acceleration is not None:
+                vt = v + np.clip(vt - v, -robot.max_acceleration * dt, robot.max_acceleration * dt)
+            if robot.max_angular_acceleration is not None:
+                a = robot.max_angular_acceleration * dt
+                wt = w + np.clip(wt - w, -a, a)
+            v, w = vt, wt
+            nx = x + v * np.cos(th) * dt
+            ny = y + v * np.sin(th) * dt
+            th = th + w * dt
+        else:
+            target = act[0] + 1j * act[1]
+            speed = np.abs(target)
+            target = np.where(speed > robot.max_speed, target * robot.max_speed / speed, target)
+            if robot.max_acceleration is not None:
+                dv = target - vel
+                cap = robot.max_acceleration * dt
+                mag = np.abs(dv)
+                dv = np.where(mag > cap, dv * cap / np.maximum(mag, 1e-300), dv)
+                target = vel + dv
+            vel = target
+            nx, ny = x + vel.real * dt, y + vel.imag * dt
+        cx = np.clip(nx, x0 + r, x1 - r)
+        cy = np.clip(ny, y0 + r, y1 - r)
+        contacts += int(np.any((cx != nx) | (cy != ny)))
+        x, y = cx, cy
+    below = errors < tol
+    settle = math.nan
+    if below[-1]:
+        above = np.flatnonzero(~below)
+        settle = 0.0 if above.size == 0 else float((above[-1] + 1) * dt)
+    frozen = _frozen_without_event(sigma, evented, dt)
+    return Outcome(
+        converged=bool(below[-1]),
+        error=float(errors[-1]),
+        settle=settle,
+        closest=closest,
+        wall=wall,
+        contacts=contacts,
+        frozen=frozen,
+        events=len(controller.events),
+        steps=steps,
+    )
+
+
+def _frozen_without_event(sigma, evented, dt, window: float = 5.0, rate: float = 0.05) -> float:
+    """Longest stretch (s) of ``window`` or more over which the reference advanced at
+    less than ``rate`` of real time and no event was raised inside it."""
+    k = max(1, round(window / dt))
+    if sigma.size <= k:
+        return 0.0
+    slow = (sigma[k:] - sigma[:-k]) < rate * window
+    marks = np.concatenate([[0], np.cumsum(evented)])
+    quiet = (marks[k:] - marks[:-k])[: slow.size] == 0
+    bad = slow & quiet
+    if not bad.any():
+        return 0.0
+    edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return float(((ends - starts).max() - 1) * dt + window)

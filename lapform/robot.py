@@ -1,0 +1,385 @@
+"""The declared robot: one description of the robots a design is for
+(:ref:`concepts-robot`).
+
+A :class:`Robot` says what every robot of the team can do: how often it runs its law
+(sample period), how late its commands take effect (delay), how it moves (a point, or a
+unicycle driven through a point ahead of its axle), its body, and its speed,
+acceleration and turn-rate limits, with an optional box arena. Everything lapform does
+for robots reads it: :func:`~lapform.design_gains` derives the deployment region from it
+(:meth:`Robot.region`), :func:`~lapform.certify` proves the loop at its period and delay,
+:func:`~lapform.navigate` takes its spacing and speed, and
+:class:`~lapform.Controller` its period, limits, safety distance and walls.
+
+What the law controls is a point q: the robot itself (``kinematics="point"``), or
+q = p + l·e^{jθ} for a unicycle (ṗ = v·e^{jθ}, θ̇ = ω). The unicycle's point moves at
+u = (v + j·l·ω)·e^{jθ}, so a point speed s needs |v| <= s <= v_max and
+|ω| <= s / l <= ω_max; its acceleration, in the robot's frame,
+(v̇ − l·ω², l·ω̇ + v·ω), adds the turning terms of size s²/l to what the point asks. The
+derived limits keep both inside what the wheels can do (:attr:`Robot.point_speed`,
+:attr:`Robot.point_acceleration`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from ._validation import as_choice, as_float
+from .exceptions import InputError
+
+__all__ = ["Robot", "load_robot"]
+
+#: The keys of a ``[robot]`` table, in the order of :class:`Robot`'s fields.
+ROBOT_KEYS = (
+    "sample_period",
+    "max_speed",
+    "delay",
+    "kinematics",
+    "lookahead",
+    "radius",
+    "clearance",
+    "max_acceleration",
+    "max_turn_rate",
+    "max_angular_acceleration",
+    "point_speed",
+    "arena",
+)
+
+#: Body radius (m) of a robot that does not declare one: a small laboratory robot.
+DEFAULT_RADIUS = 0.05
+
+
+def _fmt(value: float) -> str:
+    """A limit rounded down to 4 significant digits (a value that works, as text)."""
+    if not (math.isfinite(value) and value > 0):
+        return f"{value:g}"
+    scale = 10.0 ** (math.floor(math.log10(value)) - 3)
+    return f"{math.floor(value / scale) * scale:.4g}"
+
+
+@dataclass(frozen=True)
+class Robot:
+    """What every robot of the team can do.
+
+    Parameters
+    ----------
+    sample_period : float
+        h (s): the robots run their law once per h.
+    max_speed : float
+        |v| limit of the robot (m/s).
+    delay : float, optional
+        τ (s) from a measurement to the command taking effect; default one sample period
+        (a command computed from the positions at step k acts from step k + 1). 0 for a
+        robot whose commands act at once.
+    kinematics : {"point", "unicycle"}, optional
+        Default: ``"unicycle"`` when ``lookahead`` or ``max_turn_rate`` is given, else
+        ``"point"``.
+    lookahead : float, optional
+        l (m) of a unicycle's controlled point; default the body radius.
+    radius : float
+        Body radius (m); default 0.05.
+    clearance : float, optional
+        Gap kept between two bodies and between a body and a wall (m); default half the
+        radius. Robot centres keep :attr:`safety_distance` = 2·radius + clearance.
+    max_acceleration : float, optional
+        |v̇| limit (m/s²).
+    max_turn_rate : float, optional
+        |ω| limit (rad/s), unicycles.
+    max_angular_acceleration : float, optional
+        |ω̇| limit (rad/s²), unicycles.
+    point_speed : float, optional
+        The controlled point's speed limit (m/s); default the largest the limits allow
+        (:attr:`point_speed`). A larger value is refused, naming the limit it breaks.
+    arena : (x_min, y_min, x_max, y_max), optional
+        A box the robots stay in (m): the safety filter keeps every body off its walls.
+
+    Raises
+    ------
+    InputError
+        A value that is not a positive finite number, or limits that contradict each
+        other (the message names the limit and the value that would work).
+
+    Examples
+    --------
+    >>> r = Robot(0.1, 1.0, max_acceleration=1.0, max_turn_rate=2.0, radius=0.2)
+    >>> r.kinematics, r.lookahead, round(r.point_speed, 3)
+    ('unicycle', 0.2, 0.316)
+    """
+
+    sample_period: float
+    max_speed: float
+    delay: float | None = None
+    kinematics: str | None = None
+    lookahead: float | None = None
+    radius: float = DEFAULT_RADIUS
+    clearance: float | None = None
+    max_acceleration: float | None = None
+    max_turn_rate: float | None = None
+    max_angular_acceleration: float | None = None
+    point_speed: float | None = None
+    arena: tuple[float, float, float, float] | None = None
+
+    def __post_init__(self):
+        put = object.__setattr__
+        put(self, "sample_period", as_float(self.sample_period, "sample_period", positive=True))
+        put(self, "max_speed", as_float(self.max_speed, "max_speed", positive=True))
+        put(self, "radius", as_float(self.radius, "radius", positive=True))
+        for name in (
+            "lookahead",
+            "max_acceleration",
+            "max_turn_rate",
+            "max_angular_acceleration",
+            "point_speed",
+        ):
+            value = getattr(self, name)
+            if value is not None:
+                put(self, name, as_float(value, name, positive=True))
+        delay = self.sample_period if self.delay is None else self.delay
+        put(self, "delay", as_float(delay, "delay", minimum=0.0))
+        clearance = self.radius / 2 if self.clearance is None else self.clearance
+        put(self, "clearance", as_float(clearance, "clearance", minimum=0.0))
+        kin = self.kinematics
+        if kin is None:
+            turning = self.lookahead is not None or self.max_turn_rate is not None
+            kin = "unicycle" if turning else "point"
+        kin = as_choice(kin, "kinematics", ("point", "unicycle"))
+        put(self, "kinematics", kin)
+        if kin == "point":
+            for name in ("lookahead", "max_turn_rate", "max_angular_acceleration"):
+                if getattr(self, name) is not None:
+                    raise InputError(
+                        f"{name} is for unicycles, but kinematics = 'point'; drop {name} or "
+                        "set kinematics = 'unicycle'"
+                    )
+        elif self.lookahead is None:
+            put(self, "lookahead", self.radius)
+        if self.arena is not None:
+            put(self, "arena", self._arena(self.arena))
+        self._check_limits()
+
+    # ------------------------------------------------------------------ checks
+
+    def _arena(self, arena) -> tuple[float, float, float, float]:
+        try:
+            box = tuple(as_float(v, "arena") for v in arena)
+        except TypeError:
+            raise InputError(
+                "arena must be [x_min, y_min, x_max, y_max] in metres, got " + repr(arena)
+            ) from None
+        if len(box) != 4:
+            raise InputError(f"arena must be [x_min, y_min, x_max, y_max], got {len(box)} numbers")
+        room = 2 * self.wall_distance
+        if box[2] - box[0] <= room or box[3] - box[1] <= room:
+            raise InputError(
+                f"arena {list(box)} has no room for a robot: a body keeps {self.wall_distance:g} "
+                f"m (radius + clearance) from each wall, so each side must exceed {room:g} m"
+            )
+        return box
+
+    def _speed_limits(self) -> list[tuple[float, str]]:
+        """(bound on the point speed, why) for every limit that bounds it."""
+        out = [(self.max_speed, f"max_speed = {self.max_speed:g} m/s")]
+        if self.kinematics == "unicycle":
+            ahead = self.lookahead
+            if self.max_turn_rate is not None:
+                out.append(
+                    (
+                        ahead * self.max_turn_rate,
+                        f"lookahead·max_turn_rate = {ahead:g} m x {self.max_turn_rate:g} rad/s (a "
+                        "sideways point speed s needs ω = s / l)",
+                    )
+                )
+            # the turning terms s²/l may take at most half of what the wheels give
+            if self.max_acceleration is not None:
+                out.append(
+                    (
+                        math.sqrt(self.max_acceleration * ahead / 2),
+                        f"sqrt(max_acceleration·lookahead / 2) = sqrt({self.max_acceleration:g} "
+                        f"x {ahead:g} / 2) (turning at s costs s²/l of the acceleration)",
+                    )
+                )
+            if self.max_angular_acceleration is not None:
+                out.append(
+                    (
+                        ahead * math.sqrt(self.max_angular_acceleration / 2),
+                        f"lookahead·sqrt(max_angular_acceleration / 2) = {ahead:g} x sqrt("
+                        f"{self.max_angular_acceleration:g} / 2) (turning at s costs s²/l of "
+                        "l·ω̇)",
+                    )
+                )
+        return out
+
+    def _check_limits(self) -> None:
+        bound, why = min(self._speed_limits())
+        if self.point_speed is not None and self.point_speed > bound * (1 + 1e-12):
+            raise InputError(
+                f"point_speed = {self.point_speed:g} m/s is more than the robot can do: "
+                f"{why} allows at most {_fmt(bound)} m/s; set point_speed <= {_fmt(bound)} "
+                "or leave it out"
+            )
+        if self.delay > 10 * self.sample_period + 10:
+            raise InputError(
+                f"delay = {self.delay:g} s is implausible for a sample period of "
+                f"{self.sample_period:g} s; give it in seconds"
+            )
+
+    # ------------------------------------------------------------------ derived
+
+    @property
+    def point_speed_limit(self) -> tuple[float, str]:
+        """(the point speed the limits allow, the limit that sets it)."""
+        return min(self._speed_limits())
+
+    @property
+    def speed(self) -> float:
+        """The controlled point's speed limit s (m/s): ``point_speed`` or the largest the
+        limits allow."""
+        return self.point_speed if self.point_speed is not None else self.point_speed_limit[0]
+
+    @property
+    def acceleration(self) -> float | None:
+        """The controlled point's acceleration limit (m/s²), None when unlimited.
+
+        Point robots: ``max_acceleration``. Unicycles: the smaller of ``max_acceleration``
+        and l·``max_angular_acceleration`` less the turning term s²/l.
+        """
+        caps = []
+        if self.max_acceleration is not None:
+            caps.append(self.max_acceleration)
+        if self.kinematics == "unicycle" and self.max_angular_acceleration is not None:
+            caps.append(self.lookahead * self.max_angular_acceleration)
+        if not caps:
+            return None
+        if self.kinematics == "point":
+            return min(caps)
+        return min(caps) - self.speed**2 / self.lookahead
+
+    @property
+    def safety_distance(self) -> float:
+        """Smallest centre-to-centre distance between two robots (m): 2·radius + clearance."""
+        return 2 * self.radius + self.clearance
+
+    @property
+    def wall_distance(self) -> float:
+        """Smallest distance from a robot's centre to a wall (m): radius + clearance."""
+        return self.radius + self.clearance
+
+    def region(self) -> tuple[dict, list[str]]:
+        """The deployment region the robot needs, and why each bound is there.
+
+        Returns
+        -------
+        (options, reasons) : (dict, list of str)
+            ``options`` has ``sample_period``, ``delay`` (when positive) and
+            ``max_modulus`` (when an acceleration limit is declared), as
+            :func:`~lapform.design_gains` takes them; ``reasons`` one line per bound.
+        """
+        opts: dict = {"sample_period": self.sample_period}
+        reasons = [
+            f"sample period h = {self.sample_period:g} s: the robots run the law once per "
+            "period, so every eigenvalue needs |1 − hλ| < 1"
+        ]
+        if self.delay > 0:
+            opts["delay"] = self.delay
+            reasons.append(
+                f"delay τ = {self.delay:g} s: a command acts τ after its measurement, so "
+                "every eigenvalue needs |arg λ| + τ|λ| < π/2"
+            )
+        acc = self.acceleration
+        if acc is not None:
+            rho = acc / self.speed
+            opts["max_modulus"] = rho
+            reasons.append(
+                f"|λ| <= a / s = {acc:.4g} / {self.speed:.4g} = {rho:.4g} 1/s: a mode moving at "
+                f"the point speed s changes its command by |λ|·s per second, within the "
+                f"acceleration a"
+            )
+        return opts, reasons
+
+    def summary(self) -> str:
+        """A few lines: kinematics, limits and what they imply."""
+        kind = (
+            "point robots"
+            if self.kinematics == "point"
+            else f"unicycles driven through a point {self.lookahead:g} m ahead of the axle"
+        )
+        why = self.point_speed_limit[1]
+        lines = [
+            f"robot: {kind}; sample period {self.sample_period:g} s, delay {self.delay:g} s",
+            f"  body radius {self.radius:g} m, clearance {self.clearance:g} m: centres keep "
+            f"{self.safety_distance:g} m apart, {self.wall_distance:g} m from walls",
+            f"  point speed {self.speed:.4g} m/s"
+            + ("" if self.point_speed is not None else f" (set by {why})"),
+        ]
+        acc = self.acceleration
+        if acc is not None:
+            lines.append(f"  point acceleration {acc:.4g} m/s²")
+        if self.arena is not None:
+            lines.append(f"  arena {list(self.arena)}")
+        return "\n".join(lines)
+
+    # ------------------------------------------------------------------ files
+
+    def to_dict(self) -> dict:
+        """JSON-safe form: every field (derived defaults filled in)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        if self.arena is not None:
+            out["arena"] = list(self.arena)
+        return out
+
+    @classmethod
+    def from_dict(cls, data, *, name: str = "robot") -> Robot:
+        """Build from a mapping of :data:`ROBOT_KEYS` (a ``[robot]`` table, a JSON object).
+
+        Unknown keys and missing ``sample_period`` / ``max_speed`` are refused, naming
+        the key.
+        """
+        if isinstance(data, Robot):
+            return data
+        if not isinstance(data, dict):
+            raise InputError(f"{name} must be a table of robot limits, got {type(data).__name__}")
+        unknown = sorted(set(data) - set(ROBOT_KEYS))
+        if unknown:
+            raise InputError(
+                f"{name}: unknown key {unknown[0]!r}; a robot has {', '.join(ROBOT_KEYS)}"
+            )
+        for key in ("sample_period", "max_speed"):
+            if key not in data:
+                raise InputError(f"{name}: {key} is required (the robots' {key.replace('_', ' ')})")
+        try:
+            return cls(**data)
+        except InputError as err:
+            raise InputError(f"{name}: {err}") from None
+
+
+def load_robot(path) -> Robot:
+    """Read a robot file: TOML with a ``[robot]`` table (or its keys at the top level).
+
+    Raises
+    ------
+    InputError
+        Naming the file: missing, unreadable, not TOML, or limits that contradict each
+        other.
+    """
+    import tomllib
+
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such robot file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder, not a robot file") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a robot file (not UTF-8 text)") from None
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"{path}: not valid TOML ({err})") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
+    if "robot" in data:
+        extra = sorted(set(data) - {"robot"})
+        if extra:
+            raise InputError(f"{path}: unknown table {extra[0]!r}; a robot file holds [robot]")
+        data = data["robot"]
+    return Robot.from_dict(data, name=str(path))
