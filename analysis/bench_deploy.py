@@ -151,7 +151,7 @@ GRID_JITTER = 0.03  # × d_s, per coordinate
 BARRIER_GAIN = 100.0  # the Robotarium's default
 BUDGET_N, BUDGET_MS = 100, 5.0
 
-LOOKAHEAD, TURN_RATE = 0.05, 3.6
+LOOKAHEAD, TURN_RATE = 0.05, 4.0  # l·ω_max = 0.2 m/s: the point speed needs it
 ARENA_W, ARENA_H, WALL, RESOLUTION = 6.0, 4.0, 0.1, 0.05
 MARGIN = 0.3  # kept between the formation (and the starts) and the wall faces
 BODY_RADIUS = 0.1
@@ -570,6 +570,142 @@ def part_two(ks, seed: int, duration: float, jobs: int, solver="osqp", leader_ga
     return results, time.perf_counter() - t0
 
 
+# ------------------------------------------------------------------------------ part 3
+
+#: The two declared robots of part 3 (the robot-in-the-loop harness, analysis/robot_sim.py).
+ROBOTS = {
+    "lab": dict(sample_period=0.033, max_speed=0.2, lookahead=0.05, arena=(0, 0, 3.2, 2.0)),
+    "wheeled": dict(
+        sample_period=0.1,
+        max_speed=1.0,
+        max_acceleration=1.0,
+        max_turn_rate=2.0,
+        radius=0.2,
+        arena=(0, 0, 10, 10),
+    ),
+}
+HARNESS_DURATION = {"lab": 120.0, "wheeled": 150.0}
+
+
+def _harness_controller(name: str, mode: str):
+    """(robot, controller, formation, leaders, placement) of a part-3 case, cached."""
+    key = ("harness", name, mode)
+    if key in _WORKER:
+        return _WORKER[key]
+    robot = lapform.Robot(**ROBOTS[name])
+    s = lapform.load_scenario("paper-six")
+    lap = laplacian_from_matrix(s.position_laplacian, s.formation, leaders=s.leaders)
+    if mode == "declared":
+        gains = lapform.design_gains(lap, robot=robot)
+        system = lapform.FormationSystem(lap, gains, s.velocity_laplacian)
+        ctl = Controller(system, robot=robot)
+    else:  # what a user wrote before: the design for the period, the limits by hand
+        gains = lapform.design_gains(lap, sample_period=robot.sample_period)
+        system = lapform.FormationSystem(lap, gains, s.velocity_laplacian)
+        uni = Unicycle(
+            robot.lookahead, max_speed=robot.max_speed, max_turn_rate=robot.max_turn_rate
+        )
+        ctl = Controller(
+            system,
+            dt=robot.sample_period,
+            max_speed=robot.speed,
+            unicycle=uni,
+            safety=robot.safety_distance,
+            grid_map=_box_map(robot.arena),
+            saturation="robot",
+        )
+    margin = robot.filter_distances[1] + robot.lookahead + 0.01
+    fit = fit_to_arena(
+        s.formation,
+        robot.arena,
+        safety_distance=robot.safety_distance + 2 * robot.lookahead,
+        margin=margin,
+    )
+    _WORKER[key] = (robot, ctl, s.formation.points, s.leaders, fit, margin)
+    return _WORKER[key]
+
+
+def _box_map(box, resolution: float = 0.05):
+    """An empty GridMap covering a box: its border is the filter's wall."""
+    half = resolution / 2
+    width, height = box[2] - box[0], box[3] - box[1]
+    return lapform.GridMap.from_shapes(
+        width, height, resolution=resolution, origin=complex(box[0] + half, box[1] + half)
+    )
+
+
+def harness_start(job):
+    import robot_sim
+
+    name, mode, k, seed = job
+    robot, ctl, xi, leaders, fit, margin = _harness_controller(name, mode)
+    rng = np.random.default_rng([seed, k])
+    target = fit.positions if rng.random() < 0.5 else 2 * fit.centre - fit.positions
+    q, th = robot_sim.random_start(
+        robot,
+        target,
+        leaders,
+        rng,
+        gap=robot.safety_distance + 2 * robot.lookahead + 0.02,
+        margin=margin,
+    )
+    p0 = q - robot.lookahead * np.exp(1j * th)
+    t0 = time.perf_counter()
+    out = robot_sim.run_start(ctl, robot, xi, p0, th, duration=HARNESS_DURATION[name], rng=rng)
+    return name, mode, k, out, time.perf_counter() - t0
+
+
+def part_three(starts: int, seed: int, jobs: int, names=("lab", "wheeled")):
+    modes = ("today", "declared")
+    jobs_list = [(n, m, k, seed) for n in names for m in modes for k in range(starts)]
+    if jobs > 1:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+            results = list(pool.map(harness_start, jobs_list))
+    else:
+        results = [harness_start(job) for job in jobs_list]
+    rows = []
+    for name in names:
+        robot = lapform.Robot(**ROBOTS[name])
+        for mode in ("today", "declared"):
+            mine = [r for r in results if r[0] == name and r[1] == mode]
+            outs = [r[3] for r in mine]
+            conv = [o for o in outs if o.converged]
+            settle = sorted(o.settle for o in conv)
+            rows.append(
+                [
+                    name,
+                    mode,
+                    f"{len(conv)}/{len(outs)}",
+                    f"{statistics.median(settle):.1f}" if settle else "-",
+                    f"{max(settle):.1f}" if settle else "-",
+                    f"{min(o.closest for o in outs):.4f}",
+                    f"{robot.safety_distance:g}",
+                    f"{min(o.wall for o in outs):.4f}",
+                    f"{robot.wall_distance:g}",
+                    str(sum(o.contacts for o in outs)),
+                    f"{max(o.frozen for o in outs):.1f}",
+                    f"{statistics.mean(r[4] for r in mine):.1f}",
+                ]
+            )
+    header = [
+        "robot",
+        "controller",
+        "converged",
+        "median s",
+        "max s",
+        "closest m",
+        "d_s m",
+        "wall m",
+        "wall d m",
+        "contacts",
+        "frozen s",
+        "wall time s",
+    ]
+    return header, rows, results
+
+
 # ------------------------------------------------------------------------------ main
 
 
@@ -603,7 +739,17 @@ def main(argv=None) -> int:
         action="store_true",
         help="run part 2's unconverged starts again with Clarabel and with leader_gain=1 / 10",
     )
+    parser.add_argument(
+        "--harness-only",
+        action="store_true",
+        help="run part 3 (the declared robots in the robot-in-the-loop harness) alone",
+    )
+    parser.add_argument(
+        "--harness-starts", type=int, default=20, help="part 3's random starts per robot"
+    )
     args = parser.parse_args(argv)
+    if args.harness_only:
+        return _part_three_main(args)
     sizes = QUICK_SIZES if args.quick else SIZES
     starts = args.starts or (QUICK_STARTS if args.quick else STARTS)
 
@@ -769,7 +915,38 @@ def main(argv=None) -> int:
         f"{os.getloadavg()[0]:.2f}"
     )
     failed = counts["collided"] > 0 or (budget_ms is not None and budget_ms > BUDGET_MS)
+    print()
+    failed |= _part_three_main(args) != 0
     return 1 if failed else 0
+
+
+def _part_three_main(args) -> int:
+    print(
+        f"PART 3: paper-six declared as a robot, {args.harness_starts} seeded starts each, in "
+        "the robot-in-the-loop harness (forward-Euler unicycles, v/ω clipping and acceleration "
+        "limits, one step of actuation delay, 5 mm position noise, box walls); 'today' = "
+        "design_gains(sample_period=dt) + Controller(dt, max_speed, Unicycle, safety=d_s, "
+        "walls from a map, per-robot saturation), 'declared' = design_gains(robot=) + "
+        "Controller(robot=); converged = formation error of the true points < 2 cm at the end",
+        flush=True,
+    )
+    for name, kw in ROBOTS.items():
+        r = lapform.Robot(**kw)
+        summary = r.summary().replace("\n", ";")
+        print(f"  {name}: {HARNESS_DURATION[name]:g} s per start; {summary}")
+    t0 = time.perf_counter()
+    header, rows, results = part_three(args.harness_starts, args.seed, args.jobs)
+    print(_common.table(header, rows, left=(0, 1)))
+    print(
+        "  closest: smallest true centre-to-centre distance over all starts (must be >= d_s); "
+        "wall: smallest true centre-to-wall distance (>= wall d); frozen: the longest stretch "
+        "(>= 5 s) the leaders' reference was held with no controller event announcing it"
+    )
+    print(f"  part 3 wall time {time.perf_counter() - t0:.1f} s")
+    bad = [r for r in results if r[1] == "declared" and not r[3].converged]
+    for name, _, k, o, _ in bad:
+        print(f"  declared {name} start {k}: error {o.error:.3g} m at the end")
+    return 0
 
 
 if __name__ == "__main__":

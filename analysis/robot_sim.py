@@ -174,17 +174,19 @@ def run_start(
 
 
 def _frozen_without_event(sigma, evented, dt, window: float = 5.0, rate: float = 0.05) -> float:
-    """Longest stretch (s) of ``window`` or more over which the reference advanced at
-    less than ``rate`` of real time and no event was raised inside it."""
+    """Longest stretch (s), of ``window`` or more, over which the leaders' reference
+    advanced at less than ``rate`` of real time without an event announcing it: an event
+    in the stretch's first ``window`` seconds announces the whole stretch."""
     k = max(1, round(window / dt))
     if sigma.size <= k:
         return 0.0
-    slow = (sigma[k:] - sigma[:-k]) < rate * window
+    slow = (sigma[k:] - sigma[:-k]) < rate * window  # window [i, i + k]
     marks = np.concatenate([[0], np.cumsum(evented)])
-    quiet = (marks[k:] - marks[:-k])[: slow.size] == 0
-    bad = slow & quiet
-    if not bad.any():
-        return 0.0
-    edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    edges = np.diff(np.concatenate([[0], slow.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    return float(((ends - starts).max() - 1) * dt + window)
+    worst = 0.0
+    for a, b in zip(starts, ends, strict=True):
+        announced = marks[min(a + k + 1, marks.size - 1)] - marks[a] > 0
+        if not announced:
+            worst = max(worst, (b - a - 1) * dt + window)
+    return float(worst)

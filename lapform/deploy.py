@@ -70,6 +70,14 @@ STALL_LEVEL = 0.05
 STALL_TIME = 2.0
 #: Seconds a governor hold or a saturation streak lasts before it is an event.
 EVENT_TIME = 1.0
+#: A robot-built filter guards unicycles' points this share of the look-ahead ahead of
+#: the axles: a robot facing a wall or another robot can then turn away (at 0 the
+#: filter guards the centres, and a command along the heading into a wall is all it
+#: can refuse).
+SIDEWAYS = 0.5
+#: Robots closer than this many filter distances and closing turn right
+#: (:meth:`Controller._roundabout`).
+ROUNDABOUT_REACH = 2.0
 #: ``saturation="auto"`` looks for a per-robot scaling certificate up to this many
 #: followers (a diagonal Lyapunov SDP); larger teams scale as a team.
 AUTO_SATURATION_MAX = 30
@@ -183,9 +191,16 @@ def _team_positions(positions, n: int):
             return z, th, "columns"
         if arr.shape == (n, 2):
             return as_complex_vector(arr, "positions", length=n), None, "rows"
+        if arr.shape == (n, 3):  # one (x, y, θ) pose per robot
+            z = as_complex_vector(arr[:, :2], "positions", length=n)
+            th = np.asarray(arr[:, 2], dtype=float)
+            if not np.all(np.isfinite(th)):
+                raise InputError("positions: the headings (third column) must be finite")
+            return z, th, "poses"
         raise InputError(
             f"positions: expected {n} complex numbers, an ({n}, 2) array of [x, y] rows, a "
-            f"(2, {n}) array of columns or (3, {n}) poses; got shape {arr.shape}"
+            f"(2, {n}) array of columns, or poses as (3, {n}) columns or ({n}, 3) rows; got "
+            f"shape {arr.shape}"
         )
     return as_complex_vector(arr, "positions", length=n), None, "complex"
 
@@ -537,6 +552,8 @@ class Controller:
         # before a new command acts: clip(τ − (i − 1)·dt, 0, dt)
         count = math.ceil(self.delay / self.dt - 1e-9)
         self._pending_weights = np.clip(self.delay - self.dt * np.arange(count), 0.0, self.dt)
+        self.roundabout = False
+        self.sideways = SIDEWAYS if self.robot is not None and unicycle is not None else 0.0
         self.safety = self._safety(safety, grid_map)
         self._build()
         self.reset()
@@ -663,22 +680,30 @@ class Controller:
                 )
             return None
         if isinstance(safety, SafetyFilter):
+            self.safety_promise = safety.safety_distance
             return safety
         if self.max_speed is None:
             raise InputError("a safety filter needs max_speed (it bounds how far robots move)")
+        # the filter guards points l' = sideways·l ahead of unicycles' axles: they keep
+        # 2l' more between them and l' more from the walls than the centres
+        ahead = 0.0 if self.unicycle is None else self.sideways * self.unicycle.lookahead
         if safety is None:
-            ds = robot.safety_distance
+            promise = robot.safety_distance
+            ds = robot.filter_distances[0] + 2 * ahead
         else:
-            ds = as_float(safety, "safety", positive=True)
-            if robot is not None and ds < robot.safety_distance:
-                raise InputError(
-                    f"safety = {ds:g} m is below the robot's safety distance "
-                    f"{robot.safety_distance:g} m (2·radius + clearance); give at least that"
-                )
+            ds = promise = as_float(safety, "safety", positive=True)
+            if robot is not None:
+                if ds < robot.safety_distance:
+                    raise InputError(
+                        f"safety = {ds:g} m is below the robot's safety distance "
+                        f"{robot.safety_distance:g} m (2·radius + clearance); give at least that"
+                    )
+                ds += robot.filter_distances[0] - robot.safety_distance + 2 * ahead
+        self.safety_promise = promise
         kw = {}
         if robot is not None:
             kw = {
-                "wall_distance": robot.wall_distance,
+                "wall_distance": robot.filter_distances[1] + ahead,
                 "max_acceleration": robot.acceleration,
                 "arena": None if grid_map is not None else robot.arena,
             }
@@ -823,6 +848,9 @@ class Controller:
                 th_hat = th + w @ self._pending_turn
         else:
             q_hat, centres, th_hat = q, (None if uni is None else z), th
+        if uni is not None and self.sideways > 0:
+            # the filter guards the points l' = sideways·l ahead of the axles
+            centres = centres + self.sideways * uni.lookahead * np.exp(1j * th_hat)
         if self.steps == 0 and self.safety is not None:
             self._check_spacing(q_hat if uni is None else centres)
         u = self._command(q_hat, leader_velocity, centres, th_hat)
@@ -920,13 +948,20 @@ class Controller:
         self.steps += 1
         info = None
         sent = g * nominal if team else nominal
+        if self.safety is not None and self.roundabout:
+            sent = self._roundabout(q if centres is None else centres, sent)
         acc = self.max_acceleration
         if self.safety is not None:
             if centres is None:
                 u, info = self.safety.filter(q, sent, dt=dt, previous=self._sent)
             else:
                 u, info = self.safety.filter(
-                    centres, sent, dt=dt, headings=headings, previous=self._sent
+                    centres,
+                    sent,
+                    dt=dt,
+                    headings=headings,
+                    sideways=self.sideways,
+                    previous=self._sent,
                 )
         elif vmax is not None:
             u = limit_speed(sent, vmax)
@@ -950,6 +985,37 @@ class Controller:
             "events": events,
         }
         return u
+
+    def _roundabout(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Turn the commands of robots closing on each other to their right.
+
+        Two robots that drive at each other (or a robot at a standing one) would meet
+        at their barrier and hold each other for ever; each gets, in addition, its
+        closing speed turned to the right of the line to the other, weighted from 0 at
+        :data:`ROUNDABOUT_REACH` times the filter's distance to 1 at the distance, so the
+        two pass left to left instead (every pair turns the same way, as on a
+        roundabout).
+        """
+        ds = self.safety.safety_distance
+        reach = ROUNDABOUT_REACH * ds
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(np.column_stack([z.real, z.imag])).query_pairs(
+            reach, output_type="ndarray"
+        )
+        if pairs.size == 0:
+            return u
+        i, j = pairs[:, 0], pairs[:, 1]
+        d = z[i] - z[j]
+        r = np.abs(d)
+        n = d / np.maximum(r, 1e-12)  # from j to i
+        weight = np.clip((reach - r) / (reach - ds), 0.0, 1.0)
+        close_i = np.maximum(-(np.conj(n) * u[i]).real, 0.0)
+        close_j = np.maximum((np.conj(n) * u[j]).real, 0.0)
+        out = u.copy()
+        np.add.at(out, i, weight * close_i * (1j * n))
+        np.add.at(out, j, weight * close_j * (-1j * n))
+        return out
 
     def _watch(self, g: float, sat: np.ndarray, info) -> list:
         """Turn the step's governor factor, saturation and filter status into events;
@@ -1185,7 +1251,7 @@ class Controller:
             formation=shape_of(self.system),
             leaders=self.system.leaders,
             max_speed=self.max_speed,
-            safety_distance=None if self.safety is None else self.safety.safety_distance,
+            safety_distance=None if self.safety is None else self.safety_promise,
             lookahead=None if uni is None else uni.lookahead,
             dt=self.dt,
             reference_time=ref_time,

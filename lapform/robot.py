@@ -44,10 +44,19 @@ ROBOT_KEYS = (
     "max_angular_acceleration",
     "point_speed",
     "arena",
+    "position_noise",
 )
 
 #: Body radius (m) of a robot that does not declare one: a small laboratory robot.
 DEFAULT_RADIUS = 0.05
+#: Standard deviation (m) of a measured coordinate of a robot that does not declare one.
+DEFAULT_POSITION_NOISE = 0.005
+#: The filter keeps this many standard deviations of the measured distance on top of the
+#: safety distances (a pair's distance errs by σ·√2).
+NOISE_SIGMAS = 3.0
+#: The law's response to measurement noise, |λ|·NOISE_SIGMAS·σ, may take at most this
+#: share of the point speed.
+NOISE_SHARE = 0.1
 
 
 def _fmt(value: float) -> str:
@@ -93,6 +102,12 @@ class Robot:
         (:attr:`point_speed`). A larger value is refused, naming the limit it breaks.
     arena : (x_min, y_min, x_max, y_max), optional
         A box the robots stay in (m): the safety filter keeps every body off its walls.
+    position_noise : float
+        σ (m): standard deviation of each measured coordinate (default 0.005; 0 for
+        exact positions). The filter keeps 3·σ·√2 on top of the safety distance between
+        measured centres and 3·σ on top of the wall distance, so the true bodies keep
+        them; and the design keeps the law's answer to noise, |λ|·3σ, within a tenth of
+        the point speed.
 
     Raises
     ------
@@ -119,6 +134,7 @@ class Robot:
     max_angular_acceleration: float | None = None
     point_speed: float | None = None
     arena: tuple[float, float, float, float] | None = None
+    position_noise: float = DEFAULT_POSITION_NOISE
 
     def __post_init__(self):
         put = object.__setattr__
@@ -135,6 +151,7 @@ class Robot:
             value = getattr(self, name)
             if value is not None:
                 put(self, name, as_float(value, name, positive=True))
+        put(self, "position_noise", as_float(self.position_noise, "position_noise", minimum=0.0))
         delay = self.sample_period if self.delay is None else self.delay
         put(self, "delay", as_float(delay, "delay", minimum=0.0))
         clearance = self.radius / 2 if self.clearance is None else self.clearance
@@ -265,6 +282,13 @@ class Robot:
         """Smallest distance from a robot's centre to a wall (m): radius + clearance."""
         return self.radius + self.clearance
 
+    @property
+    def filter_distances(self) -> tuple[float, float]:
+        """(pair, wall) distances the safety filter keeps between *measured* centres:
+        the safety and wall distances plus 3σ√2 and 3σ of measurement noise."""
+        sigma = NOISE_SIGMAS * self.position_noise
+        return self.safety_distance + math.sqrt(2.0) * sigma, self.wall_distance + sigma
+
     def region(self) -> tuple[dict, list[str]]:
         """The deployment region the robot needs, and why each bound is there.
 
@@ -286,15 +310,32 @@ class Robot:
                 f"delay τ = {self.delay:g} s: a command acts τ after its measurement, so "
                 "every eigenvalue needs |arg λ| + τ|λ| < π/2"
             )
+        bounds = []
         acc = self.acceleration
         if acc is not None:
             rho = acc / self.speed
-            opts["max_modulus"] = rho
-            reasons.append(
-                f"|λ| <= a / s = {acc:.4g} / {self.speed:.4g} = {rho:.4g} 1/s: a mode moving at "
-                f"the point speed s changes its command by |λ|·s per second, within the "
-                f"acceleration a"
+            bounds.append(
+                (
+                    rho,
+                    f"|λ| <= a / s = {acc:.4g} / {self.speed:.4g} = {rho:.4g} 1/s: a mode "
+                    "moving at the point speed s changes its command by |λ|·s per second, "
+                    "within the acceleration a",
+                )
             )
+        if self.position_noise > 0:
+            rho = NOISE_SHARE * self.speed / (NOISE_SIGMAS * self.position_noise)
+            bounds.append(
+                (
+                    rho,
+                    f"|λ| <= {NOISE_SHARE:g}·s / (3σ) = {NOISE_SHARE:g} x {self.speed:.4g} / "
+                    f"(3 x {self.position_noise:g}) = {rho:.4g} 1/s: the law's answer to "
+                    f"measurement noise σ stays within a tenth of the point speed",
+                )
+            )
+        if bounds:
+            rho, why = min(bounds)
+            opts["max_modulus"] = rho
+            reasons.append(why)
         return opts, reasons
 
     def summary(self) -> str:
@@ -309,6 +350,8 @@ class Robot:
             f"robot: {kind}; sample period {self.sample_period:g} s, delay {self.delay:g} s",
             f"  body radius {self.radius:g} m, clearance {self.clearance:g} m: centres keep "
             f"{self.safety_distance:g} m apart, {self.wall_distance:g} m from walls",
+            f"  position noise σ = {self.position_noise:g} m; the filter keeps "
+            f"{self.filter_distances[0]:.4g} m between measured centres",
             f"  point speed {self.speed:.4g} m/s"
             + ("" if self.point_speed is not None else f" (set by {why})"),
         ]

@@ -26,7 +26,10 @@ deceleration of (γ/h)·v_max); the sensing radius covers every pair whose barri
 bind. A step whose QP has no answer within the acceleration limit brakes every robot as
 hard as allowed. Unicycles pass their headings: their centres move only along the
 heading, ṗ_i = e^{jθ_i}·Re(u_i e^{−jθ_i}) for a command u_i of the point ahead of the
-axle, and the barriers constrain that motion of the centres themselves.
+axle, and the barriers constrain that motion of the centres themselves; or, with
+``sideways`` = l'/l in (0, 1], the motion of points l' ahead of the axles,
+e^{jθ}·(Re(u e^{−jθ}) + j·(l'/l)·Im(u e^{−jθ})), which lets a robot that faces a
+wall or another robot turn away (its centres keep d_s when those points keep d_s + 2l').
 
 References
 ----------
@@ -275,7 +278,7 @@ class SafetyFilter:
         robot, slot = np.nonzero(np.isfinite(d))
         return robot, centres[idx[robot, slot]], dist
 
-    def constraints(self, positions, dt: float, *, headings=None):
+    def constraints(self, positions, dt: float, *, headings=None, sideways: float = 0.0):
         """The barrier rows G u >= b on the stacked command [Re u; Im u].
 
         Returns ``(G, b, h, barrier)``: G sparse (m, 2n), b (m,), the barriers h (m,) and
@@ -284,7 +287,19 @@ class SafetyFilter:
         e^{jθ}·Re(u e^{−jθ}).
         """
         z, dt = self._checked(positions, dt)
-        return self._constraints(z, dt, self._directions(headings, z.size))
+        return self._constraints(z, dt, self._motion(headings, sideways, z.size))
+
+    @classmethod
+    def _motion(cls, headings, sideways, n: int):
+        """(e^{jθ}, l'/l) of checked headings, or None: the constrained points move at
+        e^{jθ}·(Re(u e^{−jθ}) + j·(l'/l)·Im(u e^{−jθ}))."""
+        c = cls._directions(headings, n)
+        if c is None:
+            return None
+        k = as_float(sideways, "sideways", minimum=0.0)
+        if k > 1:
+            raise InputError(f"sideways must be in [0, 1] (l'/l), got {k}")
+        return c, k
 
     @staticmethod
     def _directions(headings, n: int):
@@ -304,8 +319,8 @@ class SafetyFilter:
             )
         return np.exp(1j * th)
 
-    def _constraints(self, z: np.ndarray, dt: float, c=None):
-        """:meth:`constraints` of checked positions, dt and heading directions c."""
+    def _constraints(self, z: np.ndarray, dt: float, motion=None):
+        """:meth:`constraints` of checked positions, dt and :meth:`_motion`."""
         n = z.size
         pr = self._pairs(z, dt)
         i, j = pr[:, 0], pr[:, 1]
@@ -334,42 +349,30 @@ class SafetyFilter:
 
         delta, dw = z[i] - z[j], z[robot] - obst
         m, w, b = i.size, robot.size, side_robot.size
-        rows = np.concatenate(
-            [
-                np.repeat(np.arange(m), 4),
-                m + np.repeat(np.arange(w), 2),
-                m + w + np.repeat(np.arange(b), 2),
-            ]
+        # one entry (row, robot, g) per robot a row involves, g = ∂(row)/∂(robot's motion)
+        ent_row = np.concatenate(
+            [np.arange(m), np.arange(m), m + np.arange(w), m + w + np.arange(b)]
         )
-        cols = np.concatenate(
-            [
-                np.column_stack([i, n + i, j, n + j]).ravel(),
-                np.column_stack([robot, n + robot]).ravel(),
-                np.column_stack([side_robot, n + side_robot]).ravel(),
-            ]
+        ent_robot = np.concatenate([i, j, robot, side_robot])
+        ent_g = dt * np.concatenate([2 * delta, -2 * delta, 2 * dw, side_normal])
+        if motion is not None:
+            # the guarded point moves at M·u, M = R(θ) diag(1, k) R(θ)ᵀ: g·M on the command
+            c, k = motion
+            cr = c[ent_robot]
+            body = np.conj(cr) * ent_g
+            ent_g = cr * (body.real + 1j * k * body.imag)
+        rows = np.concatenate([ent_row, ent_row])
+        cols = np.concatenate([ent_robot, n + ent_robot])
+        gmat = sp.csc_array(
+            (np.concatenate([ent_g.real, ent_g.imag]), (rows, cols)), shape=(m + w + b, 2 * n)
         )
-        g = dt * np.concatenate(
-            [
-                2 * np.column_stack([delta.real, delta.imag, -delta.real, -delta.imag]).ravel(),
-                2 * np.column_stack([dw.real, dw.imag]).ravel(),
-                np.column_stack([side_normal.real, side_normal.imag]).ravel(),
-            ]
-        )
-        gmat = sp.csc_array((g, (rows, cols)), shape=(m + w + b, 2 * n))
-        if c is not None:
-            # the centre moves along c: ṗ = c·Re(conj(c)·u), so a row's (g_x, g_y) on
-            # robot i's motion becomes (g·c)(c_x, c_y) on its command
-            proj = gmat[:, :n] @ sp.diags_array(c.real) + gmat[:, n:] @ sp.diags_array(c.imag)
-            gmat = sp.hstack(
-                [proj @ sp.diags_array(c.real), proj @ sp.diags_array(c.imag)], format="csc"
-            )
         h = barrier(z)
         return gmat, -self.gamma_at(dt) * h, h, barrier
 
     # ------------------------------------------------------------------ the filter
 
     def filter(
-        self, positions, nominal, *, dt: float, headings=None, previous=None
+        self, positions, nominal, *, dt: float, headings=None, sideways=0.0, previous=None
     ) -> tuple[np.ndarray, SafetyStep]:
         """The safe command nearest to ``nominal``.
 
@@ -383,8 +386,12 @@ class SafetyFilter:
         dt : float
             Sample period (s).
         headings : array_like of float, shape (n,), optional
-            Unicycles: θ_i. The commands are then the velocities of points ahead of the
-            axles and the barriers keep the centres ``positions`` apart.
+            Unicycles: θ_i. The commands are then the velocities of points l ahead of the
+            axles and the barriers keep ``positions`` apart: the centres, or points l'
+            ahead of the axles with ``sideways`` = l'/l.
+        sideways : float
+            l'/l in [0, 1] (unicycles): how much of a command's sideways part moves the
+            constrained points (0: they are the centres).
         previous : array_like of complex, shape (n,), optional
             The commands of the previous step (needed for the acceleration limit;
             default: no limit on this step).
@@ -406,7 +413,7 @@ class SafetyFilter:
         z, dt = self._checked(positions, dt)
         n = z.size
         u0 = as_complex_vector(nominal, "nominal", length=n, noun="commands")
-        c = self._directions(headings, n)
+        c = self._motion(headings, sideways, n)
         prev, step = None, None
         if previous is not None:
             prev = as_complex_vector(previous, "previous", length=n, noun="commands")
@@ -449,7 +456,11 @@ class SafetyFilter:
             jump = float(np.abs(u - prev).max())
             if jump > step + 1e-6:
                 return f"the QP answer exceeds the acceleration limit ({jump / dt:.4g} m/s²)"
-        move = u if c is None else c * (c.conj() * u).real
+        if c is None:
+            move = u
+        else:
+            body = c[0].conj() * u
+            move = c[0] * (body.real + 1j * c[1] * body.imag)
         h_next = barrier(z + dt * move)
         tol = 1e-9 * self.safety_distance**2
         bad = np.flatnonzero(h_next < (1 - gamma) * h - tol)
