@@ -114,7 +114,11 @@ class Unicycle:
     max_turn_rate: float | None = None
 
     def __post_init__(self):
-        object.__setattr__(self, "lookahead", as_float(self.lookahead, "lookahead", positive=True))
+        object.__setattr__(
+            self,
+            "lookahead",
+            as_float(self.lookahead, "lookahead", positive=True, maximum=MAX_LOOKAHEAD),
+        )
         for name in ("max_speed", "max_turn_rate"):
             value = getattr(self, name)
             if value is not None:
@@ -206,9 +210,20 @@ def _team_positions(positions, n: int):
 
 
 def _headings(headings, n: int) -> np.ndarray:
-    th = np.asarray(headings, dtype=float)
-    if th.shape != (n,) or not np.all(np.isfinite(th)):
-        raise InputError(f"headings: expected {n} finite angles (rad), got shape {th.shape}")
+    raw = np.asarray(headings)
+    if np.iscomplexobj(raw):
+        raise InputError("headings must be real angles (rad), got complex values")
+    try:
+        th = raw.astype(float)
+    except (TypeError, ValueError):
+        raise InputError(f"headings must be {n} angles in radians, got {raw.dtype}") from None
+    if th.shape != (n,):
+        raise InputError(
+            f"headings: expected {n} angles (rad), one per robot, got shape {th.shape}"
+        )
+    if not np.all(np.isfinite(th)):
+        bad = int(np.flatnonzero(~np.isfinite(th))[0])
+        raise InputError(f"headings must be finite; robot {bad}'s is {th[bad]}")
     return th
 
 
@@ -222,8 +237,22 @@ def _closest_pair(z: np.ndarray) -> tuple[float, int, int]:
     return float(d[i, 1]), i, int(idx[i, 1])
 
 
+#: Largest look-ahead distance a unicycle may have (m).
+MAX_LOOKAHEAD = 1e3
 #: Largest run :meth:`Controller.run` records (bytes of its arrays).
 MAX_RUN_BYTES = 4 * 2**30
+
+
+def _pair(value, name: str) -> complex:
+    """A complex number stored as [re, im] (finite numbers), else InputError naming it."""
+    ok = (
+        isinstance(value, (list, tuple))
+        and len(value) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    )
+    if not ok or not all(math.isfinite(v) for v in value):
+        raise InputError(f"{name}: expected [re, im] as two finite numbers, got {value!r}")
+    return complex(value[0], value[1])
 
 
 def _check_run_size(steps: int, n: int, dt: float, duration: float) -> None:
@@ -370,7 +399,7 @@ class Agent:
                 raise InputError(
                     f"robot file format {data.get('format')!r}; expected {CONTROLLER_FORMAT!r}"
                 )
-            w = np.array([complex(a, b) for a, b in data["weights"]], dtype=complex)
+            w = np.array([_pair(v, "weights") for v in data["weights"]], dtype=complex)
             nb = np.array(data["neighbours"], dtype=np.int64)
             vn = np.array(data["velocity_neighbours"], dtype=np.int64)
             vw = np.array(data["velocity_weights"], dtype=float)
@@ -381,7 +410,7 @@ class Agent:
                 role=data["role"],
                 neighbours=nb,
                 weights=w,
-                gain=complex(*data["gain"]),
+                gain=_pair(data["gain"], "gain"),
                 velocity_neighbours=vn,
                 velocity_weights=vw,
                 dt=as_float(data["dt"], "dt", positive=True),

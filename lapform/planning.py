@@ -56,6 +56,10 @@ _ASCII_FREE = "."
 # ------------------------------------------------------------------------------ helpers
 
 
+#: Largest cell size a map may have (m): beyond it distances overflow.
+MAX_RESOLUTION = 1e6
+
+
 def _real(value, what: str, *, low: float = 0.0, strict: bool = True) -> float:
     """A finite float above ``low`` (or at least ``low`` when not ``strict``)."""
     try:
@@ -141,7 +145,13 @@ class GridMap:
         occ = np.array(occ, dtype=bool)  # a private copy, so freezing it is safe
         occ.flags.writeable = False
         object.__setattr__(self, "occupied", occ)
-        object.__setattr__(self, "resolution", _real(self.resolution, "resolution"))
+        res = _real(self.resolution, "resolution")
+        if res > MAX_RESOLUTION:
+            raise InputError(
+                f"resolution = {res:g} m per cell is beyond any map (at most "
+                f"{MAX_RESOLUTION:g} m); give the cell size in metres"
+            )
+        object.__setattr__(self, "resolution", res)
         object.__setattr__(self, "origin", _point(self.origin, "origin"))
 
     # ------------------------------------------------------------------ constructors
@@ -289,7 +299,12 @@ class GridMap:
         ):
             source = f"{os.fspath(text_or_path)}: "
             try:
-                text = _FilePath(text_or_path).read_text()
+                text = _FilePath(text_or_path).read_text(encoding="utf-8")
+            except UnicodeDecodeError:
+                raise InputError(
+                    f"the map file {os.fspath(text_or_path)!r} is not text (not UTF-8); give an "
+                    f"ASCII map: '{_ASCII_OCCUPIED}' for an obstacle, '{_ASCII_FREE}' for free"
+                ) from None
             except OSError as exc:
                 raise InputError(
                     f"cannot read the map file {os.fspath(text_or_path)!r} ({exc.strerror}); "

@@ -428,6 +428,8 @@ class SafetyFilter:
             return u0, SafetyStep("inactive", int(h.size), 0.0, min_h)
         gamma = self.gamma_at(dt)
         x, why = self._solve(gmat, b, x0, n, prev, step)
+        if x is None and min_h < 0:
+            why = self._violated(z, h, dt) + "; " + why
         if x is not None:
             u = x[:n] + 1j * x[n:]
             why = self._unsafe(z, u, dt, h, barrier, gamma, c, prev, step)
@@ -446,6 +448,21 @@ class SafetyFilter:
             why += f"; braking at {self.max_acceleration:g} m/s²"
         change = float(np.abs(stop - u0).max())
         return stop, SafetyStep("stopped", int(h.size), change, min_h, why)
+
+    def _violated(self, z: np.ndarray, h: np.ndarray, dt: float) -> str:
+        """What is already inside its safety distance (the most violated barrier)."""
+        k = int(np.argmin(h))
+        pr = self._pairs(z, dt)
+        if k < pr.shape[0]:
+            i, j = pr[k]
+            return (
+                f"robots {i} and {j} are already {abs(z[i] - z[j]):.3g} m apart, inside the "
+                f"safety distance {self.safety_distance:g} m"
+            )
+        return (
+            "a robot is already inside the wall distance "
+            f"{self.wall_distance:g} m of a wall (or outside the walls)"
+        )
 
     def _unsafe(self, z, u, dt, h, barrier, gamma, c=None, prev=None, step=None) -> str:
         """Check a solver's command against the barriers themselves ('' when safe)."""
@@ -509,8 +526,8 @@ def _failure(status: str) -> str:
     """The stop message for a solver status."""
     if "infeasible" in status.lower():
         return (
-            "the safety QP is infeasible: no command within the speed limit keeps every "
-            "barrier (robots already closer than the safety distance?)"
+            "the safety QP is infeasible: no command within the speed (and acceleration) "
+            "limit keeps every barrier"
         )
     return f"the safety QP was not solved ({status})"
 

@@ -691,7 +691,7 @@ def test_bad_positions_are_refused(paper):
     p = spread(s)
     with pytest.raises(InputError, match="expected 6"):
         ctl.step(p[:5])
-    for shape in ((6, 3), (4, 6), (2, 3)):
+    for shape in ((6, 4), (4, 6), (2, 3)):
         with pytest.raises(InputError, match=re.escape(f"got shape {shape}")):
             ctl.step(np.zeros(shape))
     bad = p.copy()
@@ -711,8 +711,14 @@ def test_bad_positions_are_refused(paper):
         uni.step(p)
     with pytest.raises(InputError, match="unicycles need headings"):
         uni.run(p, duration=1.0)
-    with pytest.raises(InputError, match="headings: expected 6 finite angles"):
+    with pytest.raises(InputError, match="headings: expected 6 angles"):
         uni.step(p, headings=np.zeros(5))
+    with pytest.raises(InputError, match=r"headings must be finite; robot 1's is nan"):
+        uni.step(p, headings=np.array([0, np.nan, 0, 0, 0, 0]))
+    with pytest.raises(InputError, match="headings must be real angles"):
+        uni.step(p, headings=np.zeros(6) + 1j)
+    with pytest.raises(InputError, match="lookahead must be <= 1000"):
+        Unicycle(1e308)
 
 
 def test_robots_starting_too_close_are_named(paper):
