@@ -1029,9 +1029,7 @@ class Controller:
         reach = ROUNDABOUT_REACH * ds
         from scipy.spatial import cKDTree
 
-        pairs = cKDTree(np.column_stack([z.real, z.imag])).query_pairs(
-            reach, output_type="ndarray"
-        )
+        pairs = cKDTree(np.column_stack([z.real, z.imag])).query_pairs(reach, output_type="ndarray")
         if pairs.size == 0:
             return u
         i, j = pairs[:, 0], pairs[:, 1]
@@ -1805,7 +1803,9 @@ def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.
     formation : Formation or array_like of complex
         The shape ξ.
     arena : (x_min, y_min, x_max, y_max) or GridMap
-        The walls (a map's outer bounds).
+        The walls: a box, or a map (the box around its cells with room for a robot, so
+        walls drawn along its border are kept out; a placement that still meets a wall
+        is refused).
     safety_distance : float
         Every pair of robots must be at least this far apart (m).
     margin : float
@@ -1831,15 +1831,25 @@ def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.
     xi = as_formation(formation).points
     safety_distance = as_float(safety_distance, "safety_distance", positive=True)
     margin = as_float(margin, "margin", minimum=0.0)
+    gm = None
     if hasattr(arena, "occupied"):
+        # a map: the box around the cells with room for a robot, walls included
         gm = arena
+        keep = margin + 1.5 * gm.resolution
+        rows, cols = np.nonzero(gm.clearance() >= keep)
+        if rows.size == 0:
+            raise InfeasibleError(
+                f"the map has no cell {keep:.3g} m (margin + 1.5 cells) from its walls"
+            )
         half = gm.resolution / 2
-        rows, cols = gm.occupied.shape
+        lo = gm.origin + gm.resolution * (cols.min() + 1j * rows.min())
+        hi = gm.origin + gm.resolution * (cols.max() + 1j * rows.max())
+        # the cells' own box: the robots keep the margin from it, as from walls
         box = (
-            gm.origin.real - half,
-            gm.origin.imag - half,
-            gm.origin.real + (cols - 0.5) * gm.resolution,
-            gm.origin.imag + (rows - 0.5) * gm.resolution,
+            lo.real - half - margin,
+            lo.imag - half - margin,
+            hi.real + half + margin,
+            hi.imag + half + margin,
         )
     else:
         try:
@@ -1872,6 +1882,15 @@ def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.
     centre = complex((box[0] + box[2]) / 2, (box[1] + box[3]) / 2)
     mid = complex((r.real.max() + r.real.min()) / 2, (r.imag.max() + r.imag.min()) / 2)
     pos = centre + s * (r - mid)
+    if gm is not None:
+        room = gm.clearance_at(pos)
+        bad = np.flatnonzero(room < margin + 0.5 * gm.resolution)
+        if bad.size:
+            raise InfeasibleError(
+                f"the placement puts robot {int(bad[0])} {room[bad[0]]:.3g} m from a wall, "
+                f"within the margin {margin:g} m: the map's free space is not a box; give "
+                "the arena as (x_min, y_min, x_max, y_max) inside it"
+            )
     return ArenaFit(
         positions=pos,
         scale=s,

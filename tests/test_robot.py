@@ -132,9 +132,7 @@ def test_design_from_the_robot_meets_the_region_it_derives(paper, wheeled, wheel
 
 def test_region_and_robot_are_not_both_given(paper, wheeled):
     with pytest.raises(InputError, match="robot= or as region="):
-        lapform.design_gains(
-            paper.position_laplacian, robot=wheeled, region={"sample_period": 0.1}
-        )
+        lapform.design_gains(paper.position_laplacian, robot=wheeled, region={"sample_period": 0.1})
 
 
 # --------------------------------------------------------------------------- controller
@@ -263,9 +261,7 @@ def test_a_frozen_reference_is_an_event_and_is_resolved(paper):
     # the paper's high-gain D2 with per-robot saturation: the governor freezes the
     # leaders' reference; the controller says so and switches to team saturation
     system = lapform.design(paper)
-    ctl = Controller(
-        system, dt=0.01, max_speed=0.2, leader_velocity=0.05j, saturation="robot"
-    )
+    ctl = Controller(system, dt=0.01, max_speed=0.2, leader_velocity=0.05j, saturation="robot")
     run = ctl.run(paper.initial_positions, duration=12.0)
     kinds = [k for _, k, _ in run.events]
     assert "governor" in kinds and "stall" in kinds
@@ -329,3 +325,17 @@ def edited_folder(ctl, tmp_path, name, change):
     change(data)
     (target / name).write_text(json.dumps(data))
     return target
+
+
+def test_fit_to_arena_keeps_robots_off_the_walls_of_a_map(paper):
+    walls = [[0, 0, 6, 0.1], [0, 3.9, 6, 4], [0, 0, 0.1, 4], [5.9, 0, 6, 4]]
+    gm = lapform.GridMap.from_shapes(
+        6, 4, rectangles=walls, resolution=0.05, origin=complex(0.025, 0.025)
+    )
+    fit = lapform.fit_to_arena(paper.formation, gm, safety_distance=0.3, margin=0.2)
+    assert gm.clearance_at(fit.positions).min() >= 0.2
+    # the same walls as a box give the same placement up to the map's cells
+    box = lapform.fit_to_arena(
+        paper.formation, (0.1, 0.1, 5.9, 3.9), safety_distance=0.3, margin=0.2
+    )
+    assert fit.scale <= box.scale and fit.scale >= 0.95 * box.scale
