@@ -1803,9 +1803,9 @@ def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.
     formation : Formation or array_like of complex
         The shape ξ.
     arena : (x_min, y_min, x_max, y_max) or GridMap
-        The walls: a box, or a map (the box around its cells with room for a robot, so
-        walls drawn along its border are kept out; a placement that still meets a wall
-        is refused).
+        The walls: a box, or a map (the box around its free cells, so walls drawn along
+        its border are kept out; a placement that still comes within the margin of a
+        wall, to half a cell, is refused).
     safety_distance : float
         Every pair of robots must be at least this far apart (m).
     margin : float
@@ -1833,24 +1833,15 @@ def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.
     margin = as_float(margin, "margin", minimum=0.0)
     gm = None
     if hasattr(arena, "occupied"):
-        # a map: the box around the cells with room for a robot, walls included
+        # a map: the box around its free cells (walls drawn along the border are out)
         gm = arena
-        keep = margin + 1.5 * gm.resolution
-        rows, cols = np.nonzero(gm.clearance() >= keep)
+        rows, cols = np.nonzero(~gm.occupied)
         if rows.size == 0:
-            raise InfeasibleError(
-                f"the map has no cell {keep:.3g} m (margin + 1.5 cells) from its walls"
-            )
+            raise InfeasibleError("the map has no free cell to place the formation in")
         half = gm.resolution / 2
         lo = gm.origin + gm.resolution * (cols.min() + 1j * rows.min())
         hi = gm.origin + gm.resolution * (cols.max() + 1j * rows.max())
-        # the cells' own box: the robots keep the margin from it, as from walls
-        box = (
-            lo.real - half - margin,
-            lo.imag - half - margin,
-            hi.real + half + margin,
-            hi.imag + half + margin,
-        )
+        box = (lo.real - half, lo.imag - half, hi.real + half, hi.imag + half)
     else:
         try:
             box = tuple(as_float(v, "arena") for v in arena)
@@ -1883,8 +1874,9 @@ def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.
     mid = complex((r.real.max() + r.real.min()) / 2, (r.imag.max() + r.imag.min()) / 2)
     pos = centre + s * (r - mid)
     if gm is not None:
-        room = gm.clearance_at(pos)
-        bad = np.flatnonzero(room < margin + 0.5 * gm.resolution)
+        # clearance is to occupied cells' centres, half a cell beyond their faces
+        room = gm.clearance_at(pos) - 0.5 * gm.resolution
+        bad = np.flatnonzero(room < margin - 0.5 * gm.resolution)
         if bad.size:
             raise InfeasibleError(
                 f"the placement puts robot {int(bad[0])} {room[bad[0]]:.3g} m from a wall, "
