@@ -442,7 +442,9 @@ class Controller:
         the robot cannot do is refused, naming the limit. Commands then respect the
         point's acceleration limit, and with a delay the law and the filter act on the
         positions predicted for when the command takes effect (the commands already
-        sent but not yet acting are known).
+        sent but not yet acting are known). Robots closing on each other near their
+        safety distance also turn to their right (``roundabout``), so two that meet
+        head-on pass instead of holding each other.
     dt : float
         Sample period (s); refused at or above the largest stable one. Required
         without ``robot``.
@@ -581,7 +583,7 @@ class Controller:
         # before a new command acts: clip(τ − (i − 1)·dt, 0, dt)
         count = math.ceil(self.delay / self.dt - 1e-9)
         self._pending_weights = np.clip(self.delay - self.dt * np.arange(count), 0.0, self.dt)
-        self.roundabout = False
+        self.roundabout = self.robot is not None
         self.sideways = SIDEWAYS if self.robot is not None and unicycle is not None else 0.0
         self.safety = self._safety(safety, grid_map)
         self._build()
