@@ -1566,7 +1566,7 @@ class DeployRun:
         max_i |u_i − u_i,nominal| the filter applied (m/s).
     events : list of (float, str, str)
         (time, kind, message) of every governor hold, stall (and how it was resolved),
-        saturation streak and safety-filter stop (:attr:`Controller.events`), and
+        saturation streak and safety-filter stop (``Controller.events``), and
         ``"reference"`` when ``wait_for_reference`` ran out of time.
     safety_distance : float or None
         The distance the filter keeps between robot centres (unicycles' centres move

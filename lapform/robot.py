@@ -7,7 +7,7 @@ unicycle driven through a point ahead of its axle), its body, and its speed,
 acceleration and turn-rate limits, with an optional box arena. Everything lapform does
 for robots reads it: :func:`~lapform.design_gains` derives the deployment region from it
 (:meth:`Robot.region`), :func:`~lapform.certify` proves the loop at its period and delay,
-:func:`~lapform.navigate` takes its spacing and speed, and
+:func:`~lapform.navigation.navigate` takes its spacing and speed, and
 :class:`~lapform.Controller` its period, limits, safety distance and walls.
 
 What the law controls is a point q: the robot itself (``kinematics="point"``), or
@@ -15,8 +15,8 @@ q = p + l·e^{jθ} for a unicycle (ṗ = v·e^{jθ}, θ̇ = ω). The unicycle's 
 u = (v + j·l·ω)·e^{jθ}, so a point speed s needs |v| <= s <= v_max and
 |ω| <= s / l <= ω_max; its acceleration, in the robot's frame,
 (v̇ − l·ω², l·ω̇ + v·ω), adds the turning terms of size s²/l to what the point asks. The
-derived limits keep both inside what the wheels can do (:attr:`Robot.point_speed`,
-:attr:`Robot.point_acceleration`).
+derived limits keep both inside what the wheels can do (:attr:`Robot.speed`,
+:attr:`Robot.acceleration`).
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ class Robot:
         |ω̇| limit (rad/s²), unicycles.
     point_speed : float, optional
         The controlled point's speed limit (m/s); default the largest the limits allow
-        (:attr:`point_speed`). A larger value is refused, naming the limit it breaks.
+        (:attr:`speed`). A larger value is refused, naming the limit it breaks.
     arena : (x_min, y_min, x_max, y_max), optional
         A box the robots stay in (m): the safety filter keeps every body off its walls.
     position_noise : float
@@ -373,7 +373,7 @@ class Robot:
 
     @classmethod
     def from_dict(cls, data, *, name: str = "robot") -> Robot:
-        """Build from a mapping of :data:`ROBOT_KEYS` (a ``[robot]`` table, a JSON object).
+        """Build from a mapping of the field names (a ``[robot]`` table, a JSON object).
 
         Unknown keys and missing ``sample_period`` / ``max_speed`` are refused, naming
         the key.
