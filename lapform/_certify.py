@@ -15,7 +15,10 @@ arithmetic that
 
 with every definiteness claim shown by exact symmetric elimination (Sylvester's
 criterion). The exact certificate is plain JSON that :func:`recheck` verifies from
-scratch, with a digest that exposes any edit.
+scratch. Its SHA-256 digest covers every field, the claim texts (``steps``) included,
+and :meth:`Certificate.to_dict` adds a second digest over the numeric figures around it;
+a digest only shows a naive edit, so :func:`recheck` also re-proves every claim and
+compares every stored claim and number with what it re-proves (see its notes).
 
 Deployment models
 -----------------
@@ -55,6 +58,7 @@ References
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import math
@@ -69,7 +73,35 @@ from .exceptions import InputError
 
 __all__ = ["Certificate", "RecheckResult", "certify", "recheck"]
 
-CERTIFICATE_FORMAT = "lapform-certificate/1"
+#: The format of the certificates :func:`certify` issues. Version 2 (over 1): the digest
+#: covers the claims (``steps``), ``numeric_gains`` holds the designed gains the numeric
+#: figures are of, ``sampled.max_period`` comes from the rigorous enclosures, and the
+#: whole certificate (:meth:`Certificate.to_dict`) carries a digest of its own.
+CERTIFICATE_FORMAT = "lapform-certificate/2"
+#: Older formats :func:`recheck` still reads, saying so in its result.
+OLD_CERTIFICATE_FORMATS = ("lapform-certificate/1",)
+_FORMATS = (CERTIFICATE_FORMAT, *OLD_CERTIFICATE_FORMATS)
+
+#: The relative difference :func:`recheck` accepts between a numeric figure (a float
+#: from numpy / python-control: the margins, deployment limits, decay rate, poles, and
+#: ``sampled.max_period`` of the old format) and its rigorous value: the four
+#: significant digits the summaries print. Floating point gets an eigenvalue of
+#: multiplicity m only to about eps^(1/m) (1e-4 at m = 4, measured 3.5e-5 for an
+#: unweighted H_ff), so a loop whose characteristic polynomial has a root of
+#: multiplicity m >= 5 is allowed 4·eps^(1/m) instead (3e-3 at m = 5, 0.1 at m = 10).
+NUMERIC_RTOL = 1e-3
+#: The float machine epsilon (the multiplicity-m allowance is 4·EPS^(1/m)).
+EPS = float(np.finfo(float).eps)
+#: The same for ``sampled.max_period``, which :func:`certify` takes from the rigorous
+#: enclosures themselves (their width at 128 bits is far below it).
+EXACT_RTOL = 1e-9
+#: The relative rounding of τ_lo: a four-significant-digit rational at or below the
+#: rigorous lower bound is at least (1 − 10⁻³) times it (the margin covers float rounding).
+BOUND_RTOL = 1.001e-3
+
+SAMPLED_MODEL = "zero-order hold on single integrators (= forward Euler): x[k+1] = (I − hM) x[k]"
+DELAY_MODEL = "uniform delay τ on the whole feedback term: ẋ(t) = −M x(t − τ) + …"
+ROBUST_MODEL = "relative gain errors d_i -> d_i(1 + δ_i), complex, |δ_i| <= ε, every follower"
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,7 +138,10 @@ class Certificate:
         enclosures, the given ``tau`` or ``None``) and, with a sample period,
         ``sampled`` (``period`` h as an exact rational, ``P_formation`` /
         ``P_velocity``: the discrete Lyapunov matrices, ``None`` for a loop h does not
-        suit, ``max_period``: the numeric limits quoted when it fails).
+        suit, ``max_period``: each loop's min 2 Re λ/|λ|² from the rigorous enclosures
+        of its exact matrix, quoted when it fails). ``gains`` are the deployed gains,
+        rounded to ``gain_digits`` decimals; ``numeric_gains`` the designed ones the
+        numeric figures are of (the shortest decimals of their floats).
     exact_ok : bool or None
         Whether every exact claim was proven.
     seconds : dict
@@ -241,8 +276,15 @@ class Certificate:
         return ["  deployment (exact): " + "; ".join(parts)] if parts else []
 
     def to_dict(self) -> dict:
-        """JSON-safe form (the exact certificate included as is)."""
-        return {
+        """JSON-safe form (the exact certificate included as is).
+
+        With an exact part it also holds ``digest``: the SHA-256 of every other field
+        (the exact part, with its own digest, included), so that :func:`recheck` of the
+        whole certificate shows an edited figure; an infinite figure counts as ``null``
+        (as ``report.json`` writes it). The dicts are copies: editing them leaves the
+        certificate as it is.
+        """
+        out = {
             "stable": self.stable,
             "formation_margin": self.formation_margin,
             "velocity_margin": self.velocity_margin,
@@ -259,6 +301,10 @@ class Certificate:
             "exact_ok": self.exact_ok,
             "seconds": self.seconds,
         }
+        out = copy.deepcopy(out)
+        if self.exact is not None:
+            out["digest"] = _whole_digest(out)
+        return out
 
 
 #: Exact proofs above this many followers are announced with their time estimate.
@@ -453,6 +499,7 @@ def certify(
     sample_period: float | None = None,
     delay: float | None = None,
     relative_error: float | None = None,
+    robot=None,
 ) -> Certificate:
     """Certify a formation system's stability, numerically and (optionally) exactly.
 
@@ -488,6 +535,11 @@ def certify(
         complex diagonal Δ with |δ_i| <= ε, the loop every per-robot relative gain
         error of at most ε gives (see :func:`~lapform.robust_margin`). Needs
         ``exact=True``; ε is taken as its shortest decimal (0.01 as 1/100).
+    robot : Robot or dict, optional
+        The robots the loop runs on (:class:`~lapform.Robot`, or the table of its
+        limits): ``sample_period`` and ``delay`` default to ``robot.sample_period``
+        and ``robot.delay`` (a robot whose delay is 0 asks for no delay claim). Their
+        proof needs ``exact=True``.
 
     Returns
     -------
@@ -503,7 +555,9 @@ def certify(
         malformed L, d or H (see :class:`~lapform.FormationSystem`);
         ``sample_period`` or ``delay`` not a positive finite number, or given without
         ``exact=True``; ``exact`` not a bool, ``gain_digits`` not an integer from 0 to
-        MAX_GAIN_DIGITS; a team of more than ``DENSE_SYSTEM_MAX`` followers.
+        MAX_GAIN_DIGITS; a team of more than ``DENSE_SYSTEM_MAX`` followers; ``robot``
+        not a Robot (or a valid table), or a ``sample_period`` or ``delay`` given with it
+        that differs from the robot's (the message names both).
 
     Notes
     -----
@@ -522,6 +576,13 @@ def certify(
     >>> cert.exact["sampled"]["period"], cert.exact_ok
     ('1/50', True)
 
+    The period and delay of the robots the loop runs on:
+
+    >>> robot = lapform.Robot(sample_period=0.02, max_speed=1.0, delay=0.01)
+    >>> cert = lapform.certify(lapform.design("paper-six"), exact=True, robot=robot)
+    >>> cert.exact["sampled"]["period"], cert.exact["delay"]["tau"], cert.exact_ok
+    ('1/50', '1/100', True)
+
     The same loop from plain arrays (numeric only: an exact proof needs the shape ξ,
     which a :class:`~lapform.ComplexLaplacian` carries):
 
@@ -537,6 +598,10 @@ def certify(
     gain_digits = as_int(gain_digits, "gain_digits", minimum=0, maximum=MAX_GAIN_DIGITS)
     sample_period = _positive(sample_period, "sample_period")
     delay = _positive(delay, "delay")
+    source = {"sample_period": "sample_period", "delay": "delay"}
+    if robot is not None:
+        sample_period, delay = _robot_deployment(robot, sample_period, delay)
+        source = {name: f"robot.{name}" for name in source}
     if relative_error is not None:
         from .gains._robust import check_relative_error
 
@@ -552,8 +617,11 @@ def certify(
         ("relative_error", relative_error),
     ):
         if value is not None and not exact:
+            given = f"{name}={value}"
+            if source.get(name, name) != name:
+                given += f" (from {source[name]})"
             raise InputError(
-                f"{name}={value} is proven only by the exact certificate: pass exact=True "
+                f"{given} is proven only by the exact certificate: pass exact=True "
                 f"(the numeric limit is "
                 + ("" if name == "relative_error" else "Certificate.")
                 + f"{numeric_limit[name]})"
@@ -608,6 +676,25 @@ def certify(
         max_sample_period=num["max_sample_period"],
         limits=num["limits"],
     )
+
+
+def _robot_deployment(robot, sample_period, delay) -> tuple[float, float | None]:
+    """``(sample_period, delay)`` of :func:`certify` with a robot: the robot's, which a
+    given value must equal (a robot's delay of 0 is no delay claim: ``None``)."""
+    from .deploy import _as_robot
+
+    robot = _as_robot(robot)
+    wanted = {"sample_period": robot.sample_period, "delay": robot.delay or None}
+    for name, value in (("sample_period", sample_period), ("delay", delay)):
+        mine = wanted[name]
+        if value is not None and value != mine:
+            has = f"{getattr(robot, name):g} s"
+            raise InputError(
+                f"{name}={value:g} contradicts the robot's {name} = {has}"
+                + (" (its commands act at once: no delay)" if mine is None else "")
+                + f": drop {name}= to take the robot's, or pass a Robot with {name}={value:g}"
+            )
+    return wanted["sample_period"], wanted["delay"]
 
 
 # --------------------------------------------------------------------------- exact
@@ -748,6 +835,7 @@ def _exact_certificate(
         gains[r] = (_exact.flint.fmpq(1), _exact.ZERO)
     data["gains"] = [_pair(q) for q in gains]
     data["gain_digits"] = gain_digits
+    data["numeric_gains"] = [_pair(_exact.gaussian(complex(z))) for z in system.d]
 
     rounded = np.array([_exact.to_complex(q) for q in gains])
     b = system.blocks(sparse=False)
@@ -774,6 +862,8 @@ def _exact_certificate(
     # H is rebuilt from the decimals it prints as
     data["H_ff"] = [[str(_exact.rational(float(v))) for v in row] for row in hff]
     data["H_fl"] = [[str(_exact.rational(float(v))) for v in row] for row in b["H_fl"]]
+    _, m_exact, h_exact = _exact_loops(data)
+    spectra = _Spectra({"formation": m_exact, "velocity": h_exact}, DELAY_PRECISION)
     if sample_period is not None:
         data["sampled"] = _sampled_data(
             sample_period,
@@ -783,8 +873,9 @@ def _exact_certificate(
                 "formation": spectrum_limits(lam_rounded)["max_sample_period"],
                 "velocity": num["limits"]["velocity"]["max_sample_period"],
             },
+            spectra,
         )
-    data["delay"] = _delay_data(data, delay)
+    data["delay"] = _delay_data(delay, spectra)
     if relative_error is not None:
         data["robust"] = _robust_data(m_num, relative_error)
     checked = _check_claims(data)
@@ -793,49 +884,47 @@ def _exact_certificate(
     return data
 
 
-def _sampled_data(h: float, m: np.ndarray, hff: np.ndarray, limits: dict) -> dict:
+def _sampled_data(
+    h: float, m: np.ndarray, hff: np.ndarray, limits: dict, spectra: _Spectra
+) -> dict:
     """The sampled-loop part of a certificate: h exactly, and a Lyapunov P per loop.
 
-    A loop whose numeric largest safe period is at or below h gets no P (its claim then
-    fails with that period quoted); ``max_period`` keeps those numbers for the message.
+    ``max_period`` holds each loop's largest safe period min 2 Re λ/|λ|², the float
+    nearest the rigorous interval of the exact matrix's enclosures (``None`` when they
+    cannot be computed; ``limits``, the numeric values, then decide). A loop whose
+    largest safe period is at or below h gets no P (its claim then fails with that
+    period quoted).
     """
     from . import _exact
 
     period = _exact.rational(h)
     hq = float(Fraction(int(period.p), int(period.q)))
     out: dict = {
-        "model": "zero-order hold on single integrators (= forward Euler): x[k+1] = (I − hM) x[k]",
+        "model": SAMPLED_MODEL,
         "period": str(period),
-        "max_period": {name: float(v) for name, v in limits.items()},
+        "max_period": {name: spectra.max_period(name) for name in _LOOPS},
     }
     for name, mat in (("formation", m), ("velocity", hff)):
         p = None
-        if hq < limits[name]:
+        limit = out["max_period"][name]
+        if hq < (limits[name] if limit is None else limit):
             p = _discrete_lyapunov_rational(np.eye(mat.shape[0]) - hq * mat)
         out[f"P_{name}"] = None if p is None else [[_pair(q) for q in row] for row in p]
     return out
 
 
-def _delay_data(data: dict, delay: float | None) -> dict:
+def _delay_data(delay: float | None, spectra: _Spectra) -> dict:
     """The delay part of a certificate: a short rational τ_lo per loop (``None`` if none)."""
     from . import _exact
 
-    _, m, hff = _exact_loops(data)
     out: dict = {
-        "model": "uniform delay τ on the whole feedback term: ẋ(t) = −M x(t − τ) + …",
-        "precision": DELAY_PRECISION,
+        "model": DELAY_MODEL,
+        "precision": spectra.prec,
         "tau": None if delay is None else str(_exact.rational(delay)),
     }
-    for name, mat in (("formation", m), ("velocity", hff)):
-        bound = None
-        if mat is not None:
-            try:
-                lower, _ = _exact.delay_lower_bound(mat, DELAY_PRECISION)
-            except ValueError:
-                lower = None
-            if lower is not None and lower > 0:
-                bound = _rational_below(lower)
-        out[f"{name}_bound"] = bound
+    for name in _LOOPS:
+        lower = spectra.delay_lower(name)
+        out[f"{name}_bound"] = None if lower is None or not lower > 0 else _rational_below(lower)
     return out
 
 
@@ -849,7 +938,7 @@ def _robust_data(m: np.ndarray, eps: float) -> dict:
 
     eps_q = Fraction(repr(float(eps)))
     out: dict = {
-        "model": "relative gain errors d_i -> d_i(1 + δ_i), complex, |δ_i| <= ε, every follower",
+        "model": ROBUST_MODEL,
         "relative_error": str(eps_q),
         "bound": None,
         "t": None,
@@ -873,9 +962,127 @@ def _robust_data(m: np.ndarray, eps: float) -> dict:
 
 
 def _digest(data: dict) -> str:
-    body = {k: v for k, v in data.items() if k not in ("digest", "steps")}
-    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    """The SHA-256 digest of an exact certificate's body, by the rule of its format.
+
+    ``lapform-certificate/2``: every field but ``digest``, the claims (``steps``)
+    included, as canonical JSON (sorted keys, no spaces, an infinite or undefined float
+    as ``null``). ``lapform-certificate/1`` left out ``steps`` and kept floats as
+    ``json.dumps`` writes them.
+    """
+    if data.get("format") in OLD_CERTIFICATE_FORMATS:
+        body = {k: v for k, v in data.items() if k not in ("digest", "steps")}
+        text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    else:
+        text = _canonical_json({k: v for k, v in data.items() if k != "digest"})
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _whole_digest(whole: dict) -> str:
+    """The digest of a whole certificate (:meth:`Certificate.to_dict`): every field but
+    ``digest``, the exact part with its own digest included, as canonical JSON."""
+    text = _canonical_json({k: v for k, v in whole.items() if k != "digest"})
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _canonical(value):
+    """``value`` with tuples as lists and every infinite or undefined float as ``None``."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _canonical(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_canonical(v) for v in value]
+    return value
+
+
+def _canonical_json(value) -> str:
+    return json.dumps(_canonical(value), sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+class _Spectra:
+    """Rigorous eigenvalue enclosures of a certificate's loop matrices, each found once.
+
+    Parameters
+    ----------
+    loops : dict
+        ``{name: k×k Gaussian-rational matrix}``.
+    prec : int
+        Working precision (bits) of the enclosures.
+    """
+
+    def __init__(self, loops: dict, prec: int):
+        self.loops = loops
+        self.prec = prec
+        self._found: dict = {}
+        self._figures: dict = {}
+
+    def enclosures(self, name: str) -> tuple[list, bool]:
+        """``(balls, isolated)`` of loop ``name`` (``_exact.eigen_enclosures``).
+
+        Raises
+        ------
+        ValueError
+            No finite enclosures (each time it is asked).
+        """
+        return self._counted(name)[:2]
+
+    def _counted(self, name: str) -> tuple[list, bool, int]:
+        from . import _exact
+
+        if name not in self._found:
+            try:
+                found = _exact.eigen_enclosures_counted(self.loops[name], self.prec)
+            except ValueError as err:
+                found = err
+            self._found[name] = found
+        found = self._found[name]
+        if isinstance(found, ValueError):
+            raise ValueError(str(found))
+        return found
+
+    def rtol(self, name: str) -> float:
+        """The relative difference a numeric figure of loop ``name`` may have from its
+        rigorous value: ``NUMERIC_RTOL``, or 4·eps^(1/m) when an eigenvalue has
+        multiplicity m (floating point gets it only to about eps^(1/m))."""
+        try:
+            _, _, most = self._counted(name)
+        except ValueError:
+            return NUMERIC_RTOL
+        return NUMERIC_RTOL if most <= 1 else max(NUMERIC_RTOL, 4 * EPS ** (1 / most))
+
+    def figures(self, name: str) -> dict | None:
+        """The intervals of ``_exact.spectrum_figures`` for loop ``name`` (``None`` when
+        there are no enclosures)."""
+        from . import _exact
+
+        if name not in self._figures:
+            try:
+                balls, _ = self.enclosures(name)
+            except ValueError:
+                self._figures[name] = None
+            else:
+                self._figures[name] = _exact.spectrum_figures(balls, self.prec)
+        return self._figures[name]
+
+    def delay_lower(self, name: str):
+        """The exact lower bound of ``_exact.delay_lower_bound`` for loop ``name``
+        (``None`` when it cannot be computed)."""
+        from . import _exact
+
+        try:
+            lower, _ = _exact.delay_lower_bound(self.loops[name], self.prec, self.enclosures(name))
+        except ValueError:
+            return None
+        return lower
+
+    def max_period(self, name: str) -> float | None:
+        """min 2 Re λ/|λ|² of loop ``name``: the float nearest the middle of its
+        rigorous interval (its lower end when undecided, ``None`` without enclosures)."""
+        fig = self.figures(name)
+        if fig is None:
+            return None
+        lo, hi = fig["max_sample_period"]
+        return lo if not math.isfinite(hi) else lo + (hi - lo) / 2
 
 
 # ------------------------------------------------------- reading an untrusted certificate
@@ -935,6 +1142,98 @@ class _Body:
     sampled: dict | None
     delay: dict | None
     robust: dict | None = None
+    fmt: str = CERTIFICATE_FORMAT
+    gain_digits: int = 6
+    numeric_gains: list | None = None
+    steps: tuple = ()
+
+
+#: The fields of each object of a certificate, by format (``steps[]`` for each claim).
+_FIELDS_V1 = {
+    "": (
+        "format",
+        "n",
+        "leaders",
+        "steps",
+        "formation",
+        "edges",
+        "weights",
+        "gains",
+        "gain_digits",
+        "formation_bound",
+        "velocity_bound",
+        "P_formation",
+        "P_velocity",
+        "H_ff",
+        "H_fl",
+        "sampled",
+        "delay",
+        "robust",
+        "digest",
+    ),
+    "steps[]": ("claim", "ok", "why"),
+    "sampled": ("model", "period", "max_period", "P_formation", "P_velocity"),
+    "sampled.max_period": _LOOPS,
+    "delay": ("model", "precision", "tau", "formation_bound", "velocity_bound"),
+    "robust": ("model", "relative_error", "bound", "t", "P", "scaling"),
+}
+_FIELDS = {**_FIELDS_V1, "": (*_FIELDS_V1[""], "numeric_gains")}
+#: The fields of a whole certificate (:meth:`Certificate.to_dict`) around its exact part.
+_WHOLE_FIELDS_V1 = {
+    "": (
+        "stable",
+        "formation_margin",
+        "velocity_margin",
+        "poles",
+        "offending",
+        "lyapunov",
+        "dcgain_error",
+        "delay_margin",
+        "max_sample_period",
+        "limits",
+        "decay_rate",
+        "transient_bound",
+        "exact",
+        "exact_ok",
+        "seconds",
+    ),
+    "limits": _LOOPS,
+    "limits.formation": ("delay_margin", "max_sample_period", "damping", "max_modulus"),
+    "limits.velocity": ("delay_margin", "max_sample_period", "damping", "max_modulus"),
+    "lyapunov": ("min_eig_P", "max_eig_AtP_PA", "residual", "method"),
+    "offending[]": ("eigenvalue", "block"),
+    "seconds": ("numeric", "exact"),
+}
+_WHOLE_FIELDS = {**_WHOLE_FIELDS_V1, "": (*_WHOLE_FIELDS_V1[""], "digest")}
+
+
+def _unknown_fields(data: dict, fields: dict, fmt: str, prefix: str = "") -> list[str]:
+    """A problem for every field of ``data`` (and of its objects ``fields`` lists) that
+    a certificate of format ``fmt`` does not have."""
+    problems = []
+
+    def visit(obj, key: str, where: str) -> None:
+        if not isinstance(obj, dict) or key not in fields:
+            return
+        for name in obj:
+            path = f"{where}.{name}" if where else str(name)
+            if name not in fields[key]:
+                problems.append(
+                    f"{prefix}{path}: not a field of a {fmt} certificate, which holds "
+                    f"{', '.join(fields[key])} there: a reader could take it for a proven "
+                    f"statement; remove it or certify again"
+                )
+        for name, value in obj.items():
+            sub = f"{key}.{name}" if key else str(name)
+            path = f"{where}.{name}" if where else str(name)
+            if isinstance(value, list) and f"{sub}[]" in fields:
+                for i, item in enumerate(value):
+                    visit(item, f"{sub}[]", f"{path}[{i}]")
+            else:
+                visit(value, sub, path)
+
+    visit(data, "", "")
+    return problems
 
 
 def _where(path: tuple) -> str:
@@ -1059,6 +1358,12 @@ _MATRIX_RULE = (
 )
 
 
+_NUMERIC_RULE = (
+    "at most 500 for the designed gains, which only the eigenvalue enclosures use; the "
+    "shortest decimals of floats from 1e-150 to 1e150 need at most 360"
+)
+
+
 def _scalar(value, path: tuple):
     """A rational that enters the eliminations (γ, h), capped like a matrix's entries."""
     return _rational(value, path, MAX_MATRIX_DIGITS)
@@ -1166,6 +1471,21 @@ def _read_robust(value, k: int) -> dict:
     return out
 
 
+def _read_steps(value) -> tuple:
+    """The stored claims: an array of ``{"claim": str, "ok": bool, "why": str}``."""
+    out = []
+    for i, st in enumerate(_array(value, ("steps",))):
+        path = ("steps", i)
+        st = _object(st, path)
+        claim, ok, why = (_field(st, key, path) for key in ("claim", "ok", "why"))
+        for key, v, kind in (("claim", claim, str), ("ok", ok, bool), ("why", why, str)):
+            if not isinstance(v, kind):
+                what = "true or false" if kind is bool else "a string"
+                raise _bad((*path, key), f"{_describe(v)} is not {what}")
+        out.append({"claim": claim, "ok": ok, "why": why})
+    return tuple(out)
+
+
 def _read_body(data: dict) -> _Body:
     """Check a certificate body's types, shapes and number sizes; read its numbers exactly.
 
@@ -1202,6 +1522,14 @@ def _read_body(data: dict) -> _Body:
     weights = _vector(_field(data, "weights"), ("weights",), len(edges), "one per edge")
     _cap_height(("weights",), weights, per_team, rule)
     gains = _vector(_field(data, "gains"), ("gains",), n, "one per agent")
+    gain_digits = _integer(_field(data, "gain_digits"), ("gain_digits",), 0, MAX_GAIN_DIGITS)
+    fmt = data.get("format", CERTIFICATE_FORMAT)
+    numeric_gains = None
+    if fmt == CERTIFICATE_FORMAT:
+        numeric_gains = _vector(
+            _field(data, "numeric_gains"), ("numeric_gains",), n, "one per agent"
+        )
+        _cap_height(("numeric_gains",), numeric_gains, _exact.MAX_DIGITS, _NUMERIC_RULE)
     bounds = {key: _scalar(_field(data, key), (key,)) for key in _BOUNDS}
     p_formation = _lyapunov(data, "P_formation", (), k)
     p_velocity = _lyapunov(data, "P_velocity", (), k)
@@ -1216,6 +1544,7 @@ def _read_body(data: dict) -> _Body:
     sampled = _field(data, "sampled", required=False)
     delay = _field(data, "delay", required=False)
     robust = _field(data, "robust", required=False)
+    steps = _read_steps(_field(data, "steps"))
     return _Body(
         n=n,
         leaders=leaders,
@@ -1234,6 +1563,10 @@ def _read_body(data: dict) -> _Body:
         sampled=None if sampled is None else _read_sampled(sampled, k),
         delay=None if delay is None else _read_delay(delay),
         robust=None if robust is None else _read_robust(robust, k),
+        fmt=fmt,
+        gain_digits=gain_digits,
+        numeric_gains=numeric_gains,
+        steps=steps,
     )
 
 
@@ -1253,6 +1586,12 @@ def _check_claims(data: dict) -> dict:
 
 def _claims(body: _Body) -> list[dict]:
     """The proof steps of a read certificate body, each ``{"claim", "ok", "why"}``."""
+    return _prove(body)[0]
+
+
+def _prove(body: _Body) -> tuple[list[dict], _Spectra | None]:
+    """The proof steps of a read certificate body and the enclosures of its loops
+    (``None`` when the proof stops before the loops are built)."""
     from . import _exact
 
     steps: list[dict] = []
@@ -1271,7 +1610,7 @@ def _claims(body: _Body) -> list[dict]:
             False,
             f"edges[{e}] = [{src[e]}, {dst[e]}] points into leader {dst[e]}: leaders hear nobody",
         )
-        return steps
+        return steps, None
     one = (_exact.flint.fmpq(1), _exact.ZERO)
     r1 = _exact.row_residuals(n, src, dst, w, [one] * n)
     bad1 = [i for i, (a, b) in enumerate(r1) if a != 0 or b != 0]
@@ -1325,13 +1664,15 @@ def _claims(body: _Body) -> list[dict]:
         "velocity: Re λ(H_ff) > {γ}: P ≻ 0 and (H_ff − γI)ᵀP + P(H_ff − γI) ≻ 0",
     )
     loops = {"formation": ("D_f L_ff", m), "velocity": ("H_ff", hff)}
+    prec = DELAY_PRECISION if body.delay is None else body.delay["precision"]
+    spectra = _Spectra({"formation": m, "velocity": hff}, prec)
     if body.sampled is not None:
         _sampled_claims(step, body.sampled, loops)
     if body.delay is not None:
-        _delay_claims(step, body.delay, loops)
+        _delay_claims(step, body.delay, loops, spectra)
     if body.robust is not None:
         _robust_claim(step, body.robust, m)
-    return steps
+    return steps, spectra
 
 
 def _exact_loops(data: dict) -> tuple:
@@ -1422,7 +1763,7 @@ def _sampled_claims(step, sampled: dict, loops: dict) -> None:
         step(claim, ok_q, f"P − AᴴPA is not positive definite ({_pivot(idx_q)}); {near}")
 
 
-def _delay_claims(step, delay: dict, loops: dict) -> None:
+def _delay_claims(step, delay: dict, loops: dict, spectra: _Spectra) -> None:
     """τ_lo ≤ min (π/2 − |arg λ|)/|λ| from rigorous enclosures, and τ < τ_lo if given."""
     from . import _exact
 
@@ -1440,7 +1781,7 @@ def _delay_claims(step, delay: dict, loops: dict) -> None:
             step(claim + given, False, f"the given delay τ = {tau} s must be positive")
             continue
         try:
-            lower, isolated = _exact.delay_lower_bound(mat, prec)
+            lower, isolated = _exact.delay_lower_bound(mat, prec, spectra.enclosures(name))
         except ValueError as err:
             why = f"the eigenvalues of {label} cannot be enclosed at {prec} bits: {err}"
             step(claim + given, False, why)
@@ -1604,41 +1945,69 @@ class RecheckResult:
     Attributes
     ----------
     ok : bool
-        The digest matches and every claim was proven again.
+        The digests match, every claim was proven again and every stored claim and
+        number agrees with what was re-proven.
     problems : tuple of str
         Why not, one non-empty reason per failed check (empty when ok).
     proven : tuple of str
-        The claims proven again.
+        The claims proven again (as recheck states them, not as stored).
+    format : str
+        The certificate's format, e.g. ``'lapform-certificate/2'``.
+    notes : tuple of str
+        What the reader should know besides: for an old format, what it leaves out.
+    agreed : tuple of str
+        The stored fields compared with what was re-proven and found to agree.
     """
 
     ok: bool
     problems: tuple[str, ...]
     proven: tuple[str, ...]
+    format: str = CERTIFICATE_FORMAT
+    notes: tuple[str, ...] = ()
+    agreed: tuple[str, ...] = ()
 
     def __bool__(self) -> bool:
         return self.ok
 
+    @property
+    def old_format(self) -> bool:
+        """Whether the certificate is of an older format than :func:`certify` issues."""
+        return self.format != CERTIFICATE_FORMAT
+
     def summary(self) -> str:
-        """One line per claim proven and per problem."""
+        """One line per claim proven and per problem, and the notes."""
         head = "recheck: every claim PROVEN again" if self.ok else "recheck: FAILED"
+        if self.old_format:
+            head += f" (old format {self.format})"
         lines = [head] + [f"  [proven] {c}" for c in self.proven]
+        if self.agreed:
+            lines.append(f"  [agrees] stored and re-proven: {', '.join(self.agreed)}")
+        lines += [f"  [note] {n}" for n in self.notes]
         return "\n".join(lines + [f"  [FAILED] {p}" for p in self.problems])
 
     def to_dict(self) -> dict:
         """JSON-safe form."""
-        return {"ok": self.ok, "problems": list(self.problems), "proven": list(self.proven)}
+        return {
+            "ok": self.ok,
+            "problems": list(self.problems),
+            "proven": list(self.proven),
+            "format": self.format,
+            "notes": list(self.notes),
+            "agreed": list(self.agreed),
+        }
 
 
 def _no_constant(name: str):
     raise ValueError(f"{name} is not a number a certificate may hold")
 
 
-def _load(certificate) -> dict:
-    """The certificate body of any accepted form, or an InputError saying why not."""
+def _load(certificate) -> tuple[dict | None, dict]:
+    """``(whole, exact)``: the whole certificate (``None`` when only the exact part was
+    given) and the exact part, of any accepted form, or an InputError saying why not."""
     if isinstance(certificate, Certificate):
         if certificate.exact is None:
             raise InputError("certificate: it has no exact part: certify with exact=True")
-        certificate = certificate.exact
+        certificate = certificate.to_dict()
     if isinstance(certificate, str | bytes | bytearray):
         try:
             certificate = json.loads(certificate, parse_constant=_no_constant)
@@ -1650,21 +2019,39 @@ def _load(certificate) -> dict:
             raise InputError("certificate: not valid JSON: nested too deeply") from None
         except ValueError as err:  # NaN / Infinity, an integer beyond Python's digit limit
             raise InputError(f"certificate: not valid JSON: {err}") from None
+    whole = None
     if isinstance(certificate, dict) and "exact" in certificate and "format" not in certificate:
         if certificate["exact"] is None:
             raise InputError("certificate: it has no exact part: certify with exact=True")
-        certificate = certificate["exact"]
+        whole, certificate = certificate, certificate["exact"]
     if not isinstance(certificate, dict):
+        where = "exact: " if whole is not None else ""
         raise InputError(
-            f"certificate: expected a {CERTIFICATE_FORMAT} certificate (a dict, its JSON text "
-            f"or a Certificate), got {_describe(certificate)}"
+            f"certificate: {where}expected a {CERTIFICATE_FORMAT} certificate (a dict, its "
+            f"JSON text or a Certificate), got {_describe(certificate)}"
         )
-    if certificate.get("format") != CERTIFICATE_FORMAT:
+    if certificate.get("format") not in _FORMATS:
         raise InputError(
             f"certificate: format: {_describe(certificate.get('format'))}: not a "
-            f"{CERTIFICATE_FORMAT} certificate"
+            f"{CERTIFICATE_FORMAT} certificate (nor of the older "
+            f"{', '.join(OLD_CERTIFICATE_FORMATS)})"
         )
-    return certificate
+    return whole, certificate
+
+
+def _old_format_note(fmt: str, whole: bool) -> str:
+    return (
+        f"old format {fmt}: its digest leaves out the claims (steps), it has no digest of "
+        f"the figures around its exact part, and it holds no designed gains"
+        + (
+            ", so the numeric figures were compared with the deployed gains (rounded to "
+            "gain_digits decimals)"
+            if whole
+            else ""
+        )
+        + "; recheck compared every stored claim and number with what it proves now. "
+        f"Certify again for a {CERTIFICATE_FORMAT} certificate, whose digests cover them"
+    )
 
 
 def recheck(certificate) -> RecheckResult:
@@ -1672,20 +2059,27 @@ def recheck(certificate) -> RecheckResult:
 
     The certificate is untrusted input: malformed or oversized data is refused before
     any exact arithmetic, with an :class:`~lapform.exceptions.InputError` naming the
-    field; well-formed data whose claims are false gives ``ok=False`` with the reasons.
+    field; well-formed data whose claims are false, or whose stored claims and numbers
+    differ from what is re-proven, gives ``ok=False`` with the reasons.
 
     Parameters
     ----------
     certificate : dict or str or bytes or Certificate
-        The ``exact`` part of a :class:`Certificate` (or the whole certificate, its
-        ``to_dict()``, or the JSON text of either).
+        The ``exact`` part of a :class:`Certificate`, or the whole certificate (a
+        Certificate, its ``to_dict()``, or the JSON text of either, as
+        ``lapform certify --exact -o FILE`` writes it), whose numeric figures are then
+        checked too.
 
     Returns
     -------
     RecheckResult
-        ``ok`` when the digest matches and every claim is proven again from the data;
-        otherwise ``problems`` holds a non-empty reason for each failure (a digest
-        mismatch, a false claim, a bound that is not positive).
+        ``ok`` when the digests match, every claim is proven again from the data and
+        every stored claim and number agrees with what is re-proven; otherwise
+        ``problems`` holds a non-empty reason for each failure (a digest mismatch, a
+        false claim, a bound that is not positive, a stored claim or number that differs
+        from the re-proven one, naming the field, the stored and the re-proven value,
+        or a field the format does not have). An old-format certificate is rechecked
+        too; ``format`` and ``notes`` say so.
 
     Raises
     ------
@@ -1700,6 +2094,37 @@ def recheck(certificate) -> RecheckResult:
 
     Notes
     -----
+    What is compared, beyond proving every claim again (``lapform-certificate/2``):
+
+    * the digest of the exact part covers every field, the claims (``steps``) included;
+      that of the whole certificate every field around it. A digest shows only a
+      naive edit (anyone can compute one), so every stored claim and number is also
+      compared with what recheck re-proves:
+    * ``steps``: every claim text, verdict and reason must be the one re-proven, in
+      order;
+    * ``gain_digits``: every deployed gain must be a multiple of 10^−gain_digits, and
+      ``numeric_gains`` must round to the deployed gains as :func:`certify` rounds;
+    * ``sampled.max_period``: within ``EXACT_RTOL`` = 1e-9 (relative) of min
+      2 Re λ/|λ|² over the rigorous enclosures of the exact loop;
+      ``delay.formation_bound`` / ``velocity_bound``: at most the rigorous lower bound
+      and at least (1 − ``BOUND_RTOL``) times it (four significant digits);
+      ``sampled.model``, ``delay.model``, ``robust.model``: the models proven;
+    * the whole certificate's figures, of the designed gains (``numeric_gains``) and
+      H_ff: ``formation_margin``, ``velocity_margin``, ``decay_rate``,
+      ``delay_margin``, ``max_sample_period`` and the four ``limits`` of each loop
+      within ``NUMERIC_RTOL`` = 1e-3 of their rigorous intervals, ``poles`` each near
+      a pole −λ of the enclosures and every such pole near one, ``offending``,
+      ``stable`` and ``exact_ok`` as re-proven, ``transient_bound`` (K, α) with K ≥ 1
+      and α at most the decay rate, ``lyapunov.method`` one lapform uses. The numeric
+      Lyapunov figures, ``dcgain_error`` and ``seconds`` are python-control's
+      floating-point by-products: the digest covers them, recheck does not recompute
+      them.
+
+    The old format ``lapform-certificate/1`` is compared the same way, but its digest
+    leaves out ``steps``, it has no whole-certificate digest and no ``numeric_gains``
+    (its figures are compared with the deployed gains), and its ``sampled.max_period``
+    are numpy floats (compared to ``NUMERIC_RTOL``).
+
     The caps, all checked while reading, before any exact arithmetic (the figures
     lapform's own certificates need are measured on the built-in scenarios and random
     teams up to n = 60, see ``tests/test_certify.py``):
@@ -1715,7 +2140,9 @@ def recheck(certificate) -> RecheckResult:
       denominator of their list or matrix: ξ and the weights at most
       ``MAX_DIGITS_PER_FOLLOWER`` = 120 digits per follower (at least 500; lapform's
       need at most 35), the gains, H, the Lyapunov matrices, γ and h at most
-      ``MAX_MATRIX_DIGITS`` = 100 digits (lapform's need at most 20).
+      ``MAX_MATRIX_DIGITS`` = 100 digits (lapform's need at most 20), and the designed
+      gains ``numeric_gains``, which only the enclosures use, at most 500 (the shortest
+      decimals of their floats: lapform's need at most 35).
 
     Reading costs O(size of the input), and breaking any cap is refused in well under
     0.5 s (under 1 ms for a 10⁶-digit number, an exponent or n = 2000 with six
@@ -1723,13 +2150,14 @@ def recheck(certificate) -> RecheckResult:
     every matrix the checks eliminate, of order 2k, holds integers of
     B = O(k·MAX_DIGITS_PER_FOLLOWER + MAX_MATRIX_DIGITS) digits, so the fraction-free
     eliminations, which dominate, cost O(k³) multiplications of integers of O(k·B)
-    digits; the eigenvalue enclosures O(k³) ball operations at the stated precision.
-    On one core, lapform's own certificates (sampled and delayed loops included)
-    recheck in 0.01 s for the paper scenarios; with full-precision float shapes, the
-    slowest kind, in about 0.5 s at n = 12, 13 s at n = 20 and 9 minutes at n = 40; at
-    n = 60 in 1.5 to 3 minutes for integer and 6 for two-decimal shapes. A forged
-    certificate at the caps costs about ten times the slowest genuine one of its size
-    (5 s against 0.5 s at n = 12, 125 s against 13 s at n = 20).
+    digits; the eigenvalue enclosures O(k³) ball operations at the stated precision
+    (one more for the designed gains of a whole certificate when they differ from the
+    deployed ones). On one core, lapform's own certificates (sampled and delayed loops
+    included) recheck in 0.01 s for the paper scenarios; with full-precision float
+    shapes, the slowest kind, in about 0.5 s at n = 12, 13 s at n = 20 and 9 minutes at
+    n = 40; at n = 60 in 1.5 to 3 minutes for integer and 6 for two-decimal shapes. A
+    forged certificate at the caps costs about ten times the slowest genuine one of its
+    size (5 s against 0.5 s at n = 12, 125 s against 13 s at n = 20).
 
     Examples
     --------
@@ -1742,16 +2170,499 @@ def recheck(certificate) -> RecheckResult:
     ...
     lapform.exceptions.InputError: certificate: not valid JSON: line 1 col 10: Expecting ...
     """
-    data = _load(certificate)
+    whole, data = _load(certificate)
     body = _read_body(data)
+    fmt = body.fmt
+    current = fmt == CERTIFICATE_FORMAT
+    figures = None if whole is None else _read_whole(whole, len(body.followers))
     problems = []
     try:
         digest = _digest(data)
+        whole_digest = _whole_digest(whole) if whole is not None and current else None
     except (TypeError, ValueError, RecursionError) as err:
         raise InputError(f"certificate: cannot be serialised as JSON: {err}") from None
     if data.get("digest") != digest:
         problems.append("digest mismatch: the certificate was altered after it was issued")
-    steps = _claims(body)
+    if whole_digest is not None and whole.get("digest") != whole_digest:
+        problems.append(
+            "digest mismatch (whole certificate): the figures around the exact part, or the "
+            "exact part, were altered after it was issued"
+        )
+    steps, spectra = _prove(body)
     problems += [f"{s['claim']}: {s['why']}" for s in steps if not s["ok"]]
+    agreed: list[str] = []
+    problems += _compare_steps(body.steps, steps, agreed)
+    problems += _compare_numbers(data, body, spectra, agreed)
+    if figures is not None:
+        problems += _compare_whole(figures, body, spectra, steps, agreed)
+    problems += _unknown_fields(data, _FIELDS if current else _FIELDS_V1, fmt)
+    if whole is not None:
+        fields = _WHOLE_FIELDS if current else _WHOLE_FIELDS_V1
+        problems += _unknown_fields(whole, fields, fmt, prefix="(whole certificate) ")
+    notes = () if current else (_old_format_note(fmt, whole is not None),)
     proven = tuple(s["claim"] for s in steps if s["ok"])
-    return RecheckResult(not problems and bool(steps), tuple(problems), proven)
+    return RecheckResult(
+        not problems and bool(steps), tuple(problems), proven, fmt, notes, tuple(agreed)
+    )
+
+
+# ------------------------------------------------ comparing stored and re-proven values
+
+
+def _quote(value) -> str:
+    """A stored value for a message: a string quoted (shortened), a bool as JSON."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        from . import _exact
+
+        return _exact.describe(value, limit=160)
+    return str(value)
+
+
+def _compare_steps(stored: tuple, proven: list[dict], agreed: list[str]) -> list[str]:
+    """A problem for every stored claim, verdict or reason that is not the re-proven one."""
+    problems = []
+    for i, (mine, theirs) in enumerate(zip(stored, proven, strict=False)):
+        for key in ("claim", "ok", "why"):
+            if mine[key] != theirs[key]:
+                problems.append(
+                    f"steps[{i}].{key}: stored {_quote(mine[key])}, recheck proves "
+                    f"{_quote(theirs[key])}: a stored claim must be the one proven; certify "
+                    f"again"
+                )
+    if len(stored) > len(proven):
+        problems.append(
+            f"steps: stored {len(stored)} claims, recheck proves {len(proven)}: "
+            f"steps[{len(proven)}] ({_quote(stored[len(proven)]['claim'])}) is not proven by "
+            f"the data; certify again"
+        )
+    elif len(stored) < len(proven):
+        problems.append(
+            f"steps: stored {len(stored)} claims, recheck proves {len(proven)}: "
+            f"{_quote(proven[len(stored)]['claim'])} is missing; certify again"
+        )
+    if not problems:
+        agreed.append(f"steps ({len(proven)} claims)")
+    return problems
+
+
+def _interval_text(interval: tuple) -> str:
+    lo, hi = interval
+    return f"{lo:.10g}" if lo == hi else f"in [{lo:.10g}, {hi:.10g}]"
+
+
+def _within(value: float, interval: tuple, rtol: float, atol: float = 0.0) -> bool:
+    """Whether ``value`` lies in ``interval`` widened by ``rtol`` (relative) and ``atol``."""
+    lo, hi = interval
+    if math.isnan(value):
+        return False
+    low = lo - rtol * abs(lo) - atol if math.isfinite(lo) else lo
+    high = hi + rtol * abs(hi) + atol if math.isfinite(hi) else hi
+    return low <= value <= high
+
+
+def _compare_numbers(data: dict, body: _Body, spectra, agreed: list[str]) -> list[str]:
+    """A problem for every stored number of the exact part that differs from the
+    re-proven one beyond its documented rounding (see :func:`recheck`)."""
+    from . import _exact
+
+    problems = []
+    scale = 10**body.gain_digits
+    off = [
+        i
+        for i, q in enumerate(body.gains)
+        if any((part * scale).q != 1 for part in q)  # not a multiple of 10^-gain_digits
+    ]
+    if off:
+        i = off[0]
+        problems.append(
+            f"gain_digits: stored {body.gain_digits}, but gains[{i}] = "
+            f"{_exact.to_str(body.gains[i])} is not a multiple of 10^-{body.gain_digits}: "
+            f"the deployed gains are not rounded to the decimals the certificate states"
+        )
+    else:
+        agreed.append("gain_digits")
+    if body.numeric_gains is not None:
+        for f in body.followers:
+            try:
+                z = _exact.to_complex(body.numeric_gains[f])
+                rounded = tuple(
+                    _exact.flint.fmpq(round(part * scale), scale) for part in (z.real, z.imag)
+                )
+            except OverflowError:
+                problems.append(
+                    f"numeric_gains[{f}]: stored {_quote(_exact.to_str(body.numeric_gains[f]))}, "
+                    f"beyond the float range: no designed gain is a float that large"
+                )
+                break
+            if rounded != tuple(body.gains[f]):
+                problems.append(
+                    f"numeric_gains[{f}]: stored {_exact.to_str(body.numeric_gains[f])}, which "
+                    f"rounds to {_exact.to_str(rounded)} at gain_digits = {body.gain_digits}, "
+                    f"but the deployed gains[{f}] = {_exact.to_str(body.gains[f])}: the "
+                    f"numeric figures would be of other gains than the proven ones"
+                )
+                break
+        else:
+            agreed.append("numeric_gains")
+    models = {"sampled": SAMPLED_MODEL, "delay": DELAY_MODEL, "robust": ROBUST_MODEL}
+    for section, model in models.items():
+        if not isinstance(data.get(section), dict):
+            continue
+        stored = data[section].get("model")
+        if stored != model:
+            shown = "nothing" if stored is None else _quote(stored)
+            problems.append(
+                f"{section}.model: stored {shown}, but the claims are proven for the model "
+                f"{_quote(model)}: certify again"
+            )
+        else:
+            agreed.append(f"{section}.model")
+    if spectra is None:  # the proof stopped before the loops: nothing more to compare
+        return problems
+    labels = {"formation": "D_f L_ff", "velocity": "H_ff"}
+    if body.sampled is not None:
+        current = body.fmt == CERTIFICATE_FORMAT
+        for name in _LOOPS:
+            rtol = EXACT_RTOL if current else spectra.rtol(name)
+            field = f"sampled.max_period.{name}"
+            stored = body.sampled["max_period"].get(name)
+            fig = spectra.figures(name)
+            if fig is None or (stored is None and not current):
+                if fig is None and stored is not None:
+                    problems.append(
+                        f"{field}: stored {stored!r} s, but the eigenvalues of {labels[name]} "
+                        f"cannot be enclosed at {spectra.prec} bits: no such number is proven"
+                    )
+                continue
+            interval = fig["max_sample_period"]
+            if stored is None or not _within(stored, interval, rtol):
+                shown = "null" if stored is None else f"{stored!r} s"
+                problems.append(
+                    f"{field}: stored {shown}, recheck proves {_interval_text(interval)} s "
+                    f"(min 2 Re λ/|λ|² over the rigorous eigenvalue enclosures of "
+                    f"{labels[name]}); a stored number must be the one proven, to {rtol:.3g} "
+                    f"relative: certify again"
+                )
+            else:
+                agreed.append(field)
+    if body.delay is not None:
+        keep = 1 - _exact.rational(BOUND_RTOL)
+        for name in _LOOPS:
+            field = f"delay.{name}_bound"
+            stored = body.delay[f"{name}_bound"]
+            lower = spectra.delay_lower(name)
+            if lower is None or not lower > 0:
+                continue  # no positive bound is proven: the delay claim fails on its own
+            if stored is not None and lower * keep <= stored <= lower:
+                agreed.append(field)
+                continue
+            shown = "null" if stored is None else f"{stored} s"
+            problems.append(
+                f"{field}: stored {shown}, recheck proves τ_lo = {_rational_below(lower)} s "
+                f"(four significant digits at or below the rigorous {_float(lower):.10g} s "
+                f"of {labels[name]}); a stored bound must be the one proven: certify again"
+            )
+    return problems
+
+
+# --------------------------------------------------- the figures of a whole certificate
+
+
+def _figure(value, path: tuple) -> float:
+    """A numeric figure: a number (``null``, as report.json writes an infinite one, is inf)."""
+    if value is None:
+        return math.inf
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _bad(path, f"{_describe(value)} is not a number")
+    try:
+        out = float(value)
+    except OverflowError:
+        raise _bad(path, f"{_describe(value)} is beyond the float range") from None
+    if math.isnan(out):
+        raise _bad(path, "NaN is not a number a certificate may hold")
+    return out
+
+
+def _read_whole(whole: dict, k: int) -> dict:
+    """The numeric figures around a whole certificate's exact part, type-checked.
+
+    Raises
+    ------
+    InputError
+        A missing key, a wrong type or a list of the wrong length, naming the field.
+    """
+    out: dict = {}
+    stable = _field(whole, "stable")
+    if not isinstance(stable, bool):
+        raise _bad(("stable",), f"{_describe(stable)} is not true or false")
+    out["stable"] = stable
+    exact_ok = _field(whole, "exact_ok")
+    if exact_ok is not None and not isinstance(exact_ok, bool):
+        raise _bad(("exact_ok",), f"{_describe(exact_ok)} is not true, false or null")
+    out["exact_ok"] = exact_ok
+    for key in _WHOLE_FIGURES:
+        out[key] = _figure(_field(whole, key), (key,))
+    limits = _object(_field(whole, "limits"), ("limits",))
+    out["limits"] = {}
+    for loop in _LOOPS:
+        lim = _object(_field(limits, loop, ("limits",)), ("limits", loop))
+        out["limits"][loop] = {
+            key: _figure(_field(lim, key, ("limits", loop)), ("limits", loop, key))
+            for key in _WHOLE_FIELDS[f"limits.{loop}"]
+        }
+    poles = _array(_field(whole, "poles"), ("poles",), 4 * k, "four poles per follower")
+    out["poles"] = [
+        complex(*(_figure(v, ("poles", i, j)) for j, v in enumerate(_array(p, ("poles", i), 2))))
+        for i, p in enumerate(poles)
+    ]
+    offending = _array(_field(whole, "offending"), ("offending",))
+    if len(offending) > 2 * k:
+        raise _bad(("offending",), f"has {len(offending)} entries, more than the {2 * k} poles")
+    out["offending"] = []
+    for i, entry in enumerate(offending):
+        path = ("offending", i)
+        entry = _object(entry, path)
+        lam = _array(_field(entry, "eigenvalue", path), (*path, "eigenvalue"), 2, "[re, im]")
+        block = _field(entry, "block", path)
+        if not isinstance(block, str):
+            raise _bad((*path, "block"), f"{_describe(block)} is not a string")
+        values = [_figure(v, (*path, "eigenvalue", j)) for j, v in enumerate(lam)]
+        out["offending"].append((complex(*values), block))
+    ly = _object(_field(whole, "lyapunov"), ("lyapunov",))
+    for key in ("min_eig_P", "max_eig_AtP_PA", "residual"):
+        _figure(_field(ly, key, ("lyapunov",)), ("lyapunov", key))
+    method = _field(ly, "method", ("lyapunov",))
+    if not isinstance(method, str):
+        raise _bad(("lyapunov", "method"), f"{_describe(method)} is not a string")
+    out["method"] = method
+    _figure(_field(whole, "dcgain_error"), ("dcgain_error",))
+    bound = _field(whole, "transient_bound")
+    out["transient_bound"] = None
+    if bound is not None:
+        pair = _array(bound, ("transient_bound",), 2, "[K, α]")
+        out["transient_bound"] = tuple(
+            _figure(v, ("transient_bound", i)) for i, v in enumerate(pair)
+        )
+    seconds = _object(_field(whole, "seconds"), ("seconds",))
+    for key, v in seconds.items():
+        _figure(v, ("seconds", key))
+    return out
+
+
+#: The scalar figures of a whole certificate, and what each is.
+_WHOLE_FIGURES = (
+    "formation_margin",
+    "velocity_margin",
+    "delay_margin",
+    "max_sample_period",
+    "decay_rate",
+)
+_WHAT = {
+    "margin": "min Re λ",
+    "delay_margin": "min (π/2 − |arg λ|)/|λ|",
+    "max_sample_period": "min 2 Re λ/|λ|²",
+    "damping": "max |Im λ|/Re λ",
+    "max_modulus": "max |λ|",
+}
+_BLOCKS = {"formation": "D_f L_ff (formation)", "velocity": "H_ff (velocity consensus)"}
+_METHODS = (
+    "whole loop (control.lyap)",
+    "per block (scipy)",
+    "per block (scipy Bartels-Stewart on D_f L_ff and H_ff)",
+)
+
+
+def _designed_loop(body: _Body, spectra: _Spectra) -> str:
+    """The name in ``spectra`` of D_f L_ff with the designed gains (``numeric_gains``),
+    added when they differ from the deployed ones; the deployed loop's otherwise."""
+    f = body.followers
+    if body.numeric_gains is None or all(body.numeric_gains[v] == body.gains[v] for v in f):
+        return "formation"
+    from . import _exact
+
+    block = _exact.follower_block(body.n, f, body.sources, body.targets, body.weights)
+    lff = _exact.unembed(block)
+    d = body.numeric_gains
+    spectra.loops["designed"] = [
+        [_mul(d[f[r]], lff[r][c]) for c in range(len(f))] for r in range(len(f))
+    ]
+    return "designed"
+
+
+def _compare_whole(figures: dict, body: _Body, spectra, steps: list, agreed: list) -> list:
+    """A problem for every figure of a whole certificate that differs from the one
+    re-derived from its exact data beyond ``NUMERIC_RTOL`` (see :func:`recheck`)."""
+    problems = []
+    ok = all(s["ok"] for s in steps)
+    if figures["exact_ok"] is not ok:
+        problems.append(
+            f"exact_ok: stored {_quote(figures['exact_ok'])}, recheck proves "
+            f"{_quote(ok)} (every claim proven): certify again"
+        )
+    else:
+        agreed.append("exact_ok")
+    if spectra is None:
+        return problems
+    designed = _designed_loop(body, spectra)
+    of = {"formation": designed, "velocity": "velocity"}
+    figs = {loop: spectra.figures(of[loop]) for loop in _LOOPS}
+    if any(fig is None for fig in figs.values()):
+        return problems  # no enclosures: the delay claims fail and say why
+    gains = "deployed gains" if body.numeric_gains is None else "designed gains"
+    label = {"formation": f"D_f L_ff (the {gains})", "velocity": "H_ff"}
+
+    rtol = {loop: spectra.rtol(of[loop]) for loop in _LOOPS}
+
+    def check(field, value, interval, what, tol, atol=0.0):
+        if _within(value, interval, tol, atol):
+            agreed.append(field)
+            return
+        problems.append(
+            f"{field}: stored {value:.10g}, recheck proves {_interval_text(interval)} ({what} "
+            f"over the rigorous eigenvalue enclosures); a stored figure must agree with it to "
+            f"{tol:.3g} relative: certify again"
+        )
+
+    top = max(fig["max_modulus"][1] for fig in figs.values())
+    tiny = 1e-9 * top if math.isfinite(top) else 0.0
+    for loop in _LOOPS:
+        fig, tol = figs[loop], rtol[loop]
+        margin = f"{loop}_margin"
+        check(margin, figures[margin], fig["margin"], f"min Re λ of {label[loop]}", tol, tiny)
+        for key in _WHOLE_FIELDS[f"limits.{loop}"]:
+            # |Im λ|/Re λ of a real eigenvalue is 0: its float error is absolute
+            damped = 1 + fig["damping"][1] if math.isfinite(fig["damping"][1]) else 0.0
+            atol = tol * damped if key == "damping" else 0.0
+            what = f"{_WHAT[key]} of {label[loop]}"
+            value = figures["limits"][loop][key]
+            check(f"limits.{loop}.{key}", value, fig[key], what, tol, atol)
+    both = {
+        key: tuple(min(figs[loop][key][j] for loop in _LOOPS) for j in (0, 1))
+        for key in ("margin", "delay_margin", "max_sample_period")
+    }
+    tol = max(rtol.values())
+    for key in ("delay_margin", "max_sample_period"):
+        check(key, figures[key], both[key], f"{_WHAT[key]} of both loops", tol)
+    check("decay_rate", figures["decay_rate"], both["margin"], "min Re λ of both", tol, tiny)
+    verdicts = [figs[loop]["stable"] for loop in _LOOPS]
+    stable = False if False in verdicts else (None if None in verdicts else True)
+    if stable is not None and figures["stable"] is not stable:
+        problems.append(
+            f"stable: stored {_quote(figures['stable'])}, recheck proves {_quote(stable)} "
+            f"(every eigenvalue of {label['formation']} and H_ff in Re λ > 0): certify again"
+        )
+    elif stable is not None:
+        agreed.append("stable")
+    problems += _compare_poles(figures["poles"], spectra, of, rtol, tiny, agreed)
+    problems += _compare_offending(figures["offending"], spectra, of, figs, rtol, tiny, agreed)
+    bound = figures["transient_bound"]
+    if bound is not None:
+        k_bound, alpha = bound
+        fastest = both["margin"][1]
+        if not (k_bound >= 1 and 0 < alpha <= fastest * (1 + tol) + tiny):
+            problems.append(
+                f"transient_bound: stored (K, α) = ({k_bound:.6g}, {alpha:.6g}), but "
+                f"‖x(t)‖ <= K·exp(−α t)·‖x(0)‖ needs K >= 1 and 0 < α <= the decay rate "
+                f"{_interval_text(both['margin'])} recheck proves: certify again"
+            )
+        else:
+            agreed.append("transient_bound")
+    if figures["method"] not in _METHODS:
+        problems.append(
+            f"lyapunov.method: stored {_quote(figures['method'])}, not a method lapform "
+            f"uses ({', '.join(map(_quote, _METHODS))}): certify again"
+        )
+    return problems
+
+
+def _negated_poles(spectra: _Spectra, of: dict, rtol: dict) -> list[tuple[complex, float]]:
+    """The loop's poles −λ as ``(centre, tolerance)``: −λ and −conj(λ) of D_f L_ff (the
+    real state space), −μ of H_ff (a ball of the characteristic-polynomial route already
+    stands for the conjugates too); the tolerance is the ball's radius and ``rtol`` of
+    its loop relative to |λ|."""
+    out = []
+    for loop in _LOOPS:
+        balls, isolated = spectra.enclosures(of[loop])
+        for b in balls:
+            z = complex(float(b.real.mid()), float(b.imag.mid()))
+            tol = float(b.rad()) + rtol[loop] * abs(z)
+            out.append((-z, tol))
+            if loop == "formation" and isolated:
+                out.append((-z.conjugate(), tol))
+    return out
+
+
+def _compare_poles(poles: list, spectra, of: dict, rtol: dict, tiny: float, agreed) -> list:
+    """Every stored pole near a pole of the enclosures, and every such pole near one."""
+    from scipy.spatial import cKDTree
+
+    expected = _negated_poles(spectra, of, rtol)
+    centres = np.array([[z.real, z.imag] for z, _ in expected])
+    stored = np.array([[z.real, z.imag] for z in poles]).reshape(-1, 2)
+    if not np.all(np.isfinite(stored)):
+        return ["poles: a stored pole is not finite: certify again"]
+
+    dist, idx = cKDTree(centres).query(stored)
+    for i, (d, j) in enumerate(zip(dist, idx, strict=True)):
+        z, slack = expected[j]
+        if d > slack + tiny:
+            return [
+                f"poles[{i}]: stored {complex(*stored[i]):.6g}, recheck proves no pole there "
+                f"(the nearest is {z:.6g}, −λ of D_f L_ff or H_ff over the rigorous "
+                f"enclosures): certify again"
+            ]
+    dist, _ = cKDTree(stored).query(centres)
+    for (z, slack), d in zip(expected, dist, strict=True):
+        if d > slack + tiny:
+            return [
+                f"poles: none stored near {z:.6g}, a pole recheck proves (−λ of D_f L_ff or "
+                f"H_ff over the rigorous enclosures): certify again"
+            ]
+    agreed.append("poles")
+    return []
+
+
+def _compare_offending(offending: list, spectra, of, figs, rtol: dict, tiny, agreed) -> list:
+    """The stored unstable eigenvalues: of a loop re-proven unstable, and none of a stable one."""
+    problems = []
+    named = {loop: [] for loop in _LOOPS}
+    for i, (lam, block) in enumerate(offending):
+        loop = next((name for name, text in _BLOCKS.items() if text == block), None)
+        if loop is None:
+            problems.append(
+                f"offending[{i}].block: stored {_quote(block)}, not a block of the loop "
+                f"({', '.join(map(_quote, _BLOCKS.values()))})"
+            )
+            continue
+        named[loop].append((i, lam))
+    for loop, entries in named.items():
+        verdict = figs[loop]["stable"]
+        if verdict is True and entries:
+            i, lam = entries[0]
+            problems.append(
+                f"offending[{i}]: stored λ = {lam:.6g} of {_BLOCKS[loop]}, but recheck proves "
+                f"every eigenvalue of that block in Re λ > 0: certify again"
+            )
+        elif verdict is False and not entries:
+            problems.append(
+                f"offending: stored no eigenvalue of {_BLOCKS[loop]}, but recheck proves one "
+                f"in Re λ <= 0: certify again"
+            )
+        elif verdict is False:
+            balls, _ = spectra.enclosures(of[loop])
+            for i, lam in entries:
+                near = min(
+                    abs(lam - complex(float(b.real.mid()), float(b.imag.mid()))) - float(b.rad())
+                    for b in balls
+                )
+                if lam.real > tiny or near > rtol[loop] * abs(lam) + tiny:
+                    problems.append(
+                        f"offending[{i}]: stored λ = {lam:.6g}, not an eigenvalue of "
+                        f"{_BLOCKS[loop]} in Re λ <= 0 as recheck encloses them: certify again"
+                    )
+                    break
+    if not problems and all(figs[loop]["stable"] is not None for loop in _LOOPS):
+        agreed.append("offending")
+    return problems

@@ -335,21 +335,46 @@ def eigen_enclosures(entries, prec: int) -> tuple[list, bool]:
     .. [1] J. van der Hoeven and B. Mourrain, "Efficient certification of numeric
        solutions to eigenproblems", MACIS 2017.
     """
+    balls, isolated, _ = eigen_enclosures_counted(entries, prec)
+    return balls, isolated
+
+
+def eigen_enclosures_counted(entries, prec: int) -> tuple[list, bool, int]:
+    """:func:`eigen_enclosures` and the largest multiplicity among the eigenvalues.
+
+    Returns
+    -------
+    balls : list of flint.acb
+    isolated : bool
+        As in :func:`eigen_enclosures`.
+    multiplicity : int
+        1 when ``isolated``; otherwise the largest multiplicity of a root of the
+        characteristic polynomial (of the real embedding for a complex matrix, whose
+        real eigenvalues count twice there). It bounds the size of every Jordan block.
+
+    Raises
+    ------
+    ValueError
+        When no finite enclosure is found.
+    """
     with flint.ctx.workprec(prec):
         mat = flint.acb_mat(
             [[flint.acb(flint.arb(re), flint.arb(im)) for re, im in row] for row in entries]
         )
         try:
-            balls, isolated = list(mat.eig(algorithm="vdhoeven_mourrain")), True
+            balls, isolated, most = list(mat.eig(algorithm="vdhoeven_mourrain")), True, 1
         except ValueError:
-            balls, isolated = _charpoly_roots(entries), False
+            roots = _charpoly_roots(entries)
+            balls, isolated = [ball for ball, _ in roots], False
+            most = max((mult for _, mult in roots), default=1)
     if not balls or not all(b.is_finite() for b in balls):
         raise ValueError(f"the eigenvalue enclosures are not finite at {prec} bits")
-    return balls, isolated
+    return balls, isolated, int(most)
 
 
 def _charpoly_roots(entries) -> list:
-    """Isolated roots of the exact characteristic polynomial (at the caller's precision)."""
+    """Isolated roots of the exact characteristic polynomial (at the caller's precision),
+    as ``(ball, multiplicity)`` pairs."""
     k = len(entries)
     if all(im == 0 for row in entries for _, im in row):
         exact = flint.fmpq_mat(k, k, [re for row in entries for re, _ in row])
@@ -359,15 +384,27 @@ def _charpoly_roots(entries) -> list:
     roots = poly.complex_roots()
     if sum(mult for _, mult in roots) != poly.degree():
         raise ValueError("the characteristic polynomial's roots were not all isolated")
-    return [ball for ball, _ in roots]
+    return [(ball, int(mult)) for ball, mult in roots]
 
 
-def delay_lower_bound(entries, prec: int) -> tuple[flint.fmpq, bool]:
+def delay_lower_bound(
+    entries, prec: int, enclosures: tuple[list, bool] | None = None
+) -> tuple[flint.fmpq, bool]:
     """A rigorous lower bound on min over eigenvalues λ of (π/2 − |arg λ|)/|λ|.
 
     The functional is evaluated in ``arb`` interval arithmetic on every enclosure of
     :func:`eigen_enclosures`; the smallest lower endpoint is returned exactly. It is
     negative or zero when an enclosure reaches |arg λ| ≥ π/2.
+
+    Parameters
+    ----------
+    entries : list of list of (fmpq, fmpq)
+        The k×k matrix.
+    prec : int
+        Working precision in bits.
+    enclosures : (balls, isolated), optional
+        What :func:`eigen_enclosures` gave for ``entries`` at ``prec``, when already
+        computed (they are then not computed again).
 
     Returns
     -------
@@ -380,7 +417,7 @@ def delay_lower_bound(entries, prec: int) -> tuple[flint.fmpq, bool]:
     ValueError
         No finite enclosures, or an enclosure that contains 0.
     """
-    balls, isolated = eigen_enclosures(entries, prec)
+    balls, isolated = eigen_enclosures(entries, prec) if enclosures is None else enclosures
     with flint.ctx.workprec(prec):
         half_pi = flint.arb.pi() / 2
         lows = []
@@ -392,3 +429,74 @@ def delay_lower_bound(entries, prec: int) -> tuple[flint.fmpq, bool]:
     if not lows:
         raise ValueError("the matrix is empty: no follower")
     return min(lows), isolated
+
+
+#: The deployment figures :func:`spectrum_figures` bounds, as
+#: :func:`lapform.gains.spectrum_limits` names them, and the margin min Re λ.
+FIGURES = ("margin", "delay_margin", "max_sample_period", "damping", "max_modulus")
+
+
+def spectrum_figures(balls, prec: int) -> dict:
+    """Rigorous intervals of the deployment figures of a spectrum given by enclosures.
+
+    The figures are those of :func:`lapform.gains.spectrum_limits` and the margin:
+    ``margin`` min Re λ, ``delay_margin`` min (π/2 − |arg λ|)/|λ|,
+    ``max_sample_period`` min 2 Re λ/|λ|², ``damping`` max |Im λ|/Re λ and
+    ``max_modulus`` max |λ|, with spectrum_limits' convention for an unstable spectrum
+    (0, 0 and inf for the second to fourth). Each functional is evaluated in ``arb``
+    on every ball, which holds the value at every eigenvalue the ball holds; every
+    figure is conjugation-invariant, so the balls of a complex matrix's real embedding
+    (the eigenvalues and their conjugates) give the same intervals.
+
+    Parameters
+    ----------
+    balls : list of flint.acb
+        Enclosures of every eigenvalue (:func:`eigen_enclosures`).
+    prec : int
+        Working precision in bits.
+
+    Returns
+    -------
+    dict
+        ``stable``: ``True`` when every ball lies in Re λ > 0, ``False`` when one lies
+        in Re λ <= 0, ``None`` when a ball meets the imaginary axis (undecided); and,
+        for each name of ``FIGURES``, ``(lo, hi)``: floats with the figure in
+        [lo, hi] (to float rounding; ``(0, inf)`` for the limits when undecided).
+    """
+    inf = float("inf")
+
+    def low(x) -> float:
+        return float(x.lower())
+
+    def high(x) -> float:
+        return float(x.upper())
+
+    with flint.ctx.workprec(prec):
+        re = [b.real for b in balls]
+        mod = [abs(b) for b in balls]
+        if all(r > 0 for r in re):
+            stable = True
+        elif any(r <= 0 for r in re):
+            stable = False
+        else:
+            stable = None
+        out: dict = {
+            "stable": stable,
+            "margin": (min(map(low, re)), min(map(high, re))),
+            "max_modulus": (max(map(low, mod)), max(map(high, mod))),
+        }
+        if stable:
+            half_pi = flint.arb.pi() / 2
+            delay = [(half_pi - abs(b.arg())) / m for b, m in zip(balls, mod, strict=True)]
+            period = [2 * b.real / (b.real * b.real + b.imag * b.imag) for b in balls]
+            damping = [abs(b.imag) / b.real for b in balls]
+            out["delay_margin"] = (min(map(low, delay)), min(map(high, delay)))
+            out["max_sample_period"] = (min(map(low, period)), min(map(high, period)))
+            out["damping"] = (max(map(low, damping)), max(map(high, damping)))
+        elif stable is False:
+            out["delay_margin"] = out["max_sample_period"] = (0.0, 0.0)
+            out["damping"] = (inf, inf)
+        else:
+            out["delay_margin"] = out["max_sample_period"] = (0.0, inf)
+            out["damping"] = (0.0, inf)
+    return out

@@ -372,6 +372,7 @@ _ELIMINATIONS = (
     "embed",
     "positive_definite",
     "eigen_enclosures",
+    "eigen_enclosures_counted",
     "delay_lower_bound",
 )
 
@@ -519,7 +520,7 @@ def test_an_integer_beyond_pythons_digit_limit_is_refused(six_cert):
         ("[" * 100_000, "^certificate: not valid JSON: "),
         ('{"format": "lapform-certificate/1", "n": NaN}', "NaN is not a number"),
         ('{"format": "lapform-certificate/1", "n": Infinity}', "Infinity is not a number"),
-        ("[1, 2]", "expected a lapform-certificate/1 certificate .* got an array"),
+        ("[1, 2]", "expected a lapform-certificate/2 certificate .* got an array"),
         ("42", r"got 42 \(int\)"),
         ('{"format": "lapform-certificate/0"}', "format: 'lapform-certificate/0': not a"),
     ],
@@ -598,7 +599,7 @@ def test_missing_keys_name_the_key(six_full, path):
 def test_missing_format_and_empty_certificates_are_refused(six_cert):
     data = copy.deepcopy(six_cert.exact)
     del data["format"]
-    _refused(data, "format: null: not a lapform-certificate/1 certificate")
+    _refused(data, "format: null: not a lapform-certificate/2 certificate")
     _refused(lapform.certify(design("paper-six")), "no exact part: certify with exact=True")
     _refused({"exact": None, "stable": True}, "no exact part")
 
@@ -615,7 +616,7 @@ def test_n_at_the_cap_with_wrong_shapes_is_refused_fast(six_full):
     _refused(data, r"formation: has 6 entries, expected 2000 \(one point per agent\)")
     # shapes right up to P_formation: 2000 points, edges, weights and gains are read
     data["formation"] = [["0", "0"]] * MAX_AGENTS
-    data["gains"] = [["1", "0"]] * MAX_AGENTS
+    data["gains"] = data["numeric_gains"] = [["1", "0"]] * MAX_AGENTS
     _refused(data, r"P_formation: has 4 entries, expected 1998 \(a 1998×1998 matrix")
 
 
@@ -665,10 +666,12 @@ def test_an_edge_into_a_leader_is_a_false_claim_not_malformed(six_cert):
     data = copy.deepcopy(six_cert.exact)
     data["edges"][0] = [data["edges"][0][1], data["leaders"][0]]
     r = recheck(_redigest(data))
-    assert not r.ok and r.problems == (
+    assert not r.ok and r.problems[0] == (
         f"leader rows of L are zero: edges[0] = {data['edges'][0]} points into leader "
-        f"{data['leaders'][0]}: leaders hear nobody",
+        f"{data['leaders'][0]}: leaders hear nobody"
     )
+    # the stored claims, issued for the true edges, are not the ones the data proves
+    assert r.problems[1:] and all(p.startswith("steps") for p in r.problems[1:])
 
 
 @pytest.mark.parametrize("bits", [52, 1025, 10**6])
@@ -737,7 +740,10 @@ def test_every_failing_step_has_a_reason(six_full):
         assert all(s["ok"] or s["why"].strip() for s in steps), steps
         failed += sum(not s["ok"] for s in steps)
         r = recheck(data)
-        assert r.problems == tuple(f"{s['claim']}: {s['why']}" for s in steps if not s["ok"])
+        reasons = tuple(f"{s['claim']}: {s['why']}" for s in steps if not s["ok"])
+        # the failed claims first, then the stored claims and numbers that differ
+        assert r.problems[: len(reasons)] == reasons and len(r.problems) > len(reasons)
+        assert all(p.strip() and not p.endswith(": ") for p in r.problems)
     assert failed >= 20
 
 
@@ -754,7 +760,11 @@ def test_recheck_result_reads_and_serialises(six_cert):
         "ok": True,
         "problems": [],
         "proven": list(good.proven),
+        "format": "lapform-certificate/2",
+        "notes": [],
+        "agreed": list(good.agreed),
     }
+    assert "steps (9 claims)" in good.agreed and "max_sample_period" in good.agreed
     bad = recheck(_set(six_cert.exact, ("digest",), "0"))
     assert not bad and "[FAILED] digest mismatch" in bad.summary()
 
@@ -765,7 +775,8 @@ def _number_sizes(exact: dict) -> dict:
     ``digits``: the longest numerator or denominator but ξ's; ``team``: ξ and the
     weights scaled to integers by the lcm of their denominators (they grow with the
     team: ξ solved from the kernel, the least-norm weights); ``matrix``: the same for
-    the gains, H, the Lyapunov matrices, γ and h (shortest decimals, dyadic rounding).
+    the gains, H, the Lyapunov matrices, γ and h (shortest decimals, dyadic rounding);
+    ``numeric``: the same for the designed gains (the shortest decimals of floats).
     """
     import math
     from fractions import Fraction
@@ -784,6 +795,7 @@ def _number_sizes(exact: dict) -> dict:
             fields.setdefault(key, []).append(Fraction(x))
 
     walk(exact, "")
+    numeric = fields.pop("numeric_gains")  # the designed floats: their own cap
 
     def height(qs):
         lcm = math.lcm(*(q.denominator for q in qs))
@@ -791,6 +803,7 @@ def _number_sizes(exact: dict) -> dict:
 
     team = ("formation", "weights")
     return {
+        "numeric": height(numeric),
         "digits": max(
             max(len(str(abs(q.numerator))), len(str(q.denominator)))
             for key, qs in fields.items()
@@ -856,6 +869,7 @@ def test_genuine_certificates_are_far_inside_the_caps(which):
     assert 10 * sizes["digits"] <= MAX_DIGITS, sizes
     assert 3 * sizes["team"] <= max(MAX_DIGITS, MAX_DIGITS_PER_FOLLOWER * k), sizes
     assert 5 * sizes["matrix"] <= MAX_MATRIX_DIGITS, sizes
+    assert 10 * sizes["numeric"] <= MAX_DIGITS, sizes
 
 
 _JSON_VALUES = st.recursive(
@@ -1042,3 +1056,159 @@ class TestPlainArrays:
         values = {"L": s.L, "d": s.d, "H": s.H, "system": s, "d[:3]": s.d[:3]}
         with pytest.raises(lapform.InputError, match=match):
             certify(*(values.get(a, a) for a in args), **kwargs)
+
+
+# ------------------------------------ a certificate covers every claim and number it states
+
+
+def _redigest_whole(whole: dict) -> dict:
+    from lapform._certify import _whole_digest
+
+    whole["digest"] = _whole_digest(whole)
+    return whole
+
+
+@pytest.mark.parametrize("redigest", [False, True])
+def test_an_edited_claim_text_fails_the_recheck(six_sampled, redigest):
+    """The digest covers the claims, and recheck compares each with the one it proves."""
+    data = copy.deepcopy(six_sampled.exact)
+    i = next(i for i, s in enumerate(data["steps"]) if s["claim"].startswith("sampled formation"))
+    proven = data["steps"][i]["claim"]
+    data["steps"][i]["claim"] = proven.replace("h = 1/50 s", "h = 1/10 s")
+    if redigest:
+        _redigest(data)
+    r = recheck(data)
+    assert not r.ok
+    assert any(p.startswith("digest mismatch") for p in r.problems) is not redigest
+    (named,) = [p for p in r.problems if p.startswith(f"steps[{i}].claim: ")]
+    assert "stored 'sampled formation loop at h = 1/10 s" in named
+    assert "recheck proves 'sampled formation loop at h = 1/50 s" in named
+    # a stored verdict turned around is caught the same way
+    flipped = _set(six_sampled.exact, ("steps", 0, "ok"), False)
+    assert any(
+        p.startswith("steps[0].ok: stored false, recheck proves true")
+        for p in recheck(_redigest(flipped)).problems
+    )
+
+
+def test_a_forged_max_sample_period_with_a_recomputed_digest_fails(six_sampled):
+    good = six_sampled.to_dict()
+    assert recheck(json.dumps(good)).ok  # the whole certificate, as certify -o writes it
+    # the top-level figure a reader deploys by, with the whole certificate's digest redone
+    forged = _redigest_whole(_set(good, ("max_sample_period",), 0.03))
+    r = recheck(json.dumps(forged))
+    assert not r.ok and not any(p.startswith("digest") for p in r.problems)
+    (named,) = [p for p in r.problems if p.startswith("max_sample_period: ")]
+    assert "stored 0.03, recheck proves 0.02295425" in named
+    # the same number inside the exact part, with the exact part's digest redone
+    exact = _redigest(_set(six_sampled.exact, ("sampled", "max_period", "formation"), 0.03))
+    r = recheck(exact)
+    assert not r.ok and not any(p.startswith("digest") for p in r.problems)
+    (named,) = [p for p in r.problems if p.startswith("sampled.max_period.formation: ")]
+    assert "stored 0.03 s, recheck proves 0.02295425" in named
+    # within the documented rounding (1e-9 for the exact part) a stored number agrees
+    mp = six_sampled.exact["sampled"]["max_period"]["formation"]
+    near = _set(six_sampled.exact, ("sampled", "max_period", "formation"), mp * (1 + 1e-12))
+    assert recheck(_redigest(near)).ok
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "field"),
+    [
+        (("limits", "velocity", "max_sample_period"), 1.0, "limits.velocity.max_sample_period"),
+        (("delay_margin",), 0.02, "delay_margin"),
+        (("formation_margin",), 2.0, "formation_margin"),
+        (("stable",), False, "stable"),
+        (("exact_ok",), False, "exact_ok"),
+        (("transient_bound",), [1.0, 5.0], "transient_bound"),
+        (("poles", 0), [-50.0, 0.0], "poles[0]"),
+        (("exact", "delay", "formation_bound"), "1/100", "delay.formation_bound"),
+        (("exact", "numeric_gains", 2, 0), "3", "numeric_gains[2]"),
+        (("exact", "delay", "model"), "no delay", "delay.model"),
+        (("exact", "max_sample_period"), "1", "max_sample_period: not a field"),
+    ],
+)
+def test_every_stored_figure_is_compared(six_sampled, path, value, field):
+    whole = _set(six_sampled.to_dict(), path, value)
+    _redigest(whole["exact"])
+    r = recheck(_redigest_whole(whole))
+    assert not r.ok and any(p.startswith(field) for p in r.problems), r.problems
+
+
+def _old_format(cert) -> dict:
+    """The whole certificate as lapform-certificate/1 wrote it: no numeric_gains, no digest
+    of the whole, and the exact digest over every field but ``digest`` and ``steps``."""
+    import hashlib
+
+    whole = cert.to_dict()
+    del whole["digest"]
+    exact = whole["exact"]
+    exact["format"] = "lapform-certificate/1"
+    del exact["numeric_gains"]
+    body = {k: v for k, v in exact.items() if k not in ("digest", "steps")}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    exact["digest"] = hashlib.sha256(text.encode()).hexdigest()
+    return whole
+
+
+def test_an_old_format_certificate_still_rechecks_and_says_so(six_sampled):
+    old = _old_format(six_sampled)
+    for form in (old, old["exact"], json.dumps(old)):
+        r = recheck(form)
+        assert r.ok, r.problems
+        assert r.format == "lapform-certificate/1" and r.old_format
+        assert r.notes and r.notes[0].startswith("old format lapform-certificate/1: its digest")
+        assert "(old format lapform-certificate/1)" in r.summary().splitlines()[0]
+        assert r.proven == recheck(six_sampled).proven
+    assert not recheck(six_sampled).old_format and not recheck(six_sampled).notes
+    # its stored claims and numbers are compared too, though its digest leaves out steps
+    edited = _set(old, ("exact", "steps", 0, "claim"), "L·1 = 0 and every claim holds")
+    r = recheck(edited)
+    assert not r.ok and any(p.startswith("steps[0].claim: stored") for p in r.problems)
+    r = recheck(_set(old, ("max_sample_period",), 0.03))
+    assert not r.ok and any(p.startswith("max_sample_period: stored 0.03") for p in r.problems)
+    r = recheck(_set(old, ("exact", "gains", 3, 0), "-3"))
+    assert not r.ok and "digest mismatch: the certificate was altered" in r.problems[0]
+
+
+@pytest.fixture(scope="module")
+def paper_six_system():
+    return design("paper-six")
+
+
+def test_certify_takes_the_period_and_delay_from_the_robot(paper_six_system):
+    robot = lapform.Robot(sample_period=0.02, max_speed=1.0, delay=0.01)
+    by_robot = certify(paper_six_system, exact=True, robot=robot)
+    by_hand = certify(paper_six_system, exact=True, sample_period=0.02, delay=0.01)
+    assert by_robot.exact == by_hand.exact and by_robot.exact_ok
+    assert (
+        by_robot.exact["sampled"]["period"] == "1/50" and by_robot.exact["delay"]["tau"] == "1/100"
+    )
+    assert by_robot.max_sample_period == by_hand.max_sample_period
+    as_table = certify(paper_six_system, exact=True, robot=robot.to_dict(), sample_period=0.02)
+    assert as_table.exact == by_hand.exact  # a given value equal to the robot's is kept
+    # delay defaults to one period; a delay of 0 asks for no delay claim
+    at_once = certify(paper_six_system, exact=True, robot=lapform.Robot(0.02, 1.0, delay=0))
+    assert at_once.exact["delay"]["tau"] is None and at_once.exact_ok
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (
+            {"sample_period": 0.01},
+            r"sample_period=0.01 contradicts the robot's sample_period = 0.02 s",
+        ),
+        ({"delay": 0.005}, r"delay=0.005 contradicts the robot's delay = 0.01 s"),
+    ],
+)
+def test_a_period_or_delay_contradicting_the_robot_is_an_input_error(
+    paper_six_system, kwargs, match
+):
+    robot = lapform.Robot(sample_period=0.02, max_speed=1.0, delay=0.01)
+    with pytest.raises(lapform.InputError, match=match):
+        certify(paper_six_system, exact=True, robot=robot, **kwargs)
+    with pytest.raises(lapform.InputError, match=r"from robot.sample_period\) .*pass exact=True"):
+        certify(paper_six_system, robot=robot)
+    with pytest.raises(lapform.InputError, match=r"robot must be a lapform\.Robot"):
+        certify(paper_six_system, exact=True, robot=0.02)
