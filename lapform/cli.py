@@ -3,8 +3,8 @@
 Exit codes:
 
 - 0: the design is verified.
-- 1: it fails verification (not two-rooted, degenerate, unstable, a collision), with the
-  reason.
+- 1: it fails verification (not two-rooted, degenerate, unstable, a collision, a deployed
+  run that does not converge), with the reason.
 - 2: bad input: a missing or unreadable file, a TOML or schema error, an output location
   that cannot be written, or any other error reading or writing a file.
 - 130: interrupted (Ctrl-C).
@@ -19,9 +19,9 @@ written under a temporary name beside their destination and renamed into place, 
 command that fails or is interrupted leaves no temporary file and no half-written output;
 with exit code 2 or 130 it writes nothing at all. A design that fails verification (exit
 1) still gets the report, certificate or trajectory that records why; ``design`` writes
-its scenario only for a verified design. ``campaign`` is the one exception to "nothing
-at 130": its table keeps every case that finished, one whole line each, so that running
-it again resumes.
+its scenario only for a verified design, ``deploy`` its controllers only for a deployed
+run that converged. ``campaign`` is the one exception to "nothing at 130": its table
+keeps every case that finished, one whole line each, so that running it again resumes.
 """
 
 from __future__ import annotations
@@ -64,6 +64,11 @@ _REGION_RANGE = (1e-12, 1e12)
 _MAX_SLACK = 100.0
 #: lapform.gains._bfgs.MAX_WORKERS, kept here so that an argument error loads no numerics
 _MAX_WORKERS = 4
+#: Formation error (m) under which the deployed run counts as converged (``lapform
+#: deploy`` is VERIFIED only then): 2 cm, a tenth of a small robot's body.
+DEPLOY_TOL = 0.02
+#: Seconds `lapform deploy` runs on after the leaders' reference ends, for the team to settle.
+DEPLOY_SETTLE = 30.0
 
 
 def _fmt(z) -> str:
@@ -88,12 +93,19 @@ class _Progress:
             print(f"lapform: {step} done in {seconds:.2f} s", file=sys.stderr, flush=True)
 
 
-def _summary(analysis) -> list[str]:
-    """The human-readable account of an analysis."""
+def _summary(analysis, robot_file: str | None = None) -> list[str]:
+    """The human-readable account of an analysis (``robot_file``: the ``--robot`` file
+    the scenario's robot came from, if any)."""
     s = analysis.scenario
     lines = [f"scenario {s.name}: {s.n} agents, leaders {s.leaders[0]} and {s.leaders[1]}"]
     if s.description:
         lines.append(f"  {s.description}")
+    robot = getattr(s, "robot", None)
+    if robot is not None:
+        where = "the scenario's [robot]" if robot_file is None else f"--robot {robot_file}"
+        first, *rest = robot.summary().splitlines()
+        lines += ["", f"robot ({where})", "  " + first.removeprefix("robot: ")]
+        lines += ["  " + line for line in rest]
     tr = analysis.two_rooted
     lines += ["", "position graph", "  " + tr.summary()]
     for v, (p1, p2) in analysis.paths.items():
@@ -180,7 +192,7 @@ def _finish(analysis, args, extra: list[str] = ()) -> int:
     if getattr(args, "json", False):
         print(json.dumps(analysis.to_dict(), indent=1))
     else:
-        print("\n".join(_summary(analysis) + list(extra)))
+        print("\n".join(_summary(analysis, getattr(args, "robot", None)) + list(extra)))
         for note in analysis.notes:
             print(f"note: {note}")
         verdict = "VERIFIED" if analysis.ok else "FAILS VERIFICATION"
@@ -439,13 +451,21 @@ def _load(args, name: str):
             raise InputError(f"--workers must be between 1 and {_MAX_WORKERS}, got {workers}")
         region["workers"] = workers
     _check_scenario(name)
+    robot_file = getattr(args, "robot", None)
+    if robot_file is not None:
+        _check_readable(robot_file, "robot file")
+    import dataclasses
+
     from .scenario import load_scenario
 
     scenario = load_scenario(name)
     if region:
-        import dataclasses
-
         scenario = dataclasses.replace(scenario, gain_options={**scenario.gain_options, **region})
+    if robot_file is not None:
+        from .robot import load_robot
+
+        # --robot replaces the scenario's [robot]
+        scenario = dataclasses.replace(scenario, robot=load_robot(robot_file))
     return scenario
 
 
@@ -491,6 +511,17 @@ def _region_options(parser) -> None:
         type=float,
         help="per-robot saturation scalings s_i in [S, 1], S in (0, 1] (designs: 0.1 by "
         "default, 1 ignores saturation)",
+    )
+
+
+def _robot_option(parser) -> None:
+    """``--robot FILE``: the robots, replacing the scenario's ``[robot]``."""
+    parser.add_argument(
+        "--robot",
+        metavar="FILE",
+        help="a robot file (TOML with a [robot] table: sample_period, max_speed, ...; see "
+        "lapform.Robot) replacing the scenario's [robot]: the gains are designed and "
+        "checked for its period, delay and limits, and navigation and deployment use them",
     )
 
 
@@ -649,65 +680,243 @@ def _positive_option(args, *names: str) -> None:
             raise InputError(f"--{name.replace('_', '-')} must be positive and finite, got {value}")
 
 
+def _at_most(value: float) -> str:
+    """``value`` rounded down to 4 significant digits: a limit that holds, as text."""
+    scale = 10.0 ** (math.floor(math.log10(value)) - 3)
+    return f"{math.floor(value / scale) * scale:.4g}"
+
+
+def _check_robot_flags(args, robot, where: str) -> None:
+    """The deploy flags that contradict the robot, refused before any computation.
+
+    ``--dt``, ``--lookahead`` and ``--max-turn-rate`` may only repeat the robot's
+    values; ``--max-speed`` may lower its point speed, ``--safety-distance`` raise its
+    safety distance (what :class:`~lapform.Controller` accepts with a robot).
+    """
+    fix = f"drop it (the robot sets it) or change {where}"
+    if args.dt is not None and args.dt != robot.sample_period:
+        raise InputError(
+            f"--dt {args.dt:g} contradicts the robot's sample_period = "
+            f"{robot.sample_period:g} s ({where}); {fix}"
+        )
+    for flag, value in (("--lookahead", args.lookahead), ("--max-turn-rate", args.max_turn_rate)):
+        if value is None:
+            continue
+        if robot.kinematics == "point":
+            raise InputError(
+                f"{flag} is for unicycles, but the robot ({where}) has kinematics = 'point'; "
+                f"drop {flag}, or declare kinematics = 'unicycle' with its lookahead and "
+                "max_turn_rate in the robot file"
+            )
+        key = flag[2:].replace("-", "_")
+        mine = getattr(robot, key)
+        if mine != value:
+            said = "declares none" if mine is None else f"has {key} = {mine:g}"
+            raise InputError(
+                f"{flag} {value:g} contradicts the robot ({where}), which {said}; "
+                f"drop {flag} and put {key} in the robot file"
+            )
+    speed, why = robot.speed, robot.point_speed_limit[1]
+    if args.max_speed is not None and args.max_speed > speed * (1 + 1e-12):
+        why = "its point_speed" if robot.point_speed is not None else why
+        raise InputError(
+            f"--max-speed {args.max_speed:g} m/s is more than the robot's point can do "
+            f"({where}): {why} allows at most {_at_most(speed)} m/s; give --max-speed <= "
+            f"{_at_most(speed)} or drop it"
+        )
+    if args.safety_distance is not None and args.safety_distance < robot.safety_distance:
+        raise InputError(
+            f"--safety-distance {args.safety_distance:g} m is below the robot's safety "
+            f"distance {robot.safety_distance:g} m (2·radius + clearance, {where}); give at "
+            "least that or drop it"
+        )
+
+
+def _deploy_dt(args, scenario, system) -> float:
+    """The sample period without a robot: --dt, the scenario's own, else half the
+    largest stable one (two digits, rounded down)."""
+    from .deploy import sampled_limits
+
+    if args.dt is not None:
+        return args.dt
+    nav = scenario.navigation or {}
+    # the loop the robots run: the scenario's own, else the period the gains were
+    # designed (or checked) for, else half the largest stable one
+    dt = nav.get("control_period") or scenario.gain_options.get("sample_period")
+    if dt is None:
+        dt = 0.5 * sampled_limits(system)["max_dt"]
+        dt = float(f"{dt:.2g}") if float(f"{dt:.2g}") <= dt else dt
+    return dt
+
+
+def _deploy_advice(word: str, run, controller, scenario, args, system_gains) -> list[str]:
+    """What to change after a deployed run that did not converge (one line each)."""
+    robot_file = getattr(args, "robot", None)
+    name = args.scenario
+    design = (
+        f"lapform design {name} --robot {robot_file} -o team.toml"
+        if robot_file is not None
+        else f"lapform design {name} --sample-period {controller.dt:g} -o team.toml"
+    )
+    advice = []
+    speed = controller.max_speed
+    lead = abs(complex(scenario.leader_velocity))
+    if word in ("not converged", "frozen governor"):
+        sigma = float(run.reference_time[-1]) if run.reference_time is not None else None
+        if speed is not None and (run.saturated_share > 0.5 or float(run.governor.min()) < 0.5):
+            covered = (
+                ""
+                if sigma is None
+                else f"; the leaders' reference covered {sigma:.3g} s of {scenario.duration:g} s"
+            )
+            advice.append(
+                f"the team ran at its speed limit on {100 * run.saturated_share:.0f} % of steps "
+                f"and the governor slowed the leaders down to {100 * float(run.governor.min()):.2g}"
+                f" % of their speed{covered}: it needs more time (a lower --max-speed only "
+                "slows it further); give a longer [motion] duration"
+            )
+            if lead > 0.95 * speed:
+                advice.append(
+                    f"the leaders' [motion] leader_velocity (|V| = {lead:.3g} m/s) is faster "
+                    f"than the robots' {speed:g} m/s: slow it down"
+                )
+        else:
+            advice.append(
+                f"the loop is still settling after {scenario.duration:g} s: give a longer "
+                "[motion] duration, or gains with a larger margin for this period "
+                f"({design})"
+            )
+    elif word == "diverged":
+        if controller.saturation == "robot" and speed is not None:
+            advice.append(
+                "per-robot saturation can destabilise this design: --saturation team scales "
+                "every command by one factor (the nominal loop in slower time)"
+            )
+        advice.append(f"design the gains for this period and these limits: {design}")
+    elif word == "distance undercut":
+        advice.append(
+            "the safety filter could not hold the distance at this period and speed: a "
+            "shorter sample period or a lower speed limit (the robot's, or --max-speed)"
+        )
+    elif word in ("halted", "deadlocked"):
+        advice.append(
+            "the robots block each other under the safety filter: start them farther apart "
+            "([initial] positions), spread the formation ([formation] points) or keep a "
+            "smaller safety distance"
+        )
+    if robot_file is None and scenario.robot is None:
+        advice.append(
+            "give --robot FILE with the robots' real period and limits, so the gains are "
+            "designed and checked for them"
+        )
+    elif robot_file is not None and system_gains == "scenario" and word != "diverged":
+        advice.append(f"the scenario's own gains were not designed for this robot: {design}")
+    return advice
+
+
 def _cmd_deploy(args) -> int:
     _positive_option(args, "dt", "max_speed", "lookahead", "max_turn_rate", "safety_distance")
-    if args.max_turn_rate is not None and args.lookahead is None:
-        raise InputError("--max-turn-rate is for unicycles: give --lookahead too")
-    if args.safety_distance is not None and args.max_speed is None:
-        raise InputError("--safety-distance needs --max-speed (the filter bounds each step)")
+    if args.robot is None:
+        if args.max_turn_rate is not None and args.lookahead is None:
+            raise InputError("--max-turn-rate is for unicycles: give --lookahead too")
+        if args.safety_distance is not None and args.max_speed is None:
+            raise InputError("--safety-distance needs --max-speed (the filter bounds each step)")
     out = _check_output(args.output, folder=True)
     scenario = _load(args, args.scenario)
+    if scenario.initial_positions is None:
+        raise InputError(
+            f"{scenario.source}: [initial] positions are needed: deploy runs the sampled loop "
+            "from them and writes the controllers only when it converges; add an [initial] "
+            "table with one position per robot"
+        )
+    robot = scenario.robot
+    if robot is not None:
+        where = args.robot if args.robot is not None else f"{scenario.source} [robot]"
+        _check_robot_flags(args, robot, where)
+    # a declared robot gets gains designed for it (its period, delay and limits): the
+    # scenario's own were chosen without it
     analysis = _analyse(
         scenario,
         args,
         run_simulation=False,
         exact=False,
-        run_gain_design=False,
+        run_gain_design=robot is not None,
         run_navigation=False,
+        use_designed_gains=robot is not None,
     )
     if not analysis.ok or analysis.system is None:
         return _finish(analysis, args)
-    from .deploy import Controller, Unicycle, sampled_limits
+    from .deploy import Controller, Unicycle
 
     system = analysis.system
-    dt = args.dt
-    if dt is None:
-        nav = scenario.navigation or {}
-        # the loop the robots run: the scenario's own, else the period the gains were
-        # designed (or checked) for, else half the largest stable one
-        dt = nav.get("control_period") or scenario.gain_options.get("sample_period")
-        if dt is None:
-            dt = 0.5 * sampled_limits(system)["max_dt"]
-            dt = float(f"{dt:.2g}") if float(f"{dt:.2g}") <= dt else dt
-    unicycle = (
-        None
-        if args.lookahead is None
-        else Unicycle(args.lookahead, max_speed=args.max_speed, max_turn_rate=args.max_turn_rate)
-    )
-    controller = Controller(
-        system,
-        dt=dt,
-        max_speed=args.max_speed,
-        leader_velocity=scenario.leader_velocity,
-        unicycle=unicycle,
-        safety=args.safety_distance,
-    )
+    if robot is not None:
+        # the robot sets dt, the point speed, the kinematics, the delay, the acceleration
+        # limit and the safety filter; the flags may only tighten it (checked above)
+        controller = Controller(
+            system,
+            robot=robot,
+            dt=args.dt,
+            max_speed=args.max_speed,
+            leader_velocity=scenario.leader_velocity,
+            safety=args.safety_distance,
+            saturation=args.saturation,
+        )
+    else:
+        unicycle = (
+            None
+            if args.lookahead is None
+            else Unicycle(
+                args.lookahead, max_speed=args.max_speed, max_turn_rate=args.max_turn_rate
+            )
+        )
+        controller = Controller(
+            system,
+            dt=_deploy_dt(args, scenario, system),
+            max_speed=args.max_speed,
+            leader_velocity=scenario.leader_velocity,
+            unicycle=unicycle,
+            safety=args.safety_distance,
+            saturation=args.saturation,
+        )
+    uni, filt = controller.unicycle, controller.safety
     extra = [
         "",
         "deployment",
-        f"  {system.n} robots, sample period {dt:g} s (largest stable "
+        f"  {system.n} robots, sample period {controller.dt:g} s (largest stable "
         f"{controller.limits['max_dt']:.4g} s)"
-        + ("" if args.max_speed is None else f", speed limit {args.max_speed:g} m/s")
-        + ("" if unicycle is None else f", unicycles (look-ahead {unicycle.lookahead:g} m)")
-        + ("" if args.safety_distance is None else f", safety distance {args.safety_distance:g} m"),
-    ]
-    if scenario.initial_positions is not None:
-        run = controller.run(
-            scenario.initial_positions,
-            duration=scenario.duration,
-            headings=None if unicycle is None else _initial_headings(scenario),
+        + ("" if robot is None else f", delay {controller.delay:g} s")
+        + ("" if controller.max_speed is None else f", speed limit {controller.max_speed:g} m/s")
+        + (
+            ""
+            if controller.max_acceleration is None
+            else f", acceleration limit {controller.max_acceleration:.4g} m/s²"
         )
-        extra += ["  " + ln for ln in run.summary().splitlines()]
+        + ("" if uni is None else f", unicycles (look-ahead {uni.lookahead:g} m)")
+        + ("" if filt is None else f", safety distance {filt.safety_distance:.4g} m"),
+    ]
+    # the leaders' reference runs its [motion] duration at the pace the governor allows
+    # (at most 4 times as long), then the team has DEPLOY_SETTLE more to settle
+    run = controller.run(
+        scenario.initial_positions,
+        duration=scenario.duration,
+        headings=None if uni is None else _initial_headings(scenario),
+        wait_for_reference=True,
+        settle=DEPLOY_SETTLE,
+    )
+    extra += ["  " + ln for ln in run.summary().splitlines()]
+    word, reason = run.verdict(tol=DEPLOY_TOL)
+    if word != "converged":
+        advice = _deploy_advice(word, run, controller, scenario, args, analysis.system_gains)
+        failure = (
+            f"the deployed run from the scenario's [initial] positions is {word!r} after "
+            f"{run.timepts[-1]:g} s: {reason}; no controller files were written"
+            + "".join(f"\n    - {line}" for line in advice)
+        )
+        import dataclasses
+
+        analysis = dataclasses.replace(analysis, failures=(*analysis.failures, failure))
+        return _finish(analysis, args, extra)
+    extra.append(f"  verdict of the run: {word} ({reason}; tol {DEPLOY_TOL:g} m)")
     names = []
 
     def write(folder: Path) -> None:
@@ -875,6 +1084,7 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument(
         "-o", "--output", required=True, help="the .toml file to write (replaced if it exists)"
     )
+    _robot_option(g)
     _region_options(g)
     _workers_option(g)
 
@@ -892,6 +1102,7 @@ def _parser() -> argparse.ArgumentParser:
         "sampled and the delayed loop)",
     )
     f.add_argument("-o", "--output", help="write the certificate as JSON to this file")
+    _robot_option(f)
     _region_options(f)
     _workers_option(f)
 
@@ -935,24 +1146,43 @@ def _parser() -> argparse.ArgumentParser:
     n.add_argument(
         "-o", "--output", help="folder for navigation.json and figures (created if missing)"
     )
+    _robot_option(n)
 
     y = add(
         "deploy",
         _cmd_deploy,
         "write the per-robot sampled-data controllers",
         "Check the sample period against the design, run the sampled (speed-limited, "
-        "filtered) loop from the scenario's start, and write team.json and one "
-        "robot_<i>.json per robot: its neighbours, weights, gain, H row, dt and limits.",
+        "filtered) loop from the scenario's [initial] positions for its [motion] duration, "
+        "and, only when that run converges (formation error below "
+        f"{DEPLOY_TOL * 100:g} cm, distances kept), write team.json and one robot_<i>.json "
+        "per robot: its neighbours, weights, gain, H row, dt and limits. A run that does "
+        "not converge exits 1 naming the verdict and what to change, and writes nothing.",
     )
     y.add_argument("scenario", help=scen_help)
     y.add_argument("-o", "--output", required=True, help="folder for the controller files")
+    _robot_option(y)
     y.add_argument(
         "--dt",
         type=float,
-        help="sample period in seconds (default: [navigation] control_period, else the "
-        "[gains] sample_period, else half the largest stable)",
+        help="sample period in seconds (default: the robot's sample_period, else "
+        "[navigation] control_period, else the [gains] sample_period, else half the "
+        "largest stable)",
     )
-    y.add_argument("--max-speed", dest="max_speed", type=float, help="speed limit in m/s")
+    y.add_argument(
+        "--max-speed",
+        dest="max_speed",
+        type=float,
+        help="speed limit in m/s (with --robot: at most the robot's point speed)",
+    )
+    y.add_argument(
+        "--saturation",
+        choices=("auto", "robot", "team"),
+        default="auto",
+        help="how commands meet the speed limit: each robot scales its own ('robot'), all "
+        "by one factor ('team': the nominal loop in slower time), or 'auto' (default: "
+        "per-robot when a certificate proves it stable, else team)",
+    )
     _workers_option(y)
     y.add_argument(
         "--lookahead", type=float, help="unicycle robots: look-ahead distance l in metres"
@@ -964,7 +1194,8 @@ def _parser() -> argparse.ArgumentParser:
         "--safety-distance",
         dest="safety_distance",
         type=float,
-        help="add the inter-robot safety filter keeping robots this far apart (m)",
+        help="add the inter-robot safety filter keeping robots this far apart (m; with "
+        "--robot the filter is on, at the robot's distance or more)",
     )
 
     r = add(
@@ -976,6 +1207,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument("scenario", help=scen_help)
     r.add_argument("-o", "--output", required=True, help="report folder (created if missing)")
+    _robot_option(r)
     _workers_option(r)
 
     k = add(

@@ -793,6 +793,7 @@ class Controller:
         self._pace = 1.0
         self._mode = self.saturation
         self._wait_off = False
+        self._held = None
         self.steps = 0
         self.last: dict = {}
         self.events: list = []
@@ -918,7 +919,9 @@ class Controller:
     def _command(self, q: np.ndarray, leader_velocity, centres=None, headings=None) -> np.ndarray:
         f, lead, dt = self._f, self._lead, self.dt
         sigma = self.reference_time
-        if self._path is not None:
+        if self._held is not None and self.reference is not None:
+            v = np.zeros(2, dtype=complex)  # the reference is held where it ended
+        elif self._path is not None:
             here = self._leader_path(sigma)
             if self.reference is None:
                 self.reference = here
@@ -971,11 +974,12 @@ class Controller:
         nxt = gam.copy()
         nxt[f] = gam[f] - dt * (self._hlap @ gam)[f]
         self.estimates = nxt
-        self.reference_time += g * dt
-        if self._path is not None:
-            self.reference = self._leader_path(self.reference_time)
-        else:
-            self.reference = self.reference + dt * advance
+        if self._held is None:
+            self.reference_time += g * dt
+            if self._path is not None:
+                self.reference = self._leader_path(self.reference_time)
+            else:
+                self.reference = self.reference + dt * advance
         self.steps += 1
         info = None
         sent = g * nominal if team else nominal
@@ -1140,6 +1144,7 @@ class Controller:
         velocities=None,
         wait_for_reference: bool = False,
         max_duration: float | None = None,
+        settle: float = 0.0,
     ) -> DeployRun:
         """Simulate the sampled (saturated, filtered) team from given positions.
 
@@ -1161,6 +1166,10 @@ class Controller:
             have slowed it), at most ``max_duration`` (default 4·duration) of time; a run
             cut by that cap records an event.
         max_duration : float, optional
+        settle : float
+            Seconds run on after the reference ends (its ``duration`` of reference time
+            with ``wait_for_reference``, else ``duration``) with the leaders' reference
+            held where it ended, for the team to settle (``DeployRun.settle_from``).
 
         Returns
         -------
@@ -1182,8 +1191,10 @@ class Controller:
         if wait_for_reference:
             cap = 4 * duration if max_duration is None else max_duration
             cap = as_float(cap, "max_duration", positive=True)
-        steps = math.ceil(cap / self.dt - 1e-9)
-        _check_run_size(steps, n, self.dt, cap)
+        settle = as_float(settle, "settle", minimum=0.0)
+        settle_steps = math.ceil(settle / self.dt - 1e-9)
+        steps = math.ceil(cap / self.dt - 1e-9) + settle_steps
+        _check_run_size(steps, n, self.dt, cap + settle)
         self.reset(velocities)
         uni = self.unicycle
         pos = np.empty((steps + 1, n), dtype=complex)
@@ -1210,7 +1221,17 @@ class Controller:
         hist_w = np.zeros((depth, n))
         done = steps
         for k in range(steps):
-            if wait_for_reference and self.reference_time >= duration - 1e-9 * duration:
+            ended = (
+                self.reference_time >= duration - 1e-9 * duration
+                if wait_for_reference
+                else k * self.dt >= duration - 1e-9 * duration
+            )
+            if ended and self._held is None:
+                if settle_steps == 0:
+                    done = k
+                    break
+                self._held = k
+            if self._held is not None and k - self._held >= settle_steps:
                 done = k
                 break
             u, v, w = self._step(pos[k], None if uni is None else heads[k], None)
@@ -1248,7 +1269,10 @@ class Controller:
             else:
                 status[k] = "off"
         events = list(self.events)
-        if wait_for_reference and done == steps and self.reference_time < duration * (1 - 1e-9):
+        settle_from = None if self._held is None else self._held * self.dt
+        self._held = None
+        short = self.reference_time < duration * (1 - 1e-9)
+        if wait_for_reference and settle_from is None and short:
             events.append(
                 (
                     steps * self.dt,
@@ -1285,6 +1309,7 @@ class Controller:
             dt=self.dt,
             reference_time=ref_time,
             saturation=self.saturation,
+            settle_from=settle_from,
         )
 
     # -- files
@@ -1577,6 +1602,8 @@ class DeployRun:
         The leaders' governed reference time σ at every sample.
     saturation : str
         The saturation mode the run started with.
+    settle_from : float or None
+        When the reference ended and was held for the team to settle (``settle=``).
     """
 
     timepts: np.ndarray = field(repr=False)
@@ -1597,6 +1624,7 @@ class DeployRun:
     lookahead: float | None = None
     reference_time: np.ndarray | None = field(default=None, repr=False)
     saturation: str = "robot"
+    settle_from: float | None = None
 
     def formation_error(self) -> np.ndarray:
         """Distance of the controlled points from the similar formations, over time."""
@@ -1698,8 +1726,11 @@ class DeployRun:
         if self.safety_distance is not None and self.deadlocked(tol=tol):
             return "deadlocked", "the robots hold each other at their barriers"
         k = max(1, round(5.0 / self.dt))
-        if self.reference_time is not None and self.reference_time.size > k:
-            tail = self.reference_time[-1] - self.reference_time[-1 - k]
+        sigma = self.reference_time
+        if sigma is not None and self.settle_from is not None:
+            sigma = sigma[: round(self.settle_from / self.dt) + 1]  # before it was held
+        if sigma is not None and sigma.size > k:
+            tail = sigma[-1] - sigma[-1 - k]
             if tail < 0.05 * 5.0 and err[-1] >= tol:
                 return "frozen governor", (
                     f"the leaders' reference advanced {tail:.3g} s in the last 5 s"

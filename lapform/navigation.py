@@ -427,7 +427,7 @@ def navigate(
     radius: float,
     min_radius: float,
     speed: float,
-    robot_radius: float,
+    robot_radius: float | None = None,
     max_accel: float | None = None,
     scaling_gain: float | None = None,
     settle_time: float | None = None,
@@ -437,11 +437,12 @@ def navigate(
     preferred_weight: float = 1.0,
     retries: int = 3,
     safety: bool = False,
-    clearance: float = 0.1,
+    clearance: float | None = None,
     max_speed: float | None = None,
     control_period: float | None = None,
     rotate: bool = True,
     heading: float = 0.0,
+    robot=None,
 ) -> NavigationRun:
     """Drive a formation from ``start`` to ``goal`` through a map (Algorithm 2).
 
@@ -461,9 +462,11 @@ def navigate(
     speed : float
         Cruise speed of the formation's centre (m/s).
     robot_radius : float
-        Radius of one robot's body; clearances are reported minus it.
+        Radius of one robot's body; clearances are reported minus it. Required unless
+        ``robot`` gives it.
     max_accel : float, optional
-        Acceleration limit of the centre's reference (default: ``speed`` per second).
+        Acceleration limit of the centre's reference (default: the robot's point
+        acceleration, else ``speed`` per second).
     scaling_gain : float, optional
         k of the leaders' scaling law; default 0.5/min_radius² (settling in about a
         second at the smallest scale).
@@ -491,10 +494,12 @@ def navigate(
         every pair of robots at least ``2·robot_radius + clearance`` apart and every robot
         ``robot_radius + clearance`` plus the grid's error (√2 cells) from the walls. One
         run, at the cruise speed.
-    clearance : float
-        The gap the safety filter keeps between two robots' bodies (m).
+    clearance : float, optional
+        The gap the safety filter keeps between two robots' bodies (m); default the
+        robot's, else 0.1.
     max_speed : float, optional
-        Robots' speed limit with ``safety`` (default twice the cruise speed).
+        Robots' speed limit with ``safety`` (default the robot's point speed, else twice
+        the cruise speed).
     rotate : bool
         Let the formation turn to fit (default): along the path the rotation θ and scale
         κ are chosen so that every robot's body fits the free space, the largest scale
@@ -503,8 +508,17 @@ def navigate(
         The preferred rotation of the formation relative to ξ (rad); with
         ``rotate=False`` the only one.
     control_period : float, optional
-        Sample period of the deployed loop; default the smaller of 0.05 s and half the
-        design's largest stable sample period (rounded down to two digits).
+        Sample period of the deployed loop; default the robot's sample period, else the
+        smaller of 0.05 s and half the design's largest stable sample period (rounded
+        down to two digits).
+    robot : Robot, optional
+        The robots (:class:`~lapform.Robot`, or a table of its limits): what is not
+        given explicitly comes from it, ``robot_radius`` = ``robot.radius``,
+        ``clearance`` = ``robot.clearance``, ``max_speed`` = ``robot.speed`` (the
+        controlled point's speed limit), ``control_period`` = ``robot.sample_period``
+        and ``max_accel`` = ``robot.acceleration`` (the point's acceleration limit, its
+        ``max_acceleration`` for point robots; none when it declares none). An
+        explicit value wins, as a scenario's ``[navigation]`` keys do.
 
     Returns
     -------
@@ -521,6 +535,18 @@ def navigate(
     """
     from . import planning
 
+    if robot is not None:
+        from .deploy import _as_robot
+
+        robot = _as_robot(robot)
+        robot_radius = robot.radius if robot_radius is None else robot_radius
+        clearance = robot.clearance if clearance is None else clearance
+        max_speed = robot.speed if max_speed is None else max_speed
+        control_period = robot.sample_period if control_period is None else control_period
+        max_accel = robot.acceleration if max_accel is None else max_accel
+    if robot_radius is None:
+        raise InputError("robot_radius is required: give the robots' body radius, or robot=")
+    clearance = 0.1 if clearance is None else clearance
     shape = system.shape()  # the known shape, or ξ from ker L
     for name, value in (
         ("radius", radius),
@@ -885,8 +911,12 @@ def grid_map_of(options: dict):
     )
 
 
-def navigate_scenario(system, options: dict, grid_map=None) -> NavigationRun:
-    """Navigate a system with a scenario's ``[navigation]`` options."""
+def navigate_scenario(system, options: dict, grid_map=None, *, robot=None) -> NavigationRun:
+    """Navigate a system with a scenario's ``[navigation]`` options.
+
+    ``robot`` (the scenario's :class:`~lapform.Robot`) gives what the options do not
+    set, as :func:`navigate` takes it.
+    """
     gm = grid_map_of(options) if grid_map is None else grid_map
     return navigate(
         system,
@@ -896,9 +926,10 @@ def navigate_scenario(system, options: dict, grid_map=None) -> NavigationRun:
         radius=options["radius"],
         min_radius=options["min_radius"],
         speed=options["speed"],
-        robot_radius=options["robot_radius"],
+        robot_radius=options.get("robot_radius"),
         safety=options.get("safety", False),
-        clearance=options.get("clearance", 0.1),
+        clearance=options.get("clearance"),
         max_speed=options.get("max_speed"),
         control_period=options.get("control_period"),
+        robot=robot,
     )

@@ -144,8 +144,38 @@ def _progress_noop(step: str, done: bool, seconds: float) -> None:
 _REGION_KEYS = ("delay", "sample_period", "damping", "max_modulus", "slack")
 
 
+def _region_options(scenario, *, velocity: bool = False) -> dict:
+    """The scenario's ``[gains]`` options, over the region its robot needs.
+
+    With a ``[robot]`` (or ``--robot``), the sample period, delay and modulus bound of
+    :meth:`~lapform.Robot.region` fill in what ``[gains]`` does not set. For the
+    velocity loop H_ff (``velocity=True``) only the period and the delay: the robot's
+    modulus bound is one on the position law D_f L_ff, which acts on the measured
+    positions (their noise, the point's acceleration), and no gain design changes H.
+    """
+    opts = dict(scenario.gain_options)
+    robot = getattr(scenario, "robot", None)
+    if robot is not None:
+        derived, _ = robot.region()
+        if velocity:
+            derived.pop("max_modulus", None)
+        opts = {**derived, **opts}
+    return opts
+
+
+def _velocity_region(scenario):
+    """The region H_ff is checked against: as stated (slack 0 unless set), with the
+    robot's period and delay (:func:`_region_options`)."""
+    from .gains import Region
+
+    opts = _region_options(scenario, velocity=True)
+    region = Region(**{k: v for k, v in opts.items() if k in _REGION_KEYS})
+    return region if "slack" in opts else replace(region, slack=0.0)
+
+
 def _deployment_regions(scenario) -> tuple:
-    """``(design region, stated region)`` of a scenario's ``[gains]`` region keys.
+    """``(design region, stated region)`` of a scenario's ``[gains]`` region keys (and
+    its robot's region, :func:`_region_options`).
 
     Designed gains are held to the design region, with its slack (0.1 by default); the
     scenario's own gains and H_ff, which no design made robust, to the region as
@@ -153,7 +183,7 @@ def _deployment_regions(scenario) -> tuple:
     """
     from .gains import Region
 
-    opts = scenario.gain_options
+    opts = _region_options(scenario)
     region = Region(**{k: v for k, v in opts.items() if k in _REGION_KEYS})
     stated = region if "slack" in opts else replace(region, slack=0.0)
     return region, stated
@@ -199,6 +229,16 @@ def analyse(
     Returns
     -------
     Analysis
+
+    Notes
+    -----
+    A scenario with a robot (``scenario.robot``, a ``[robot]`` table or ``--robot``)
+    is designed for it (``design_gains(..., robot=)``: the region from its period,
+    delay and limits), its deployed gains and H_ff are checked against that region
+    (what ``[gains]`` sets wins), the exact certificate proves the sampled loop at its
+    sample period and the delayed loop at its delay, and the navigation takes its
+    radius, clearance, speed, acceleration and period (``navigate(..., robot=)``)
+    unless ``[navigation]`` sets them.
     """
     from . import _build
     from . import gains as gains_mod
@@ -275,7 +315,9 @@ def analyse(
     if _build._wants_gain_design(scenario, True if run_gain_design else None):
         with step("gains"):
             try:
-                gain_design = gains_mod.design_gains(lap, **_build._gain_options(scenario))
+                gain_design = gains_mod.design_gains(
+                    lap, **_build._gain_options(scenario), robot=scenario.robot
+                )
             except (DegenerateDesignError, InfeasibleError) as err:
                 failures.append(f"gain design: {err}")
                 if scenario.gains is None:
@@ -295,11 +337,15 @@ def analyse(
         bad = held.violations(gains_mod.gain_spectrum(lap, d))
         if bad:
             which = "the scenario's gains" if given else "the designed gains"
-            fix = "; `lapform design` replaces them with gains designed for it" if given else ""
+            fix = ""
+            if given:
+                fix = "; `lapform design` replaces them with gains designed for it" + (
+                    "" if scenario.robot is None else " (give it the same robot)"
+                )
             failures.append(
                 f"{which} leave the deployment region ({held.describe()}): " + "; ".join(bad) + fix
             )
-        hbad = stated.violations(
+        hbad = _velocity_region(scenario).violations(
             gains_mod.gain_spectrum(h.astype(complex), np.ones(scenario.n), leaders=lap.leaders)
         )
         if hbad:
@@ -323,11 +369,14 @@ def analyse(
         if robust.fragile:
             failures.append("the deployed gains are fragile: " + robust.why_fragile)
 
-    # the exact proof also covers the sampled and the delayed loop the region names
+    # the exact proof also covers the sampled and the delayed loop the region names (the
+    # robot's period and delay unless [gains] sets them; the numeric check of both is
+    # the region check above, certify takes them only for the exact proof)
+    opts = _region_options(scenario)
     deployed = {
-        key: scenario.gain_options[key]
+        key: opts[key]
         for key in ("sample_period", "delay", "relative_error")
-        if exact and scenario.gain_options.get(key) is not None
+        if exact and opts.get(key) is not None
     }
     with step("certificate (exact)" if exact else "certificate"):
         cert = certify(system, exact=exact, **deployed)
@@ -364,6 +413,16 @@ def analyse(
             try:
                 nav = dict(scenario.navigation)
                 period = scenario.gain_options.get("sample_period")
+                if scenario.robot is not None:
+                    _check_navigation_speed(scenario, nav)
+                    period = None  # the robot's own period (navigate(robot=))
+                    if not _robot_can_drive(scenario, nav, system):
+                        failures.append(
+                            f"navigation: not driven, the robots' sample period "
+                            f"{scenario.robot.sample_period:g} s is at or above the largest "
+                            "stable one of these gains (see the deployment region above)"
+                        )
+                        return finish()
                 if nav.get("control_period") is None and period is not None:
                     from .deploy import sampled_limits
 
@@ -371,7 +430,7 @@ def analyse(
                     # for; when they cannot run it, that is a failure recorded above
                     if period < sampled_limits(system)["max_dt"]:
                         nav["control_period"] = period
-                run = navigate_scenario(system, nav, grid_map)
+                run = navigate_scenario(system, nav, grid_map, robot=scenario.robot)
             except NoPathError as err:
                 failures.append(f"navigation: {err}")
                 return finish()
@@ -383,3 +442,28 @@ def analyse(
         for a, b, t in run.contacts[:3]:
             failures.append(f"navigation: robots {a} and {b} touch at t = {t:.2f} s")
     return finish()
+
+
+def _check_navigation_speed(scenario, nav: dict) -> None:
+    """The deployed navigation needs robots faster than the formation's cruise speed."""
+    from .exceptions import ScenarioError
+
+    robot = scenario.robot
+    if nav.get("safety") and nav.get("max_speed") is None and nav["speed"] >= robot.speed:
+        raise ScenarioError(
+            f"{nav['speed']:g} m/s is not below the robot's point speed {robot.speed:.4g} m/s "
+            "([robot]): the followers need headroom to hold the formation; lower "
+            f"[navigation] speed below {robot.speed:.4g} m/s (or give the real robot)",
+            source=scenario.source,
+            key="navigation.speed",
+        )
+
+
+def _robot_can_drive(scenario, nav: dict, system) -> bool:
+    """Whether the deployed navigation can run at the robot's sample period (a period
+    the gains cannot run is a failure the region check records)."""
+    from .deploy import sampled_limits
+
+    if not nav.get("safety") or nav.get("control_period") is not None:
+        return True
+    return scenario.robot.sample_period < sampled_limits(system)["max_dt"]

@@ -66,6 +66,18 @@ Schema (every key outside this list is an error)::
     max_speed = 2.0                  # the robots' speed limit (default 2 x speed) and
     control_period = 0.01            # the loop's sample period (default from the design)
 
+    [robot]                          # optional: the robots (lapform.Robot); its keys are
+    sample_period = 0.033            # lapform.robot.ROBOT_KEYS. Required: the period (s)
+    max_speed = 0.2                  # and the speed limit (m/s); optional: delay,
+    lookahead = 0.05                 # kinematics, lookahead, radius, clearance,
+    radius = 0.055                   # max_acceleration, max_turn_rate, point_speed,
+    max_acceleration = 1.0           # max_angular_acceleration, arena, ...
+
+The ``[robot]`` table is read by :meth:`lapform.Robot.from_dict`: limits that contradict
+each other (a ``point_speed`` the wheels cannot give, a ``lookahead`` on a point robot)
+are errors naming the key and a value that works. Commands that take ``--robot FILE``
+replace the table with that file's robot.
+
 Every value is checked where it is read: integer keys take integers (not ``3.0``, not
 ``true``), number keys take finite numbers, and counts and sizes have ranges. A team has
 two leaders and at least one follower (three points or more); a map's grid has at most
@@ -109,6 +121,7 @@ from .gains._bfgs import MAX_WORKERS
 from .gains._design import MAX_STARTS, METHODS
 from .gains._robust import check_min_scaling, check_relative_error
 from .graph import EdgeList, as_edge_list
+from .robot import ROBOT_KEYS, Robot
 from .weights import laplacian_from_matrix
 
 __all__ = ["Scenario", "builtin_scenarios", "load_scenario", "scenario_to_toml"]
@@ -157,6 +170,32 @@ def _method(choices) -> Callable[[object, str], str]:
         return as_choice(value, name, choices)
 
     return check
+
+
+def _unchecked(value, name: str):
+    """A value :class:`~lapform.Robot` checks itself (with the other limits)."""
+    return value
+
+
+#: The type checks of the ``[robot]`` keys; :meth:`Robot.from_dict` checks them together.
+#: A key of ROBOT_KEYS without an entry here is checked by the Robot alone.
+_ROBOT_CHECKS: dict[str, Callable[[object, str], object]] = {
+    "sample_period": _positive,
+    "max_speed": _positive,
+    "delay": _non_negative,
+    "kinematics": _method(("point", "unicycle")),
+    "lookahead": _positive,
+    "radius": _positive,
+    "clearance": _non_negative,
+    "max_acceleration": _positive,
+    "max_turn_rate": _positive,
+    "max_angular_acceleration": _positive,
+    "point_speed": _positive,
+    "arena": _array,
+    "position_noise": _non_negative,
+}
+#: The keys a ``[robot]`` table needs.
+_ROBOT_REQUIRED = ("sample_period", "max_speed")
 
 
 # Each key's check returns the value in its canonical type; arrays whose meaning depends
@@ -212,6 +251,7 @@ _SCHEMA: dict[str, dict[str, _Check] | _Check] = {
         "max_speed": _positive,
         "control_period": _positive,
     },
+    "robot": {key: _ROBOT_CHECKS.get(key, _unchecked) for key in ROBOT_KEYS},
 }
 
 
@@ -236,6 +276,12 @@ class Scenario:
     initial_positions, initial_velocities : ndarray of complex or None
     leader_velocity : complex
     duration : float
+    navigation : dict or None
+        The ``[navigation]`` options.
+    robot : Robot or None
+        The robots of the ``[robot]`` table (:class:`~lapform.Robot`): the design
+        region, the certified period and delay, the navigation's spacing and speed and
+        the deployed controller come from it.
     source : str
         The file path or built-in name it was read from.
     """
@@ -256,6 +302,7 @@ class Scenario:
     leader_velocity: complex = 0j
     duration: float = 20.0
     navigation: dict | None = field(default=None, repr=False)
+    robot: Robot | None = field(default=None, repr=False)
     source: str = ""
 
     @property
@@ -291,6 +338,7 @@ class Scenario:
             "initial_velocities": pairs(self.initial_velocities),
             "leader_velocity": [self.leader_velocity.real, self.leader_velocity.imag],
             "duration": self.duration,
+            "robot": None if self.robot is None else self.robot.to_dict(),
         }
 
 
@@ -656,6 +704,7 @@ def _build(data: dict, source: str, folder: Path) -> Scenario:
             key="initial.positions",
         )
     motion = data.get("motion", {})
+    robot = _robot(data.get("robot"), source)
     return Scenario(
         name=data["name"],
         description=data.get("description", ""),
@@ -672,26 +721,56 @@ def _build(data: dict, source: str, folder: Path) -> Scenario:
         initial_velocities=v0,
         leader_velocity=motion.get("leader_velocity", 0j),
         duration=motion.get("duration", 20.0),
-        navigation=_navigation(data.get("navigation"), source, folder),
+        navigation=_navigation(data.get("navigation"), source, folder, robot),
+        robot=robot,
         source=source,
     )
+
+
+def _robot(table: dict | None, source: str) -> Robot | None:
+    """The :class:`~lapform.Robot` of a ``[robot]`` table (its keys type-checked by the
+    schema); contradictory limits are a ScenarioError naming the key."""
+    if table is None:
+        return None
+    missing = [k for k in _ROBOT_REQUIRED if k not in table]
+    if missing:
+        raise ScenarioError(
+            "missing required key: a robot needs sample_period (s, how often it runs its "
+            "law) and max_speed (m/s)",
+            source=source,
+            key=f"robot.{missing[0]}",
+        )
+    try:
+        return Robot.from_dict(dict(table), name="robot")
+    except InputError as err:
+        message = str(err).removeprefix("robot: ")
+        # the Robot's messages start with the limit they are about
+        word = re.match(r"[a-z_]+", message)
+        key = word[0] if word is not None and word[0] in ROBOT_KEYS else None
+        raise ScenarioError(
+            message, source=source, key="robot" if key is None else f"robot.{key}"
+        ) from None
 
 
 _NAV_REQUIRED = ("start", "goal", "radius", "min_radius", "speed", "robot_radius")
 _CORNERS = ("x0", "y0", "x1", "y1")
 
 
-def _navigation(nav: dict | None, source: str, folder: Path) -> dict | None:
+def _navigation(
+    nav: dict | None, source: str, folder: Path, robot: Robot | None = None
+) -> dict | None:
     """Validated ``[navigation]`` options; the map is resolved to a file path or shapes.
 
-    The scalars were checked by the schema; here the keys are checked together.
+    The scalars were checked by the schema; here the keys are checked together. With a
+    ``[robot]``, ``robot_radius`` may be left out (the robot's radius is used).
     """
     if nav is None:
         return None
-    missing = [k for k in _NAV_REQUIRED if k not in nav]
+    required = [k for k in _NAV_REQUIRED if not (k == "robot_radius" and robot is not None)]
+    missing = [k for k in required if k not in nav]
     if missing:
         raise ScenarioError(
-            f"missing required key (needs {', '.join(_NAV_REQUIRED)})",
+            f"missing required key (needs {', '.join(required)})",
             source=source,
             key=f"navigation.{missing[0]}",
         )
@@ -702,12 +781,13 @@ def _navigation(nav: dict | None, source: str, folder: Path) -> dict | None:
             source=source,
             key="navigation.min_radius",
         )
-    if nav["robot_radius"] >= nav["min_radius"]:
+    body = nav["robot_radius"] if "robot_radius" in nav else robot.radius
+    if body >= nav["min_radius"]:
         raise ScenarioError(
-            f"{nav['robot_radius']:g} is not below min_radius = {nav['min_radius']:g}; the "
-            f"formation's disk must hold the robots' bodies",
+            f"{body:g} is not below min_radius = {nav['min_radius']:g}; the formation's "
+            "disk must hold the robots' bodies",
             source=source,
-            key="navigation.robot_radius",
+            key="navigation.robot_radius" if "robot_radius" in nav else "robot.radius",
         )
     if "map" in nav:
         if "rectangles" in nav or "width" in nav or "height" in nav:
@@ -856,6 +936,15 @@ def scenario_to_toml(scenario: Scenario, *, weights=None, gains=None) -> str:
             elif key == "rectangles":
                 rects = ", ".join("[" + ", ".join(repr(v) for v in r) + "]" for r in value)
                 lines.append(f"rectangles = [{rects}]")
+            else:
+                lines.append(f"{key} = {_toml_value(value)}")
+    if scenario.robot is not None:
+        lines += ["", "[robot]"]
+        for key, value in scenario.robot.to_dict().items():
+            if value is None:
+                continue
+            if key == "arena":
+                lines.append("arena = [" + ", ".join(repr(float(v)) for v in value) + "]")
             else:
                 lines.append(f"{key} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"

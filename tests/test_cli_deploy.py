@@ -1,4 +1,5 @@
-"""``lapform deploy``: controller files that load back, and the sample period checked first."""
+"""``lapform deploy``: controller files that load back, the sample period checked first, and
+no files for a run that does not converge."""
 
 from __future__ import annotations
 
@@ -89,3 +90,32 @@ def test_deploy_runs_the_period_the_gains_were_designed_for(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     data = json.loads((tmp_path / "team" / "team.json").read_text())
     assert data["dt"] == 0.033 and data["max_sample_period"] > 0.033
+
+
+def test_a_deployment_that_does_not_converge_fails_and_writes_nothing(tmp_path):
+    # at 0.1 m/s the governor holds the paper's leaders while D2's followers crawl: after
+    # 4 x the scenario's 30 s and 30 s to settle the formation is metres off; that is no
+    # verified deployment
+    out = tmp_path / "team"
+    r = run("deploy", "paper-six", "-o", str(out), "--max-speed", "0.1")
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "verdict: FAILS VERIFICATION" in r.stdout and "VERIFIED\n" not in r.stdout
+    assert "the deployed run from the scenario's [initial] positions is 'frozen governor'" in (
+        r.stdout
+    )
+    # what to change: more time, not a lower speed limit; the real robot
+    assert "a lower --max-speed only slows it further" in r.stdout
+    assert "longer [motion] duration" in r.stdout and "--robot FILE" in r.stdout
+    assert "no controller files were written" in r.stdout and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_deploy_needs_initial_positions(tmp_path):
+    from conftest import SQUARE_TEAM
+
+    team = tmp_path / "square.toml"
+    team.write_text(SQUARE_TEAM.replace('[initial]\npositions = ["0", "1.5", "2+1j", "-1j"]', ""))
+    r = run("deploy", str(team), "-o", str(tmp_path / "team"))
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "[initial] positions are needed" in r.stderr and "Traceback" not in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["square.toml"]

@@ -433,3 +433,102 @@ def test_map_path_survives_writing_elsewhere(tmp_path):
     (tmp_path / "out").mkdir()
     again = load_scenario(write(tmp_path / "out", scenario_to_toml(s)))
     assert again.navigation == s.navigation
+
+
+# ---------------------------------------------------------------- [robot]
+
+#: A unicycle robot with every kind of limit, as a [robot] table.
+ROBOT = """
+[robot]
+sample_period = 0.033
+max_speed = 0.2
+lookahead = 0.05
+radius = 0.055
+clearance = 0.02
+max_acceleration = 1.5
+max_turn_rate = 4.0
+max_angular_acceleration = 40
+arena = [-1.6, -1.0, 1.6, 1.0]
+"""
+
+
+def test_robot_table_round_trip(tmp_path):
+    from lapform import Robot
+    from lapform.scenario import scenario_to_toml
+
+    s = load_scenario(write(tmp_path, GOOD + ROBOT))
+    assert isinstance(s.robot, Robot)
+    assert s.robot == Robot(
+        0.033,
+        0.2,
+        lookahead=0.05,
+        radius=0.055,
+        clearance=0.02,
+        max_acceleration=1.5,
+        max_turn_rate=4.0,
+        max_angular_acceleration=40.0,
+        arena=(-1.6, -1.0, 1.6, 1.0),
+    )
+    assert s.robot.kinematics == "unicycle" and s.robot.delay == 0.033
+    assert s.to_dict()["robot"] == s.robot.to_dict()
+    (tmp_path / "out").mkdir()
+    again = load_scenario(write(tmp_path / "out", scenario_to_toml(s)))
+    assert again.robot == s.robot
+    assert load_scenario(write(tmp_path, GOOD, "plain.toml")).robot is None
+
+
+def test_robot_table_has_exactly_the_robot_keys():
+    from lapform.robot import ROBOT_KEYS
+    from lapform.scenario import _SCHEMA
+
+    assert tuple(_SCHEMA["robot"]) == ROBOT_KEYS
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "match"),
+    [
+        ("max_speed = 0.2", "max_speed = 0.2\nwheel_base = 0.1", "robot.wheel_base", "unknown key"),
+        ("max_speed = 0.2\n", "", "robot.max_speed", "missing required key"),
+        ("radius = 0.055", 'radius = "big"', "robot.radius", "must be a number"),
+        ("max_speed = 0.2", "max_speed = 0", "robot.max_speed", "must be a positive number"),
+        ("lookahead = 0.05", 'kinematics = "car"', "robot.kinematics", "one of point, unicycle"),
+        # contradictory limits name the limit and a value that works
+        (
+            "max_turn_rate = 4.0",
+            "max_turn_rate = 2.0\npoint_speed = 0.2",
+            "robot.point_speed",
+            r"lookahead·max_turn_rate = 0.05 m x 2 rad/s .* allows at most 0.1 m/s; set "
+            r"point_speed <= 0.1",
+        ),
+        (
+            "lookahead = 0.05",
+            'lookahead = 0.05\nkinematics = "point"',
+            "robot.lookahead",
+            "lookahead is for unicycles, but kinematics = 'point'",
+        ),
+        ("arena = [-1.6, -1.0, 1.6, 1.0]", "arena = [0, 0, 0.1, 2]", "robot.arena", "no room"),
+    ],
+)
+def test_robot_table_errors_name_the_file_and_the_key(tmp_path, old, new, key, match):
+    assert old in ROBOT
+    path = write(tmp_path, GOOD + ROBOT.replace(old, new))
+    with pytest.raises(ScenarioError, match=match) as err:
+        load_scenario(path)
+    assert err.value.key == key and err.value.source == str(path)
+    assert str(err.value).startswith(f"{path}: [{key}] ")
+
+
+def test_navigation_takes_the_body_radius_from_the_robot(tmp_path):
+    nav = (
+        "\n[navigation]\nwidth = 10.0\nheight = 10.0\nstart = [2, 5]\ngoal = [8, 5]\n"
+        "radius = 2.0\nmin_radius = 1.0\nspeed = 0.1\n"
+    )
+    with pytest.raises(ScenarioError, match="missing required key") as err:
+        load_scenario(write(tmp_path, GOOD + nav))
+    assert err.value.key == "navigation.robot_radius"
+    s = load_scenario(write(tmp_path, GOOD + nav + ROBOT))
+    assert "robot_radius" not in s.navigation and s.robot.radius == 0.055
+    big = ROBOT.replace("radius = 0.055", "radius = 1.2").replace("arena", "# arena")
+    with pytest.raises(ScenarioError, match="not below min_radius") as err:
+        load_scenario(write(tmp_path, GOOD + nav + big))
+    assert err.value.key == "robot.radius"
