@@ -70,6 +70,9 @@ STALL_LEVEL = 0.05
 STALL_TIME = 2.0
 #: Seconds a governor hold or a saturation streak lasts before it is an event.
 EVENT_TIME = 1.0
+#: With team saturation a robot whose filtered command was below this share of its own
+#: (held at a wall or by another robot) does not set the team's pace.
+HELD_SHARE = 0.5
 #: A robot-built filter guards unicycles' points this share of the look-ahead ahead of
 #: the axles: a robot facing a wall or another robot can then turn away (at 0 the
 #: filter guards the centres, and a command along the heading into a wall is all it
@@ -798,6 +801,7 @@ class Controller:
         self.last: dict = {}
         self.events: list = []
         self._sent = np.zeros(n, dtype=complex)
+        self._held_robots = np.zeros(n, dtype=bool)
         self._pending = np.zeros((self._pending_weights.size, n), dtype=complex)
         self._pending_turn = np.zeros((self._pending_weights.size, n))
         self._streaks = {"governor": None, "stall": None, "saturation": None, "safety": None}
@@ -950,7 +954,10 @@ class Controller:
             # everyone, leaders' reference included, slows by one factor: the nominal
             # loop in slower time, so the shape is kept exactly
             nominal[lead] = v + self.leader_gain * (self.reference - q[lead])
-            top = float(np.abs(nominal).max())
+            # a robot the filter holds (at a wall, against another) does not set the pace:
+            # its command is cut anyway, and the rest would crawl behind it
+            free = ~self._held_robots
+            top = float(np.abs(nominal[free]).max()) if free.any() else 0.0
             g = (min(1.0, vmax / top) if top > 0 else 1.0) * (wait if self.governor else 1.0)
             broadcast, advance = v, g * v
         else:
@@ -1005,6 +1012,10 @@ class Controller:
         if acc is not None and self.safety is None:
             u = self._sent + limit_speed(u - self._sent, acc * dt)
         self._sent = u
+        if info is not None and info.active:
+            self._held_robots = np.abs(u) < HELD_SHARE * np.abs(sent)
+        else:
+            self._held_robots = np.zeros(u.size, dtype=bool)
         sat = (
             np.flatnonzero(np.abs(nominal) > vmax * (1 + 1e-12))
             if vmax is not None
