@@ -19,7 +19,7 @@ A campaign spec is one TOML file::
     starts = 2                       # random NLP starts besides the constructive ones
     effort = 400                     # eigen-decompositions of the NLP
     slack = 0.1
-    time_budget = 120.0              # wall-time safety cap (s); a case it stops says so
+    time_budget = 120.0              # wall-time cap of each case (s); a case it stops says so
 
     [simulation]
     time_constants = 10.0            # simulated time: this many 1/decay_rate
@@ -42,8 +42,11 @@ Families (every one two-rooted before its fault):
 - ``dense``: as ``random`` with 3n extra edges;
 - ``chain``: robot i hears robots i − 1 and i − 2, and robot 2 also hears the last one.
 
-The shape is n random points in a square of side 4√n m, at least 0.5 m apart, and the
-robots start at random points of a square twice that size. Faults:
+The shape is n random points in a square of side 4√n m, at least 0.5 m apart (drawn
+whole up to ``SHAPE_TRIES`` times, then the later point of each pair too close is drawn
+again, for at most ``SHAPE_ROUNDS`` rounds: a few milliseconds for small teams and a
+tenth of a second at n = 1000), and the robots start at random points of a square twice
+that size. Faults:
 
 - ``none``: the team as drawn;
 - ``link``: one sensing edge into a follower, chosen by the case's seed, is lost;
@@ -56,13 +59,32 @@ and the case's family, n and seed only, so the faults, bounds and regions of one
 comes from a second sequence that adds the fault. Nothing depends on the wall clock,
 on the order cases run in or on which process runs them: ``design_gains`` spends count
 budgets, every case runs with one BLAS thread, and the ``time_budget`` cap, when it fires,
-is recorded in the case's ``time_capped`` column. So an in-process run and a Dask run
-give the same table, and ``CampaignSpec.run_case(id)`` (``lapform campaign SPEC --case
-ID``) reproduces one row on its own.
+is recorded in the row. So an in-process run and a Dask run give the same table, and
+``CampaignSpec.run_case(id)`` (``lapform campaign SPEC --case ID``) reproduces one row on
+its own.
+
+Every stage of a case does bounded work (the shape's draws above, the design's counts,
+dense eigen-decompositions of at most ``MAX_N`` robots), and ``time_budget`` caps the
+wall time of the whole case: it is checked before each stage, and the gain design stops
+at what is left of it less ``AFTER_DESIGN_SHARE`` (a tenth) of the budget, which is kept
+for the certificate and the simulation (``time_capped`` says when the design stopped).
+A case whose budget runs out before a stage records the cause ``time budget`` with the
+stage it did not reach, and keeps what the stages before found; the campaign goes on.
+Since a stage can overrun (the design's cap is checked between its steps, and one
+step of a large team can take minutes), each case runs in a helper process, one per
+worker thread and kept for the next case, that is killed when the case has not
+finished ``KILL_GRACE`` (5 %) past its budget; its row then records the stage it was
+stopped in, with the cause ``time budget``. So no case takes longer than its budget
+plus 5 % (at least half a second); a sparse case of 1000 robots takes about 1.5 s.
+``CampaignSpec.run_case`` runs its case in the calling thread instead, where the budget
+is checked between stages only.
 
 Each case runs the pipeline on its (faulted) team: two-rootedness, least-norm weights and
 their verification, gains, the numeric certificate, the deployment region when one is
-set, and a simulation from random positions. A verdict that fails (a fault that leaves
+set, and a simulation from random positions. Above ``WHOLE_LOOP_MAX`` followers (see
+:func:`~lapform.certify`) the certificate's numbers come, as certify's do, from the
+spectra of the loop's two blocks; the Lyapunov matrices certify adds there, which the
+table does not hold, are not computed. A verdict that fails (a fault that leaves
 the team not two-rooted, say) is a result, recorded with its reason; an exception is
 recorded as an ``error`` with its text, and the campaign goes on.
 
@@ -76,15 +98,27 @@ certificate's ``stable``, ``formation_margin``, ``velocity_margin``, ``decay_rat
 simulation's ``sim_duration``, ``initial_error``, ``final_error`` and ``converged``; and
 the verdict: ``ok``, the ``cause`` of the first failed check (one of ``CAUSES``:
 ``not two-rooted``, ``weights``, ``velocity graph``, ``gains``, ``unstable``, ``region``,
-``no convergence``, ``error``), its ``reason`` in words, and the ``error`` text of a case
-that raised. A step that was not reached leaves its cells empty.
+``no convergence``, ``time budget``, ``error``), its ``reason`` in words, and the
+``error`` text of a case that raised. A step that was not reached leaves its cells empty.
 
 Results go to ``DIR/results.csv``, one line per case, appended and flushed as each case
 finishes, so an interrupted campaign resumes where it stopped (a partial last line is
 dropped, finished cases are not run again) and a rerun adds no duplicate rows. When every
 case has run, the table is rewritten in grid order and ``DIR/summary.html`` (a
 self-contained page with the success rate and the margin against n, per family and fault,
-and the failure causes) and ``DIR/summary.json`` are written.
+and the failure causes) and ``DIR/summary.json`` are written: both are rendered first,
+then each replaced atomically (a temporary file, then ``os.replace``), Ctrl-C waiting for
+the two. A run that finds every row in the table writes them again when either is
+missing or describes other rows or settings (each records which, see
+``summary_is_current``), and else leaves them as they are.
+
+``DIR`` must be a new or empty folder, or one holding only a campaign's own files
+(``OWN_FILES``: ``results.csv``, ``campaign.json``, ``summary.html``, ``summary.json``,
+and the temporary files of their writes), each a plain file (not a link or a folder)
+with what the campaign writes in it; ``campaign.json`` must hold this spec's settings.
+Anything else (another file, a ``results.csv`` whose first line is not the table's
+header, a link) is refused with an ``InputError`` before any case runs, and left as it
+is.
 """
 
 from __future__ import annotations
@@ -107,17 +141,31 @@ import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from ._validation import _given, as_choice, as_float, as_int, as_point
 from .exceptions import InputError, ScenarioError
 
+if TYPE_CHECKING:
+    import numpy as np
+
 __all__ = ["CampaignResult", "CampaignSpec", "campaign", "load_campaign"]
 
-#: Bumped when a column changes meaning; a table of another format is not resumed.
-TABLE_FORMAT = 1
+#: Bumped when a column changes meaning or a case's team or numbers change; a table of
+#: another format is not resumed. 2: the shape of a team the first SHAPE_TRIES draws
+#: do not place is mended rather than drawn until it fits, and the budget covers the case.
+TABLE_FORMAT = 2
 #: Largest team size of a campaign case.
 MAX_N = 1000
+#: The shape's least distance between robots (m).
+MIN_GAP = 0.5
+#: Share of a case's time budget the gain design leaves to the certificate and the
+#: simulation (see ``_Clock``).
+AFTER_DESIGN_SHARE = 0.1
+#: Draws of the whole shape before its close points are drawn again instead, and rounds
+#: of drawing them again (see ``_shape``): the placement's work is bounded for every n.
+SHAPE_TRIES = 100
+SHAPE_ROUNDS = 64
 #: Most seeds per (family, n), and most cases in one campaign.
 MAX_SEEDS = 100_000
 MAX_CASES = 1_000_000
@@ -218,6 +266,7 @@ CAUSES = (
     "unstable",
     "region",
     "no convergence",
+    "time budget",
     "error",
 )
 
@@ -398,9 +447,14 @@ class CampaignSpec:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def run_case(self, case_id: str) -> dict:
-        """Run one case here and return its row (typed; see ``COLUMNS``)."""
+        """Run one case in this thread and return its row (typed; see ``COLUMNS``).
+
+        The row is the one the campaign records, but for a case that overruns its
+        time budget: the campaign stops its helper process at the budget, while here
+        the budget is checked between the case's stages only.
+        """
         case = self.case(case_id)
-        return _typed(_run_case(self.settings(), tuple(case)))
+        return _typed(_case_cells(self.settings(), case))
 
 
 def _typed(cells: list[str]) -> dict:
@@ -643,16 +697,64 @@ def _team(settings: dict, case: Case):
     rng = np.random.default_rng(seq)
     edges = np.asarray(FAMILIES[case.family][0](case.n, rng), dtype=np.int64).reshape(-1, 2)
     side = 2.0 * math.sqrt(case.n)
-    while True:  # distinct points, at least 0.5 m apart (a shape robots can hold)
-        shape = rng.uniform(-side, side, case.n) + 1j * rng.uniform(-side, side, case.n)
-        gaps = np.abs(shape[:, None] - shape[None, :]) + np.eye(case.n) * 1e9
-        if gaps.min() >= 0.5:
-            break
+    shape = _shape(rng, case.n, side)
     positions = rng.uniform(-2 * side, 2 * side, case.n) + 1j * rng.uniform(
         -2 * side, 2 * side, case.n
     )
     gain_seed = int(rng.integers(0, 2**31))
     return edges, shape, positions, gain_seed
+
+
+def _too_close(shape: np.ndarray) -> np.ndarray:
+    """The later point of every pair of ``shape`` less than ``MIN_GAP`` apart (sorted).
+
+    A k-d tree finds the candidate pairs in O(n log n); each is then measured as
+    ``abs(z_i - z_j)``, the distance the shape is checked with everywhere.
+    """
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    points = np.column_stack([shape.real, shape.imag])
+    pairs = cKDTree(points).query_pairs(MIN_GAP * (1 + 1e-9), output_type="ndarray")
+    near = np.abs(shape[pairs[:, 0]] - shape[pairs[:, 1]]) < MIN_GAP
+    return np.unique(pairs[near].max(axis=1))
+
+
+def _shape(rng: np.random.Generator, n: int, side: float) -> np.ndarray:
+    """n random points in the square [-side, side]², at least ``MIN_GAP`` apart.
+
+    First up to ``SHAPE_TRIES`` draws of all n points at once (the first that has no
+    close pair is the shape); then the last draw is mended: the later point of each
+    close pair is drawn again, up to ``SHAPE_ROUNDS`` rounds. Two points fall within
+    ``MIN_GAP`` of each other with a probability of about 0.05/n (the square's area is
+    16n m²), so a draw has about 0.025·n close pairs and a round mends all but a few of
+    them: at n = ``MAX_N`` every one of 200 seeds took at most three rounds. Each try
+    and round costs O(n log n).
+
+    Raises
+    ------
+    RuntimeError
+        Still a close pair after every round (not met in practice; the case records it
+        as an error rather than trying on).
+    """
+
+    def draw(k: int):
+        return rng.uniform(-side, side, k) + 1j * rng.uniform(-side, side, k)
+
+    for _ in range(SHAPE_TRIES):
+        shape = draw(n)
+        close = _too_close(shape)
+        if close.size == 0:
+            return shape
+    for _ in range(SHAPE_ROUNDS):
+        shape[close] = draw(close.size)
+        close = _too_close(shape)
+        if close.size == 0:
+            return shape
+    raise RuntimeError(
+        f"the shape of {n} robots still has {close.size} points closer than {MIN_GAP} m "
+        f"after {SHAPE_TRIES} draws and {SHAPE_ROUNDS} rounds of mending"
+    )
 
 
 def _apply_fault(settings: dict, case: Case, edges, shape, positions):
@@ -680,22 +782,46 @@ def _apply_fault(settings: dict, case: Case, edges, shape, positions):
 
 
 def _run_case(settings: dict, case: tuple) -> list[str]:
-    """One case's row as table cells; never raises for an error inside the pipeline.
+    """One case's row as table cells, as the campaign runs it; never raises for the case.
+
+    With ``ISOLATE`` (the default) the case runs in this thread's helper process
+    (:class:`_CaseProcess`), which is stopped when the case overruns its time budget;
+    without, or where no helper process can be started, in this thread
+    (:func:`_case_cells`), its budget checked between its stages only.
+    """
+    case = Case(*case)
+    if ISOLATE:
+        cells = _isolated(settings, case)
+        if cells is not None:
+            return cells
+    return _case_cells(settings, case)
+
+
+def _case_cells(settings: dict, case: Case, report: Callable | None = None) -> list[str]:
+    """One case's row as table cells, computed in this thread; never raises for an error
+    inside the pipeline.
 
     It runs on Dask worker threads, so it touches no process-wide state: numpy's
     floating-point warnings are turned off with ``np.errstate`` (per thread), and the
     warnings module's filters are left alone (``catch_warnings`` swaps them for the
     whole process). The local cluster's workers ignore warnings from the start instead
-    (``_quiet_warnings_plugin``); a scheduler's own workers log them.
+    (``_quiet_warnings_plugin``); a scheduler's own workers log them. ``report``, when
+    given, is called as ``report(stage, cells)`` as each stage starts, with the cells
+    found so far.
     """
     import numpy as np
     from threadpoolctl import threadpool_limits
 
-    case = Case(*case)
     row = _case_row(case)
+    clock = _Clock(settings["gains"]["time_budget"])
+    if report is not None:
+        clock.on_stage = lambda stage: report(stage, [_text(row[name]) for name in NAMES])
+        clock.on_stage("drawing the team")
     try:
         with threadpool_limits(limits=1), np.errstate(all="ignore"):
-            _pipeline(settings, case, row)
+            _pipeline(settings, case, row, clock)
+    except _OutOfTime as stop:
+        _stopped(row, str(stop))
     except Exception as err:
         row["cause"] = "error"
         row["error"] = f"{type(err).__name__}: {err}"
@@ -703,6 +829,64 @@ def _run_case(settings: dict, case: tuple) -> list[str]:
         row["cause"] = ""
     row["ok"] = row["cause"] == ""
     return [_text(row[name]) for name in NAMES]
+
+
+def _stopped(row: dict, why: str) -> None:
+    """Record that the case's time budget ran out: the cause, unless a check failed
+    already (the region), which stays the cause."""
+    if row["cause"] in (None, ""):
+        row.update(cause="time budget", reason=why)
+    else:
+        row["reason"] = f"{row['reason']}; {why}"
+    row["ok"] = False
+
+
+class _OutOfTime(Exception):
+    """A case's time budget ran out before one of its stages (the text says which)."""
+
+
+class _Clock:
+    """A case's time budget (``gains.time_budget`` seconds), from the case's start.
+
+    Every stage of a case is bounded in work (the shape's draws, the design's counts,
+    eigen-decompositions of at most ``MAX_N`` robots); the budget is the wall-time cap
+    over all of them. It is checked before each stage, and the gain design, the one
+    stage whose work can be large, is given what is left of it less
+    ``AFTER_DESIGN_SHARE`` of the budget, kept for the certificate and the simulation.
+    """
+
+    def __init__(self, budget: float):
+        self.budget = float(budget)
+        self.start = time.monotonic()
+        self.on_stage: Callable[[str], None] | None = None  # told each stage as it starts
+
+    def elapsed(self) -> float:
+        """Seconds since the case started."""
+        return time.monotonic() - self.start
+
+    def left(self) -> float:
+        """Seconds of the budget not spent yet (negative once it has run out)."""
+        return self.budget - self.elapsed()
+
+    def check(self, stage: str, reserve: float = 0.0) -> float:
+        """What is left of the budget beyond ``reserve`` seconds, before ``stage``.
+
+        Raises
+        ------
+        _OutOfTime
+            Nothing is left: the message names the stage, the budget and how to give
+            the case more time.
+        """
+        left = self.left() - reserve
+        if left <= 0:
+            raise _OutOfTime(
+                f"the case's time budget of {self.budget:g} s (gains.time_budget) ran out "
+                f"after {self.elapsed():.3g} s, before {stage}; raise gains.time_budget "
+                f"in the spec to run it"
+            )
+        if self.on_stage is not None:
+            self.on_stage(stage)
+        return left
 
 
 def _case_row(case: Case) -> dict:
@@ -773,11 +957,18 @@ def _case_gain_options(case: Case, g: dict, gain_seed: int) -> dict:
     return opts
 
 
-def _pipeline(settings: dict, case: Case, row: dict) -> None:
+def _pipeline(settings: dict, case: Case, row: dict, clock: _Clock) -> None:
+    """Run the case's stages one after another, filling ``row`` as each one finishes.
+
+    Raises
+    ------
+    _OutOfTime
+        The case's time budget ran out before a stage (the row keeps what the stages
+        before it found).
+    """
     import numpy as np
 
     from . import _build
-    from ._certify import certify
     from ._simulate import simulate
     from .exceptions import DegenerateDesignError, GraphConditionError, InfeasibleError
     from .gains import design_gains
@@ -788,6 +979,7 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
     n = shape.size
     row.update(fault_detail=detail, robots=n, edges=int(edges.shape[0]))
 
+    clock.check("the two-rootedness check")
     tr = check_two_rooted(edges, roots=(0, 1), n=n)
     row["two_rooted"] = bool(tr.ok)
     if not tr.ok:
@@ -798,6 +990,7 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         return
     # the steps of build_system one by one, each failure recorded with its cause
     scenario = _scenario(settings, case, edges, shape, gain_seed)
+    clock.check("the weights")
     try:
         lap, _, _ = _build._weights(scenario)
     except (DegenerateDesignError, GraphConditionError, InfeasibleError) as err:
@@ -815,9 +1008,13 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         row.update(cause="velocity graph", reason=str(err))
         return
 
+    # the design stops at what is left of the budget, less the share kept for the rest
+    cap = clock.check("the gain design", reserve=AFTER_DESIGN_SHARE * clock.budget)
     try:
         # one design per worker thread already: its starts run on this thread only
-        gains = design_gains(lap, **{**_build._gain_options(scenario), "workers": 1})
+        gains = design_gains(
+            lap, **{**_build._gain_options(scenario), "workers": 1, "time_budget": cap}
+        )
     except (DegenerateDesignError, InfeasibleError) as err:
         row.update(cause="gains", reason=str(err))
         return
@@ -825,33 +1022,29 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         gain_method=gains.method, margin=float(gains.margin), time_capped=gains.stats.time_capped
     )
 
+    clock.check("the certificate")
     system = _build._system(scenario, lap, gains, h)
-    cert = certify(system)
-    row.update(
-        stable=bool(cert.stable),
-        formation_margin=float(cert.formation_margin),
-        velocity_margin=float(cert.velocity_margin),
-        decay_rate=float(cert.decay_rate),
-        delay_margin=float(cert.delay_margin),
-        max_sample_period=float(cert.max_sample_period),
-    )
-    if not cert.stable:
+    cert = _certificate(system)
+    row.update(cert)
+    if not cert["stable"]:
         row.update(cause="unstable", reason="a closed-loop pole with Re >= 0")
         return
     if case.delay or case.sample_period:
         short = []
-        if case.delay and not cert.delay_margin > case.delay:
-            short.append(f"delay margin {cert.delay_margin:.4g} s <= τ = {case.delay:g} s")
-        if case.sample_period and not cert.max_sample_period > case.sample_period:
+        if case.delay and not cert["delay_margin"] > case.delay:
+            short.append(f"delay margin {cert['delay_margin']:.4g} s <= τ = {case.delay:g} s")
+        if case.sample_period and not cert["max_sample_period"] > case.sample_period:
             short.append(
-                f"max sample period {cert.max_sample_period:.4g} s <= h = {case.sample_period:g} s"
+                f"max sample period {cert['max_sample_period']:.4g} s <= "
+                f"h = {case.sample_period:g} s"
             )
         row["in_region"] = not short
         if short:
             row.update(cause="region", reason="; ".join(short))
 
+    clock.check("the simulation")
     s = settings["simulation"]
-    duration = min(s["max_duration"], s["time_constants"] / cert.decay_rate)
+    duration = min(s["max_duration"], s["time_constants"] / cert["decay_rate"])
     traj = simulate(
         system,
         positions,
@@ -873,11 +1066,90 @@ def _pipeline(settings: dict, case: Case, row: dict) -> None:
         )
 
 
+def _certificate(system) -> dict:
+    """The certificate's numbers the table holds: ``stable`` and the five margins.
+
+    Up to ``WHOLE_LOOP_MAX`` followers they are :func:`~lapform.certify`'s. Above it,
+    certify reads them from the spectra of the loop's two blocks, D_f L_ff and H_ff,
+    and then adds two Lyapunov matrices and the DC gain, which the table does not hold
+    and which cost most of its work there (two dense k × k Lyapunov solves; at 1000
+    robots they took 97 % of a sparse case); the campaign computes the spectra alone,
+    as certify does.
+    """
+    import numpy as np
+
+    from ._certify import WHOLE_LOOP_MAX, certify
+    from .gains._region import spectrum_limits
+
+    if system.followers.size <= WHOLE_LOOP_MAX:
+        cert = certify(system)
+        numbers = {
+            "formation_margin": cert.formation_margin,
+            "velocity_margin": cert.velocity_margin,
+            "decay_rate": cert.decay_rate,
+            "delay_margin": cert.delay_margin,
+            "max_sample_period": cert.max_sample_period,
+        }
+        return {"stable": bool(cert.stable), **{k: float(v) for k, v in numbers.items()}}
+    b = system.blocks(sparse=False)
+    lam_f = np.linalg.eigvals(b["D_f"][:, None] * b["L_ff"])
+    lam_v = np.linalg.eigvals(b["H_ff"])
+    # the real form of the block-triangular loop: −λ and its conjugate for every
+    # eigenvalue of D_f L_ff, and each eigenvalue of the real H_ff twice
+    poles = np.concatenate([-lam_f, -lam_f.conj(), -lam_v, -lam_v])
+    lim_f, lim_v = spectrum_limits(lam_f), spectrum_limits(lam_v)
+    return {
+        "stable": bool(np.all(poles.real < 0) and lam_f.real.min() > 0 and lam_v.real.min() > 0),
+        "formation_margin": float(lam_f.real.min()),
+        "velocity_margin": float(lam_v.real.min()),
+        "decay_rate": float(-poles.real.max()),
+        "delay_margin": float(min(lim_f["delay_margin"], lim_v["delay_margin"])),
+        "max_sample_period": float(min(lim_f["max_sample_period"], lim_v["max_sample_period"])),
+    }
+
+
 # --------------------------------------------------------------------------- the folder
 
 
+#: The files a campaign writes into its folder; it refuses a folder holding anything else.
+OWN_FILES = ("results.csv", "campaign.json", "summary.html", "summary.json")
+#: The temporary names ``_write_atomic`` gives them (left behind only by a killed run).
+_OWN_TEMP = re.compile(r"\.(?:results\.csv|campaign\.json|summary\.html|summary\.json)-\w+\.tmp")
+#: Largest campaign.json or summary.json read (bytes); the campaign's own are far smaller.
+_RECORD_BYTES = 1 << 24
+
+
+def _kind(entry: os.DirEntry) -> str:
+    """What a folder entry that should be a plain file is instead."""
+    if entry.is_symlink():
+        return "a symbolic link"
+    if entry.is_dir(follow_symlinks=False):
+        return "a folder"
+    return "not a regular file"
+
+
+def _read_record(path: Path) -> object:
+    """A small JSON file's value (``None`` when it is not one: too big, not UTF-8 JSON)."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(_RECORD_BYTES + 1)
+    except OSError as err:
+        raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
+    if len(data) > _RECORD_BYTES:
+        return None
+    try:
+        return json.loads(data.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError):
+        return None
+
+
 class _Folder:
-    """``results.csv`` and ``campaign.json`` of an output folder: read first, then written."""
+    """The files of an output folder: read (and checked) first, then written.
+
+    A folder is taken only when it holds nothing but this campaign's own files
+    (``OWN_FILES``, and their temporary names), each a plain file with the content the
+    campaign writes; anything else is refused before a case runs and left untouched.
+    """
 
     def __init__(self, out: Path, spec: CampaignSpec):
         self.out = out
@@ -891,42 +1163,120 @@ class _Folder:
         self._fh = None
 
     def read(self) -> None:
-        """Load the finished cases; refuse a folder of another campaign (InputError)."""
+        """Load the finished cases; refuse a folder that is not this campaign's.
+
+        Raises
+        ------
+        InputError
+            The path is not a folder (or cannot be created), or the folder holds a file
+            this campaign did not write (another name, a link or folder of one of its
+            names, a table or summary that is not a campaign's), or a campaign of other
+            settings. Nothing is written then.
+        """
         out = self.out
-        if os.path.lexists(out) and not out.is_dir():
-            raise InputError(f"{out}: exists and is not a folder; give a folder for the campaign")
-        if self.meta.is_file():
-            try:
-                meta = json.loads(self.meta.read_text(encoding="utf-8"))
-                theirs = meta["fingerprint"]
-            except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+        if not os.path.lexists(out):
+            above = out.absolute().parent
+            while not os.path.lexists(above):
+                above = above.parent
+            if not above.is_dir():
                 raise InputError(
-                    f"{self.meta}: not a lapform campaign record; remove it or choose "
-                    f"another folder"
-                ) from None
-            if theirs != self.spec.fingerprint:
-                raise InputError(
-                    f"{out}: holds a campaign with other settings ([gains], [simulation] or "
-                    f"seed differ: {json.dumps(meta.get('settings'), sort_keys=True)}); its "
-                    f"rows would not match this spec's, so choose another folder"
+                    f"{out}: cannot be created, since {above} is not a folder; give a "
+                    f"folder path whose parents are folders"
                 )
-        if not self.table.is_file():
-            if os.path.lexists(self.table):
-                raise InputError(f"{self.table}: is not a regular file")
             return
-        data = self.table.read_bytes()
+        if not out.is_dir():
+            raise InputError(f"{out}: exists and is not a folder; give a folder for the campaign")
+        self._check_entries()
+        self._read_meta()
+        self._read_table()
+        self._check_summaries()
+
+    def _check_entries(self) -> None:
+        out = self.out
+        try:
+            entries = sorted(os.scandir(out), key=lambda e: e.name)
+        except OSError as err:
+            raise InputError(
+                f"{out}: cannot list the folder ({err.strerror or err}); give a folder "
+                f"the campaign can read and write"
+            ) from None
+        foreign = []
+        for entry in entries:
+            if entry.name in OWN_FILES or _OWN_TEMP.fullmatch(entry.name):
+                if not entry.is_file(follow_symlinks=False):
+                    raise InputError(
+                        f"{out / entry.name}: is {_kind(entry)}, not the file the campaign "
+                        f"writes under this name; move it away or choose another folder"
+                    )
+            else:
+                foreign.append(entry.name)
+        if foreign:
+            shown = ", ".join(repr(name) for name in foreign[:3])
+            more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+            raise InputError(
+                f"{out}: holds {shown}{more}, which this campaign did not write; a campaign "
+                f"folder holds only {', '.join(OWN_FILES)}, so move them away or give a new "
+                f"or empty folder"
+            )
+
+    def _read_meta(self) -> None:
+        if not self.meta.exists():
+            return
+        meta = _read_record(self.meta)
+        if not (
+            isinstance(meta, dict)
+            and isinstance(meta.get("fingerprint"), str)
+            and isinstance(meta.get("settings"), dict)
+            and isinstance(meta.get("columns"), list)
+        ):
+            raise InputError(
+                f"{self.meta}: not a lapform campaign record; move it away or choose another folder"
+            )
+        if meta["fingerprint"] == self.spec.fingerprint:
+            return
+        theirs = meta["settings"].get("format")
+        if theirs != TABLE_FORMAT:
+            raise InputError(
+                f"{self.out}: holds a campaign table of format {theirs!r}, written by another "
+                f"lapform version (this one writes format {TABLE_FORMAT}, whose rows differ); "
+                f"run the campaign in another folder"
+            )
+        raise InputError(
+            f"{self.out}: holds a campaign with other settings ([gains], [simulation] or "
+            f"seed differ: {json.dumps(meta['settings'], sort_keys=True)}); its rows would "
+            f"not match this spec's, so choose another folder"
+        )
+
+    def _read_table(self) -> None:
+        if not self.table.exists():
+            return
+        header = _line(list(NAMES)).encode("utf-8")
+        try:
+            with open(self.table, "rb") as fh:
+                head = fh.read(len(header))
+                data = head + fh.read() if head == header else head
+        except OSError as err:
+            raise InputError(f"{self.table}: cannot read it ({err.strerror or err})") from None
+        partial = len(head) < len(header) and header.startswith(head)
+        if head != header and not partial:
+            raise InputError(
+                f"{self.table}: its columns are not those of this lapform's campaign table "
+                f"(format {TABLE_FORMAT}): its first line is not the table's header, so "
+                f"the campaign did not write it; move it away or choose another folder"
+            )
+        if not self.meta.exists():
+            what = "holds finished cases" if len(data) > len(header) else "is there"
+            raise InputError(
+                f"{self.table}: {what} but {self.meta.name} is missing, so the settings its "
+                f"rows were computed with are unknown; restore it, or choose another folder"
+            )
+        if partial:  # the header's write was interrupted: the table starts again
+            self.cut = 0 if head else None
+            return
         end = data.rfind(b"\n") + 1
         if end < len(data):
             self.cut = end  # an interrupted write: the partial last line goes
         lines = data[:end].decode("utf-8", errors="replace").splitlines()
-        if not lines:
-            return
-        header = next(csv.reader([lines[0]]))
-        if header != list(NAMES):
-            raise InputError(
-                f"{self.table}: its columns are not those of this lapform's campaign table "
-                f"(format {TABLE_FORMAT}); choose another folder"
-            )
         self.has_header = True
         for text in lines[1:]:
             try:
@@ -938,12 +1288,35 @@ class _Folder:
                 self.dropped += 1
                 continue
             self.rows.setdefault(cells[0], cells)  # a duplicate keeps the first row
-        if self.rows and not self.meta.is_file():
-            raise InputError(
-                f"{self.table}: has finished cases but {self.meta.name} is missing, so the "
-                f"settings they were computed with are unknown; restore it, or choose "
-                f"another folder"
-            )
+
+    def _check_summaries(self) -> None:
+        from ._campaign_report import PAGE_START
+
+        path = self.out / "summary.json"
+        if path.exists():
+            data = _read_record(path)
+            if not (isinstance(data, dict) and "grid" in data and "fingerprint" in data):
+                raise InputError(
+                    f"{path}: not a lapform campaign summary; move it away or choose another folder"
+                )
+            if data["fingerprint"] != self.spec.fingerprint:
+                raise InputError(
+                    f"{path}: the summary of a campaign with other settings, not this "
+                    f"one's; move it away or choose another folder"
+                )
+        path = self.out / "summary.html"
+        if path.exists():
+            start = PAGE_START.encode("utf-8")
+            try:
+                with open(path, "rb") as fh:
+                    head = fh.read(len(start))
+            except OSError as err:
+                raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
+            if head != start:
+                raise InputError(
+                    f"{path}: not a lapform campaign summary page; move it away or choose "
+                    f"another folder"
+                )
 
     def open(self) -> None:
         """Create the folder, record the settings, mend the table and open it for rows."""
@@ -960,7 +1333,9 @@ class _Folder:
         elif self.cut is not None:
             os.truncate(self.table, self.cut)
         self.cut = None
-        self._fh = open(self.table, "ab")  # kept open for the appends
+        # kept open for the appends; never through a link (read refused one already)
+        flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0)
+        self._fh = os.fdopen(os.open(self.table, flags, 0o666), "ab")
         if not self.has_header:
             self._write(_line(list(NAMES)))
             self.has_header = True
@@ -1005,6 +1380,253 @@ def _write_atomic(path: Path, text: str) -> None:
             os.unlink(tmp)
 
 
+# --------------------------------------------------------------------------- helper processes
+
+#: Run each campaign case in a helper process that is stopped when the case overruns its
+#: time budget (``_CaseProcess``); off, cases run in the calling thread, their budget
+#: checked between their stages only.
+ISOLATE = True
+#: How long past its budget a case's helper process is stopped: this share of the
+#: budget, and at least KILL_AFTER_MIN seconds (the time to answer at all).
+KILL_GRACE = 0.05
+KILL_AFTER_MIN = 0.5
+#: Seconds a helper process may take to start (import lapform and its libraries).
+HELPER_START = 120.0
+#: Seconds an idle helper process waits for its next case before it ends.
+HELPER_IDLE = 120.0
+#: The helper's program: ``_helper_main`` of this module.
+HELPER = "from lapform._campaign import _helper_main; _helper_main()"
+
+_helpers = threading.local()  # each thread's _CaseProcess
+_no_helpers: list[str] = []  # why no helper process could be started here, once known
+
+
+class _CaseProcess:
+    """A helper process that runs one case at a time and is stopped when one overruns.
+
+    The helper (``python -c HELPER``, in its own session so that the terminal's Ctrl-C
+    does not reach it) reads one JSON request a line on stdin and answers on stdout with
+    JSON lines: ``{"ready": true}`` once started, ``{"stage": ..., "cells": [...]}``
+    as each stage of a case starts, and ``{"cells": [...]}`` with the row. A case that
+    has not answered within its budget and grace (``KILL_GRACE``) is stopped by killing
+    the helper, and its row records the stage it was in with the cause ``time budget``.
+    The helper kills itself a little later too (if this process is gone), and ends when
+    its stdin closes or after ``HELPER_IDLE`` seconds without a case.
+
+    Parameters
+    ----------
+    command : list of str, optional
+        The helper's command line (default: this Python running ``HELPER``).
+
+    Raises
+    ------
+    RuntimeError
+        The helper did not start (its last error output is in the message).
+    """
+
+    def __init__(self, command: list[str] | None = None):
+        import collections
+        import queue
+        import subprocess
+
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parent.parent)  # the lapform this one is
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        if os.name == "posix":
+            detach = {"start_new_session": True}
+        else:
+            detach = {"creationflags": getattr(subprocess, "CREATE_NEW_PROCESS_GROUP", 0)}
+        self.proc = subprocess.Popen(
+            command or [sys.executable, "-c", HELPER],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=env,
+            **detach,
+        )
+        self.lines: queue.Queue = queue.Queue()
+        self.errors: collections.deque = collections.deque(maxlen=20)
+        for stream, put in ((self.proc.stdout, self.lines.put), (self.proc.stderr, None)):
+            threading.Thread(target=self._pump, args=(stream, put), daemon=True).start()
+        answer = self._next(time.monotonic() + HELPER_START)
+        if not (isinstance(answer, dict) and answer.get("ready")):
+            self.close(kill=True)
+            raise RuntimeError(f"the helper process did not start: {self._last_error()}")
+
+    def _pump(self, stream, put) -> None:
+        for raw in stream:
+            text = raw.decode("utf-8", errors="replace").strip()
+            if put is None:
+                if text:
+                    self.errors.append(text)
+            else:
+                put(text)
+        if put is not None:
+            put(None)  # end of output: the helper ended
+
+    def _next(self, deadline: float):
+        """The helper's next message; ``None`` when it ended, ``"timeout"`` at
+        ``deadline``."""
+        import queue
+
+        while True:  # waits of at most a day: a budget may be longer than a wait can be
+            wait = min(deadline - time.monotonic(), 86400.0)
+            try:
+                text = self.lines.get(timeout=max(wait, 0.0))
+                break
+            except queue.Empty:
+                if time.monotonic() >= deadline:
+                    return "timeout"
+        if text is None:
+            return None
+        try:
+            return json.loads(text)
+        except ValueError:
+            self.errors.append(f"unreadable answer {text[:200]!r}")
+            return None
+
+    def _last_error(self) -> str:
+        return self.errors[-1] if self.errors else f"exit code {self.proc.poll()}"
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def close(self, kill: bool = False) -> None:
+        """End the helper: close its stdin (it ends when idle), or kill it."""
+        import subprocess
+
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+        if kill:
+            with contextlib.suppress(OSError):
+                self.proc.kill()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=5)
+
+    def run(self, settings: dict, case: Case) -> list[str] | None:
+        """The case's cells; ``None`` when the helper ended before it took the case."""
+        budget = float(settings["gains"]["time_budget"])
+        limit = budget + max(KILL_GRACE * budget, KILL_AFTER_MIN)
+        request = {"settings": settings, "case": list(case), "limit": limit}
+        t0 = time.monotonic()
+        try:
+            self.proc.stdin.write((json.dumps(request) + "\n").encode("utf-8"))
+            self.proc.stdin.flush()
+        except OSError:
+            return None
+        stage, cells = None, None
+        try:
+            while True:
+                answer = self._next(t0 + limit)
+                if answer == "timeout":
+                    self.close(kill=True)
+                    row = _typed(cells) if cells else _case_row(case)
+                    _stopped(
+                        row,
+                        f"the case's time budget of {budget:g} s (gains.time_budget) ran "
+                        f"out during {stage or 'drawing the team'}, which was stopped after "
+                        f"{time.monotonic() - t0:.3g} s; raise gains.time_budget in the "
+                        f"spec to run it",
+                    )
+                    return [_text(row[name]) for name in NAMES]
+                if answer is None:
+                    self.close(kill=True)
+                    if stage is None:
+                        return None  # it ended before it took the case (idle, say)
+                    row = _typed(cells) if cells else _case_row(case)
+                    row.update(
+                        ok=False,
+                        cause="error",
+                        error=f"the case's helper process ended during {stage}: "
+                        f"{self._last_error()}",
+                    )
+                    return [_text(row[name]) for name in NAMES]
+                if "stage" in answer:
+                    stage, cells = answer["stage"], answer["cells"]
+                else:
+                    return answer["cells"]
+        except BaseException:  # Ctrl-C, say: the case is left, and so is its helper
+            self.close(kill=True)
+            raise
+
+
+def _isolated(settings: dict, case: Case) -> list[str] | None:
+    """The case's cells from this thread's helper process (started when needed);
+    ``None`` when no helper process can be started here."""
+    if _no_helpers:
+        return None
+    for _ in range(2):  # a helper that ended while idle is started again, once
+        helper = getattr(_helpers, "process", None)
+        if helper is None or not helper.alive():
+            try:
+                helper = _helpers.process = _CaseProcess()
+            except (OSError, RuntimeError) as err:
+                _no_helpers.append(str(err))
+                return None
+        cells = helper.run(settings, case)
+        if not helper.alive():
+            _helpers.process = None
+        if cells is not None:
+            return cells
+    return None
+
+
+def _close_helper() -> None:
+    """End this thread's helper process, if it has one."""
+    helper = getattr(_helpers, "process", None)
+    if helper is not None:
+        _helpers.process = None
+        helper.close()
+
+
+def _helper_main() -> None:
+    """A helper process's loop (see :class:`_CaseProcess`)."""
+    import queue
+    import warnings
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    answers = os.fdopen(os.dup(1), "w", encoding="utf-8")
+    os.dup2(2, 1)  # whatever a library prints goes to stderr, not among the answers
+    warnings.simplefilter("ignore")  # the process is the campaign's, as a worker's is
+
+    def send(message: dict) -> None:
+        answers.write(json.dumps(message) + "\n")
+        answers.flush()
+
+    requests: queue.Queue = queue.Queue()
+
+    def pump() -> None:
+        for line in sys.stdin:
+            requests.put(line)
+        requests.put(None)
+
+    threading.Thread(target=pump, daemon=True).start()
+    send({"ready": True})
+    while True:
+        try:
+            line = requests.get(timeout=HELPER_IDLE)
+        except queue.Empty:
+            return
+        if line is None:
+            return
+        request = json.loads(line)
+        # the campaign kills this process when the case overruns; should it be gone
+        # itself, the process ends a little later on its own
+        wait = min(request["limit"] + 2.0, threading.TIMEOUT_MAX)
+        watchdog = threading.Timer(wait, os._exit, args=(70,))
+        watchdog.daemon = True
+        watchdog.start()
+        try:
+            cells = _case_cells(
+                request["settings"],
+                Case(*request["case"]),
+                report=lambda stage, cells: send({"stage": stage, "cells": cells}),
+            )
+        finally:
+            watchdog.cancel()
+        send({"cells": cells})
+
+
 # --------------------------------------------------------------------------- executors
 
 
@@ -1024,6 +1646,29 @@ def _quiet_sigint() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Ctrl-C waits for the block: it takes effect (``KeyboardInterrupt``) once it ends.
+
+    For the few milliseconds of writes that must happen together (the two summaries).
+    Signal handlers belong to the main thread, so elsewhere the block runs as it is.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+        if caught:
+            if callable(old):
+                old(signal.SIGINT, None)  # Python's own handler raises KeyboardInterrupt
+            elif old == signal.SIG_DFL:
+                signal.raise_signal(signal.SIGINT)
 
 
 @contextlib.contextmanager
@@ -1316,7 +1961,8 @@ def campaign(
     scheduler : str, optional
         The address of a running Dask scheduler (``tcp://host:8786``) to use instead.
     in_process : bool
-        Run the cases one after another in this process, without Dask.
+        Run the cases one after another from this process, without Dask (each in the
+        helper process that stops a case at its time budget, see the module notes).
     progress : bool or callable, optional
         ``True``: a progress bar on stderr; a callable is called as
         ``progress(done, total, row)`` after each case.
@@ -1330,13 +1976,16 @@ def campaign(
     Raises
     ------
     InputError
-        A bad spec, a folder holding a campaign of other settings, conflicting options,
-        or a scheduler that cannot be reached (nothing is written then).
+        A bad spec, a folder holding a campaign of other settings or anything the
+        campaign did not write (see the module notes), conflicting options, or a
+        scheduler that cannot be reached (nothing is written then).
 
     Notes
     -----
     A local cluster has one single-threaded worker process per core; each case is one
-    task. The table is appended to as cases finish, so on Ctrl-C (``KeyboardInterrupt``)
+    task, run in the worker's helper process (started with its first case, ended when
+    the worker ends or after ``HELPER_IDLE`` seconds without a case). The table is
+    appended to as cases finish, so on Ctrl-C (``KeyboardInterrupt``)
     it holds every finished case and the next call resumes; the summary is written
     only once every case has run.
 
@@ -1402,7 +2051,13 @@ def campaign(
 
     try:
         with runner() as results:
-            folder.open()
+            try:
+                folder.open()
+            except OSError as err:
+                raise InputError(
+                    f"{folder.out}: cannot write the campaign there ({err.strerror or err}); "
+                    f"give a folder it can write in"
+                ) from None
             for cells in results:
                 folder.append(cells)
                 done += 1

@@ -16,6 +16,9 @@ from itertools import pairwise
 
 __all__: list[str] = []
 
+#: How a summary page starts: the campaign refuses a summary.html that does not.
+PAGE_START = "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+
 #: Colours of the faults in every figure, and of the failure causes.
 _FAULT_COLOURS = {"none": "#1f77b4", "link": "#ff7f0e", "robot": "#2ca02c"}
 _CAUSE_COLOURS = {
@@ -26,6 +29,7 @@ _CAUSE_COLOURS = {
     "unstable": "#7f7f7f",
     "region": "#bcbd22",
     "no convergence": "#17becf",
+    "time budget": "#ffbb78",
     "error": "#000000",
 }
 
@@ -125,6 +129,7 @@ def summary_dict(result) -> dict:
         "source": spec.source,
         "fingerprint": spec.fingerprint,
         "grid": _grid_hash(rows),
+        "table": _rows_hash(rows),
         "settings": spec.settings(),
         "axes": {
             "family": list(spec.families),
@@ -289,7 +294,8 @@ def summary_html(result) -> str:
     data = summary_dict(result)
     clean = not result.errors
     out = [
-        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        PAGE_START,
+        _marker(result),
         f"<title>lapform campaign: {_e(spec.name)}</title><style>{_CSS}</style></head><body>",
         f"<h1>Campaign: {_e(spec.name)}</h1>",
         f"<p>{_e(spec.description)}</p>" if spec.description else "",
@@ -423,25 +429,56 @@ def _grid_hash(rows: list[dict]) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
+def _rows_hash(rows: list[dict]) -> str:
+    """A hash of every cell of the rows, in order: which results a summary describes."""
+    import hashlib
+
+    text = json.dumps(rows, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def _marker(result) -> str:
+    """The page's record of what it describes: settings, grid and rows (see
+    :func:`summary_is_current`)."""
+    rows = result.rows
+    what = f"{result.spec.fingerprint} {_grid_hash(rows)} {_rows_hash(rows)}"
+    return f"<meta name='lapform-campaign' content='{what}'>"
+
+
 def summary_is_current(result) -> bool:
-    """Whether the folder's summary already describes this grid, with these settings."""
+    """Whether both summaries in the folder describe these rows, with these settings.
+
+    A missing or unreadable file, or one written for another grid, other rows or other
+    settings (a run interrupted between the two files, say), is not current.
+    """
+    rows = result.rows
     try:
         old = json.loads(result.summary_json.read_text(encoding="utf-8"))
+        with open(result.summary_html, "rb") as fh:
+            head = fh.read(4096).decode("utf-8", errors="replace")
     except (OSError, ValueError, UnicodeDecodeError):
         return False
     return (
         isinstance(old, dict)
-        and result.summary_html.is_file()
-        and old.get("grid") == _grid_hash(result.rows)
+        and old.get("grid") == _grid_hash(rows)
+        and old.get("table") == _rows_hash(rows)
         and old.get("fingerprint") == result.spec.fingerprint
+        and head.startswith(f"{PAGE_START}\n{_marker(result)}\n")
     )
 
 
 def write_summary(result) -> None:
-    """``summary.json`` and ``summary.html`` beside the table, each replaced atomically."""
-    from ._campaign import _write_atomic
+    """``summary.html`` and ``summary.json`` beside the table, each replaced atomically.
+
+    Both are rendered before either file is replaced, and Ctrl-C waits for the two
+    replacements (then interrupts), so an interrupt leaves both files of one run: the
+    new ones, or the ones before, which the next run finds stale and writes again.
+    """
+    from ._campaign import _sigint_deferred, _write_atomic
     from .report import _json_safe
 
-    text = json.dumps(_json_safe(summary_dict(result)), indent=1, allow_nan=False)
-    _write_atomic(result.summary_json, text + "\n")
-    _write_atomic(result.summary_html, summary_html(result))
+    text = json.dumps(_json_safe(summary_dict(result)), indent=1, allow_nan=False) + "\n"
+    page = summary_html(result)
+    with _sigint_deferred():
+        _write_atomic(result.summary_html, page)
+        _write_atomic(result.summary_json, text)

@@ -262,6 +262,7 @@ def test_a_case_that_raises_is_recorded_and_the_campaign_goes_on(monkeypatch, tm
         raise RuntimeError(f"no team of {n}\nrobots today")
 
     monkeypatch.setitem(_campaign.FAMILIES, "boom", (boom, "raises"))
+    monkeypatch.setattr(_campaign, "ISOLATE", False)  # the helper would not know boom
     spec = {"campaign": {"family": ["boom", "random"], "n": [5], "seeds": 1}}
     result = lapform.campaign(spec, tmp_path / "c", in_process=True)
     bad, good = result.rows
@@ -284,6 +285,358 @@ def test_options_are_checked(spec_file, tmp_path):
 
     assert _ADDRESS.pattern == _campaign.ADDRESS.pattern  # the command checks it alike
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- bounded cases
+
+
+def _old_team(settings, case):
+    """The team as the unbounded retry loop of table format 1 drew it (small n only)."""
+    import math
+
+    import numpy as np
+
+    seq = np.random.SeedSequence(
+        settings["seed"], spawn_key=(_campaign._code(case.family), case.n, case.seed)
+    )
+    rng = np.random.default_rng(seq)
+    edges = _campaign.FAMILIES[case.family][0](case.n, rng)
+    side = 2.0 * math.sqrt(case.n)
+    while True:
+        shape = rng.uniform(-side, side, case.n) + 1j * rng.uniform(-side, side, case.n)
+        gaps = np.abs(shape[:, None] - shape[None, :]) + np.eye(case.n) * 1e9
+        if gaps.min() >= 0.5:
+            break
+    positions = rng.uniform(-2 * side, 2 * side, case.n) + 1j * rng.uniform(
+        -2 * side, 2 * side, case.n
+    )
+    return edges, shape, positions, int(rng.integers(0, 2**31))
+
+
+def test_small_teams_are_drawn_as_before():
+    spec = lapform.CampaignSpec.from_dict(
+        {"campaign": {"family": ["random", "sparse"], "n": [5, 12, 40], "seeds": 3}}
+    )
+    for case in spec.cases():
+        new, old = _campaign._team(spec.settings(), case), _old_team(spec.settings(), case)
+        assert (
+            all((a == b).all() for a, b in zip(new[:3], old[:3], strict=True)) and new[3] == old[3]
+        )
+
+
+def test_the_largest_shape_is_placed_in_bounded_work(monkeypatch):
+    import numpy as np
+    from scipy.spatial.distance import pdist
+
+    calls = []
+    real = _campaign._too_close
+    monkeypatch.setattr(_campaign, "_too_close", lambda z: calls.append(1) or real(z))
+    n = _campaign.MAX_N
+    for seed in range(3):
+        calls.clear()
+        t0 = time.perf_counter()
+        shape = _campaign._shape(np.random.default_rng(seed), n, 2.0 * n**0.5)
+        # every draw failed (about 25 close pairs each), then a few rounds mend the last
+        assert _campaign.SHAPE_TRIES < len(calls) <= _campaign.SHAPE_TRIES + 10
+        assert time.perf_counter() - t0 < 30  # 0.1 s unloaded; the old loop never ended
+        assert shape.size == n and pdist(np.column_stack([shape.real, shape.imag])).min() >= 0.5
+
+
+def test_a_shape_that_cannot_be_placed_is_a_recorded_error(monkeypatch):
+    monkeypatch.setattr(_campaign, "SHAPE_TRIES", 1)
+    monkeypatch.setattr(_campaign, "SHAPE_ROUNDS", 0)
+    spec = lapform.CampaignSpec.from_dict({"campaign": {"family": ["sparse"], "n": [1000]}})
+    row = spec.run_case("sparse-n1000-b10-none-s0")
+    assert row["cause"] == "error" and not row["ok"] and row["two_rooted"] is None
+    assert "points closer than 0.5 m after 1 draws and 0 rounds" in row["error"]
+
+
+def test_the_largest_sparse_case_finishes_within_its_budget():
+    budget = 60.0
+    spec = lapform.CampaignSpec.from_dict(
+        {"campaign": {"family": ["sparse"], "n": [1000]}, "gains": {"time_budget": budget}}
+    )
+    t0 = time.perf_counter()
+    row = spec.run_case("sparse-n1000-b10-none-s0")
+    took = time.perf_counter() - t0
+    assert took < 1.1 * budget  # about 3 s on 2 cores; the shape's loop never ended before
+    assert row["two_rooted"] and row["weights_ok"] and row["stable"] and not row["time_capped"]
+    assert row["cause"] in ("", "no convergence") and row["sim_duration"] > 0
+
+
+def test_above_the_whole_loop_size_the_table_holds_certify_numbers():
+    from lapform import _build
+    from lapform._certify import WHOLE_LOOP_MAX
+    from lapform.gains import design_gains
+
+    n = WHOLE_LOOP_MAX + 5
+    spec = lapform.CampaignSpec.from_dict({"campaign": {"family": ["sparse"], "n": [n]}})
+    case = spec.cases()[0]
+    edges, shape, _, seed = _campaign._team(spec.settings(), case)
+    scenario = _campaign._scenario(spec.settings(), case, edges, shape, seed)
+    lap, _, _ = _build._weights(scenario)
+    gains = design_gains(lap, **_build._gain_options(scenario))
+    system = _build._system(scenario, lap, gains, _build._velocity(scenario))
+    cert = lapform.certify(system)
+    assert _campaign._certificate(system) == {
+        "stable": cert.stable,
+        "formation_margin": cert.formation_margin,
+        "velocity_margin": cert.velocity_margin,
+        "decay_rate": cert.decay_rate,
+        "delay_margin": cert.delay_margin,
+        "max_sample_period": cert.max_sample_period,
+    }
+
+
+def test_a_case_out_of_time_is_recorded_with_the_stage_it_missed(monkeypatch):
+    spec = lapform.CampaignSpec.from_dict({"campaign": {"n": [6]}, "gains": {"time_budget": 1e-9}})
+    row = spec.run_case("random-n6-b10-none-s0")
+    assert row["cause"] == "time budget" and not row["ok"] and row["robots"] == 6
+    assert "time budget of 1e-09 s (gains.time_budget) ran out" in row["reason"]
+    assert "before the two-rootedness check" in row["reason"] and row["two_rooted"] is None
+
+    # the design gets what is left less the share kept for the later stages; one that
+    # comes back late leaves its columns, and the certificate is not run
+    clock = [0.0]
+    monkeypatch.setattr(_campaign._Clock, "elapsed", lambda self: clock[0])
+    given = []
+    real = lapform.gains.design_gains
+
+    def late(lap, **options):
+        given.append(options["time_budget"])
+        clock[0] = 150.0
+        return real(lap, **options)
+
+    monkeypatch.setattr(lapform.gains, "design_gains", late)
+    spec = lapform.CampaignSpec.from_dict({"campaign": {"n": [6]}})  # budget 120 s
+    row = spec.run_case("random-n6-b10-none-s0")
+    assert given == [pytest.approx(120.0 * (1 - _campaign.AFTER_DESIGN_SHARE))]
+    assert row["cause"] == "time budget" and "after 150 s, before the certificate" in row["reason"]
+    assert row["margin"] > 0 and row["stable"] is None and row["sim_duration"] is None
+
+
+def _helper(script: str) -> list[str]:
+    """A stand-in helper process: ready, then ``script`` once it has read a case."""
+    return [
+        sys.executable,
+        "-c",
+        "import json, os, sys, time\n"
+        "print(json.dumps({'ready': True}), flush=True)\n"
+        "sys.stdin.readline()\n" + script,
+    ]
+
+
+def test_a_case_past_its_budget_is_stopped_in_its_stage():
+    spec = lapform.CampaignSpec.from_dict({"campaign": {"n": [6]}, "gains": {"time_budget": 1}})
+    case = spec.cases()[0]
+    row = _campaign._case_row(case)
+    row.update(robots=6, two_rooted=True, weights_ok=True)
+    cells = [_campaign._text(row[name]) for name in _campaign.NAMES]
+    stage = json.dumps({"stage": "the gain design", "cells": cells})
+    # a design that never returns: the helper is killed half a second past the budget
+    helper = _campaign._CaseProcess(_helper(f"print({stage!r}, flush=True)\ntime.sleep(60)"))
+    t0 = time.perf_counter()
+    got = _campaign._typed(helper.run(spec.settings(), case))
+    assert time.perf_counter() - t0 < 1.5 + 5 and not helper.alive()
+    assert got["cause"] == "time budget" and not got["ok"] and got["two_rooted"]
+    assert "budget of 1 s (gains.time_budget) ran out during the gain design" in got["reason"]
+    assert got["margin"] is None
+    # a helper that dies in a stage: the case is an error naming the stage
+    helper = _campaign._CaseProcess(_helper(f"print({stage!r}, flush=True)\nos._exit(3)"))
+    got = _campaign._typed(helper.run(spec.settings(), case))
+    assert got["cause"] == "error" and got["two_rooted"] and not helper.alive()
+    assert got["error"] == "the case's helper process ended during the gain design: exit code 3"
+
+
+def test_campaign_cases_run_in_a_helper_and_give_its_row(reference):
+    result, _ = reference
+    assert not _campaign._no_helpers  # the reference ran in this process's helper
+    assert getattr(_campaign._helpers, "process", None) is not None
+    assert result.spec.run_case(result.rows[7]["case"]) == result.rows[7]
+
+
+# ---------------------------------------------------------------- the output folder
+
+
+def _snapshot(folder) -> dict:
+    """Every entry of a folder: a link's target, a folder's mark, a file's bytes."""
+    out = {}
+    for p in sorted(folder.iterdir()):
+        if p.is_symlink():
+            out[p.name] = ("link", str(p.readlink()))
+        elif p.is_dir():
+            out[p.name] = ("folder", _snapshot(p))
+        else:
+            out[p.name] = ("file", p.read_bytes())
+    return out
+
+
+def _no_case(monkeypatch):
+    def refuse(*args):
+        raise AssertionError("a case ran in a refused folder")
+
+    monkeypatch.setattr(_campaign, "_run_case", refuse)
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda d: (d / "results.csv").write_bytes(b"one line of junk"), "its columns are not"),
+        (lambda d: (d / "results.csv").write_bytes(b"junk\n"), "its columns are not"),
+        (lambda d: (d / "results.csv").write_bytes(bytes(range(256))), "its columns are not"),
+        (lambda d: (d / "results.csv").write_bytes(b""), "campaign.json is missing"),
+        (
+            lambda d: (
+                (d.parent / "precious.txt").write_bytes(b"precious"),
+                (d / "results.csv").symlink_to(d.parent / "precious.txt"),
+            ),
+            "results.csv: is a symbolic link, not the file",
+        ),
+        (lambda d: (d / "notes.txt").write_text("mine"), "holds 'notes.txt', which this"),
+        (lambda d: (d / "campaign.json").write_text("[]"), "not a lapform campaign record"),
+        (lambda d: (d / "summary.json").write_text("{}"), "not a lapform campaign summary"),
+        (lambda d: (d / "summary.html").write_text("<html>"), "not a lapform campaign summary"),
+        (lambda d: (d / "summary.html").mkdir(), "summary.html: is a folder, not the file"),
+        (lambda d: (d / "summary.json").mkdir(), "summary.json: is a folder, not the file"),
+        (lambda d: (d / "campaign.json").mkdir(), "campaign.json: is a folder, not the file"),
+    ],
+)
+def test_a_folder_holding_foreign_files_is_refused_untouched(monkeypatch, tmp_path, make, message):
+    out = tmp_path / "out"
+    out.mkdir()
+    make(out)
+    before, beside = _snapshot(out), _snapshot(tmp_path)
+    _no_case(monkeypatch)
+    with pytest.raises(InputError, match=r"move (it|them) away|restore it") as info:
+        lapform.campaign({"campaign": {"n": 5}}, out, in_process=True)
+    assert message in str(info.value)
+    assert _snapshot(out) == before and _snapshot(tmp_path) == beside
+
+
+def test_a_table_of_another_format_is_refused(reference, tmp_path):
+    _, ref = reference
+    out = tmp_path / "old"
+    shutil.copytree(ref, out)
+    meta = json.loads((out / "campaign.json").read_text())
+    meta["settings"]["format"], meta["fingerprint"] = 1, "0123456789abcdef"
+    (out / "campaign.json").write_text(json.dumps(meta))
+    before = _snapshot(out)
+    with pytest.raises(InputError, match="table of format 1, written by another lapform"):
+        lapform.campaign(reference[0].spec, out, in_process=True)
+    assert _snapshot(out) == before
+
+
+def test_the_command_refuses_a_foreign_folder_with_exit_2(spec_file, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.csv").write_bytes(b"\x89PNG\r\n\x1a\x00junk")
+    before = _snapshot(out)
+    r = run("campaign", str(spec_file), "-o", str(out), "--in-process")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("lapform: error: ") and len(r.stderr.splitlines()) == 1
+    assert "move it away or choose another folder" in r.stderr and "cases" not in r.stderr
+    assert _snapshot(out) == before
+
+
+# ---------------------------------------------------------------- the summaries
+
+
+@pytest.fixture
+def blank_figures(monkeypatch):
+    """Summary pages without their figures (rendering them is most of a page's time)."""
+    from lapform import _campaign_report
+
+    for name in ("_success_figure", "_margin_figure", "_causes_figure"):
+        monkeypatch.setattr(_campaign_report, name, lambda *args: b"")
+
+
+def test_the_summaries_are_rendered_before_either_is_replaced(reference, tmp_path, monkeypatch):
+    from lapform import _campaign_report
+
+    result, ref = reference
+    out = tmp_path / "s"
+    shutil.copytree(ref, out)
+    (out / "summary.json").write_text("{}")
+    before = _snapshot(out)
+
+    def interrupted(result):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_campaign_report, "summary_html", interrupted)
+    moved = type(result)(
+        **{
+            **{f: getattr(result, f) for f in result.__dataclass_fields__},
+            "summary_html": out / "summary.html",
+            "summary_json": out / "summary.json",
+        }
+    )
+    with pytest.raises(KeyboardInterrupt):
+        _campaign_report.write_summary(moved)
+    assert _snapshot(out) == before  # neither written, no temporary file left
+
+
+def test_ctrl_c_between_the_summaries_waits_for_both(
+    reference, tmp_path, monkeypatch, blank_figures
+):
+    import threading
+
+    from lapform import _campaign_report
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signal handlers need the main thread")
+    result, ref = reference
+    out = tmp_path / "s"
+    shutil.copytree(ref, out)
+    (out / "summary.html").unlink()
+    (out / "summary.json").unlink()
+    real, writes = _campaign._write_atomic, []
+
+    def write(path, text):
+        if path.name == "summary.html":
+            signal.raise_signal(signal.SIGINT)  # Ctrl-C as the first summary is replaced
+        writes.append(path.name)
+        real(path, text)
+
+    monkeypatch.setattr(_campaign, "_write_atomic", write)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            lapform.campaign(result.spec, out, in_process=True)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert writes == ["results.csv", "summary.html", "summary.json"]
+    again = lapform.campaign(result.spec, out, in_process=True)
+    assert _campaign_report.summary_is_current(again)
+
+
+@pytest.mark.parametrize("damage", ["html missing", "json missing", "html stale", "json stale"])
+def test_a_missing_or_stale_summary_is_rebuilt_on_resume(
+    reference, tmp_path, damage, blank_figures
+):
+    from lapform import _campaign_report
+
+    result, ref = reference
+    out = tmp_path / "s"
+    shutil.copytree(ref, out)
+    html, data = out / "summary.html", out / "summary.json"
+    damaged = html if damage.startswith("html") else data
+    if damage.endswith("missing"):
+        damaged.unlink()
+    elif damage == "html stale":  # a page of another grid: its marker says so
+        page = html.read_text(encoding="utf-8")
+        html.write_text(page.replace(result.spec.fingerprint + " ", "0" * 16 + " ", 1))
+    else:
+        old = json.loads(data.read_text(encoding="utf-8"))
+        data.write_text(json.dumps({**old, "grid": "0" * 16}), encoding="utf-8")
+    left = damaged.read_bytes() if damaged.exists() else None
+    again = lapform.campaign(result.spec, out, in_process=True)
+    assert again.ran == 0 and _campaign_report.summary_is_current(again)
+    assert damaged.is_file() and damaged.read_bytes() != left
+    assert json.loads(data.read_text(encoding="utf-8"))["resumed"] == 24
+    # current summaries stay as they are
+    before = _snapshot(out)
+    lapform.campaign(result.spec, out, in_process=True)
+    assert _snapshot(out) == before
 
 
 # ---------------------------------------------------------------- the command
