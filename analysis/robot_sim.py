@@ -159,7 +159,7 @@ def run_start(
     if below[-1]:
         above = np.flatnonzero(~below)
         settle = 0.0 if above.size == 0 else float((above[-1] + 1) * dt)
-    frozen = _frozen_without_event(sigma, evented, dt)
+    frozen = _frozen_without_event(sigma, evented, dt, controller.events)
     return Outcome(
         converged=bool(below[-1]),
         error=float(errors[-1]),
@@ -173,10 +173,13 @@ def run_start(
     )
 
 
-def _frozen_without_event(sigma, evented, dt, window: float = 5.0, rate: float = 0.05) -> float:
+def _frozen_without_event(
+    sigma, evented, dt, events=(), window: float = 5.0, rate: float = 0.05
+) -> float:
     """Longest stretch (s), of ``window`` or more, over which the leaders' reference
-    advanced at less than ``rate`` of real time without an event announcing it: an event
-    in the stretch's first ``window`` seconds announces the whole stretch."""
+    advanced at less than ``rate`` of real time without an event saying so: an event in
+    the stretch's first ``window`` seconds, or a governor hold or stall announced before
+    the stretch and not ended by its start, announces the whole stretch."""
     k = max(1, round(window / dt))
     if sigma.size <= k:
         return 0.0
@@ -184,9 +187,17 @@ def _frozen_without_event(sigma, evented, dt, window: float = 5.0, rate: float =
     marks = np.concatenate([[0], np.cumsum(evented)])
     edges = np.diff(np.concatenate([[0], slow.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    held = ("governor", "stall")
+    streaks = [(t, kind, "ended" in msg) for t, kind, msg in events if kind in held]
     worst = 0.0
     for a, b in zip(starts, ends, strict=True):
         announced = marks[min(a + k + 1, marks.size - 1)] - marks[a] > 0
+        if not announced:
+            t0 = a * dt
+            for kind in ("governor", "stall"):
+                mine = [(t, end) for t, kd, end in streaks if kd == kind and t <= t0 + 1e-9]
+                if mine and not mine[-1][1]:  # announced before, not ended by the start
+                    announced = True
         if not announced:
             worst = max(worst, (b - a - 1) * dt + window)
     return float(worst)
