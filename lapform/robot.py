@@ -118,7 +118,7 @@ class Robot:
     Examples
     --------
     >>> r = Robot(0.1, 1.0, max_acceleration=1.0, max_turn_rate=2.0, radius=0.2)
-    >>> r.kinematics, r.lookahead, round(r.point_speed, 3)
+    >>> r.kinematics, r.lookahead, round(r.speed, 3)
     ('unicycle', 0.2, 0.316)
     """
 
