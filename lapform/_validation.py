@@ -29,6 +29,16 @@ _INTEGERS = (int, np.integer)
 _REALS = (int, float, np.integer, np.floating)
 
 
+def down_text(value: float, digits: int = 4) -> str:
+    """``value`` rounded down to ``digits`` significant digits, as text: a limit that
+    still holds when a message quotes it."""
+    if not (math.isfinite(value) and value > 0):
+        return f"{value:g}"
+    scale = 10.0 ** (math.floor(math.log10(value)) - digits + 1)
+    out = math.floor(value / scale) * scale
+    return f"{out:.{digits}g}"
+
+
 def _is_bool(value) -> bool:
     return isinstance(value, (bool, np.bool_))
 

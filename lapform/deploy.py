@@ -37,6 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._validation import as_bool, as_choice, as_complex_vector, as_float, as_int, as_leaders
+from ._validation import down_text as _down
 from .exceptions import InfeasibleError, InputError
 from .safety import limit_speed
 
@@ -84,15 +85,6 @@ ROUNDABOUT_REACH = 2.0
 #: ``saturation="auto"`` looks for a per-robot scaling certificate up to this many
 #: followers (a diagonal Lyapunov SDP); larger teams scale as a team.
 AUTO_SATURATION_MAX = 30
-
-
-def _down(value: float, digits: int = 4) -> str:
-    """``value`` rounded down to ``digits`` significant digits, as text."""
-    if not (math.isfinite(value) and value > 0):
-        return f"{value:g}"
-    scale = 10.0 ** (math.floor(math.log10(value)) - digits + 1)
-    out = math.floor(value / scale) * scale
-    return f"{out:.{digits}g}"
 
 
 # --------------------------------------------------------------------------- robots

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from ._validation import as_choice, as_float
+from ._validation import as_choice, as_float, down_text
 from .exceptions import InputError
 
 __all__ = ["Robot", "load_robot"]
@@ -57,14 +57,6 @@ NOISE_SIGMAS = 3.0
 #: The law's response to measurement noise, |λ|·NOISE_SIGMAS·σ, may take at most this
 #: share of the point speed.
 NOISE_SHARE = 0.1
-
-
-def _fmt(value: float) -> str:
-    """A limit rounded down to 4 significant digits (a value that works, as text)."""
-    if not (math.isfinite(value) and value > 0):
-        return f"{value:g}"
-    scale = 10.0 ** (math.floor(math.log10(value)) - 3)
-    return f"{math.floor(value / scale) * scale:.4g}"
 
 
 @dataclass(frozen=True)
@@ -230,10 +222,10 @@ class Robot:
     def _check_limits(self) -> None:
         bound, why = min(self._speed_limits())
         if self.point_speed is not None and self.point_speed > bound * (1 + 1e-12):
+            top = down_text(bound)
             raise InputError(
                 f"point_speed = {self.point_speed:g} m/s is more than the robot can do: "
-                f"{why} allows at most {_fmt(bound)} m/s; set point_speed <= {_fmt(bound)} "
-                "or leave it out"
+                f"{why} allows at most {top} m/s; set point_speed <= {top} or leave it out"
             )
         if self.delay > 10 * self.sample_period + 10:
             raise InputError(
