@@ -123,8 +123,8 @@ class SafetyFilter:
         Smallest distance from a robot's centre to a wall (m); default d_s / 2.
     solver : {"osqp", "clarabel"}
         The QP solver. Default OSQP, chosen by measurement (analysis/bench_deploy.py: a
-        solved step at N = 30, 100, 300 takes 1.3, 3.3, 8.1 ms with OSQP and 1.6, 5.0,
-        17.9 ms with Clarabel; Clarabel is faster only at N = 10); OSQP is warm-started
+        solved step of the binding crowd at N = 100 takes 10.6 ms with OSQP and 14.7 ms
+        with Clarabel on a quiet 2-core machine, most of it the solve); OSQP is warm-started
         at the nominal command and, when it stalls or its answer fails the barrier
         check, Clarabel (interior point) decides the step.
     walls_per_robot : int
