@@ -39,6 +39,31 @@ def down_text(value: float, digits: int = 4) -> str:
     return f"{out:.{digits}g}"
 
 
+def as_angles(values, n: int, name: str = "headings") -> np.ndarray:
+    """``n`` finite real angles (rad), one per robot, as a float array.
+
+    Complex values, values that are not numbers (strings, ragged lists, mappings), the
+    wrong count and non-finite entries are refused, each with its own message that
+    starts with ``name``.
+    """
+    try:
+        raw = np.asarray(values)
+    except (TypeError, ValueError):  # ragged nested lists
+        raise InputError(f"{name} must be {n} angles in radians, got {_given(values)}") from None
+    if np.iscomplexobj(raw):
+        raise InputError(f"{name} must be real angles (rad), got complex values")
+    try:
+        th = raw.astype(float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be {n} angles in radians, got {raw.dtype}") from None
+    if th.shape != (n,):
+        raise InputError(f"{name}: expected {n} angles (rad), one per robot, got shape {th.shape}")
+    if not np.all(np.isfinite(th)):
+        bad = int(np.flatnonzero(~np.isfinite(th))[0])
+        raise InputError(f"{name} must be finite; robot {bad}'s is {th[bad]}")
+    return th
+
+
 def _is_bool(value) -> bool:
     return isinstance(value, (bool, np.bool_))
 

@@ -36,7 +36,15 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ._validation import as_bool, as_choice, as_complex_vector, as_float, as_int, as_leaders
+from ._validation import (
+    as_angles,
+    as_bool,
+    as_choice,
+    as_complex_vector,
+    as_float,
+    as_int,
+    as_leaders,
+)
 from ._validation import down_text as _down
 from .exceptions import InfeasibleError, InputError
 from .safety import limit_speed
@@ -184,17 +192,13 @@ def _team_positions(positions, n: int):
             return z, None, "columns"
         if arr.shape == (3, n):
             z = as_complex_vector(arr[:2].T, "positions", length=n)
-            th = np.asarray(arr[2], dtype=float)
-            if not np.all(np.isfinite(th)):
-                raise InputError("positions: the headings (third row) must be finite")
+            th = as_angles(arr[2], n, "positions: the headings (third row)")
             return z, th, "columns"
         if arr.shape == (n, 2):
             return as_complex_vector(arr, "positions", length=n), None, "rows"
         if arr.shape == (n, 3):  # one (x, y, θ) pose per robot
             z = as_complex_vector(arr[:, :2], "positions", length=n)
-            th = np.asarray(arr[:, 2], dtype=float)
-            if not np.all(np.isfinite(th)):
-                raise InputError("positions: the headings (third column) must be finite")
+            th = as_angles(arr[:, 2], n, "positions: the headings (third column)")
             return z, th, "poses"
         raise InputError(
             f"positions: expected {n} complex numbers, an ({n}, 2) array of [x, y] rows, a "
@@ -202,24 +206,6 @@ def _team_positions(positions, n: int):
             f"shape {arr.shape}"
         )
     return as_complex_vector(arr, "positions", length=n), None, "complex"
-
-
-def _headings(headings, n: int) -> np.ndarray:
-    raw = np.asarray(headings)
-    if np.iscomplexobj(raw):
-        raise InputError("headings must be real angles (rad), got complex values")
-    try:
-        th = raw.astype(float)
-    except (TypeError, ValueError):
-        raise InputError(f"headings must be {n} angles in radians, got {raw.dtype}") from None
-    if th.shape != (n,):
-        raise InputError(
-            f"headings: expected {n} angles (rad), one per robot, got shape {th.shape}"
-        )
-    if not np.all(np.isfinite(th)):
-        bad = int(np.flatnonzero(~np.isfinite(th))[0])
-        raise InputError(f"headings must be finite; robot {bad}'s is {th[bad]}")
-    return th
 
 
 def _closest_pair(z: np.ndarray) -> tuple[float, int, int]:
@@ -832,7 +818,7 @@ class Controller:
                     "headings= is for unicycles; these robots are single integrators (give "
                     "unicycle= or a unicycle robot, or leave headings out)"
                 )
-            th = _headings(headings, n)
+            th = as_angles(headings, n)
         if self.unicycle is not None and th is None:
             raise InputError("unicycles need headings: pass headings= or (3, n) poses")
         u, v, w = self._step(z, th, leader_velocity)
@@ -855,7 +841,7 @@ class Controller:
         if self.unicycle is None:
             return z
         if headings is not None:
-            th = _headings(headings, self.system.n)
+            th = as_angles(headings, self.system.n)
         if th is None:
             raise InputError("unicycles need headings: pass headings= or (3, n) poses")
         return self.unicycle.points(z, th)
@@ -1186,7 +1172,7 @@ class Controller:
                     "headings= is for unicycles; these robots are single integrators (give "
                     "unicycle= or a unicycle robot, or leave headings out)"
                 )
-            th = _headings(headings, n)
+            th = as_angles(headings, n)
         if self.unicycle is not None and th is None:
             raise InputError("unicycles need headings: pass headings= or (3, n) poses")
         duration = as_float(duration, "duration", positive=True)

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ._validation import as_choice, as_complex_vector, as_float, as_int
+from ._validation import as_angles, as_choice, as_complex_vector, as_float, as_int
 from .exceptions import InputError
 
 __all__ = ["SafetyFilter", "SafetyStep"]
@@ -304,20 +304,7 @@ class SafetyFilter:
     @staticmethod
     def _directions(headings, n: int):
         """e^{jθ} of checked headings, or None."""
-        if headings is None:
-            return None
-        th = np.asarray(headings, dtype=float) if not np.iscomplexobj(headings) else None
-        if th is None or th.shape != (n,) or not np.all(np.isfinite(th)):
-            raise InputError(
-                f"headings: expected {n} finite real angles (rad), one per position, got "
-                + (
-                    "complex values"
-                    if th is None
-                    else f"shape {th.shape}"
-                    + ("" if th.shape != (n,) else " with non-finite values")
-                )
-            )
-        return np.exp(1j * th)
+        return None if headings is None else np.exp(1j * as_angles(headings, n))
 
     def _constraints(self, z: np.ndarray, dt: float, motion=None):
         """:meth:`constraints` of checked positions, dt and :meth:`_motion`."""

@@ -291,8 +291,9 @@ bad_headings = st.sampled_from(
         0.5,
         [],
         None,
-        # D1: headings that are not numbers (["a", ...], {}, ragged lists) raise a bare
-        # ValueError / TypeError: left out
+        ["a"] * 3,
+        {},
+        [[1], [1, 2], 1],
     ]
 )
 sideways_of = st.sampled_from([-0.1, 1.5, NAN, INF, "0.5", None, True, 1e308])
@@ -526,8 +527,7 @@ def team_positions(draw, base: np.ndarray, unicycle: bool):
                     None,
                     1.5,
                     "0, 1",
-                    # D8: an object array of poses with a non-number heading raises a
-                    # bare ValueError: left out
+                    np.array([list(p.real), list(p.imag), ["a"] * n], dtype=object),
                 ]
             )
         )
@@ -547,7 +547,7 @@ def team_positions(draw, base: np.ndarray, unicycle: bool):
                         ["a"] * n,
                         {},
                         None,
-                        # D7: ragged headings ([[1], [1, 2], ...]) raise a bare ValueError
+                        [[1], [1, 2]] + [1] * (n - 2),
                     ]
                 ),
             )
@@ -1337,14 +1337,6 @@ _P = [0, 0.8]
 #: (id, what goes wrong, reproducer, the exception it raises today).
 DEFECTS = [
     (
-        "D1",
-        "SafetyFilter.filter: non-number headings raise a bare ValueError",
-        _raises_input_error(
-            lambda **_: SafetyFilter(0.5, 1.0).filter(_P, [1, -1], dt=0.1, headings=["a", "b"])
-        ),
-        ValueError,
-    ),
-    (
         "D2",
         "SafetyFilter.filter: safety_distance 1e155 overflows d_s**2 (OverflowError)",
         _raises_input_error(lambda **_: SafetyFilter(1e155, 1.0).filter([0, 1], [0, 0], dt=0.1)),
@@ -1380,26 +1372,6 @@ DEFECTS = [
         "Controller.step: positions 1e308 give NaN commands under max_speed",
         _d6,
         AssertionError,
-    ),
-    (
-        "D7",
-        "Controller.step: ragged headings raise a bare ValueError",
-        _raises_input_error(
-            lambda system, spread, **_: Controller(
-                system, dt=0.01, max_speed=0.5, unicycle=Unicycle(0.1)
-            ).step(spread, headings=[[1], [1, 2], 1, 1, 1, 1])
-        ),
-        ValueError,
-    ),
-    (
-        "D8",
-        "Controller.step: an object array of poses with a text heading raises ValueError",
-        _raises_input_error(
-            lambda system, spread, **_: Controller(system, dt=0.01).step(
-                np.array([list(spread.real), list(spread.imag), ["a"] * 6], dtype=object)
-            )
-        ),
-        ValueError,
     ),
     (
         "D9",
