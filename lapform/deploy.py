@@ -613,17 +613,14 @@ class Controller:
         uni, vmax = self.unicycle, self.max_speed
         if uni is None or vmax is None:
             return
-        caps = []
-        if uni.max_speed is not None:
-            caps.append((uni.max_speed, f"the unicycle's max_speed = {uni.max_speed:g} m/s"))
-        if uni.max_turn_rate is not None:
-            caps.append(
-                (
-                    uni.lookahead * uni.max_turn_rate,
-                    f"lookahead·max_turn_rate = {uni.lookahead:g} m x {uni.max_turn_rate:g} rad/s "
-                    "(a sideways point speed s needs ω = s / l)",
-                )
-            )
+        from .robot import _point_speed_bounds
+
+        caps = _point_speed_bounds(
+            uni.max_speed,
+            uni.lookahead,
+            max_turn_rate=uni.max_turn_rate,
+            speed_name="the unicycle's max_speed",
+        )
         if caps:
             cap, why = min(caps)
             if vmax > cap * (1 + 1e-12):

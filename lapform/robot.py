@@ -59,6 +59,53 @@ NOISE_SIGMAS = 3.0
 NOISE_SHARE = 0.1
 
 
+def _point_speed_bounds(
+    max_speed: float | None,
+    lookahead: float | None = None,
+    *,
+    max_turn_rate: float | None = None,
+    max_acceleration: float | None = None,
+    max_angular_acceleration: float | None = None,
+    speed_name: str = "max_speed",
+) -> list[tuple[float, str]]:
+    """(bound on the controlled point's speed, why) for every limit that bounds it.
+
+    ``lookahead`` None: a point robot, bounded by ``max_speed`` alone. A unicycle's
+    point moving sideways at s needs ω = s / l, and turning at s costs s²/l of the
+    acceleration, held to half of ``max_acceleration`` and of l·``max_angular_acceleration``.
+    ``speed_name`` is how the reasons name ``max_speed``.
+    """
+    out = [] if max_speed is None else [(max_speed, f"{speed_name} = {max_speed:g} m/s")]
+    if lookahead is None:
+        return out
+    ahead = lookahead
+    if max_turn_rate is not None:
+        out.append(
+            (
+                ahead * max_turn_rate,
+                f"lookahead·max_turn_rate = {ahead:g} m x {max_turn_rate:g} rad/s (a "
+                "sideways point speed s needs ω = s / l)",
+            )
+        )
+    if max_acceleration is not None:
+        out.append(
+            (
+                math.sqrt(max_acceleration * ahead / 2),
+                f"sqrt(max_acceleration·lookahead / 2) = sqrt({max_acceleration:g} "
+                f"x {ahead:g} / 2) (turning at s costs s²/l of the acceleration)",
+            )
+        )
+    if max_angular_acceleration is not None:
+        out.append(
+            (
+                ahead * math.sqrt(max_angular_acceleration / 2),
+                f"lookahead·sqrt(max_angular_acceleration / 2) = {ahead:g} x sqrt("
+                f"{max_angular_acceleration:g} / 2) (turning at s costs s²/l of l·ω̇)",
+            )
+        )
+    return out
+
+
 @dataclass(frozen=True)
 class Robot:
     """What every robot of the team can do.
@@ -188,36 +235,13 @@ class Robot:
 
     def _speed_limits(self) -> list[tuple[float, str]]:
         """(bound on the point speed, why) for every limit that bounds it."""
-        out = [(self.max_speed, f"max_speed = {self.max_speed:g} m/s")]
-        if self.kinematics == "unicycle":
-            ahead = self.lookahead
-            if self.max_turn_rate is not None:
-                out.append(
-                    (
-                        ahead * self.max_turn_rate,
-                        f"lookahead·max_turn_rate = {ahead:g} m x {self.max_turn_rate:g} rad/s (a "
-                        "sideways point speed s needs ω = s / l)",
-                    )
-                )
-            # the turning terms s²/l may take at most half of what the wheels give
-            if self.max_acceleration is not None:
-                out.append(
-                    (
-                        math.sqrt(self.max_acceleration * ahead / 2),
-                        f"sqrt(max_acceleration·lookahead / 2) = sqrt({self.max_acceleration:g} "
-                        f"x {ahead:g} / 2) (turning at s costs s²/l of the acceleration)",
-                    )
-                )
-            if self.max_angular_acceleration is not None:
-                out.append(
-                    (
-                        ahead * math.sqrt(self.max_angular_acceleration / 2),
-                        f"lookahead·sqrt(max_angular_acceleration / 2) = {ahead:g} x sqrt("
-                        f"{self.max_angular_acceleration:g} / 2) (turning at s costs s²/l of "
-                        "l·ω̇)",
-                    )
-                )
-        return out
+        return _point_speed_bounds(
+            self.max_speed,
+            self.lookahead if self.kinematics == "unicycle" else None,
+            max_turn_rate=self.max_turn_rate,
+            max_acceleration=self.max_acceleration,
+            max_angular_acceleration=self.max_angular_acceleration,
+        )
 
     def _check_limits(self) -> None:
         bound, why = min(self._speed_limits())
