@@ -39,6 +39,25 @@ def down_text(value: float, digits: int = 4) -> str:
     return f"{out:.{digits}g}"
 
 
+def read_text(path, what: str, *, missing: str = "") -> str:
+    """A UTF-8 file's text; InputError naming the file (and ``what`` it should be) when
+    it is missing, a folder, not UTF-8 or unreadable. ``missing`` adds a hint to the
+    no-such-file message."""
+    from pathlib import Path
+
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        hint = f" ({missing})" if missing else ""
+        raise InputError(f"{path}: no such {what}{hint}") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder, not a {what}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a {what} (not UTF-8 text)") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
+
+
 def as_angles(values, n: int, name: str = "headings") -> np.ndarray:
     """``n`` finite real angles (rad), one per robot, as a float array.
 

@@ -44,6 +44,7 @@ from ._validation import (
     as_float,
     as_int,
     as_leaders,
+    read_text,
 )
 from ._validation import down_text as _down
 from .exceptions import InfeasibleError, InputError
@@ -1531,16 +1532,11 @@ def _check_agents(team: dict, entries: list, agents: list, names=None) -> None:
 
 def _read_json(path: Path):
     """A JSON file's content; InputError naming the file when it cannot be read."""
+    text = read_text(path, "controller file", missing="a folder from lapform deploy?")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file (a folder from lapform deploy?)") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a controller file (not UTF-8 text)") from None
+        return json.loads(text)
     except json.JSONDecodeError as err:
         raise InputError(f"{path}: not valid JSON ({err})") from None
-    except OSError as err:
-        raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
 
 
 def _write_json(path: Path, data) -> Path:

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from ._validation import as_choice, as_float, down_text
+from ._validation import as_choice, as_float, down_text, read_text
 from .exceptions import InputError
 
 __all__ = ["Robot", "load_robot"]
@@ -425,17 +425,9 @@ def load_robot(path) -> Robot:
 
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such robot file") from None
-    except IsADirectoryError:
-        raise InputError(f"{path}: is a folder, not a robot file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a robot file (not UTF-8 text)") from None
+        data = tomllib.loads(read_text(path, "robot file"))
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"{path}: not valid TOML ({err})") from None
-    except OSError as err:
-        raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
     if "robot" in data:
         extra = sorted(set(data) - {"robot"})
         if extra:
