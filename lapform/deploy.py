@@ -1659,24 +1659,6 @@ class DeployRun:
         """Steps on which the safety filter stopped (or braked) the team."""
         return int(np.count_nonzero(self.safety_status == "stopped"))
 
-    def frozen(self, *, window: float = 5.0, rate: float = 0.05) -> float:
-        """The longest stretch (s) over which the leaders' reference advanced at less
-        than ``rate`` of real time, counted in whole ``window`` lengths or more (0 when
-        none is as long as ``window``)."""
-        if self.reference_time is None or self.timepts.size < 2:
-            return 0.0
-        k = max(1, round(window / self.dt))
-        sigma = self.reference_time
-        if sigma.size <= k:
-            return 0.0
-        slow = (sigma[k:] - sigma[:-k]) < rate * window
-        if not slow.any():
-            return 0.0
-        # longest run of consecutive slow windows, as a duration
-        edges = np.diff(np.concatenate([[0], slow.astype(np.int8), [0]]))
-        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-        return float(((ends - starts).max() - 1) * self.dt + window)
-
     def verdict(self, *, tol: float = 1e-2) -> tuple[str, str]:
         """(``"converged"`` or what went wrong, why), judged on the run itself.
 
