@@ -18,6 +18,14 @@ nominal command breaks a constraint, checks the solver's answer against the barr
 itself, and stops the team (u = 0, always safe for h ≥ 0) when the QP is infeasible or
 its answer is not safe, recording the event.
 
+The QP separates over the groups of robots that pair rows couple (connected components
+of the pair graph): a group whose rows all hold keeps its nominal commands, which are
+its own optimum, and only the groups with a broken row are solved. Their target is the
+nominal command scaled into the speed octagon, and a robot's octagon rows (and
+acceleration rows) enter the QP only once its command leaves them: first those whose
+target does, then those the answer pushes out, re-solved until none is. That is the
+answer of the QP with every row, on a QP that is mostly barrier rows.
+
 Robots that cannot change velocity at once (an acceleration limit a) get two more
 things: the QP keeps every command within a·h of the previous one, and γ is at most
 a·h / v_max, so a pair at the speed limit that meets its barrier can follow the
@@ -41,6 +49,7 @@ References
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -55,6 +64,7 @@ __all__ = ["SafetyFilter", "SafetyStep"]
 #: The speed limit enters the QP as an octagon inscribed in the disk |u| <= v_max.
 _OCTAGON = np.exp(1j * np.pi / 4 * np.arange(4))
 _OCTAGON_HALF_WIDTH = math.cos(math.pi / 8)
+_NONE, _NONE_F = np.zeros(0, dtype=np.int64), np.zeros(0)
 #: OSQP adapts its step every this many iterations (its default adapts by wall time, so
 #: it would not be reproducible).
 _RHO_INTERVAL = 50
@@ -121,12 +131,12 @@ class SafetyFilter:
         map's border (the outside counts as occupied).
     wall_distance : float, optional
         Smallest distance from a robot's centre to a wall (m); default d_s / 2.
-    solver : {"osqp", "clarabel"}
-        The QP solver. Default OSQP, chosen by measurement (analysis/bench_deploy.py: a
-        solved step of the binding crowd at N = 100 takes 10.6 ms with OSQP and 14.7 ms
-        with Clarabel on a quiet 2-core machine, most of it the solve); OSQP is warm-started
-        at the nominal command and, when it stalls or its answer fails the barrier
-        check, Clarabel (interior point) decides the step.
+    solver : {"proxqp", "osqp", "clarabel"}
+        The QP solver. Default ProxQP (proxsuite's sparse proximal augmented Lagrangian,
+        stopped at residuals of 1e-9), chosen by measurement: analysis/bench_deploy.py
+        times the three on a crowd of 100 robots where every robot binds. OSQP (ADMM,
+        polished) and Clarabel (interior point) on request; when ProxQP or OSQP fails or
+        its answer fails the barrier check, Clarabel decides the step.
     walls_per_robot : int
         Nearest occupied cells constrained per robot.
     max_acceleration : float, optional
@@ -155,7 +165,7 @@ class SafetyFilter:
     gamma: float | None = None
     grid_map: object = None
     wall_distance: float | None = None
-    solver: str = "osqp"
+    solver: str = "proxqp"
     walls_per_robot: int = 8
     max_acceleration: float | None = None
     arena: tuple | None = None
@@ -175,7 +185,7 @@ class SafetyFilter:
             self.max_acceleration = as_float(
                 self.max_acceleration, "max_acceleration", positive=True
             )
-        self.solver = as_choice(self.solver, "solver", ("osqp", "clarabel"))
+        self.solver = as_choice(self.solver, "solver", tuple(_SOLVERS))
         self.walls_per_robot = as_int(self.walls_per_robot, "walls_per_robot", minimum=1)
         if self.wall_distance is None:
             self.wall_distance = self.safety_distance / 2
@@ -308,6 +318,11 @@ class SafetyFilter:
 
     def _constraints(self, z: np.ndarray, dt: float, motion=None):
         """:meth:`constraints` of checked positions, dt and :meth:`_motion`."""
+        rows = self._rows(z, dt, motion)
+        return rows.matrix(np.arange(z.size)), rows.b, rows.h, rows.barrier
+
+    def _rows(self, z: np.ndarray, dt: float, motion=None) -> _Rows:
+        """The barrier rows of checked positions, dt and :meth:`_motion`, as entries."""
         n = z.size
         pr = self._pairs(z, dt)
         i, j = pr[:, 0], pr[:, 1]
@@ -348,13 +363,8 @@ class SafetyFilter:
             cr = c[ent_robot]
             body = np.conj(cr) * ent_g
             ent_g = cr * (body.real + 1j * k * body.imag)
-        rows = np.concatenate([ent_row, ent_row])
-        cols = np.concatenate([ent_robot, n + ent_robot])
-        gmat = sp.csc_array(
-            (np.concatenate([ent_g.real, ent_g.imag]), (rows, cols)), shape=(m + w + b, 2 * n)
-        )
         h = barrier(z)
-        return gmat, -self.gamma_at(dt) * h, h, barrier
+        return _Rows(ent_row, ent_robot, ent_g, -self.gamma_at(dt) * h, h, barrier, pr, n)
 
     # ------------------------------------------------------------------ the filter
 
@@ -408,22 +418,30 @@ class SafetyFilter:
             step = self.max_acceleration * dt
             u0 = prev + limit_speed(u0 - prev, step)
         u0 = limit_speed(u0, self.max_speed)
-        gmat, b, h, barrier = self._constraints(z, dt, c)
-        x0 = np.concatenate([u0.real, u0.imag])
+        rows = self._rows(z, dt, c)
+        h, barrier, gamma = rows.h, rows.barrier, self.gamma_at(dt)
         min_h = float(h.min()) if h.size else math.inf
-        if h.size == 0 or np.all(gmat @ x0 >= b):
+        broken = rows.broken(u0)
+        if not broken.any():
             return u0, SafetyStep("inactive", int(h.size), 0.0, min_h)
-        gamma = self.gamma_at(dt)
-        x, why = self._solve(gmat, b, x0, n, prev, step)
+        # the QP separates over the groups of robots its pair rows couple: a group whose
+        # rows all hold keeps its nominal command (its own optimum); only the others solve
+        team = rows.coupled(broken)
+        gmat, b = rows.entries(team), rows.b[rows.of(team)]
+        sub_prev = None if prev is None else prev[team]
+        target = _into_octagon(u0[team], self.max_speed)
+        x0 = np.concatenate([target.real, target.imag])
+        x, why = self._solve(gmat, b, x0, team.size, sub_prev, step)
         if x is None and min_h < 0:
             why = self._violated(z, h, dt) + "; " + why
         if x is not None:
-            u = x[:n] + 1j * x[n:]
+            u = u0.copy()
+            u[team] = x[: team.size] + 1j * x[team.size :]
             why = self._unsafe(z, u, dt, h, barrier, gamma, c, prev, step)
-            if why and self.solver == "osqp":
-                retry, _ = _solve_clarabel(*self._qp(gmat, b, n, prev, step), x0)
+            if why and self.solver != "clarabel":
+                retry, _ = _solve_clarabel(self._qp(gmat, b, team.size, sub_prev, step), x0)
                 if retry is not None:
-                    u = retry[:n] + 1j * retry[n:]
+                    u[team] = retry[: team.size] + 1j * retry[team.size :]
                     why = self._unsafe(z, u, dt, h, barrier, gamma, c, prev, step)
             if not why:
                 change = float(np.abs(u - u0).max())
@@ -472,41 +490,194 @@ class SafetyFilter:
             return f"the QP answer breaks barrier {int(bad[0])} (h = {h_next[bad[0]]:.3g} m²)"
         return ""
 
-    def _qp(self, gmat, b, n, prev=None, step=None):
-        """``(G, b tightened, box rows, box lower, box upper)`` of the QP: the speed
-        octagon (and the acceleration octagon around ``prev``) as two-sided rows."""
-        k = np.arange(n)
-        rows = np.concatenate([a * n + k for a in range(4)] * 2)
-        cols = np.concatenate([k] * 4 + [n + k] * 4)
-        vals = np.concatenate(
-            [np.full(n, c) for c in _OCTAGON.real] + [np.full(n, s) for s in _OCTAGON.imag]
-        )
-        octagon = sp.csc_array((vals, (rows, cols)), shape=(4 * n, 2 * n))
-        cap = np.full(4 * n, self.max_speed * _OCTAGON_HALF_WIDTH)
-        box, lo, hi = octagon, -cap, cap
+    def _qp(self, g, b, n, prev=None, step=None, robots=None) -> _QP:
+        """The QP on n robots' stacked commands: the barrier rows ``g`` = (row, column,
+        value) entries with G x >= b, then the speed octagon (and the acceleration octagon
+        around ``prev``) of ``robots`` (default all) as two-sided rows."""
+        k = np.arange(n) if robots is None else np.asarray(robots, dtype=np.int64)
+        r, m = k.size, b.size
+        o_row, o_col, o_val = _octagon_entries(k, n) if r else (_NONE, _NONE, _NONE_F)
+        parts = [g, (m + o_row, o_col, o_val)]
+        cap = np.full(4 * r, self.max_speed * _OCTAGON_HALF_WIDTH)
+        # a small tightening keeps the solver's tolerance inside the true constraint
+        tight = 1e-7 * max(1.0, float(np.abs(b).max(initial=0.0)))
+        lo, hi = [b + tight, -cap], [np.full(m, np.inf), cap]
         if step is not None:
-            centre = octagon @ np.concatenate([prev.real, prev.imag])
+            x = np.concatenate([prev.real, prev.imag])
+            centre = np.bincount(o_row, o_val * x[o_col], minlength=4 * r)
             # kept inside by the solver's absolute tolerance (1e-6)
             reach = max(step * _OCTAGON_HALF_WIDTH - 2e-6, 0.5 * step * _OCTAGON_HALF_WIDTH)
-            box = sp.vstack([octagon, octagon], format="csc")
-            lo = np.concatenate([lo, centre - reach])
-            hi = np.concatenate([hi, centre + reach])
-        # a small tightening keeps the solver's tolerance inside the true constraint
-        tight = 1e-7 * max(1.0, float(np.abs(b).max()))
-        return gmat, b + tight, box, lo, hi
+            parts.append((m + 4 * r + o_row, o_col, o_val))
+            lo.append(centre - reach)
+            hi.append(centre + reach)
+        row, col, val = (np.concatenate(v) for v in zip(*parts, strict=True))
+        return _QP(row, col, val, np.concatenate(lo), np.concatenate(hi), 2 * n)
+
+    def _outside(self, x, n, prev=None, step=None) -> np.ndarray:
+        """Robots whose command in x leaves the speed octagon (or the acceleration octagon
+        around ``prev``), a boolean mask; 1e-7 relative to spare."""
+        u = x[:n] + 1j * x[n:]
+        out = _octagon_gauge(u) > self.max_speed * _OCTAGON_HALF_WIDTH * (1 + 1e-7)
+        if step is not None:
+            out |= _octagon_gauge(u - prev) > step * _OCTAGON_HALF_WIDTH - 1e-6
+        return out
 
     def _solve(self, gmat, b, x0, n, prev=None, step=None):
-        """Least-squares QP: min |x − x0|² s.t. G x >= b and the speed octagon."""
-        qp = self._qp(gmat, b, n, prev, step)
-        if self.solver == "osqp":
-            x, why = _solve_osqp(*qp, x0)
-            if x is not None:
+        """Least squares: min |x − x0|² s.t. G x >= b and the speed (and acceleration)
+        octagons. A robot's octagon rows enter only once its command leaves them (first
+        the robots whose x0 does, then those the answer pushes out, re-solved until none
+        is): the answer of the QP with every row, on a QP that is mostly barrier rows."""
+        need = self._outside(x0, n, prev, step)
+        while True:
+            qp = self._qp(gmat, b, n, prev, step, np.flatnonzero(need))
+            x, why = self._solve_qp(qp, x0)
+            if x is None:
                 return x, why
-            # a first-order method can stall on a degenerate QP; the interior-point
-            # solver decides it
-            x, why2 = _solve_clarabel(*qp, x0)
-            return x, (why2 if x is None else "")
-        return _solve_clarabel(*qp, x0)
+            more = self._outside(x, n, prev, step) & ~need
+            if not more.any():
+                return x, why
+            need |= more
+
+    def _solve_qp(self, qp: _QP, x0):
+        """One QP by the chosen solver: its answer, or (None, why)."""
+        x, why = _SOLVERS[self.solver](qp, x0)
+        if x is not None or self.solver == "clarabel":
+            return x, why
+        # a first-order or proximal method can stall on a degenerate QP; the interior-point
+        # solver decides it
+        x, why2 = _solve_clarabel(qp, x0)
+        return x, (why2 if x is None else "")
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Barrier rows G u >= b as entries: row ``row[e]`` has ∂/∂(robot ``robot[e]``'s
+    command) = ``g[e]`` (complex: the Re and Im columns); ``pairs`` couple two robots."""
+
+    row: np.ndarray
+    robot: np.ndarray
+    g: np.ndarray
+    b: np.ndarray
+    h: np.ndarray
+    barrier: object
+    pairs: np.ndarray
+    n: int
+
+    def broken(self, u: np.ndarray) -> np.ndarray:
+        """Rows the commands u break, a boolean mask."""
+        terms = (np.conj(self.g) * u[self.robot]).real
+        return np.bincount(self.row, terms, minlength=self.b.size) < self.b
+
+    def coupled(self, broken: np.ndarray) -> np.ndarray:
+        """Sorted robots in the groups (connected by pair rows) that hold a broken row."""
+        first = np.zeros(self.b.size, dtype=np.int64)
+        first[self.row] = self.robot  # any robot of the row: its group is the row's
+        label = _components(self.pairs, self.n)
+        hit = np.zeros(self.n, dtype=bool)
+        hit[label[first[broken]]] = True
+        return np.flatnonzero(hit[label])
+
+    def of(self, team: np.ndarray) -> np.ndarray:
+        """The rows of the robots in ``team`` (sorted): a row's robots share a group."""
+        inside = np.zeros(self.n, dtype=bool)
+        inside[team] = True
+        keep = np.zeros(self.b.size, dtype=bool)
+        keep[self.row[inside[self.robot]]] = True
+        return np.flatnonzero(keep)
+
+    def entries(self, team: np.ndarray):
+        """G on the stacked commands [Re u; Im u] of ``team`` (sorted) as (row, column,
+        value) entries, its rows :meth:`of` the team, in order."""
+        keep = self.of(team)
+        new_row = np.full(self.b.size, -1, dtype=np.int64)
+        new_row[keep] = np.arange(keep.size)
+        new_col = np.full(self.n, -1, dtype=np.int64)
+        new_col[team] = np.arange(team.size)
+        e = new_col[self.robot] >= 0
+        r, k, g = new_row[self.row[e]], new_col[self.robot[e]], self.g[e]
+        return (
+            np.concatenate([r, r]),
+            np.concatenate([k, team.size + k]),
+            np.concatenate([g.real, g.imag]),
+        )
+
+    def matrix(self, team: np.ndarray) -> sp.csc_array:
+        """:meth:`entries` as a sparse matrix."""
+        row, col, val = self.entries(team)
+        return sp.csc_array((val, (row, col)), shape=(self.of(team).size, 2 * team.size))
+
+
+@dataclass(frozen=True)
+class _QP:
+    """min ½|x − x0|² s.t. lo <= A x <= hi, A given by (row, col, val) entries."""
+
+    row: np.ndarray
+    col: np.ndarray
+    val: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    size: int
+
+    def csc(self) -> sp.csc_matrix:
+        """A in CSC with 32-bit indices, as the solvers take it, assembled without
+        scipy's general conversions (this runs every step)."""
+        val = self.val
+        order = np.lexsort((self.row, self.col))
+        indptr = np.zeros(self.size + 1, dtype=np.int32)
+        np.cumsum(np.bincount(self.col, minlength=self.size), out=indptr[1:])
+        shape = (self.lo.size, self.size)
+        return sp.csc_matrix((val[order], self.row[order].astype(np.int32), indptr), shape)
+
+
+def _components(pairs: np.ndarray, n: int) -> np.ndarray:
+    """The connected components of n robots joined by ``pairs`` (m, 2): each robot's
+    label is the smallest robot of its component.
+
+    Minimum-label propagation with full path compression, vectorised: a round gives every
+    robot the smallest label across its pairs and then follows labels to their fixed
+    point, so labels stay robots of the same component and a round that changes nothing
+    leaves every pair with one label. A few rounds suffice (the smallest label travels
+    about twice as far each round); at the step's sizes this costs a tenth of
+    ``scipy.sparse.csgraph.connected_components``, whose input checks dominate there.
+    """
+    label = np.arange(n)
+    i, j = pairs[:, 0], pairs[:, 1]
+    while True:
+        low = np.minimum(label[i], label[j])
+        new = label.copy()
+        np.minimum.at(new, i, low)
+        np.minimum.at(new, j, low)
+        while True:  # path compression: follow labels to a fixed point
+            nxt = new[new]
+            if np.array_equal(nxt, new):
+                break
+            new = nxt
+        if np.array_equal(new, label):
+            return label
+        label = new
+
+
+def _octagon_gauge(u: np.ndarray) -> np.ndarray:
+    """max_k |Re(e^{−jkπ/4} u)|: u is inside the octagon of half-width c iff this <= c."""
+    return np.abs((np.conj(_OCTAGON)[:, None] * u[None, :]).real).max(axis=0)
+
+
+def _into_octagon(u: np.ndarray, max_speed: float) -> np.ndarray:
+    """Each command scaled (direction kept) into the speed octagon inscribed in
+    |u| <= max_speed."""
+    gauge = _octagon_gauge(u)
+    cap = max_speed * _OCTAGON_HALF_WIDTH
+    return np.where(gauge > cap, u * (cap / np.where(gauge > cap, gauge, 1.0)), u)
+
+
+def _octagon_entries(robots: np.ndarray, n: int):
+    """(row, column, value) of the four rows Re(e^{−jkπ/4} u_i) of each robot in
+    ``robots`` (row k·r + t for robot t) on [Re u; Im u]."""
+    r = robots.size
+    rows = np.tile(np.arange(4 * r), 2)
+    cols = np.concatenate([np.tile(robots, 4), n + np.tile(robots, 4)])
+    vals = np.concatenate([np.repeat(_OCTAGON.real, r), np.repeat(_OCTAGON.imag, r)])
+    return rows, cols, vals
 
 
 def _failure(status: str) -> str:
@@ -519,36 +690,30 @@ def _failure(status: str) -> str:
     return f"the safety QP was not solved ({status})"
 
 
-def _csc32(mat) -> sp.csc_matrix:
-    """A CSC matrix with 32-bit indices, as OSQP's C interface takes."""
-    out = sp.csc_matrix(mat)
-    out.indices = out.indices.astype(np.int32)
-    out.indptr = out.indptr.astype(np.int32)
-    return out
+@functools.lru_cache(maxsize=8)
+def _identity(size: int) -> sp.csc_matrix:
+    """The QP's cost matrix I in CSC with 32-bit indices (the same every step)."""
+    idx = np.arange(size + 1, dtype=np.int32)
+    return sp.csc_matrix((np.ones(size), idx[:-1], idx), shape=(size, size))
 
 
-def _solve_osqp(gmat, b, box, lo, hi, x0):
+def _solve_osqp(qp: _QP, x0):
     import osqp
 
     try:
-        return _run_osqp(osqp, gmat, b, box, lo, hi, x0)
+        return _run_osqp(osqp, qp, x0)
     except Exception as err:  # the solver's own failure: the step stops with it
         return None, f"the safety QP solver OSQP failed ({type(err).__name__}: {err})"
 
 
-def _run_osqp(osqp, gmat, b, box, box_lo, box_hi, x0):
-
-    size = x0.size
-    amat = _csc32(sp.vstack([gmat, box]))
-    lo = np.concatenate([b, box_lo])
-    hi = np.concatenate([np.full(b.size, np.inf), box_hi])
+def _run_osqp(osqp, qp: _QP, x0):
     solver = osqp.OSQP(algebra="builtin")  # no probing for GPU / MKL back-ends per step
     solver.setup(
-        _csc32(sp.identity(size)),
+        _identity(qp.size),
         -x0,
-        amat,
-        lo,
-        hi,
+        qp.csc(),
+        qp.lo,
+        qp.hi,
         verbose=False,
         eps_abs=1e-6,
         eps_rel=1e-6,
@@ -563,25 +728,58 @@ def _run_osqp(osqp, gmat, b, box, box_lo, box_hi, x0):
     return np.asarray(res.x, dtype=float), ""
 
 
-def _solve_clarabel(gmat, b, box, lo, hi, x0):
+def _solve_proxqp(qp: _QP, x0):
+    import proxsuite
+
+    try:
+        return _run_proxqp(proxsuite, qp, x0)
+    except Exception as err:  # the solver's own failure: the step stops with it
+        return None, f"the safety QP solver ProxQP failed ({type(err).__name__}: {err})"
+
+
+def _run_proxqp(proxsuite, qp: _QP, x0):
+    amat = qp.csc()
+    solver = proxsuite.proxqp.sparse.QP(qp.size, 0, amat.shape[0])
+    solver.settings.eps_abs = 1e-9
+    solver.settings.eps_rel = 0.0
+    solver.settings.verbose = False
+    # a binding step takes 6-9 iterations; an infeasible or degenerate QP (a zero row with
+    # a positive bound: two robots at one point) would run ProxQP's default 10^4 x 1500
+    # for about a minute. Capped by iterations (the same on every machine), the step
+    # falls back to Clarabel, which proves infeasibility.
+    solver.settings.max_iter = 200
+    solver.settings.max_iter_in = 100
+    # ProxQP's infinity is 1e20
+    lo, hi = np.maximum(qp.lo, -1e20), np.minimum(qp.hi, 1e20)
+    solver.init(_identity(qp.size), -x0, None, None, amat, lo, hi)
+    solver.solve()
+    status = solver.results.info.status
+    if status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+        name = status.name.removeprefix("PROXQP_").replace("_", " ").lower()
+        return None, _failure(name)
+    return np.array(solver.results.x, dtype=float), ""
+
+
+def _solve_clarabel(qp: _QP, x0):
     import clarabel
 
     try:
-        return _run_clarabel(clarabel, gmat, b, box, lo, hi, x0)
+        return _run_clarabel(clarabel, qp, x0)
     except Exception as err:  # the solver's own failure: the step stops with it
         return None, f"the safety QP solver Clarabel failed ({type(err).__name__}: {err})"
 
 
-def _run_clarabel(clarabel, gmat, b, box, lo, hi, x0):
-
-    size = x0.size
-    # clarabel: A x + s = b, s in the nonnegative cone  <=>  A x <= b
-    amat = sp.vstack([-gmat, box, -box]).tocsc()
-    rhs = np.concatenate([-b, hi, -lo])
+def _run_clarabel(clarabel, qp: _QP, x0):
+    # clarabel: A x + s = b, s in the nonnegative cone  <=>  A x <= b; one row per finite
+    # side of lo <= A x <= hi
+    amat = qp.csc()
+    upper, lower = np.isfinite(qp.hi), np.isfinite(qp.lo)
+    amat = sp.vstack([amat[upper], -amat[lower]]).tocsc()
+    rhs = np.concatenate([qp.hi[upper], -qp.lo[lower]])
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     solver = clarabel.DefaultSolver(
-        sp.identity(size, format="csc"),
+        sp.identity(qp.size, format="csc"),
         -x0,
         amat,
         rhs,
@@ -592,3 +790,7 @@ def _run_clarabel(clarabel, gmat, b, box, lo, hi, x0):
     if str(sol.status) not in ("Solved", "AlmostSolved"):
         return None, _failure(str(sol.status))
     return np.asarray(sol.x, dtype=float), ""
+
+
+#: The QP solvers by name.
+_SOLVERS = {"proxqp": _solve_proxqp, "osqp": _solve_osqp, "clarabel": _solve_clarabel}

@@ -228,7 +228,7 @@ FILTER_OPTIONS = {
             (True, 0, 1, 1),
         ],
     ),
-    "solver": choice(["osqp", "clarabel"], ["OSQP", "", None, 1]),
+    "solver": choice(["proxqp", "osqp", "clarabel"], ["OSQP", "", None, 1]),
 }
 #: Robots in a 3 m box: some pairs inside the safety distance, some near it, some apart.
 coordinates = st.floats(-1.5, 1.5)

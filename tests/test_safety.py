@@ -1,9 +1,10 @@
 """The safety filter: barriers kept at and between samples, the least-squares projection,
-the two QP solvers agreeing, walls, stopping (not raising) when nothing is safe."""
+the QP solvers agreeing, walls, stopping (not raising) when nothing is safe."""
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -41,6 +42,14 @@ def capped(u, vmax):
     """The nominal command scaled into the disk |u_i| <= v_max (direction kept)."""
     s = np.abs(u)
     return np.where(s > vmax, u * (vmax / np.where(s > 0, s, 1.0)), u)
+
+
+def in_octagon(u, vmax):
+    """The command scaled into the speed octagon inscribed in |u_i| <= v_max: the target
+    of the filter's QP."""
+    gauge = np.abs(np.real(np.conj(OCTAGON)[:, None] * u[None, :])).max(axis=0)
+    cap = vmax * math.cos(math.pi / 8)
+    return np.where(gauge > cap, u * (cap / np.where(gauge > 0, gauge, 1.0)), u)
 
 
 # --------------------------------------------------------------------------- crossing
@@ -123,12 +132,14 @@ def active_case(seed: int, n: int = 6):
 
 def reference_qp(fil, p, nominal, dt):
     """The filter's QP written out with cvxpy: min Σ|u_i − u0_i|² over the barrier rows
-    G x >= b and the speed octagon |Re(e^{−jkπ/4} u_i)| <= v_max cos(π/8), solved tight."""
+    G x >= b and the speed octagon |Re(e^{−jkπ/4} u_i)| <= v_max cos(π/8) on every robot,
+    for u0 the nominal command scaled into that octagon, solved tight (every robot here
+    is coupled to the others by a pair row)."""
     import cvxpy as cp
 
     n = p.size
     gmat, b, _, _ = fil.constraints(p, dt)
-    u0 = capped(nominal, fil.max_speed)
+    u0 = in_octagon(capped(nominal, fil.max_speed), fil.max_speed)
     x0 = np.concatenate([u0.real, u0.imag])
     x = cp.Variable(2 * n)
     cap = fil.max_speed * math.cos(math.pi / 8)
@@ -145,17 +156,19 @@ def solver_tolerance(solver, u0, best) -> float:
     """How far a solver's answer may be from the exact projection (m/s).
 
     OSQP's answer is polished (an exact solve on the active set) of the QP with b
-    tightened by 1e-7: 1e-5 covers both. Clarabel stops at a duality gap of
-    1e-8·(1 + |f|) for f = ½|x|² − x0·x; the QP is 1-strongly convex, so the distance to
-    the optimum is at most √(2·gap).
+    tightened by 1e-7: 1e-5 covers both. ProxQP stops at primal and dual residuals of
+    1e-9 (absolute), so on the 1-strongly convex QP its distance to the optimum of the
+    tightened QP is of that order: 1e-5 covers it and the tightening. Clarabel stops at a
+    duality gap of 1e-8·(1 + |f|) for f = ½|x|² − x0·x; the QP is 1-strongly convex, so
+    the distance to the optimum is at most √(2·gap).
     """
-    if solver == "osqp":
+    if solver in ("osqp", "proxqp"):
         return 1e-5
     f = 0.5 * np.sum(np.abs(best) ** 2) - np.sum(np.real(np.conj(u0) * best))
     return math.sqrt(2e-8 * (1 + abs(f))) + 1e-6
 
 
-@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+@pytest.mark.parametrize("solver", ["proxqp", "osqp", "clarabel"])
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_active_filter_is_the_least_squares_projection(seed, solver):
     fil = SafetyFilter(0.5, max_speed=1.0, solver=solver)
@@ -172,17 +185,36 @@ def test_active_filter_is_the_least_squares_projection(seed, solver):
     assert np.all(proj <= fil.max_speed * math.cos(math.pi / 8) * (1 + 1e-6))
     # optimal: no feasible command is closer to the nominal one (to solver accuracy)
     assert np.sum(np.abs(u - u0) ** 2) <= np.sum(np.abs(best - u0) ** 2) + 2 * tol
-    assert info.change == pytest.approx(np.abs(u - u0).max(), rel=1e-12)
+    change = np.abs(u - capped(nominal, fil.max_speed)).max()  # from the speed-limited one
+    assert info.change == pytest.approx(change, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_only_the_groups_with_a_broken_barrier_are_changed(seed):
+    """The QP separates over the groups of robots its pair rows couple: a far group whose
+    barriers all hold keeps its nominal commands exactly (even at full speed, outside the
+    QP's speed octagon), and the other group gets the answer of its own QP."""
+    fil = SafetyFilter(0.5, max_speed=1.0)
+    p, nominal = active_case(seed)
+    rng = np.random.default_rng(seed)
+    far = 20 + 0.8 * np.arange(4) + 0.05j * rng.random(4)  # pair rows that all hold
+    free = np.exp(1j * (np.pi / 4 + 0.01 * rng.random(4)))  # |u| = v_max along a face normal
+    u, info = fil.filter(np.concatenate([p, far]), np.concatenate([nominal, free]), dt=0.1)
+    assert info.status == "solved"
+    np.testing.assert_array_equal(u[p.size :], free)
+    best, _, _, u0 = reference_qp(fil, p, nominal, 0.1)
+    np.testing.assert_allclose(u[: p.size], best, rtol=0, atol=solver_tolerance("osqp", u0, best))
 
 
 @pytest.mark.parametrize("seed", range(6))
-def test_osqp_and_clarabel_agree(seed):
+@pytest.mark.parametrize("solver", ["proxqp", "osqp"])
+def test_the_solvers_agree_with_clarabel(seed, solver):
     p, nominal = active_case(seed, n=8)
-    a, ia = SafetyFilter(0.5, max_speed=1.0, solver="osqp").filter(p, nominal, dt=0.1)
+    a, ia = SafetyFilter(0.5, max_speed=1.0, solver=solver).filter(p, nominal, dt=0.1)
     b, ib = SafetyFilter(0.5, max_speed=1.0, solver="clarabel").filter(p, nominal, dt=0.1)
     assert ia.status == ib.status == "solved"
     u0 = capped(nominal, 1.0)
-    tol = solver_tolerance("osqp", u0, a) + solver_tolerance("clarabel", u0, a)
+    tol = solver_tolerance(solver, u0, a) + solver_tolerance("clarabel", u0, a)
     np.testing.assert_allclose(a, b, rtol=0, atol=tol)
 
 
@@ -200,7 +232,7 @@ def wall_distance(gm, z) -> np.ndarray:
     return np.hypot(dx, dy).min(axis=1)
 
 
-@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+@pytest.mark.parametrize("solver", ["proxqp", "osqp", "clarabel"])
 @pytest.mark.parametrize(
     "start, heading",
     [
@@ -257,6 +289,20 @@ def test_no_safe_command_stops_the_team_and_says_why():
     assert "infeasible" in info.message
     assert info.min_barrier == pytest.approx(0.01 - 0.25)
     assert info.change == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("solver", ["proxqp", "osqp", "clarabel"])
+def test_two_robots_at_one_point_stop_the_team_at_once(solver):
+    # their barrier row is all zeros with a positive bound: no command keeps it. ProxQP
+    # alone would iterate for about a minute before giving up; capped, the step stops
+    # quickly and says why
+    fil = SafetyFilter(0.5, max_speed=1.0, solver=solver)
+    p = np.array([0, 0, 3 + 0j])
+    t0 = time.perf_counter()
+    u, info = fil.filter(p, np.array([1, -1, 0.5j]), dt=0.1)
+    assert time.perf_counter() - t0 < 5.0
+    assert info.status == "stopped" and "infeasible" in info.message
+    np.testing.assert_array_equal(u, np.zeros(3))
 
 
 def test_bad_filter_settings_are_refused():
@@ -317,13 +363,14 @@ def test_walls_per_robot_must_be_a_positive_count(count):
         SafetyFilter(0.5, max_speed=1.0, walls_per_robot=count)
 
 
-@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+@pytest.mark.parametrize("solver", ["proxqp", "osqp", "clarabel"])
 def test_a_solver_that_fails_stops_the_team_with_its_reason(solver, monkeypatch):
     from lapform import safety
 
     def broken(*args, **kwargs):
         raise RuntimeError("factorisation failed")
 
+    monkeypatch.setattr(safety, "_run_proxqp", broken)
     monkeypatch.setattr(safety, "_run_osqp", broken)
     monkeypatch.setattr(safety, "_run_clarabel", broken)
     fil = SafetyFilter(0.5, max_speed=1.0, solver=solver)
@@ -359,7 +406,7 @@ def spaced_teams(draw):
 
 
 @settings(max_examples=40, deadline=None)
-@given(spaced_teams(), st.sampled_from(["osqp", "clarabel"]))
+@given(spaced_teams(), st.sampled_from(["proxqp", "osqp", "clarabel"]))
 def test_filtered_step_keeps_every_barrier(team, solver):
     p, nominal, gamma = team
     ds, vmax, dt = 0.5, 1.0, 0.1
@@ -379,3 +426,24 @@ def test_filtered_step_keeps_every_barrier(team, solver):
     assert np.all(h_next >= (1 - gamma) * h - 1e-9 * ds**2)
     if info.status == "inactive":
         np.testing.assert_array_equal(u, capped(nominal, vmax))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 40), st.integers(0, 2**32 - 1), st.floats(0.0, 3.0))
+def test_the_filter_groups_are_the_connected_components(n, seed, density):
+    """The filter's vectorised grouping labels every robot with the smallest robot of its
+    connected component of the pair graph, as scipy's connected_components partitions it."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    from lapform.safety import _components
+
+    rng = np.random.default_rng(seed)
+    pairs = rng.integers(0, n, size=(int(density * n), 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    label = _components(pairs, n)
+    graph = sp.coo_array((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    count, ref = connected_components(graph, directed=False)
+    smallest = np.full(count, n)
+    np.minimum.at(smallest, ref, np.arange(n))
+    np.testing.assert_array_equal(label, smallest[ref])
