@@ -17,8 +17,10 @@ a jittered square grid. Single integrators, dt = 0.033 s (the Robotarium's step)
 ``--reps`` calls after one warm-up call:
 
   controller   ``Controller.step`` without a filter: the law, saturation, governor;
-  osqp         ``SafetyFilter.filter`` with ``solver="osqp"`` (pairs from a k-d tree within
-               the sensing radius, the QP solved only when a barrier is broken);
+  proxqp       ``SafetyFilter.filter`` with its default ``solver="proxqp"`` (pairs from a
+               k-d tree within the sensing radius, the QP solved only for the groups of
+               robots a broken barrier couples);
+  osqp         the same with ``solver="osqp"``;
   clarabel     the same with ``solver="clarabel"``;
   all-pairs    the baseline: the Robotarium's ``create_single_integrator_barrier_certificate``
                (rps/utilities/barrier_certificates.py of robotarium_python_simulator),
@@ -48,10 +50,16 @@ comparison is the time to a safe command for the same step. BLAS threads are lef
 their defaults (cvxopt's dense algebra may use both cores; OSQP and Clarabel use one).
 A contender whose ``--reps`` calls would take longer than ``--budget`` seconds (5) gets
 fewer (the table gives the count), down to the warm-up call alone (the all-pairs QP at
-N = 300, ~40 s). Budget: controller step + OSQP filter <= 5 ms at N = 100. Where the OSQP
-filter's time goes is printed too: building the barrier rows (``constraints``), and
-constructing the ``osqp.OSQP`` object, which lapform does on every solved step and which
-without an ``algebra=`` argument tries to import the CUDA and MKL back-ends each time.
+N = 300, ~40 s). Each filter's own answer is checked: the script counts the QPs that
+lapform re-solved with Clarabel (after a solver failure or an answer failing the
+barrier check) inside the time measured.
+
+The budget is for the loop a robot runs, not one call: from the same crowd, 60
+steps of ``Controller.step`` with its own filter (``safety=SafetyFilter(d_s,
+v_max)``), every robot advanced by what it sends, so the QP keeps binding as the crowd
+presses on; and the same with the filter called beside the controller on the crowd's
+closing commands. Budget: the median ``Controller.step`` with the filter <= 5 ms at
+N = 100.
 
 Part 2: random starts
 ---------------------
@@ -150,6 +158,8 @@ GRID_SPACING = 1.1  # × d_s
 GRID_JITTER = 0.03  # × d_s, per coordinate
 BARRIER_GAIN = 100.0  # the Robotarium's default
 BUDGET_N, BUDGET_MS = 100, 5.0
+SOLVERS = ("proxqp", "osqp", "clarabel")  # the filter's QP solvers, default first
+LOOP_STEPS = 60  # steps of the deployed loop timed at BUDGET_N
 
 LOOKAHEAD, TURN_RATE = 0.05, 4.0  # l·ω_max = 0.2 m/s: the point speed needs it
 ARENA_W, ARENA_H, WALL, RESOLUTION = 6.0, 4.0, 0.1, 0.05
@@ -257,24 +267,68 @@ def median_time(fn, reps: int, budget: float):
     return statistics.median(times), calls, out
 
 
-def osqp_alone(filt, z, u0, g, b, h, barrier) -> str:
-    """Whether OSQP's own answer passes the filter's check (lapform re-solves with
-    Clarabel when it does not, inside the time measured as "osqp"). Uses lapform's
-    private QP helpers; says so when they have moved."""
+def solver_alone(filt, z, u0) -> str:
+    """Whether the filter's solver answered by itself (lapform re-solves with Clarabel when
+    it fails or its answer fails the barrier check, inside the time measured). Counts the
+    Clarabel calls of one filter call; says so when lapform's private helpers moved."""
     from lapform import safety
 
     try:
-        u0 = np.where(np.abs(u0) > VMAX, u0 * VMAX / np.abs(u0), u0)
-        x0 = np.concatenate([u0.real, u0.imag])
-        x, why = safety._solve_osqp(*filt._qp(g, b, z.size), x0)
-        if x is None:
-            return f"OSQP alone: not solved ({why}); the filter's time includes Clarabel"
-        bad = filt._unsafe(z, x[: z.size] + 1j * x[z.size :], DT, h, barrier, filt.gamma_at(DT))
-    except (AttributeError, TypeError) as err:
-        return f"OSQP alone: not checked (lapform's private QP helpers changed: {err})"
-    if bad:
-        return f"OSQP alone: rejected ({bad}); the filter's time includes Clarabel"
-    return "OSQP's own answer passes the check (no Clarabel retry in the osqp time)"
+        original = safety._SOLVERS["clarabel"]
+    except (AttributeError, KeyError) as err:
+        return f"{filt.solver}: not checked (lapform's private QP helpers changed: {err})"
+    calls = []
+
+    def counted(*args):
+        calls.append(1)
+        return original(*args)
+
+    safety._SOLVERS["clarabel"], saved = counted, safety._solve_clarabel
+    safety._solve_clarabel = counted
+    try:
+        filt.filter(z, u0, dt=DT)
+    finally:
+        safety._SOLVERS["clarabel"], safety._solve_clarabel = original, saved
+    if calls:
+        return f"{filt.solver}: Clarabel re-solved {len(calls)} QP(s); its time is included"
+    return f"{filt.solver}'s own answer passed the check (no Clarabel in its time)"
+
+
+def loop_times(system, n: int, seed: int, steps: int, solver: str = "proxqp") -> dict:
+    """Per-step times of the deployed loop at N robots, ``steps`` steps from the crowd.
+
+    ``crowd``: ``Controller.step`` (no filter) plus ``SafetyFilter.filter`` of the crowd's
+    closing commands, every robot advanced by its filtered command, so the QP keeps binding
+    as the robots press on. ``controller``: ``Controller.step`` with its own filter
+    (``safety=d_s``), advancing by what it sends: the law's commands from the crowd.
+    """
+    out = {}
+    z0, u0 = crowd(n, seed)
+    ctl = Controller(system, dt=DT, max_speed=VMAX)
+    filt = SafetyFilter(DS, max_speed=VMAX, solver=solver)
+    z, times, status = z0.copy(), [], []
+    ctl.step(z)  # warm-up: imports, first factorisations
+    filt.filter(z, u0, dt=DT)
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        ctl.step(z)
+        u, info = filt.filter(z, u0, dt=DT)
+        times.append(time.perf_counter() - t0)
+        status.append(info.status)
+        z = z + DT * u
+    out["crowd"] = (times, status)
+    ctl = Controller(system, dt=DT, max_speed=VMAX, safety=SafetyFilter(DS, VMAX, solver=solver))
+    z, times, status = z0.copy(), [], []
+    ctl.step(z)  # warm-up, then back to the start state
+    ctl.reset()
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        u = ctl.step(z)
+        times.append(time.perf_counter() - t0)
+        status.append(ctl.last["safety"].status)
+        z = z + DT * u
+    out["controller"] = (times, status)
+    return out
 
 
 @dataclass
@@ -299,11 +353,9 @@ def judge(z, u, status, rows=None) -> Answer:
     return Answer(status, nxt, binding, float(speed.mean()), float(speed.max()))
 
 
-def part_one(sizes, reps: int, budget: float, seed: int, baseline_max: int):
-    import osqp
-
+def part_one(sizes, reps: int, budget: float, seed: int, baseline_max: int, steps: int):
     certificate = all_pairs_certificate()
-    rows, quality, notes = [], [], []
+    rows, quality, notes, loops = [], [], [], []
     budget_ms = None
     for n in sizes:
         system = team(n, seed)
@@ -311,27 +363,41 @@ def part_one(sizes, reps: int, budget: float, seed: int, baseline_max: int):
         ctl = Controller(system, dt=DT, max_speed=VMAX)
         t_ctl, _, _ = median_time(lambda ctl=ctl, z=z: ctl.step(z), reps, budget)
         res = {}
-        for solver in ("osqp", "clarabel"):
+        for solver in SOLVERS:
             filt = SafetyFilter(DS, max_speed=VMAX, solver=solver)
             t, _, (u, info) = median_time(
                 lambda filt=filt, z=z, u0=u0: filt.filter(z, u0, dt=DT), reps, budget
             )
-            g, b, h, barrier = filt.constraints(z, DT)
+            g, b, _, _ = filt.constraints(z, DT)
             x = np.concatenate([u.real, u.imag])
             res[solver] = (t, info, judge(z, u, info.status, (g @ x, b)))
-            if solver == "osqp":
-                notes.append(f"N={n}: {osqp_alone(filt, z, u0, g, b, h, barrier)}")
-        ours = res["osqp"][1].constraints
+            if solver != "clarabel":
+                notes.append(f"N={n}: {solver_alone(filt, z, u0)}")
+        ours = res["proxqp"][1].constraints
         filt = SafetyFilter(DS, max_speed=VMAX)
         t_rows, _, _ = median_time(lambda filt=filt, z=z: filt.constraints(z, DT), reps, budget)
-        t_new, _, _ = median_time(osqp.OSQP, reps, budget)
-        t_builtin, _, _ = median_time(lambda: osqp.OSQP(algebra="builtin"), reps, budget)
         if n == BUDGET_N:
             notes.append(
-                f"N={n}: of the OSQP filter's {1e3 * res['osqp'][0]:.2f} ms, barrier rows "
-                f"{1e3 * t_rows:.2f} ms, osqp.OSQP() {1e3 * t_new:.2f} ms (with algebra='builtin' "
-                f"{1e3 * t_builtin:.3f} ms), the rest set-up, solve and check"
+                f"N={n}: of the ProxQP filter's {1e3 * res['proxqp'][0]:.2f} ms, the barrier "
+                f"rows (constraints()) take {1e3 * t_rows:.2f} ms; the rest is grouping, the "
+                "QP and the check"
             )
+            loop = loop_times(system, n, seed, steps)
+            for name, (times, status) in loop.items():
+                ms = 1e3 * np.asarray(times)
+                counts = ", ".join(f"{k} {status.count(k)}" for k in sorted(set(status)))
+                loops.append(
+                    [
+                        str(n),
+                        name,
+                        str(len(times)),
+                        f"{np.median(ms):.2f}",
+                        f"{np.percentile(ms, 95):.2f}",
+                        f"{ms.max():.2f}",
+                        counts,
+                    ]
+                )
+            budget_ms = 1e3 * float(np.median(loop["controller"][0]))
         if n <= baseline_max:
             x2 = np.vstack([z.real, z.imag])
             d2 = np.vstack([u0.real, u0.imag])
@@ -345,28 +411,27 @@ def part_one(sizes, reps: int, budget: float, seed: int, baseline_max: int):
             qp_share = statistics.median(qp) / t_b
         else:
             t_b, calls_b, ans_b, qp_share = None, 0, None, None
-        t_o, t_c = res["osqp"][0], res["clarabel"][0]
+        t_p, t_o, t_c = (res[k][0] for k in SOLVERS)
         base_cell = "-" if t_b is None else f"{1e3 * t_b:.1f}"
         if t_b is not None and calls_b < reps:
             base_cell += f" ({calls_b} call{'s' if calls_b > 1 else ''})"
-        if n == BUDGET_N:
-            budget_ms = 1e3 * (t_ctl + t_o)
         rows.append(
             [
                 str(n),
                 str(ours),
                 str(comb(n, 2)),
                 f"{1e3 * t_ctl:.3f}",
+                f"{1e3 * t_p:.2f}",
                 f"{1e3 * t_o:.2f}",
                 f"{1e3 * t_c:.2f}",
                 base_cell,
                 "-" if qp_share is None else f"{100 * qp_share:.0f} %",
-                "-" if t_b is None else _common.fmt_r(t_b / t_o),
-                "-" if t_b is None else _common.fmt_r(t_b / t_c),
-                f"{1e3 * (t_ctl + t_o):.2f}",
+                "-" if t_b is None else _common.fmt_r(t_b / t_p),
+                _common.fmt_r(t_o / t_p),
+                f"{1e3 * (t_ctl + t_p):.2f}",
             ]
         )
-        answers = [("osqp", res["osqp"][2]), ("clarabel", res["clarabel"][2])]
+        answers = [(k, res[k][2]) for k in SOLVERS]
         if ans_b is not None:
             answers.append(("all-pairs cvxopt", ans_b))
         for name, a in answers:
@@ -391,7 +456,7 @@ def part_one(sizes, reps: int, budget: float, seed: int, baseline_max: int):
             f", nominal mean speed {nominal:.3f} m/s"
         )
         print(f"  part 1: N={n} done", flush=True)
-    return rows, quality, notes, budget_ms
+    return rows, quality, notes, loops, budget_ms
 
 
 # ------------------------------------------------------------------------------ part 2
@@ -422,7 +487,7 @@ def six_robots():
 _WORKER: dict = {}
 
 
-def _setup(solver: str = "osqp", leader_gain: float | None = None):
+def _setup(solver: str = "proxqp", leader_gain: float | None = None):
     """The arena, the placement and a controller (cached per process and settings)."""
     if "fit" not in _WORKER:
         s, system, _ = six_robots()
@@ -432,7 +497,7 @@ def _setup(solver: str = "osqp", leader_gain: float | None = None):
     key = (solver, leader_gain)
     if key not in _WORKER:
         uni = Unicycle(LOOKAHEAD, max_speed=VMAX, max_turn_rate=TURN_RATE)
-        if solver == "osqp" and leader_gain is None:
+        if solver == "proxqp" and leader_gain is None:
             # the controller as a user builds it: the filter from the distance alone
             safety = DS
         else:  # the same filter as Controller builds from DS, another solver
@@ -556,7 +621,7 @@ def stuck(run, leaders, box) -> str:
     return "; ".join(parts)
 
 
-def part_two(ks, seed: int, duration: float, jobs: int, solver="osqp", leader_gain=None):
+def part_two(ks, seed: int, duration: float, jobs: int, solver="proxqp", leader_gain=None):
     jobs_list = [(k, seed, duration, solver, leader_gain) for k in ks]
     t0 = time.perf_counter()
     if jobs > 1:
@@ -725,9 +790,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes for part 2"
     )
-    parser.add_argument(
-        "--solver", choices=("osqp", "clarabel"), default="osqp", help="part 2's filter QP"
-    )
+    parser.add_argument("--solver", choices=SOLVERS, default="proxqp", help="part 2's filter QP")
     parser.add_argument(
         "--leader-gain",
         type=float,
@@ -756,11 +819,13 @@ def main(argv=None) -> int:
     import clarabel
     import cvxopt
     import osqp
+    import proxsuite
 
     t_all = time.perf_counter()
     print("lapform deployment benchmark" + (" (--quick)" if args.quick else ""))
     print(
-        f"lapform {lapform.__version__}, numpy {np.__version__}, osqp {osqp.__version__}, "
+        f"lapform {lapform.__version__}, numpy {np.__version__}, proxsuite "
+        f"{proxsuite.__version__}, osqp {osqp.__version__}, "
         f"clarabel {clarabel.__version__}, cvxopt {cvxopt.__version__}, "
         f"Python {platform.python_version()}, {platform.machine()}"
     )
@@ -775,8 +840,8 @@ def main(argv=None) -> int:
         f"grid {GRID_SPACING}·d_s ± {GRID_JITTER}·d_s, median of {args.reps} calls",
         flush=True,
     )
-    rows, quality, notes, budget_ms = part_one(
-        sizes, args.reps, args.budget, args.seed, args.baseline_max
+    rows, quality, notes, loops, budget_ms = part_one(
+        sizes, args.reps, args.budget, args.seed, args.baseline_max, LOOP_STEPS
     )
     print()
     header = [
@@ -784,13 +849,14 @@ def main(argv=None) -> int:
         "pairs ours",
         "pairs all",
         "controller ms",
+        "proxqp ms",
         "osqp ms",
         "clarabel ms",
         "all-pairs ms",
         "of which qp",
-        "all/osqp",
-        "all/clarabel",
-        "ctl+osqp ms",
+        "all/proxqp",
+        "osqp/proxqp",
+        "ctl+proxqp ms",
     ]
     print(_common.table(header, rows))
     print()
@@ -814,14 +880,24 @@ def main(argv=None) -> int:
         "  pairs ours = barrier rows lapform builds (pairs within the sensing radius "
         f"{SafetyFilter(DS, max_speed=VMAX).radius(DT):.3g} m); pairs all = N(N−1)/2"
     )
-    print("  all/osqp, all/clarabel = baseline time / lapform filter time (> 1: lapform faster)")
+    print("  all/proxqp = baseline time / lapform filter time (> 1: lapform faster)")
     print("  binding = barrier rows at equality (speed rows not counted)")
+    if loops:
+        print()
+        print(f"the deployed loop, {LOOP_STEPS} steps from the crowd (ms per step):")
+        header = ["N", "loop", "steps", "median", "p95", "max", "filter status"]
+        print(_common.table(header, loops, left=(1, 6)))
+        print(
+            "  crowd = Controller.step (no filter) + SafetyFilter.filter of the closing "
+            "commands, robots advanced by the filtered ones; controller = Controller.step "
+            "with its own filter (safety=d_s), robots advanced by what it sends"
+        )
     if budget_ms is not None:
         verdict = "PASS" if budget_ms <= BUDGET_MS else "FAIL"
         print()
         print(
-            f"budget: controller step + OSQP filter at N = {BUDGET_N}: {budget_ms:.2f} ms "
-            f"<= {BUDGET_MS:g} ms  {verdict}"
+            f"budget: Controller.step with its safety filter at N = {BUDGET_N}, median of "
+            f"{LOOP_STEPS} steps: {budget_ms:.2f} ms <= {BUDGET_MS:g} ms  {verdict}"
         )
     print()
 
