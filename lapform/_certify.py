@@ -2284,7 +2284,7 @@ def _compare_numbers(data: dict, body: _Body, spectra, agreed: list[str]) -> lis
     else:
         agreed.append("gain_digits")
     if body.numeric_gains is not None:
-        for f in body.followers:
+        for f in range(len(body.gains)):  # the leaders' too: every stored figure is checked
             try:
                 z = _exact.to_complex(body.numeric_gains[f])
                 rounded = tuple(
@@ -2603,17 +2603,24 @@ def _compare_poles(poles: list, spectra, of: dict, rtol: dict, tiny: float, agre
     stored = np.array([[z.real, z.imag] for z in poles]).reshape(-1, 2)
     if not np.all(np.isfinite(stored)):
         return ["poles: a stored pole is not finite: certify again"]
+    # the k-d tree squares distances: scale coordinates beyond ~1e150 by a power of two
+    # (exact), and distances back (an overflow to inf is "not near", as it should be)
+    top = max(np.abs(stored).max(initial=0.0), np.abs(centres).max(initial=0.0))
+    scale = 2.0 ** math.frexp(top)[1] if top > 1e150 else 1.0
+    centres, stored = centres / scale, stored / scale
 
     dist, idx = cKDTree(centres).query(stored)
+    dist = dist * scale
     for i, (d, j) in enumerate(zip(dist, idx, strict=True)):
         z, slack = expected[j]
         if d > slack + tiny:
             return [
-                f"poles[{i}]: stored {complex(*stored[i]):.6g}, recheck proves no pole there "
+                f"poles[{i}]: stored {poles[i]:.6g}, recheck proves no pole there "
                 f"(the nearest is {z:.6g}, −λ of D_f L_ff or H_ff over the rigorous "
                 f"enclosures): certify again"
             ]
     dist, _ = cKDTree(stored).query(centres)
+    dist = dist * scale
     for (z, slack), d in zip(expected, dist, strict=True):
         if d > slack + tiny:
             return [

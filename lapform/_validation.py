@@ -29,6 +29,11 @@ _INTEGERS = (int, np.integer)
 _REALS = (int, float, np.integer, np.floating)
 
 
+#: The largest coordinate or length (m) accepted where distances are squared (barriers,
+#: spacing) or summed over a team: its square, times a team's worth of terms, stays finite.
+LARGEST_LENGTH = 1e150
+
+
 def down_text(value: float, digits: int = 4) -> str:
     """``value`` rounded down to ``digits`` significant digits, as text: a limit that
     still holds when a message quotes it."""
@@ -284,13 +289,19 @@ def as_point(value, name: str) -> complex:
 
 
 def as_complex_vector(
-    values, what: str = "points", *, length: int | None = None, noun: str = "points"
+    values,
+    what: str = "points",
+    *,
+    length: int | None = None,
+    noun: str = "points",
+    largest: float | None = None,
 ) -> np.ndarray:
     """Planar points (or other complex values, named by ``noun``) as a 1-D complex array.
 
     Accepts complex numbers, an ``(n, 2)`` real array of ``[x, y]`` pairs, a real 1-D
     array (points on the real axis), or a list mixing numbers, pairs and strings such
-    as ``"1-2j"``. Booleans and non-finite values are rejected.
+    as ``"1-2j"``. Booleans and non-finite values are rejected, and with ``largest``
+    (for example :data:`LARGEST_LENGTH`) coordinates beyond ±largest.
     """
     if isinstance(values, np.ndarray) and values.dtype != object:
         arr = values
@@ -326,6 +337,13 @@ def as_complex_vector(
         )
     if length is not None and out.shape[0] != length:
         raise InputError(f"{what}: expected {length} {noun} (one per agent), got {out.shape[0]}")
+    if largest is not None:
+        big = np.flatnonzero(np.maximum(np.abs(out.real), np.abs(out.imag)) > largest)
+        if big.size:
+            raise InputError(
+                f"{what}: entry {int(big[0])} is {out[big[0]]:.3g}, beyond ±{largest:g}: "
+                f"distances between such {noun} overflow when squared; give them in metres"
+            )
     return out
 
 

@@ -37,6 +37,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._validation import (
+    LARGEST_LENGTH,
+    _given,
+    _real,
     as_angles,
     as_bool,
     as_choice,
@@ -189,16 +192,20 @@ def _team_positions(positions, n: int):
     arr = positions
     if isinstance(arr, np.ndarray) and arr.ndim == 2 and not np.iscomplexobj(arr):
         if arr.shape == (2, n) and n != 2:
-            z = as_complex_vector(arr.T, "positions", length=n)
+            z = as_complex_vector(arr.T, "positions", length=n, largest=LARGEST_LENGTH)
             return z, None, "columns"
         if arr.shape == (3, n):
-            z = as_complex_vector(arr[:2].T, "positions", length=n)
+            z = as_complex_vector(arr[:2].T, "positions", length=n, largest=LARGEST_LENGTH)
             th = as_angles(arr[2], n, "positions: the headings (third row)")
             return z, th, "columns"
         if arr.shape == (n, 2):
-            return as_complex_vector(arr, "positions", length=n), None, "rows"
+            return (
+                as_complex_vector(arr, "positions", length=n, largest=LARGEST_LENGTH),
+                None,
+                "rows",
+            )
         if arr.shape == (n, 3):  # one (x, y, θ) pose per robot
-            z = as_complex_vector(arr[:, :2], "positions", length=n)
+            z = as_complex_vector(arr[:, :2], "positions", length=n, largest=LARGEST_LENGTH)
             th = as_angles(arr[:, 2], n, "positions: the headings (third column)")
             return z, th, "poses"
         raise InputError(
@@ -206,7 +213,7 @@ def _team_positions(positions, n: int):
             f"(2, {n}) array of columns, or poses as (3, {n}) columns or ({n}, 3) rows; got "
             f"shape {arr.shape}"
         )
-    return as_complex_vector(arr, "positions", length=n), None, "complex"
+    return as_complex_vector(arr, "positions", length=n, largest=LARGEST_LENGTH), None, "complex"
 
 
 def _closest_pair(z: np.ndarray) -> tuple[float, int, int]:
@@ -232,13 +239,39 @@ def _pair(value, name: str) -> complex:
         and len(value) == 2
         and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
     )
-    if not ok or not all(math.isfinite(v) for v in value):
+    if not ok or not all(math.isfinite(_real(v)) for v in value):
         raise InputError(f"{name}: expected [re, im] as two finite numbers, got {value!r}")
     return complex(value[0], value[1])
 
 
-def _check_run_size(steps: int, n: int, dt: float, duration: float) -> None:
-    """Refuse a run whose record would not fit in memory, before allocating it."""
+def _list(data: dict, key: str) -> list:
+    """``data[key]``, which must be a JSON list."""
+    value = data[key]
+    if not isinstance(value, list):
+        raise InputError(f"{key} must be a list, got {_given(value)}")
+    return value
+
+
+def _pairs(data: dict, key: str) -> np.ndarray:
+    """A JSON list of [re, im] pairs, ``data[key]``, as a complex array."""
+    items = _list(data, key)
+    return np.array([_pair(v, f"{key}[{k}]") for k, v in enumerate(items)], dtype=complex)
+
+
+def _indices(value, name: str) -> np.ndarray:
+    """A JSON list of robot indices (integers, not 1.0 or true) as an int64 array."""
+    if not isinstance(value, list):
+        raise InputError(f"{name} must be a list of robot indices, got {_given(value)}")
+    top = np.iinfo(np.int64).max
+    return np.array(
+        [as_int(v, f"{name}[{k}]", minimum=0, maximum=top) for k, v in enumerate(value)],
+        dtype=np.int64,
+    )
+
+
+def _check_run_size(steps: float, n: int, dt: float, duration: float) -> None:
+    """Refuse a run whose record would not fit in memory (or whose step count is not
+    finite), before allocating it."""
     need = steps * n * 16 * 4.5
     if need > MAX_RUN_BYTES:
         from ._validation import _format_bytes
@@ -381,10 +414,16 @@ class Agent:
                 raise InputError(
                     f"robot file format {data.get('format')!r}; expected {CONTROLLER_FORMAT!r}"
                 )
-            w = np.array([_pair(v, "weights") for v in data["weights"]], dtype=complex)
-            nb = np.array(data["neighbours"], dtype=np.int64)
-            vn = np.array(data["velocity_neighbours"], dtype=np.int64)
-            vw = np.array(data["velocity_weights"], dtype=float)
+            w = _pairs(data, "weights")
+            nb = _indices(data["neighbours"], "neighbours")
+            vn = _indices(data["velocity_neighbours"], "velocity_neighbours")
+            vw = np.array(
+                [
+                    as_float(v, f"velocity_weights[{k}]")
+                    for k, v in enumerate(_list(data, "velocity_weights"))
+                ],
+                dtype=float,
+            )
             if nb.shape != w.shape or vn.shape != vw.shape:
                 raise InputError("neighbours and weights have different lengths")
             return cls(
@@ -1179,6 +1218,8 @@ class Controller:
             cap = 4 * duration if max_duration is None else max_duration
             cap = as_float(cap, "max_duration", positive=True)
         settle = as_float(settle, "settle", minimum=0.0)
+        # refuse before counting: at a tiny dt the step count is not even a finite float
+        _check_run_size((cap + settle) / self.dt, n, self.dt, cap + settle)
         settle_steps = math.ceil(settle / self.dt - 1e-9)
         steps = math.ceil(cap / self.dt - 1e-9) + settle_steps
         _check_run_size(steps, n, self.dt, cap + settle)
@@ -1381,7 +1422,13 @@ class Controller:
             entries = data["agents"]
             if not isinstance(entries, list) or not all(isinstance(a, dict) for a in entries):
                 raise InputError("agents must be a list of robot objects ({...} per robot)")
-            agents = [Agent.from_dict(a) for a in entries]
+            agents = []
+            for k, a in enumerate(entries):
+                try:
+                    agents.append(Agent.from_dict(a))
+                except InputError as err:
+                    where = f"robots[{k}]" if names is None else names[k]
+                    raise InputError(f"{where}: {err}") from None
             if sorted(a.index for a in agents) != list(range(n)):
                 raise InputError(f"the controller needs one entry per robot 0..{n - 1}")
             _check_agents(data, entries, agents, names)
@@ -1404,9 +1451,11 @@ class Controller:
                 hmat[a.index, a.index] = a.velocity_weights.sum()
                 d[a.index] = a.gain
             leaders = as_leaders(data["leaders"], n)
-            shape = data.get("formation")
+            shape = data["formation"]
             if shape is not None:
-                shape = np.array([complex(x, y) for x, y in shape])
+                shape = as_complex_vector(
+                    _pairs(data, "formation"), "formation", length=n, largest=LARGEST_LENGTH
+                )
             lap = laplacian_from_matrix(lmat, shape, leaders=leaders)
             if shape is not None:
                 check = lap.verify()
@@ -1417,22 +1466,25 @@ class Controller:
                         f"{check.max_shape_residual:.3g})"
                     )
             system = FormationSystem(lap, d, hmat)
-            stored = data.get("max_sample_period")
+            stored = data["max_sample_period"]
             if stored is not None:
                 actual = sampled_limits(system)["max_dt"]
-                if not math.isclose(float(stored), actual, rel_tol=1e-6, abs_tol=1e-12):
+                stored = as_float(stored, "max_sample_period", positive=True)
+                if not math.isclose(stored, actual, rel_tol=1e-6, abs_tol=1e-12):
                     raise InputError(
                         f"max_sample_period = {stored!r} is not this design's largest stable "
                         f"sample period ({actual:.6g} s): the gains or weights were edited"
                     )
-            uni = data.get("unicycle")
-            safety = data.get("safety")
-            if safety is not None:
+            uni = data["unicycle"]
+            if uni is not None:
+                uni = _exact_keys(uni, "unicycle", _UNICYCLE_KEYS)
+            safety = data["safety"]
+            if safety is None:
+                safety = False  # saved without a filter (not "the robot's default filter")
+            else:
                 from .safety import SafetyFilter
 
-                if not isinstance(safety, dict):
-                    raise InputError("safety must be an object {...} or null")
-                safety = dict(safety)
+                safety = _exact_keys(safety, "safety", _SAFETY_KEYS)
                 if safety.pop("walls", False) and grid_map is None:
                     raise InputError(
                         "this controller's safety filter kept robots off walls: pass its "
@@ -1445,10 +1497,17 @@ class Controller:
                 robot=None if robot is None else _as_robot(robot),
                 dt=data["dt"],
                 max_speed=data["max_speed"],
-                leader_velocity=tuple(complex(x, y) for x, y in data["leader_velocity"]),
+                leader_velocity=tuple(
+                    as_complex_vector(
+                        _pairs(data, "leader_velocity"),
+                        "leader_velocity",
+                        length=2,
+                        noun="velocities",
+                    )
+                ),
                 leader_gain=data["leader_gain"],
-                governor=bool(data["governor"]),
-                saturation=data.get("saturation", "robot"),
+                governor=as_bool(data["governor"], "governor"),
+                saturation=data["saturation"],
                 unicycle=None if uni is None else Unicycle(**uni),
                 safety=safety,
             )
@@ -1495,11 +1554,48 @@ class Controller:
                     )
             team["agents"] = [_read_json(folder / name) for name in names]
         except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as err:
-            raise InputError(f"{folder}: not a controller folder ({err})") from None
+            raise InputError(
+                f"{folder / 'team.json'}: not a controller's team file ({err})"
+            ) from None
         try:
             return cls.from_dict(team, grid_map=grid_map, names=names)
         except InputError as err:
-            raise InputError(f"{folder}: {err}") from None
+            # name the file the error is in: a robot file's own, else team.json
+            message = str(err)
+            name, sep, rest = message.partition(": ")
+            if not (sep and name in names):
+                name, rest = "team.json", message
+            raise InputError(f"{folder / name}: {rest}") from None
+
+
+_UNICYCLE_KEYS = ("lookahead", "max_speed", "max_turn_rate")
+_SAFETY_KEYS = (
+    "safety_distance",
+    "max_speed",
+    "sensing_radius",
+    "gamma",
+    "wall_distance",
+    "solver",
+    "walls_per_robot",
+    "max_acceleration",
+    "arena",
+    "walls",
+)
+
+
+def _exact_keys(table, name: str, keys: tuple) -> dict:
+    """A stored object with exactly ``keys`` (what to_dict writes), as a new dict."""
+    if not isinstance(table, dict):
+        raise InputError(f"{name} must be an object {{...}} or null, got {_given(table)}")
+    missing = [k for k in keys if k not in table]
+    unknown = sorted(set(table) - set(keys), key=str)
+    if missing or unknown:
+        parts = [f"missing {', '.join(missing)}"] if missing else []
+        parts += [f"unknown {', '.join(map(str, unknown))}"] if unknown else []
+        raise InputError(
+            f"{name}: {'; '.join(parts)} (a saved controller stores {', '.join(keys)})"
+        )
+    return dict(table)
 
 
 def _check_agents(team: dict, entries: list, agents: list, names=None) -> None:
@@ -1509,9 +1605,13 @@ def _check_agents(team: dict, entries: list, agents: list, names=None) -> None:
     for k, (raw, a) in enumerate(zip(entries, agents, strict=True)):
         where = f"robots[{k}]" if names is None else names[k]
         for key in ("dt", "max_speed", "leader_gain"):
-            mine, theirs = raw.get(key), team.get(key)
+            mine, theirs = raw.get(key), team[key]
+            if mine is not None:
+                mine = as_float(mine, f"{where}: {key}")
+            if theirs is not None:
+                theirs = as_float(theirs, f"the team's {key}")
             if (mine is None) != (theirs is None) or (
-                mine is not None and not math.isclose(float(mine), float(theirs), rel_tol=1e-12)
+                mine is not None and not math.isclose(mine, theirs, rel_tol=1e-12)
             ):
                 raise InputError(
                     f"{where}: {key} = {mine!r} disagrees with team.json's {key} = {theirs!r}; "

@@ -56,7 +56,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ._validation import as_angles, as_choice, as_complex_vector, as_float, as_int
+from ._validation import (
+    LARGEST_LENGTH,
+    as_angles,
+    as_choice,
+    as_complex_vector,
+    as_float,
+    as_int,
+)
 from .exceptions import InputError
 
 __all__ = ["SafetyFilter", "SafetyStep"]
@@ -173,10 +180,16 @@ class SafetyFilter:
     _border: object = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
-        self.safety_distance = as_float(self.safety_distance, "safety_distance", positive=True)
-        self.max_speed = as_float(self.max_speed, "max_speed", positive=True)
+        self.safety_distance = as_float(
+            self.safety_distance, "safety_distance", positive=True, maximum=LARGEST_LENGTH
+        )
+        self.max_speed = as_float(
+            self.max_speed, "max_speed", positive=True, maximum=LARGEST_LENGTH
+        )
         if self.sensing_radius is not None:
-            self.sensing_radius = as_float(self.sensing_radius, "sensing_radius", positive=True)
+            self.sensing_radius = as_float(
+                self.sensing_radius, "sensing_radius", positive=True, maximum=LARGEST_LENGTH
+            )
         if self.gamma is not None:
             self.gamma = as_float(self.gamma, "gamma", positive=True)
             if self.gamma > 1:
@@ -190,7 +203,9 @@ class SafetyFilter:
         if self.wall_distance is None:
             self.wall_distance = self.safety_distance / 2
         else:
-            self.wall_distance = as_float(self.wall_distance, "wall_distance", positive=True)
+            self.wall_distance = as_float(
+                self.wall_distance, "wall_distance", positive=True, maximum=LARGEST_LENGTH
+            )
         if self.grid_map is not None:
             from scipy.spatial import cKDTree
 
@@ -227,13 +242,22 @@ class SafetyFilter:
 
     def _checked(self, positions, dt) -> tuple[np.ndarray, float]:
         """Finite positions as a complex vector and a positive dt whose step is finite."""
-        z = as_complex_vector(positions, "positions", noun="positions")
+        z = as_complex_vector(positions, "positions", noun="positions", largest=LARGEST_LENGTH)
         dt = as_float(dt, "dt", positive=True)
         reach = 4 * self.max_speed * dt
         if not math.isfinite(reach) or not math.isfinite(float(np.abs(z).max(initial=0.0)) + reach):
             raise InputError(
                 f"dt = {dt:g} s is too large: a robot at {self.max_speed:g} m/s would move "
                 f"{self.max_speed * dt:g} m in one step"
+            )
+        radius = self.radius(dt)
+        if not math.isfinite(radius) or radius > LARGEST_LENGTH:
+            accel = self.max_acceleration
+            why = "" if accel is None else f" and max_acceleration {accel:g} m/s² (braking v²/a)"
+            raise InputError(
+                f"the sensing radius at dt = {dt:g} s would be {radius:g} m, beyond "
+                f"{LARGEST_LENGTH:g} m: set by max_speed {self.max_speed:g} m/s{why}; give "
+                "the limits of a real robot"
             )
         return z, dt
 
@@ -244,7 +268,14 @@ class SafetyFilter:
             return self.gamma
         if self.max_acceleration is None:
             return 0.3
-        return min(0.3, self.max_acceleration * dt / self.max_speed)
+        gamma = min(0.3, self.max_acceleration * dt / self.max_speed)
+        if not gamma > 0:
+            raise InputError(
+                f"max_acceleration·dt / max_speed = {self.max_acceleration:g}·{dt:g} / "
+                f"{self.max_speed:g} underflows to 0: γ = 0 would never let a broken barrier "
+                "recover; give a larger max_acceleration or dt, or gamma= itself"
+            )
+        return gamma
 
     def radius(self, dt: float) -> float:
         """The sensing radius used at sample period dt."""
@@ -415,6 +446,9 @@ class SafetyFilter:
         if previous is not None:
             prev = as_complex_vector(previous, "previous", length=n, noun="commands")
         if prev is not None and self.max_acceleration is not None:
+            # a previous command beyond the speed limit was never one this filter sent:
+            # braking from it could not keep |u| <= v_max, so it counts at the limit
+            prev = limit_speed(prev, self.max_speed)
             step = self.max_acceleration * dt
             u0 = prev + limit_speed(u0 - prev, step)
         u0 = limit_speed(u0, self.max_speed)

@@ -23,10 +23,9 @@ of at least 5 ms, or refused) and by :func:`bounded`, which fails a call that ru
 more than :data:`HANG_SECONDS`. ``--hypothesis-show-statistics`` shows how the examples
 end (refused where, filter statuses, layouts stepped, files loaded, recheck verdicts).
 
-Known defects found by this campaign are excluded from the strategies, each exclusion
-marked with its number (``D1`` ...), and pinned by a minimal reproducer in
-:func:`test_known_defect_reproduces` (a strict xfail: once a defect is fixed its case
-fails, and the exclusion marked with the same number should be removed).
+Every defect this campaign found is fixed; each keeps its minimal reproducer, under its
+number (``D2`` ...), in :func:`test_fixed_defect_stays_fixed`, and the strategies draw
+its class again.
 """
 
 from __future__ import annotations
@@ -46,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from hypothesis.control import currently_in_test_context
 
@@ -65,7 +64,8 @@ REFUSE_BYTES = 16 * 2**20
 #: The safety filter's and the controller's speed limits hold to this relative slack.
 SPEED_SLACK = 1 + 1e-6
 STATUSES = {"inactive", "solved", "stopped"}
-#: Huge but finite coordinates: squared differences of up to 1e150 stay finite (D3, D6).
+#: Huge but finite coordinates: squared differences of up to 1e150 stay finite; beyond
+#: that (to 1e308) lengths are refused as InputError (D3, D6).
 HUGE = 1e150
 
 FUZZ = settings(
@@ -169,11 +169,6 @@ def choice(good, bad):
     return st.sampled_from(good), st.sampled_from(bad)
 
 
-def without(values, *drop):
-    """``values`` less ``drop`` (compared by type and value)."""
-    return [v for v in values if not any(type(v) is type(d) and v == d for d in drop)]
-
-
 @st.composite
 def options(draw, spec: dict, required=()):
     """Keyword arguments from ``spec`` = {name: (plausible, hostile)}: the ``required``
@@ -204,8 +199,7 @@ def spoiled(draw, good: list, hostile):
 # ============================================================ 1. the safety filter
 
 FILTER_OPTIONS = {
-    # D2: a safety distance above ~1.3e154 overflows d_s**2 (OverflowError): at most HUGE
-    "safety_distance": number([0.1, 0.3, 0.5, 1.0], hostile=without(HOSTILE, 1e308)),
+    "safety_distance": number([0.1, 0.3, 0.5, 1.0]),
     "max_speed": number([0.2, 1.0, 3.0]),
     "gamma": number([0.05, 0.3, 1.0], hostile=[*HOSTILE, 1.5]),
     "sensing_radius": number([0.5, 1.0, 5.0]),
@@ -232,8 +226,9 @@ FILTER_OPTIONS = {
 }
 #: Robots in a 3 m box: some pairs inside the safety distance, some near it, some apart.
 coordinates = st.floats(-1.5, 1.5)
-# D3: |p_i − p_j| above ~1.3e154 overflows the k-d tree (bare ValueError): at most HUGE
-bad_coordinates = st.sampled_from([1e-300, HUGE, -HUGE, NAN, INF, -INF, complex(NAN, 0)])
+bad_coordinates = st.sampled_from(
+    [1e-300, HUGE, -HUGE, 1e154, -1e308, NAN, INF, -INF, complex(NAN, 0)]
+)
 bad_velocities = st.sampled_from([1e-300, HUGE, 1e308, -1e308, NAN, INF, complex(0, -INF)])
 
 
@@ -343,23 +338,11 @@ def test_safety_filter_returns_a_safe_command_or_refuses(data):
         if kind == "within":
             share = data.draw(st.floats(0, 1))
             call["previous"] = share * fil.max_speed * np.exp(1j * np.arange(n))
-        elif kind == "faster" and fil.max_acceleration is None:
-            # D5: with max_acceleration, previous commands faster than max_speed make a
-            # stopped step brake from them, above max_speed: only without it here
+        elif kind == "faster":
             call["previous"] = 3 * fil.max_speed * np.ones(n)
         elif kind == "hostile":
             prev = data.draw(spoiled(data.draw(points(n)), bad_velocities), label="previous")
             call["previous"] = data.draw(layout(prev, data.draw(st.booleans())))
-    if (
-        fil.max_acceleration is not None
-        and fil.gamma is None
-        and isinstance(dt, int | float)
-        and not isinstance(dt, bool)
-        and math.isfinite(dt)
-        and dt > 0
-    ):
-        # D4: a·dt / v_max underflowing to 0 makes γ = 0 and radius() divides by it
-        assume(fil.max_acceleration * float(dt) / fil.max_speed > 0)
     try:
         with bounded():
             u, info = fil.filter(positions, nominal, **call)
@@ -393,9 +376,8 @@ ROBOT_OPTIONS = {
     "delay": number([0.0, 0.01, 0.02, 0.05], hostile=[*HOSTILE, 1000.0]),
     "kinematics": choice(["point", "unicycle", None], ["Point", "", 1, ["point"]]),
     "lookahead": number([0.05, 0.1, 0.3], hostile=[*HOSTILE, 1e4]),
-    # D2: a radius or clearance above ~1e154 overflows the filter's d_s**2
-    "radius": number([0.02, 0.05, 0.1], hostile=without(HOSTILE, 1e308)),
-    "clearance": number([0.0, 0.01, 0.05], hostile=without(HOSTILE, 1e308)),
+    "radius": number([0.02, 0.05, 0.1]),
+    "clearance": number([0.0, 0.01, 0.05]),
     "max_acceleration": number([0.5, 2.0, 10.0]),
     "max_turn_rate": number([5.0, 20.0]),
     "max_angular_acceleration": number([5.0, 50.0]),
@@ -445,8 +427,7 @@ CONTROLLER_OPTIONS = {
         [1e308, NAN, "x", [1, 2, 3], {}, (INF, 0), ([0, 1], [0.1])],
     ),
     "unicycle": unicycles,
-    # D2: a safety distance above ~1e154 overflows d_s**2
-    "safety": choice([0.1, 0.2, False, None], [*without(HOSTILE, 1e308), True, "0.2", [0.2]]),
+    "safety": choice([0.1, 0.2, False, None], [*HOSTILE, True, "0.2", [0.2]]),
 }
 
 
@@ -490,9 +471,10 @@ def team_positions(draw, base: np.ndarray, unicycle: bool):
     if kind == "bad value":
         k = draw(st.integers(0, n - 1))
         if draw(st.booleans()):
-            # D6: positions near 1e307 overflow the law into NaN commands: at most HUGE
             p = p.copy()
-            p[k] = draw(st.sampled_from([NAN, INF, complex(HUGE, 0), complex(-HUGE, HUGE)]))
+            p[k] = draw(
+                st.sampled_from([NAN, INF, complex(HUGE, 0), complex(-HUGE, HUGE), 1e308, -1e200j])
+            )
         else:
             theta = theta.copy()
             theta[k] = draw(st.sampled_from([NAN, INF, 1e308, -1e-300]))
@@ -642,8 +624,6 @@ def test_controller_run_is_short_or_refused_at_once(system, spread, data):
     except LapformError as err:
         refused(err, "Controller()")
         return
-    # D9: at dt ~ 5e-324 duration / dt overflows (math.ceil(inf): OverflowError)
-    assume(ctl.dt >= 1e-300)
     headings = np.zeros(system.n) if ctl.unicycle is not None else None
     run_kw = {
         "duration": data.draw(
@@ -804,74 +784,6 @@ def at(doc, path):
     return doc
 
 
-def pair_trap(value) -> bool:
-    """D10: team.json's formation and leader_velocity are read with ``complex(x, y) for
-    x, y in ...``: a string, an object or an entry that does not unpack into two values
-    raises a bare ValueError, an integer beyond the floats an OverflowError."""
-    if isinstance(value, str | dict):
-        return len(value) > 0
-    if isinstance(value, list):
-        return any(
-            (isinstance(v, str | list | dict) and len(v) != 2) or _has(v, _beyond_float)
-            for v in value
-        )
-    return False
-
-
-def excluded(kind: str, name: str, path: tuple, op: str, value) -> bool:
-    """Whether a mutation falls in a known defect's class (kept out of the campaign)."""
-    top = path[0]
-    if name == "team.json":
-        if top in ("dt", "max_speed", "leader_gain", "max_sample_period") and len(path) == 1:
-            # D11: float() of a string (ValueError) or of an int beyond floats (Overflow)
-            return op == "replace" and (isinstance(value, str) or _beyond_float(value))
-        if top == "governor":
-            return op == "replace" and not isinstance(value, bool)  # D13: bool(value)
-        if top == "safety" and op == "replace" and value is None and kind == "robot":
-            return True  # D18: null loads the robot's filter (safety=False is not stored)
-        if op == "delete" and (
-            top in ("safety", "unicycle", "saturation", "formation")
-            or (len(path) > 1 and top in ("safety", "unicycle"))
-        ):
-            return True  # D14: a missing key loads the default, not the saved controller
-        if top == "unicycle" and len(path) == 1 and isinstance(value, dict):
-            return True  # D14 too: {"lookahead": 0.1} loads without the saved limits
-    elif top in ("neighbours", "velocity_neighbours", "velocity_weights") and op == "replace":
-        # D12, D12b: these lists are read with np.array(..., dtype=int64 / float): an int beyond
-        # the dtype or a float inf as an index raises OverflowError, and inside a list a
-        # fraction is truncated to an index (1.9 -> 1), true read as 1 and "0.5" as 0.5,
-        # without a word
-        index = top != "velocity_weights"
-        beyond = _beyond_int64 if index else _beyond_float
-
-        def trap(v, inside: bool) -> bool:
-            if isinstance(v, list):
-                return any(trap(w, True) for w in v)
-            return (
-                beyond(v)
-                or (index and isinstance(v, float))
-                or (inside and isinstance(v, bool | str))
-            )
-
-        return trap(value, len(path) > 1)
-    return False
-
-
-def _beyond_float(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and abs(v) > 1.7e308
-
-
-def _beyond_int64(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and not -(2**63) <= v < 2**63
-
-
-def _has(value, test) -> bool:
-    """Whether ``value`` or (in lists) one of its entries passes ``test``."""
-    if isinstance(value, list):
-        return any(_has(v, test) for v in value)
-    return test(value)
-
-
 @st.composite
 def folder_mutations(draw, saved):
     """(kind, {file: new bytes}, description): one file of a saved folder with one value
@@ -897,14 +809,11 @@ def folder_mutations(draw, saved):
         return kind, {name: json.dumps(doc).encode()}, f"{name}: add {(*where, key)} = {value!r}"
     path = draw(grouped_path(doc, lambda p: p[:1]))
     value = draw(JSON_VALUES) if how == "replace" else None
-    assume(not excluded(kind, name, path, how, value))
     parent = at(doc, path[:-1])
     if how == "delete":
         del parent[path[-1]]
     else:
         parent[path[-1]] = copy.deepcopy(value)
-    if name == "team.json":
-        assume(not pair_trap(doc.get("formation")) and not pair_trap(doc.get("leader_velocity")))
     return kind, {name: json.dumps(doc).encode()}, f"{name}: {how} {path} = {value!r}"
 
 
@@ -927,7 +836,8 @@ def same_value(key, got, want) -> bool:
     if isinstance(want, bool) or isinstance(got, bool):
         return type(got) is type(want) and got == want
     if isinstance(want, int | float) and isinstance(got, int | float):
-        return got == want
+        # numbers load as floats: an integer the file holds comes back as its float
+        return got == want or (isinstance(want, int) and abs(want) < 1e308 and got == float(want))
     if isinstance(want, list) and isinstance(got, list):
         return len(got) == len(want) and all(
             same_value(None, g, w) for g, w in zip(got, want, strict=True)
@@ -991,9 +901,12 @@ def test_controller_load_is_faithful_or_names_the_file(saved, scratch, data):
         except LapformError as err:
             refused(err, "load()")
             message = str(err)
-            # D17: an error inside a robot file (or team.json) names the folder, not
-            # always the file: only the folder is asserted for those
-            assert message.startswith(str(folder)), message
+            # it names the file it is in: the mutated one, or team.json for what only
+            # the whole team shows (weights against the formation, a stored limit)
+            # (or a robot file that disagrees with an edited team.json, saying so)
+            named = [f for f in docs if message.startswith(f"{folder / f}: ")]
+            assert named, message
+            assert set(files) & {*named, "team.json"} or "team.json" in message, message
             (name,) = files
             try:
                 json.loads(files[name].decode("utf-8"))
@@ -1134,10 +1047,6 @@ def cert_mutations(draw, whole: dict):
         del parent[key]
     elif op == "replace":
         value = draw(JSON_VALUES)
-        # D15: a stored pole with a coordinate above ~1e154 makes the k-d tree return
-        # "no neighbour" (index n) and recheck raises a bare IndexError
-        if path[0] == "poles":
-            assume(not _has(value, lambda v: isinstance(v, int | float) and abs(v) > HUGE))
         parent[key] = value
     else:
         parent[key] = draw(nudges(old))
@@ -1161,8 +1070,6 @@ def changes_a_claim(path: tuple, op: str, old, doc: dict, base: dict) -> bool:
         return False
     if op == "delete" and old is None:
         return False  # null and absent mean the same (delay.tau)
-    if path[:2] == ("exact", "numeric_gains") and len(path) > 2 and path[2] in (0, 1):
-        return False  # D16: the leaders' numeric_gains are never compared: not counted
     if path[0] == "transient_bound":
         bound = doc.get("transient_bound")
         if bound is None and "transient_bound" in doc:
@@ -1256,7 +1163,7 @@ def test_recheck_takes_the_text_not_the_path(certificate):
     assert lapform.recheck(path.read_bytes()).ok
 
 
-# ===================================================== the defects, pinned
+# ============================================ the defects found, kept fixed
 
 
 def _saved_copy(saved, scratch, kind: str, name: str, edit) -> Path:
@@ -1278,18 +1185,25 @@ def _d5(**_):
 
 
 def _d6(system, **_):
-    u = Controller(system, dt=0.01, max_speed=1.0).step(np.full(6, 1e308))
-    assert np.all(np.isfinite(u)), u
+    with pytest.raises(InputError, match=r"beyond ±1e\+150"):
+        Controller(system, dt=0.01, max_speed=1.0).step(np.full(6, 1e308))
 
 
 def _d13(saved, scratch, **_):
     folder = _saved_copy(saved, scratch, "robot", "team.json", lambda d: d.update(governor="false"))
-    assert Controller.load(folder).governor is False
+    with pytest.raises(InputError, match=r"team\.json: governor must be True or False"):
+        Controller.load(folder)
 
 
 def _d14(saved, scratch, **_):
     folder = _saved_copy(saved, scratch, "unicycle", "team.json", lambda d: d.pop("safety"))
-    assert Controller.load(folder).safety is not None
+    with pytest.raises(InputError, match=r"team\.json: .*'safety'"):
+        Controller.load(folder)
+    cut = _saved_copy(
+        saved, scratch, "unicycle", "team.json", lambda d: d.update(unicycle={"lookahead": 0.1})
+    )
+    with pytest.raises(InputError, match=r"unicycle: missing max_speed, max_turn_rate"):
+        Controller.load(cut)
 
 
 def _d15(certificate, **_):
@@ -1334,141 +1248,94 @@ def _load_edit(kind, name, edit):
 
 
 _P = [0, 0.8]
-#: (id, what goes wrong, reproducer, the exception it raises today).
-DEFECTS = [
+#: (id, what went wrong, reproducer asserting the contract).
+FIXED = [
     (
         "D2",
-        "SafetyFilter.filter: safety_distance 1e155 overflows d_s**2 (OverflowError)",
+        "SafetyFilter: safety_distance 1e155 overflowed d_s**2 (OverflowError)",
         _raises_input_error(lambda **_: SafetyFilter(1e155, 1.0).filter([0, 1], [0, 0], dt=0.1)),
-        OverflowError,
     ),
     (
         "D3",
-        "SafetyFilter.filter: positions ±1e154 overflow the k-d tree (bare ValueError)",
+        "SafetyFilter.filter: positions ±1e154 overflowed the k-d tree (bare ValueError)",
         _raises_input_error(
             lambda **_: SafetyFilter(0.5, 1.0).filter([1e154, -1e154], [0, 0], dt=0.1)
         ),
-        ValueError,
     ),
     (
         "D4",
-        "SafetyFilter.filter: a·dt/v_max underflows to γ = 0 (ZeroDivisionError)",
+        "SafetyFilter.filter: a·dt/v_max underflowed to γ = 0 (ZeroDivisionError)",
         _raises_input_error(
             lambda **_: SafetyFilter(0.5, 1.0, max_acceleration=1e-300).filter(
                 _P, [1, -1], dt=1e-30
             )
         ),
-        ZeroDivisionError,
     ),
     (
         "D5",
-        "SafetyFilter.filter: a stopped, acceleration-limited step brakes from previous "
-        "commands above max_speed and returns |u| = 1.9 > max_speed = 1",
+        "SafetyFilter.filter: a stopped, acceleration-limited step braked from previous "
+        "commands above max_speed and returned |u| = 1.9 > max_speed = 1",
         _d5,
-        AssertionError,
     ),
-    (
-        "D6",
-        "Controller.step: positions 1e308 give NaN commands under max_speed",
-        _d6,
-        AssertionError,
-    ),
+    ("D6", "Controller.step: positions 1e308 gave NaN commands", _d6),
     (
         "D9",
-        "Controller.run: dt = 5e-324 overflows ceil(duration / dt) (OverflowError)",
+        "Controller.run: dt = 5e-324 overflowed ceil(duration / dt) (OverflowError)",
         _raises_input_error(
             lambda system, spread, **_: Controller(system, dt=5e-324).run(spread, duration=1.0)
         ),
-        OverflowError,
     ),
     (
         "D10",
-        "Controller.load: a team.json formation entry [1, 2, 3] raises a bare ValueError",
+        "Controller.load: a team.json formation entry [1, 2, 3] raised a bare ValueError",
         _load_edit("robot", "team.json", lambda d: d.update(formation=[[1, 2, 3]] * 6)),
-        ValueError,
     ),
     (
         "D11",
-        'Controller.load: team.json dt = "x" raises a bare ValueError',
+        'Controller.load: team.json dt = "x" raised a bare ValueError',
         _load_edit("robot", "team.json", lambda d: d.update(dt="x")),
-        ValueError,
     ),
     (
         "D11b",
-        "Controller.load: team.json max_sample_period = 10**400 raises OverflowError",
+        "Controller.load: team.json max_sample_period = 10**400 raised OverflowError",
         _load_edit("robot", "team.json", lambda d: d.update(max_sample_period=10**400)),
-        OverflowError,
     ),
     (
         "D12",
-        "Controller.load: a robot file's neighbour 10**30 raises OverflowError",
+        "Controller.load: a robot file's neighbour 10**30 raised OverflowError",
         _load_edit("robot", "robot_2.json", lambda d: d.update(neighbours=[10**30, 3])),
-        OverflowError,
     ),
     (
         "D12b",
-        "Controller.load: a robot file's neighbours [1.9, 3] load as [1, 3] without a word",
+        "Controller.load: a robot file's neighbours [1.9, 3] loaded as [1, 3] without a word",
         _load_edit("robot", "robot_2.json", lambda d: d.update(neighbours=[1.9, 3])),
-        pytest.fail.Exception,
     ),
-    (
-        "D13",
-        'Controller.load: team.json governor = "false" loads with the governor on',
-        _d13,
-        AssertionError,
-    ),
+    ("D13", 'Controller.load: team.json governor = "false" loaded with the governor on', _d13),
     (
         "D14",
-        "Controller.load: team.json without its safety key loads with no safety filter",
+        "Controller.load: team.json without its safety key loaded with no safety filter, "
+        "and a unicycle without its limits loaded with none",
         _d14,
-        AssertionError,
     ),
-    (
-        "D15",
-        "recheck: a stored pole coordinate 1e155 raises a bare IndexError",
-        _d15,
-        IndexError,
-    ),
+    ("D15", "recheck: a stored pole coordinate 1e155 raised a bare IndexError", _d15),
     (
         "D16",
-        "recheck: a forged certificate with a leader's numeric_gains changed rechecks ok",
+        "recheck: a forged certificate with a leader's numeric_gains changed rechecked ok",
         _d16,
-        AssertionError,
     ),
-    (
-        "D17",
-        "Controller.load: an error inside a robot file names the folder, not the file",
-        _d17,
-        AssertionError,
-    ),
+    ("D17", "Controller.load: an error inside a robot file named the folder, not the file", _d17),
     (
         "D18",
-        "Controller.save/load: a robot controller saved with safety=False loads with the "
-        "robot's safety filter (the file stores null, which load reads as the default)",
+        "Controller.save/load: a robot controller saved with safety=False loaded with the "
+        "robot's safety filter (the file stores null, which load read as the default)",
         _d18,
-        AssertionError,
     ),
 ]
 
 
-@pytest.mark.parametrize(
-    ("reproduce", "today"),
-    [
-        pytest.param(
-            reproduce,
-            today,
-            id=key,
-            marks=pytest.mark.xfail(
-                strict=True,
-                raises=today,
-                reason=f"{key}: {what}; once fixed, widen the fuzz where {key} is marked",
-            ),
-        )
-        for key, what, reproduce, today in DEFECTS
-    ],
-)
-def test_known_defect_reproduces(reproduce, today, system, spread, saved, scratch, certificate):
-    """Each minimal reproducer asserts the contract, which the library breaks today."""
+@pytest.mark.parametrize("reproduce", [pytest.param(r, id=k) for k, _, r in FIXED])
+def test_fixed_defect_stays_fixed(reproduce, system, spread, saved, scratch, certificate):
+    """Each minimal reproducer of a defect this campaign found asserts the contract."""
     with bounded():
         reproduce(
             system=system, spread=spread, saved=saved, scratch=scratch, certificate=certificate
