@@ -414,6 +414,7 @@ class Agent:
                 raise InputError(
                     f"robot file format {data.get('format')!r}; expected {CONTROLLER_FORMAT!r}"
                 )
+            _no_unknown_keys(data, _AGENT_KEYS, "a robot entry")
             w = _pairs(data, "weights")
             nb = _indices(data["neighbours"], "neighbours")
             vn = _indices(data["velocity_neighbours"], "velocity_neighbours")
@@ -1418,6 +1419,7 @@ class Controller:
             got = data.get("format") if isinstance(data, dict) else type(data).__name__
             raise InputError(f"controller format {got!r}; expected {CONTROLLER_FORMAT!r}")
         try:
+            _no_unknown_keys(data, _TEAM_KEYS, "the team")
             n = as_int(data["n"], "n", minimum=3)
             entries = data["agents"]
             if not isinstance(entries, list) or not all(isinstance(a, dict) for a in entries):
@@ -1566,6 +1568,49 @@ class Controller:
             if not (sep and name in names):
                 name, rest = "team.json", message
             raise InputError(f"{folder / name}: {rest}") from None
+
+
+_AGENT_KEYS = (
+    "format",
+    "robot",
+    "role",
+    "neighbours",
+    "weights",
+    "gain",
+    "velocity_neighbours",
+    "velocity_weights",
+    "dt",
+    "max_speed",
+    "leader_gain",
+    "robot_description",
+)
+_TEAM_KEYS = (
+    "format",
+    "n",
+    "leaders",
+    "dt",
+    "max_speed",
+    "leader_gain",
+    "governor",
+    "saturation",
+    "leader_velocity",
+    "max_sample_period",
+    "formation",
+    "unicycle",
+    "safety",
+    "robot",
+    "agents",
+)
+
+
+def _no_unknown_keys(table: dict, keys: tuple, what: str) -> None:
+    """Refuse keys the format does not have (a typo or a file of another kind)."""
+    unknown = sorted((k for k in table if k not in keys), key=str)
+    if unknown:
+        raise InputError(
+            f"{what} has unknown {'keys' if len(unknown) > 1 else 'key'} "
+            f"{', '.join(map(repr, unknown))}; the format has {', '.join(keys)}"
+        )
 
 
 _UNICYCLE_KEYS = ("lookahead", "max_speed", "max_turn_rate")

@@ -590,6 +590,7 @@ def optimise(
         pool = ThreadPoolExecutor(max_workers=workers)
     make = Objective if objective is None else objective
     f = make(a, bound, region, max_evals=evals, deadline=deadline)
+    f.ends_d = []  # each start's best point, for a caller that ranks them otherwise
     ends = []
     try:
         if len(starts) > 1 and len(starts) * screen * 2 <= evals:
@@ -612,6 +613,7 @@ def optimise(
                 if g.best_value > f.best_value:
                     f.best_value, f.best_d = g.best_value, g.best_d
                 ends.append((g.best_value, i, x))
+                f.ends_d.append(g.best_d)
             if f.timed_out:
                 return f.best_d, f.best_value, f
         else:
@@ -619,6 +621,7 @@ def optimise(
                 f.reset_run()
                 x = _stages(f, a, f.x_of(d0), SCREEN_TEMPERATURES, screen, pool, workers - 1)
                 ends.append((f.run_value, i, x))
+                f.ends_d.append(f.run_d)
         # stable sort on the value, ties by start order: deterministic
         ends.sort(key=lambda e: (-e[0], e[1]))
         for _, _, x in ends[:survivors]:

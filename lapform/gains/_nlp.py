@@ -265,6 +265,8 @@ def _search_bfgs(
         d_n, _, obj = _bfgs.optimise(a, bound, region, pts, **run)
         spent += obj.evals
         timed_out |= obj.timed_out
+        if options.robust and not timed_out:
+            d_n = _most_robust(problem, options, [d_n, *obj.ends_d])
     if restored is not None and (
         d_n is None or in_region(a, restored, region)[1] > in_region(a, d_n, region)[1]
     ):
@@ -287,6 +289,24 @@ def _search_bfgs(
         notes=tuple(notes),
         timed_out=timed_out,
     ), near
+
+
+def _most_robust(problem: BlockProblem, options: DesignOptions, points: list):
+    """Of the search's points (its best and each start's best, inside the region), the
+    one with the best robust score (:func:`~lapform.gains._robust.robust_score`, what
+    the design's candidates are ranked by): the search's own objective holds only the
+    newest saturation scalings, so its best can be one an older scaling destabilises.
+    Ties go to the earlier point (the search's best first): deterministic."""
+    from ._robust import robust_score
+
+    best, top = None, -math.inf
+    for d in points:
+        if d is None or not in_region(problem.a, d, problem.region)[1] > 0:
+            continue
+        score = robust_score(d[:, None] * problem.a, options.relative_error, options.min_scaling)
+        if score > top:
+            best, top = d, score
+    return points[0] if best is None else best
 
 
 def _search_without_sector(
