@@ -29,6 +29,18 @@ _INTEGERS = (int, np.integer)
 _REALS = (int, float, np.integer, np.floating)
 
 
+#: Largest team held as dense n x n arrays by default; above it matrices are sparse.
+DENSE_SYSTEM_MAX = 5000
+
+
+def sparse_for(sparse, n: int, name: str = "sparse") -> bool:
+    """Whether to hold n x n matrices sparse: ``sparse`` when given (True/False), else
+    by size (above :data:`DENSE_SYSTEM_MAX`)."""
+    if sparse is None:
+        return n > DENSE_SYSTEM_MAX
+    return as_bool(sparse, name)
+
+
 #: The largest coordinate or length (m) accepted where distances are squared (barriers,
 #: spacing) or summed over a team: its square, times a team's worth of terms, stays finite.
 LARGEST_LENGTH = 1e150

@@ -19,6 +19,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from ._validation import (
+    DENSE_SYSTEM_MAX,
     _given,
     as_complex_vector,
     as_leaders,
@@ -46,8 +47,6 @@ def _dense(mat) -> np.ndarray:
     return mat.toarray() if sp.issparse(mat) else np.asarray(mat)
 
 
-#: Largest team held as dense arrays; above it ``FormationSystem`` asks for ``sparse=True``.
-DENSE_SYSTEM_MAX = 5000
 #: Largest strongly connected block of a sparse loop whose eigenvalues are computed
 #: densely; larger blocks get a bounded ARPACK search.
 EIG_DENSE_BLOCK = 2000
@@ -107,10 +106,11 @@ class FormationSystem:
         weights).
     leaders : pair of int, optional
         Default: the Laplacian's leaders, or (0, 1).
-    sparse : bool
+    sparse : bool, optional
         Hold L and H as ``scipy.sparse`` CSR arrays (and return sparse blocks) instead of
-        dense arrays. Needed above :data:`DENSE_SYSTEM_MAX` agents; simulation and
-        margins then work block by block without ever forming an n × n dense array.
+        dense arrays; simulation and margins then work block by block without ever
+        forming an n × n dense array. Default: by size, sparse above
+        :data:`DENSE_SYSTEM_MAX` agents (``sparse=False`` there is refused).
 
     Attributes
     ----------
@@ -136,13 +136,12 @@ class FormationSystem:
     laplacian: object = field(default=None, repr=False)
     gain_design: object = field(default=None, repr=False)
 
-    def __init__(self, laplacian, gains, velocity_laplacian, leaders=None, *, sparse=False):
-        from ._validation import _format_bytes, as_bool
+    def __init__(self, laplacian, gains, velocity_laplacian, leaders=None, *, sparse=None):
+        from ._validation import _format_bytes, sparse_for
         from .gains import GainDesign
         from .weights import ComplexLaplacian
         from .weights import velocity_laplacian as build_h
 
-        sparse = as_bool(sparse, "sparse")
         lap_obj = laplacian if isinstance(laplacian, ComplexLaplacian) else None
         if lap_obj is not None:
             n = lap_obj.n
@@ -161,6 +160,7 @@ class FormationSystem:
                 raise InputError(f"the Laplacian must be square (n, n), n >= 3; got {shape}")
             n = shape[0]
             lead = as_leaders((0, 1) if leaders is None else leaders, n)
+        sparse = sparse_for(sparse, n)
         if not sparse and n > DENSE_SYSTEM_MAX:
             raise InputError(
                 f"a dense system of {n} agents holds L and H in "

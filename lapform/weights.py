@@ -30,6 +30,7 @@ from ._validation import (
     as_leaders,
     check_row_sums,
     followers_of,
+    sparse_for,
 )
 from .exceptions import (
     DegenerateDesignError,
@@ -219,14 +220,16 @@ class ComplexLaplacian:
         """L as a ``scipy.sparse`` CSR array (whatever the size)."""
         return self._csr.copy()
 
-    def blocks(self, *, sparse: bool = False):
+    def blocks(self, *, sparse: bool | None = None):
         """``(L_ff, L_fl)``: the follower rows split into follower and leader columns.
 
         Parameters
         ----------
-        sparse : bool
-            CSR arrays instead of dense ones.
+        sparse : bool, optional
+            CSR arrays instead of dense ones. Default: by size, sparse above
+            :data:`~lapform.system.DENSE_SYSTEM_MAX` agents.
         """
+        sparse = sparse_for(sparse, self.n)
         f = self.followers
         lead = list(self.leaders)
         rows = self._csr[f]
@@ -943,7 +946,7 @@ def laplacian_from_weights(weights, formation=None, *, n=None, leaders=(0, 1)) -
 
 
 def velocity_laplacian(
-    graph, *, n: int | None = None, leaders=(0, 1), weights=None, sparse: bool = False
+    graph, *, n: int | None = None, leaders=(0, 1), weights=None, sparse: bool | None = None
 ):
     """The real Laplacian H of the velocity graph (:ref:`concepts-velocity`).
 
@@ -955,8 +958,9 @@ def velocity_laplacian(
     leaders : pair of int
     weights : array_like or dict, optional
         Positive h_ij, aligned with the edges or as ``{(j, i): h_ij}``; default 1.
-    sparse : bool
-        Return a ``scipy.sparse`` CSR array instead of a dense one.
+    sparse : bool, optional
+        Return a ``scipy.sparse`` CSR array instead of a dense one. Default: by size,
+        sparse above :data:`~lapform.system.DENSE_SYSTEM_MAX` agents.
 
     Returns
     -------
@@ -970,8 +974,8 @@ def velocity_laplacian(
     InputError
         Non-positive or non-finite weights.
     """
-    sparse = as_bool(sparse, "sparse")
     g = as_edge_list(graph, n=n)
+    sparse = sparse_for(sparse, g.n)
     leaders = as_leaders(leaders, g.n)
     if weights is None:
         h = np.ones(g.m)

@@ -100,8 +100,14 @@ def test_dense_limit_and_bad_keyword():
     edges = lapform.random_two_rooted(n, extra=0, seed=rng)
     lap = lapform.design_weights(edges, rng.normal(size=n) + 1j * rng.normal(size=n))
     with pytest.raises(InputError, match="pass sparse=True"):
-        FormationSystem(lap, np.ones(n), edges)
-    sysm = FormationSystem(lap, np.ones(n), edges, sparse=True)
+        FormationSystem(lap, np.ones(n), edges, sparse=False)
+    sysm = FormationSystem(lap, np.ones(n), edges)  # sparse by size
+    assert sysm.sparse and sp.issparse(sysm.L) and sp.issparse(sysm.H)
+    assert FormationSystem(lap, np.ones(n), edges, sparse=True).sparse
+    assert sp.issparse(lapform.velocity_laplacian(edges, n=n))
+    assert sp.issparse(lap.blocks()[0])
+    small = lapform.random_two_rooted(8, extra=2, seed=0)
+    assert isinstance(lapform.velocity_laplacian(small, n=8), np.ndarray)  # dense by size
     # acyclic: the spectrum is the diagonal of L_ff, which least-norm weights make 1
     diag = lap.blocks(sparse=True)[0].diagonal()
     assert sysm.formation_margin() == pytest.approx(diag.real.min(), rel=1e-12)
