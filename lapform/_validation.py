@@ -56,14 +56,31 @@ def down_text(value: float, digits: int = 4) -> str:
     return f"{out:.{digits}g}"
 
 
-def read_text(path, what: str, *, missing: str = "") -> str:
-    """A UTF-8 file's text; InputError naming the file (and ``what`` it should be) when
-    it is missing, a folder, not UTF-8 or unreadable. ``missing`` adds a hint to the
-    no-such-file message."""
+#: Largest text file lapform reads (scenarios, robots, maps, controllers, certificates).
+MAX_TEXT_BYTES = 256 * 2**20
+
+
+def read_text(path, what: str, *, missing: str = "", max_bytes: int = MAX_TEXT_BYTES) -> str:
+    """A UTF-8 file's text (a leading byte-order mark dropped); InputError naming the
+    file (and ``what`` it should be) when it is missing, a folder, not a regular file (a
+    FIFO or a device would block or never end), larger than ``max_bytes``, not UTF-8 or
+    unreadable. ``missing`` adds a hint to the no-such-file message."""
+    import stat
     from pathlib import Path
 
     try:
-        return Path(path).read_text(encoding="utf-8")
+        mode = Path(path).stat().st_mode
+        if stat.S_ISDIR(mode):
+            raise IsADirectoryError
+        if not stat.S_ISREG(mode):
+            raise InputError(f"{path}: not a regular file, so not a {what}")
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+        if len(data) > max_bytes:
+            raise InputError(
+                f"{path}: larger than {_format_bytes(max_bytes)}, too large for a {what}"
+            )
+        return data.decode("utf-8").removeprefix("\ufeff")
     except FileNotFoundError:
         hint = f" ({missing})" if missing else ""
         raise InputError(f"{path}: no such {what}{hint}") from None

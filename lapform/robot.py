@@ -58,6 +58,37 @@ NOISE_SIGMAS = 3.0
 #: share of the point speed.
 NOISE_SHARE = 0.1
 
+#: What a robot description may hold, per field: (smallest, largest, unit). Beyond these
+#: a number is a slip of units (or of the keyboard), and derived limits (the design
+#: region, the filter's distances) would overflow or vanish.
+LIMITS = {
+    "sample_period": (1e-6, 60.0, "s"),
+    "delay": (0.0, 60.0, "s"),
+    "max_speed": (1e-6, 1e4, "m/s"),
+    "point_speed": (1e-6, 1e4, "m/s"),
+    "radius": (1e-6, 1e3, "m"),
+    "lookahead": (1e-6, 1e3, "m"),
+    "clearance": (0.0, 1e3, "m"),
+    "position_noise": (0.0, 1e3, "m"),
+    "max_acceleration": (1e-6, 1e6, "m/s²"),
+    "max_turn_rate": (1e-6, 1e4, "rad/s"),
+    "max_angular_acceleration": (1e-6, 1e6, "rad/s²"),
+}
+#: Largest |coordinate| (m) of an arena wall.
+ARENA_REACH = 1e9
+
+
+def _limit(value, name: str) -> float:
+    """A robot field as a float within :data:`LIMITS`, else InputError naming the range."""
+    low, high, unit = LIMITS[name]
+    out = as_float(value, name, positive=low > 0, minimum=None if low > 0 else 0.0)
+    if not low <= out <= high:
+        raise InputError(
+            f"{name} = {out:g} {unit} is outside what a robot description holds, "
+            f"{low:g} to {high:g} {unit}; give it in {unit}"
+        )
+    return out
+
 
 def _point_speed_bounds(
     max_speed: float | None,
@@ -177,9 +208,8 @@ class Robot:
 
     def __post_init__(self):
         put = object.__setattr__
-        put(self, "sample_period", as_float(self.sample_period, "sample_period", positive=True))
-        put(self, "max_speed", as_float(self.max_speed, "max_speed", positive=True))
-        put(self, "radius", as_float(self.radius, "radius", positive=True))
+        for name in ("sample_period", "max_speed", "radius"):
+            put(self, name, _limit(getattr(self, name), name))
         for name in (
             "lookahead",
             "max_acceleration",
@@ -189,12 +219,12 @@ class Robot:
         ):
             value = getattr(self, name)
             if value is not None:
-                put(self, name, as_float(value, name, positive=True))
-        put(self, "position_noise", as_float(self.position_noise, "position_noise", minimum=0.0))
+                put(self, name, _limit(value, name))
+        put(self, "position_noise", _limit(self.position_noise, "position_noise"))
         delay = self.sample_period if self.delay is None else self.delay
-        put(self, "delay", as_float(delay, "delay", minimum=0.0))
+        put(self, "delay", _limit(delay, "delay"))
         clearance = self.radius / 2 if self.clearance is None else self.clearance
-        put(self, "clearance", as_float(clearance, "clearance", minimum=0.0))
+        put(self, "clearance", _limit(clearance, "clearance"))
         kin = self.kinematics
         if kin is None:
             turning = self.lookahead is not None or self.max_turn_rate is not None
@@ -217,8 +247,12 @@ class Robot:
     # ------------------------------------------------------------------ checks
 
     def _arena(self, arena) -> tuple[float, float, float, float]:
+        if isinstance(arena, (str, bytes, dict)):
+            raise InputError(f"arena must be [x_min, y_min, x_max, y_max] in metres, got {arena!r}")
         try:
-            box = tuple(as_float(v, "arena") for v in arena)
+            box = tuple(
+                as_float(v, "arena", minimum=-ARENA_REACH, maximum=ARENA_REACH) for v in arena
+            )
         except TypeError:
             raise InputError(
                 "arena must be [x_min, y_min, x_max, y_max] in metres, got " + repr(arena)
@@ -423,6 +457,10 @@ def load_robot(path) -> Robot:
     """
     import tomllib
 
+    if not isinstance(path, (str, Path)):
+        raise InputError(
+            f"load_robot needs the path of a robot file (str or Path), got {type(path).__name__}"
+        )
     path = Path(path)
     try:
         data = tomllib.loads(read_text(path, "robot file"))

@@ -114,6 +114,7 @@ from ._validation import (
     as_point,
     check_grid_size,
     check_row_sums,
+    read_text,
 )
 from .exceptions import InputError, ScenarioError
 from .formation import Formation
@@ -412,12 +413,13 @@ def _read(path) -> tuple[str, str, Path]:
     p, source = Path(path), os.fspath(path)
     if p.is_dir():
         raise ScenarioError("is a directory, not a scenario file", source=source)
-    if not p.is_file():
+    if not p.exists():
         raise ScenarioError("file not found", source=source)
     try:
-        return p.read_text(encoding="utf-8"), source, p.parent
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"cannot read the file: {err}", source=source) from None
+        return read_text(p, "scenario file"), source, p.parent
+    except InputError as err:
+        # read_text names the file first; the ScenarioError names it itself
+        raise ScenarioError(str(err).removeprefix(f"{p}: "), source=source) from None
 
 
 @contextmanager
