@@ -332,8 +332,21 @@ def as_complex_vector(
     as ``"1-2j"``. Booleans and non-finite values are rejected, and with ``largest``
     (for example :data:`LARGEST_LENGTH`) coordinates beyond ±largest.
     """
+    if isinstance(values, np.ma.MaskedArray) and np.ma.is_masked(values):
+        raise InputError(
+            f"{what}: a masked array with masked entries; give every value (fill or drop "
+            "the masked ones first)"
+        )
+    if isinstance(values, (bytes, bytearray, memoryview, dict, set, frozenset)):
+        kind = "an unordered set" if isinstance(values, (set, frozenset)) else "a mapping"
+        if isinstance(values, (bytes, bytearray, memoryview)):
+            kind = "bytes"
+        raise InputError(
+            f"{what}: expected a sequence of planar points (complex numbers or [x, y] "
+            f"pairs, in robot order), got {kind}"
+        )
     if isinstance(values, np.ndarray) and values.dtype != object:
-        arr = values
+        arr = np.asarray(values)
         if arr.dtype == bool or not np.issubdtype(arr.dtype, np.number):
             raise InputError(f"{what}: expected numbers, got dtype {arr.dtype}")
         if arr.ndim == 2 and arr.shape[1] == 2 and not np.iscomplexobj(arr):

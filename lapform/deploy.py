@@ -269,17 +269,20 @@ def _indices(value, name: str) -> np.ndarray:
     )
 
 
-def _check_run_size(steps: float, n: int, dt: float, duration: float) -> None:
+def _check_run_size(
+    steps: float, n: int, dt: float, duration: float, name: str = "duration"
+) -> None:
     """Refuse a run whose record would not fit in memory (or whose step count is not
-    finite), before allocating it."""
+    finite), before allocating it; ``name`` is what set its length."""
     need = steps * n * 16 * 4.5
     if need > MAX_RUN_BYTES:
         from ._validation import _format_bytes
 
         top = MAX_RUN_BYTES / (n * 16 * 4.5) * dt
         raise InputError(
-            f"duration = {duration:g} s is {steps:.3g} steps of {dt:g} s for {n} robots: its "
-            f"record would take {_format_bytes(need)}; run at most {top:.4g} s at a time"
+            f"{name} = {duration:g} s is {steps:.3g} steps of dt = {dt:g} s for {n} robots: "
+            f"its record would take {_format_bytes(need)}; run at most {top:.4g} s at a "
+            "time, or use a larger dt (sample period)"
         )
 
 
@@ -575,7 +578,9 @@ class Controller:
         dt, max_speed, unicycle = self._from_robot(dt, max_speed, unicycle)
         self.dt = as_float(dt, "dt", positive=True)
         self.max_speed = (
-            None if max_speed is None else as_float(max_speed, "max_speed", positive=True)
+            None
+            if max_speed is None
+            else as_float(max_speed, "max_speed", positive=True, maximum=LARGEST_LENGTH)
         )
         if leader_gain is None:
             leader_gain = min(DEFAULT_LEADER_GAIN, 0.5 / self.dt)
@@ -598,6 +603,13 @@ class Controller:
         self._v_constant = breaks is not None and len(breaks) == 0
         if leader_path is not None and not callable(leader_path):
             raise InputError("leader_path must be a callable σ -> the leaders' two positions")
+        if leader_path is not None and not (
+            isinstance(leader_velocity, complex | int | float) and leader_velocity == 0
+        ):
+            raise InputError(
+                "give leader_path or leader_velocity, not both: with a path the leaders' "
+                "velocity is the path's own"
+            )
         self._path = leader_path
         self.max_acceleration = None if self.robot is None else self.robot.acceleration
         self.delay = 0.0 if self.robot is None else self.robot.delay
@@ -849,6 +861,7 @@ class Controller:
             the poses came as (n, 3) rows.
         """
         n = self.system.n
+        per_robot = as_bool(per_robot, "per_robot")
         z, th, layout = _team_positions(positions, n)
         if headings is not None:
             if self.unicycle is None:
@@ -1215,11 +1228,18 @@ class Controller:
             raise InputError("unicycles need headings: pass headings= or (3, n) poses")
         duration = as_float(duration, "duration", positive=True)
         cap = duration
+        if max_duration is not None and not wait_for_reference:
+            raise InputError(
+                "max_duration caps a run that waits for the reference: give "
+                "wait_for_reference=True, or leave max_duration out (the run lasts duration)"
+            )
         if wait_for_reference:
             cap = 4 * duration if max_duration is None else max_duration
             cap = as_float(cap, "max_duration", positive=True)
         settle = as_float(settle, "settle", minimum=0.0)
         # refuse before counting: at a tiny dt the step count is not even a finite float
+        if settle > 0:
+            _check_run_size(settle / self.dt, n, self.dt, settle, "settle")
         _check_run_size((cap + settle) / self.dt, n, self.dt, cap + settle)
         settle_steps = math.ceil(settle / self.dt - 1e-9)
         steps = math.ceil(cap / self.dt - 1e-9) + settle_steps
@@ -1421,6 +1441,11 @@ class Controller:
         try:
             _no_unknown_keys(data, _TEAM_KEYS, "the team")
             n = as_int(data["n"], "n", minimum=3)
+            # the team's own values first: a robot file is compared with valid ones only
+            as_float(data["dt"], "dt", positive=True)
+            as_float(data["leader_gain"], "leader_gain", positive=True)
+            if data["max_speed"] is not None:
+                as_float(data["max_speed"], "max_speed", positive=True, maximum=LARGEST_LENGTH)
             entries = data["agents"]
             if not isinstance(entries, list) or not all(isinstance(a, dict) for a in entries):
                 raise InputError("agents must be a list of robot objects ({...} per robot)")
@@ -1544,6 +1569,11 @@ class Controller:
             raise InputError(f"{folder}: {what} (Controller.load reads what lapform deploy writes)")
         try:
             team = _read_json(folder / "team.json")
+            if not isinstance(team, dict):
+                raise InputError(
+                    f"{folder / 'team.json'}: holds a JSON {type(team).__name__}, not the "
+                    "team's object {...}"
+                )
             names = team.pop("robots")
             if not isinstance(names, list):
                 raise TypeError("'robots' must be a list of file names")
@@ -1679,9 +1709,24 @@ def _read_json(path: Path):
     """A JSON file's content; InputError naming the file when it cannot be read."""
     text = read_text(path, "controller file", missing="a folder from lapform deploy?")
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as err:
         raise InputError(f"{path}: not valid JSON ({err})") from None
+    except RecursionError:
+        raise InputError(f"{path}: nested too deeply for a controller file") from None
+    except InputError as err:
+        raise InputError(f"{path}: {err}") from None
+
+
+def _unique_keys(pairs: list) -> dict:
+    """A JSON object whose keys are all different (a repeated key is ambiguous: readers
+    disagree on which value counts)."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen = set()
+        key = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise InputError(f"the key {key!r} appears twice in one object")
+    return out
 
 
 def _write_json(path: Path, data) -> Path:

@@ -81,7 +81,8 @@ def limit_speed(u: np.ndarray, max_speed: float) -> np.ndarray:
     """Each command scaled to |u_i| <= max_speed, its direction kept."""
     speed = np.abs(u)
     over = speed > max_speed
-    return np.where(over, u * (max_speed / np.where(over, speed, 1.0)), u)
+    # the factor is at most 1, so a huge max_speed cannot overflow u
+    return np.where(over, u * (max_speed / np.where(over, speed, max_speed)), u)
 
 
 @dataclass(frozen=True)
