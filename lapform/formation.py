@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validation import as_complex_vector, as_leaders
+from ._validation import LARGEST_LENGTH, as_complex_vector, as_leaders
 from .exceptions import InputError, InvalidFormationError
 
 __all__ = ["Formation", "SimilarityFit", "as_formation"]
@@ -186,9 +186,19 @@ class Formation:
         return {"n": self.n, "points": self.to_pairs()}
 
 
+#: Smallest extent of a shape: below it squared distances underflow.
+SMALLEST_EXTENT = 1e-100
+
+
 def _check_distinct(pts: np.ndarray) -> None:
     """Reject coinciding points (relative tolerance 1e-12 of the shape's extent)."""
     extent = float(np.max(np.abs(pts - pts.mean())))
+    if 0 < extent < SMALLEST_EXTENT or extent > LARGEST_LENGTH:
+        raise InvalidFormationError(
+            f"the shape spans {extent:.3g} (its largest distance from its centre): outside "
+            f"{SMALLEST_EXTENT:g} to {LARGEST_LENGTH:g}, where weights and residuals "
+            "underflow or overflow; a shape is scale-free, so rescale it (e.g. to metres)"
+        )
     tol = 1e-12 * max(extent, np.finfo(float).tiny)
     n = pts.shape[0]
     if n <= 256:

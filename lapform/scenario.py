@@ -105,6 +105,7 @@ from pathlib import Path
 import numpy as np
 
 from ._validation import (
+    LARGEST_LENGTH,
     _given,
     as_choice,
     as_complex_vector,
@@ -119,7 +120,8 @@ from ._validation import (
 from .exceptions import InputError, ScenarioError
 from .formation import Formation
 from .gains._bfgs import MAX_WORKERS
-from .gains._design import MAX_STARTS, METHODS
+from .gains._design import MAX_BOUND, MAX_STARTS, METHODS, MIN_BOUND
+from .gains._region import MAX_SLACK, VALUE_RANGE
 from .gains._robust import check_min_scaling, check_relative_error
 from .graph import EdgeList, as_edge_list
 from .robot import ROBOT_KEYS, Robot
@@ -131,6 +133,9 @@ __all__ = ["Scenario", "builtin_scenarios", "load_scenario", "scenario_to_toml"]
 _WEIGHT_METHODS = ("least-norm", "socp")
 #: What a built-in scenario name looks like: letters, digits, ``-`` and ``_``.
 _BUILTIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+
+
+_Check = Callable[[object, str], object]
 
 
 def _string(value, name: str) -> str:
@@ -157,6 +162,37 @@ def _positive(value, name: str) -> float:
 
 def _non_negative(value, name: str) -> float:
     return as_float(value, name, minimum=0.0)
+
+
+def _within(low: float, high: float, unit: str = "", *, zero: bool = False) -> _Check:
+    """A number in [low, high] (``zero``: or 0), what the stage that reads it accepts."""
+
+    def check(value, name: str) -> float:
+        out = as_float(value, name, minimum=0.0 if zero else None, positive=not zero)
+        if not (low <= out <= high or (zero and out == 0)):
+            raise InputError(
+                f"{name} = {out:g}{' ' + unit if unit else ''} is outside {low:g} to {high:g}"
+                f"{' ' + unit if unit else ''}"
+            )
+        return out
+
+    return check
+
+
+#: Lengths (m) a scenario may hold: a map, a radius, a clearance.
+_LENGTH = (1e-9, 1e9)
+#: Speeds (m/s).
+_SPEED = (1e-9, 1e4)
+#: Sample and control periods (s).
+_PERIOD = (1e-6, 60.0)
+
+
+def _velocity(value, name: str) -> complex:
+    """A planar velocity no faster than the largest speed."""
+    v = as_point(value, name)
+    if abs(v) > _SPEED[1]:
+        raise InputError(f"{name}: |v| = {abs(v):.3g} m/s is above {_SPEED[1]:g} m/s")
+    return v
 
 
 def _count(minimum: int, maximum: int | None = None) -> Callable[[object, str], int]:
@@ -201,7 +237,6 @@ _ROBOT_REQUIRED = ("sample_period", "max_speed")
 
 # Each key's check returns the value in its canonical type; arrays whose meaning depends
 # on the team size (points, edges, matrices) are only type-checked here and read later.
-_Check = Callable[[object, str], object]
 _SCHEMA: dict[str, dict[str, _Check] | _Check] = {
     "name": _string,
     "description": _string,
@@ -219,38 +254,38 @@ _SCHEMA: dict[str, dict[str, _Check] | _Check] = {
     "gains": {
         "d": _array,
         "method": _method(METHODS),
-        "bound": _positive,
+        "bound": _within(MIN_BOUND, MAX_BOUND),
         "seed": _count(0),
         "time_budget": _positive,
         "starts": _count(0, MAX_STARTS),
         "effort": _count(1),
         "workers": _count(1, MAX_WORKERS),
-        "delay": _positive,
-        "sample_period": _positive,
-        "damping": _positive,
-        "max_modulus": _positive,
-        "slack": _non_negative,
+        "delay": _within(*VALUE_RANGE, "s"),
+        "sample_period": _within(*VALUE_RANGE, "s"),
+        "damping": _within(*VALUE_RANGE),
+        "max_modulus": _within(*VALUE_RANGE, "1/s"),
+        "slack": _within(0.0, MAX_SLACK, zero=True),
         "relative_error": check_relative_error,
         "min_scaling": check_min_scaling,
     },
     "initial": {"positions": _array, "velocities": _array},
-    "motion": {"leader_velocity": as_point, "duration": _positive},
+    "motion": {"leader_velocity": _velocity, "duration": _positive},
     "navigation": {
         "map": _string,
-        "width": _positive,
-        "height": _positive,
-        "resolution": _positive,
+        "width": _within(*_LENGTH, "m"),
+        "height": _within(*_LENGTH, "m"),
+        "resolution": _within(*_LENGTH, "m"),
         "rectangles": _array,
         "start": as_point,
         "goal": as_point,
-        "radius": _positive,
-        "min_radius": _positive,
-        "speed": _positive,
-        "robot_radius": _non_negative,
+        "radius": _within(*_LENGTH, "m"),
+        "min_radius": _within(*_LENGTH, "m"),
+        "speed": _within(*_SPEED, "m/s"),
+        "robot_radius": _within(*_LENGTH, "m", zero=True),
         "safety": _boolean,
-        "clearance": _non_negative,
-        "max_speed": _positive,
-        "control_period": _positive,
+        "clearance": _within(*_LENGTH, "m", zero=True),
+        "max_speed": _within(*_SPEED, "m/s"),
+        "control_period": _within(*_PERIOD, "s"),
     },
     "robot": {key: _ROBOT_CHECKS.get(key, _unchecked) for key in ROBOT_KEYS},
 }
@@ -481,7 +516,7 @@ def _check_schema(data: dict, source: str) -> dict:
 
 def _points(value, source, key, *, length=None, noun="points") -> np.ndarray:
     with _at(source, key):
-        return as_complex_vector(value, key, length=length, noun=noun)
+        return as_complex_vector(value, key, length=length, noun=noun, largest=LARGEST_LENGTH)
 
 
 def _matrix(value, source, key, n, *, real=False) -> np.ndarray:
@@ -622,6 +657,15 @@ def _check_velocity_laplacian(h: np.ndarray, leaders, source: str, key: str) -> 
                 source=source,
                 key=key,
             )
+    off = h - np.diag(np.diag(h))
+    if np.any(off > 0):
+        i, j = (int(v) for v in np.argwhere(off > 0)[0])
+        raise ScenarioError(
+            f"robot {i} weighs robot {j}'s velocity by {-off[i, j]:g}: velocity weights must "
+            "be positive (H's off-diagonal entries -h_ij <= 0)",
+            source=source,
+            key=key,
+        )
     try:
         check_row_sums(h, "H")
     except InputError as err:
