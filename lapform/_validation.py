@@ -436,8 +436,11 @@ def _format_bytes(count: float) -> str:
 
 
 def _grid_cells(width: float, height: float, resolution: float) -> float:
-    # as GridMap.from_shapes: ceil(size / resolution) cells along each side, at least one
-    return max(1.0, math.ceil(width / resolution)) * max(1.0, math.ceil(height / resolution))
+    # as GridMap.from_shapes: ceil(size / resolution) cells along each side, at least
+    # one; in floats (an overflowing count is inf, never an int too large for a float)
+    with np.errstate(over="ignore"):
+        cols, rows = np.float64(width) / resolution, np.float64(height) / resolution
+        return float(max(1.0, np.ceil(cols)) * max(1.0, np.ceil(rows)))
 
 
 def check_grid_size(width: float, height: float, resolution: float, name: str) -> None:

@@ -124,7 +124,13 @@ class Unicycle:
         object.__setattr__(
             self,
             "lookahead",
-            as_float(self.lookahead, "lookahead", positive=True, maximum=MAX_LOOKAHEAD),
+            as_float(
+                self.lookahead,
+                "lookahead",
+                positive=True,
+                minimum=MIN_LOOKAHEAD,
+                maximum=MAX_LOOKAHEAD,
+            ),
         )
         for name in ("max_speed", "max_turn_rate"):
             value = getattr(self, name)
@@ -228,6 +234,8 @@ def _closest_pair(z: np.ndarray) -> tuple[float, int, int]:
 
 #: Largest look-ahead distance a unicycle may have (m).
 MAX_LOOKAHEAD = 1e3
+#: Smallest look-ahead l (m): ω = Im(·)/l overflows for a smaller one.
+MIN_LOOKAHEAD = 1e-6
 #: Largest run :meth:`Controller.run` records (bytes of its arrays).
 MAX_RUN_BYTES = 4 * 2**30
 
@@ -2031,7 +2039,11 @@ def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.
         box = (lo.real - half, lo.imag - half, hi.real + half, hi.imag + half)
     else:
         try:
-            box = tuple(as_float(v, "arena") for v in arena)
+            if isinstance(arena, (str, bytes, dict)):
+                raise TypeError
+            box = tuple(
+                as_float(v, "arena", minimum=-LARGEST_LENGTH, maximum=LARGEST_LENGTH) for v in arena
+            )
         except TypeError:
             raise InputError("arena must be (x_min, y_min, x_max, y_max) or a GridMap") from None
         if len(box) != 4:

@@ -31,7 +31,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import ndimage
 
-from ._validation import _given, _is_bool, _parse_complex, as_choice, as_complex_vector
+from ._validation import (
+    _given,
+    _is_bool,
+    _parse_complex,
+    as_choice,
+    as_complex_vector,
+    check_grid_size,
+)
 from .exceptions import InputError, NoPathError
 
 __all__ = [
@@ -214,6 +221,7 @@ class GridMap:
         org = _point(origin, "origin")
         w = _real(width, "width")
         h = _real(height, "height")
+        check_grid_size(w, h, res, "resolution")
         cols = max(1, math.ceil(w / res - 1e-9))
         rows = max(1, math.ceil(h / res - 1e-9))
         occ = np.zeros((rows, cols), dtype=bool)

@@ -835,6 +835,13 @@ def _navigation(
             source=source,
             key="navigation.robot_radius" if "robot_radius" in nav else "robot.radius",
         )
+    if nav.get("safety") is False and "clearance" in nav:
+        raise ScenarioError(
+            "is the safety filter's extra distance, but safety = false: set safety = true "
+            "or drop clearance",
+            source=source,
+            key="navigation.clearance",
+        )
     if "map" in nav:
         if "rectangles" in nav or "width" in nav or "height" in nav:
             raise ScenarioError(
@@ -845,7 +852,16 @@ def _navigation(
                 "is empty; give the path of an ASCII map file", source=source, key="navigation.map"
             )
         # absolute, so the scenario means the same map wherever it is written back
-        nav["map"] = str((folder / nav["map"]).absolute())
+        path = (folder / nav["map"]).absolute()
+        if not path.is_file():
+            what = "is a folder" if path.is_dir() else "does not exist"
+            raise ScenarioError(
+                f"the map file {nav['map']!r} {what} (read relative to the scenario's "
+                "folder); give the path of an ASCII map file",
+                source=source,
+                key="navigation.map",
+            )
+        nav["map"] = str(path)
         return nav
     for key in ("width", "height"):
         if key not in nav:

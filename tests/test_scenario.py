@@ -424,6 +424,7 @@ def test_map_path_survives_writing_elsewhere(tmp_path):
     from lapform.scenario import scenario_to_toml
 
     (tmp_path / "maps").mkdir()
+    (tmp_path / "maps" / "room.txt").write_text("......\n......\n", encoding="utf-8")
     text = GOOD + (
         '\n[navigation]\nmap = "maps/room.txt"\nstart = [1, 1]\ngoal = [5, 1]\nradius = 1.0\n'
         "min_radius = 0.5\nspeed = 1.0\nrobot_radius = 0.1\n"
@@ -433,6 +434,9 @@ def test_map_path_survives_writing_elsewhere(tmp_path):
     (tmp_path / "out").mkdir()
     again = load_scenario(write(tmp_path / "out", scenario_to_toml(s)))
     assert again.navigation == s.navigation
+    (tmp_path / "maps" / "room.txt").unlink()
+    with pytest.raises(ScenarioError, match=r"\[navigation\.map\] the map file 'maps/room.txt' "):
+        load_scenario(tmp_path / "s.toml")
 
 
 # ---------------------------------------------------------------- [robot]

@@ -66,6 +66,8 @@ SDP_MAX_FOLLOWERS = 30
 DENSE_MAX_FOLLOWERS = 3000
 
 _EPS = np.finfo(float).eps
+#: Smallest relative gain error and smallest saturation scaling accepted.
+SMALLEST_SHARE = 1e-12
 
 
 def _in_range(value, name: str, inside, interval: str, meaning: str, neutral: str) -> float:
@@ -82,7 +84,7 @@ def _in_range(value, name: str, inside, interval: str, meaning: str, neutral: st
 
 def check_relative_error(value, name: str = "relative_error") -> float:
     """ε in [0, 1) as a float; InputError naming the range otherwise."""
-    return _in_range(
+    v = _in_range(
         value,
         name,
         lambda v: 0 <= v < 1,
@@ -90,11 +92,17 @@ def check_relative_error(value, name: str = "relative_error") -> float:
         "a relative gain error",
         "0 designs for the nominal loop",
     )
+    if 0 < v < SMALLEST_SHARE:
+        raise InputError(
+            f"{name} = {v:g} is below {SMALLEST_SHARE:g}, beneath what a gain can be set "
+            "to; give 0 for the nominal loop"
+        )
+    return v
 
 
 def check_min_scaling(value, name: str = "min_scaling") -> float:
     """s_min in (0, 1] as a float; InputError naming the range otherwise."""
-    return _in_range(
+    v = _in_range(
         value,
         name,
         lambda v: 0 < v <= 1,
@@ -102,6 +110,9 @@ def check_min_scaling(value, name: str = "min_scaling") -> float:
         "the smallest per-robot saturation scaling",
         "1 ignores saturation",
     )
+    if v < SMALLEST_SHARE:
+        raise InputError(f"{name} = {v:g} is below {SMALLEST_SHARE:g}; no robot runs that slow")
+    return v
 
 
 @dataclass(frozen=True, eq=False)
