@@ -155,3 +155,66 @@ def test_an_invalid_team_value_is_named_in_team_json(team_folder, tmp_path, key,
     folder = _edited(team_folder, tmp_path, json.dumps(doc))
     with pytest.raises(InputError, match=rf"team\.json: {key} must be a positive number"):
         Controller.load(folder)
+
+
+# ------------------------------------------------------------------ scenarios
+
+
+def _paper_text() -> str:
+    from importlib import resources
+
+    return (resources.files("lapform") / "data" / "paper-six.toml").read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        (
+            'leader_velocity = "0.25+0.25j"',
+            "leader_velocity = [1e300, 1e300]",
+            "motion.leader_velocity",
+        ),
+        ("width = 80.0", "width = 1e308", "navigation.width"),
+        ("speed = 1.0", "speed = 1e308", "navigation.speed"),
+        ("radius = 5.0", "radius = 1e300", "navigation.radius"),
+        ("safety = true", "safety = false", "navigation.clearance"),
+        ("[gains]", "[gains]\nbound = 1e308", "gains.bound"),
+        ("[gains]", "[gains]\nslack = 1000", "gains.slack"),
+    ],
+)
+def test_scenario_values_outside_what_their_stage_accepts_name_the_key(tmp_path, old, new, key):
+    text = _paper_text()
+    assert old in text
+    path = tmp_path / "s.toml"
+    path.write_text(text.replace(old, new, 1), encoding="utf-8")
+    with pytest.raises(lapform.ScenarioError, match=rf"\[{key}\]"):
+        lapform.load_scenario(path)
+
+
+def test_a_shape_too_small_for_floats_and_negative_velocity_weights(tmp_path):
+    tiny = (
+        'name = "t"\n[formation]\npoints = [[0, 0], [1e-300, 0], [0.5e-300, 1e-300], '
+        "[0, 1e-300]]\n[graph]\nposition = [[0, 2], [1, 2], [0, 3], [1, 3], [2, 3]]\n"
+    )
+    (tmp_path / "tiny.toml").write_text(tiny, encoding="utf-8")
+    with pytest.raises(lapform.ScenarioError, match=r"\[formation\.points\] the shape spans"):
+        lapform.load_scenario(tmp_path / "tiny.toml")
+    weights = tiny.replace("0.5e-300", "0.5").replace("1e-300", "1") + (
+        "velocity_weights = [[0, 2, -1], [1, 2, 1], [0, 3, 1], [1, 3, 1], [2, 3, 1]]\n"
+    )
+    (tmp_path / "vw.toml").write_text(weights, encoding="utf-8")
+    with pytest.raises(lapform.ScenarioError, match="velocity weights must be positive"):
+        lapform.load_scenario(tmp_path / "vw.toml")
+
+
+def test_maps_arenas_and_tiny_values_are_refused_before_any_work(paper):
+    with pytest.raises(InputError, match="grid cells"):
+        lapform.GridMap.from_shapes(1e6, 1e6, resolution=0.01)
+    with pytest.raises(InputError, match="inf grid cells"):
+        lapform.GridMap.from_shapes(5, 5, resolution=1e-300)
+    with pytest.raises(InputError, match="arena must be >="):
+        lapform.fit_to_arena([0, 1, 1j], (-1e308, -1e308, 1e308, 1e308), safety_distance=0.1)
+    with pytest.raises(InputError, match=r"relative_error = .* is below 1e-12"):
+        lapform.certify(paper[1], relative_error=1e-320)
+    with pytest.raises(InputError, match="lookahead must be >= 1e-06"):
+        lapform.Unicycle(1e-320)
