@@ -152,6 +152,10 @@ class Trajectory:
 # --------------------------------------------------------------------------- inputs
 
 
+#: Largest leader velocity (m/s) or distance (m) a schedule holds.
+SCHEDULE_LARGEST = 1e9
+
+
 def _schedule(value, name: str, *, pair: bool):
     """A callable t -> value(s) and, when piecewise constant, its breakpoints.
 
@@ -173,6 +177,11 @@ def _schedule(value, name: str, *, pair: bool):
             raise InputError(f"{name}: expected a number{' or a pair' if pair else ''}, got {v!r}")
         if not np.all(np.isfinite(arr)):
             raise InputError(f"{name}: non-finite value {v!r}")
+        if np.abs(arr).max() > SCHEDULE_LARGEST:
+            raise InputError(
+                f"{name}: {v!r} is beyond {SCHEDULE_LARGEST:g} (m/s for a velocity, m for a "
+                "distance): positions would overflow over a run; give SI units"
+            )
         return arr
 
     if callable(value):

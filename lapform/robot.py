@@ -469,6 +469,10 @@ def load_robot(path) -> Robot:
     if "robot" in data:
         extra = sorted(set(data) - {"robot"})
         if extra:
-            raise InputError(f"{path}: unknown table {extra[0]!r}; a robot file holds [robot]")
+            kind = "table" if isinstance(data[extra[0]], dict) else "key"
+            raise InputError(
+                f"{path}: unknown {kind} {extra[0]!r} beside [robot]; a robot file holds "
+                "[robot] (or its keys alone, without the table)"
+            )
         data = data["robot"]
     return Robot.from_dict(data, name=str(path))
