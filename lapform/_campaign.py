@@ -8,9 +8,10 @@ A campaign spec is one TOML file::
     family = ["random"]              # graph families (see FAMILIES)
     n = [8, 12]                      # team sizes, leaders included
     seeds = 4                        # per (family, n): seeds 0..3, or a list [0, 5, 9]
-    bound = 10.0                     # |d_i| <= bound; a number or a list
+    bound = 10.0                     # |d_i| <= bound (1e-12..1e12); a number or a list
     delay = 0.0                      # deployment region: uniform delay τ (s); 0 = none
     sample_period = 0.0              # loop period h (s); 0 = none; numbers or lists
+                                     # (a nonzero delay or period: 1e-12..1e12 s)
     faults = ["none", "link"]        # none | link | robot
     seed = 0                         # the root of every case's random numbers
 
@@ -18,15 +19,20 @@ A campaign spec is one TOML file::
     method = "auto"
     starts = 2                       # random NLP starts besides the constructive ones
     effort = 400                     # eigen-decompositions of the NLP
-    slack = 0.1
+    slack = 0.1                      # 0..100
     time_budget = 120.0              # wall-time cap of each case (s); a case it stops says so
 
     [simulation]
-    time_constants = 10.0            # simulated time: this many 1/decay_rate
-    max_duration = 1000.0            # but at most this long (s)
-    samples = 201
-    tolerance = 0.01                 # converged: final error <= tolerance x initial
-    leader_velocity = "0.5+0.5j"
+    time_constants = 10.0            # simulated time: this many 1/decay_rate (1e-12..1e12)
+    max_duration = 1000.0            # but at most this long (s; 1e-12..1e12)
+    samples = 201                    # 2..100000
+    tolerance = 0.01                 # converged: final error <= tolerance x initial (<= 1)
+    leader_velocity = "0.5+0.5j"     # m/s; at most 1e9 in modulus
+
+Every value is checked when the spec is read, with the ranges the case's own steps take
+(``design_gains``'s bound, region values and slack, ``simulate``'s leader velocity,
+times whose samples keep their precision), so a spec a case would refuse is an
+``InputError`` naming the file and the key before anything runs or is written.
 
 The grid is every combination of family, n, bound, delay, sample period, fault and seed;
 each combination is a *case* with an id such as ``random-n8-b10-link-s3`` (``-tau…`` and
@@ -169,8 +175,11 @@ SHAPE_ROUNDS = 64
 #: Most seeds per (family, n), and most cases in one campaign.
 MAX_SEEDS = 100_000
 MAX_CASES = 1_000_000
-#: Seconds to wait for a scheduler (and for its first worker) by default.
+#: Seconds to wait for a scheduler (and for its first worker) by default, and at most:
+#: Dask tries to connect again until the wait is over, so an unreachable scheduler is
+#: reported after it, and a wait longer than a day is a mistake (1e308 s never ends).
 CONNECT_TIMEOUT = 5.0
+MAX_CONNECT_TIMEOUT = 86400.0
 #: Longest error text kept in the table.
 ERROR_CHARS = 500
 
@@ -547,8 +556,51 @@ def _many(value, key, check, source) -> tuple:
     return tuple(out)
 
 
+def _region_value(value, name: str) -> float:
+    """A delay or sample period of the grid (s): 0 for none, else within the range
+    :func:`~lapform.design_gains` takes (``gains._region.VALUE_RANGE``)."""
+    from .gains._region import VALUE_RANGE
+
+    out = as_float(value, name, minimum=0.0)
+    low, high = VALUE_RANGE
+    if out != 0 and not low <= out <= high:
+        raise InputError(
+            f"{name} must be 0 (none) or between {low:g} and {high:g} s, got {out:g}: "
+            f"design_gains refuses a region value outside that range"
+        )
+    return out
+
+
+def _between(low: float, high: float, why: str) -> Callable[[object, str], float]:
+    """A check of a positive number in ``[low, high]``; its message adds ``why``."""
+
+    def check(value, name: str) -> float:
+        out = as_float(value, name, positive=True)
+        if not low <= out <= high:
+            raise InputError(f"{name} must be between {low:g} and {high:g}, got {out:g}: {why}")
+        return out
+
+    return check
+
+
+def _speed(value, name: str) -> complex:
+    """The leaders' velocity (m/s): a finite planar point of modulus at most
+    :func:`~lapform.simulate`'s ``SCHEDULE_LARGEST`` (1e9 m/s)."""
+    from ._simulate import SCHEDULE_LARGEST
+
+    v = as_point(value, name)
+    if abs(v) > SCHEDULE_LARGEST:
+        raise InputError(
+            f"{name} must be at most {SCHEDULE_LARGEST:g} m/s in modulus, got {abs(v):.3g}: "
+            f"simulate refuses a faster leader, whose positions would overflow over a run; "
+            f"give it in m/s"
+        )
+    return v
+
+
 def _build(data: dict, source: str) -> CampaignSpec:
-    from .gains._design import MAX_STARTS, METHODS
+    from .gains._design import MAX_BOUND, MAX_STARTS, METHODS, MIN_BOUND
+    from .gains._region import MAX_SLACK, VALUE_RANGE
     from .scenario import _at
 
     for key, value in data.items():
@@ -610,9 +662,13 @@ def _build(data: dict, source: str) -> CampaignSpec:
         with _at(source, "campaign.seeds"):
             count = as_int(c.get("seeds", 1), "campaign.seeds", minimum=1, maximum=MAX_SEEDS)
         seeds = tuple(range(count))
-    bounds = read("bound", (10.0,), lambda v, k: as_float(v, k, positive=True))
-    delays = read("delay", (0.0,), lambda v, k: as_float(v, k, minimum=0.0))
-    periods = read("sample_period", (0.0,), lambda v, k: as_float(v, k, minimum=0.0))
+    bounds = read(
+        "bound",
+        (10.0,),
+        _between(MIN_BOUND, MAX_BOUND, "design_gains refuses a gain bound outside that range"),
+    )
+    delays = read("delay", (0.0,), _region_value)
+    periods = read("sample_period", (0.0,), _region_value)
     with _at(source, "campaign.seed"):
         base = as_int(c.get("seed", 0), "campaign.seed", minimum=0, maximum=2**63 - 1)
     with _at(source, "campaign.name"):
@@ -634,19 +690,22 @@ def _build(data: dict, source: str) -> CampaignSpec:
         "method": lambda v, k: as_choice(v, k, METHODS),
         "starts": lambda v, k: as_int(v, k, minimum=0, maximum=MAX_STARTS),
         "effort": lambda v, k: as_int(v, k, minimum=1),
-        "slack": lambda v, k: as_float(v, k, minimum=0.0),
+        "slack": lambda v, k: as_float(v, k, minimum=0.0, maximum=MAX_SLACK),
         "time_budget": lambda v, k: as_float(v, k, positive=True),
     }
     for sub, value in data.get("gains", {}).items():
         with _at(source, f"gains.{sub}"):
             gains[sub] = checks[sub](value, f"gains.{sub}")
     sim = dict(_SIM_DEFAULTS)
+    # beyond 1e12 s the simulated times lose the precision the errors are measured to
+    times = _between(*VALUE_RANGE, "outside it the simulated times lose their precision")
     checks = {
-        "time_constants": lambda v, k: as_float(v, k, positive=True),
-        "max_duration": lambda v, k: as_float(v, k, positive=True),
+        "time_constants": times,
+        "max_duration": times,
         "samples": lambda v, k: as_int(v, k, minimum=2, maximum=100_000),
-        "tolerance": lambda v, k: as_float(v, k, positive=True),
-        "leader_velocity": as_point,
+        # above 1, an error that grows would count as converged
+        "tolerance": lambda v, k: as_float(v, k, positive=True, maximum=1.0),
+        "leader_velocity": _speed,
     }
     for sub, value in data.get("simulation", {}).items():
         with _at(source, f"simulation.{sub}"):
@@ -1967,7 +2026,8 @@ def campaign(
         ``True``: a progress bar on stderr; a callable is called as
         ``progress(done, total, row)`` after each case.
     connect_timeout : float
-        Seconds to wait for the scheduler and its first worker.
+        Seconds to wait for the scheduler and its first worker (at most
+        ``MAX_CONNECT_TIMEOUT``, a day; used with ``scheduler`` only).
 
     Returns
     -------
@@ -2018,7 +2078,9 @@ def campaign(
         workers = as_int(workers, "workers", minimum=1, maximum=1024)
     if scheduler is not None:
         check_address(scheduler)
-    connect_timeout = as_float(connect_timeout, "connect_timeout", positive=True)
+    connect_timeout = as_float(
+        connect_timeout, "connect_timeout", positive=True, maximum=MAX_CONNECT_TIMEOUT
+    )
     if progress is True:
         bar = None  # made once the totals are known
     elif progress is None or progress is False:

@@ -1112,6 +1112,11 @@ MAX_MATRIX_DIGITS = 100
 #: take 13 s a loop, at 4096 over a minute.
 PRECISION_RANGE = (53, 1024)
 
+#: Largest certificate text read (bytes of its JSON): lapform's own are far smaller
+#: (7 kB for the six-robot paper system), and ``lapform recheck`` reads at most this
+#: much of a file, so a device or a huge file cannot exhaust the memory.
+MAX_CERTIFICATE_BYTES = 64 * 2**20
+
 _LOOPS = ("formation", "velocity")
 _BOUNDS = ("formation_bound", "velocity_bound")
 
@@ -2009,14 +2014,30 @@ def _load(certificate) -> tuple[dict | None, dict]:
             raise InputError("certificate: it has no exact part: certify with exact=True")
         certificate = certificate.to_dict()
     if isinstance(certificate, str | bytes | bytearray):
+        if len(certificate) > MAX_CERTIFICATE_BYTES:
+            unit = "characters" if isinstance(certificate, str) else "bytes"
+            raise InputError(
+                f"certificate: {len(certificate)} {unit} of JSON, more than the "
+                f"{MAX_CERTIFICATE_BYTES // 2**20} MiB a certificate may hold "
+                f"(MAX_CERTIFICATE_BYTES); lapform's own are far smaller"
+            )
         try:
-            certificate = json.loads(certificate, parse_constant=_no_constant)
+            from ._validation import unique_keys
+
+            certificate = json.loads(
+                certificate, parse_constant=_no_constant, object_pairs_hook=unique_keys
+            )
         except json.JSONDecodeError as err:
             raise InputError(
                 f"certificate: not valid JSON: line {err.lineno} col {err.colno}: {err.msg}"
             ) from None
         except RecursionError:
             raise InputError("certificate: not valid JSON: nested too deeply") from None
+        except InputError as err:  # a repeated key
+            raise InputError(
+                f"certificate: {err}; a certificate holds each key once, so this one was "
+                "altered: certify again"
+            ) from None
         except ValueError as err:  # NaN / Infinity, an integer beyond Python's digit limit
             raise InputError(f"certificate: not valid JSON: {err}") from None
     whole = None
@@ -2086,11 +2107,12 @@ def recheck(certificate) -> RecheckResult:
     InputError
         Malformed or hostile input, with a reason naming the field
         (``certificate: gains[3][0]: '1e999999' is not a rational p/q ...``): text that
-        is not JSON (``certificate: not valid JSON: line L col C: ...``), a wrong
-        format, a missing key, a wrong type, a list of the wrong length or a matrix of
-        the wrong shape, leaders out of range or repeated, an edge out of range, a
-        self-loop or a repeated edge, a delay precision outside 53..1024 bits, or a
-        number beyond the caps below.
+        is not JSON (``certificate: not valid JSON: line L col C: ...``), longer than
+        ``MAX_CERTIFICATE_BYTES`` (64 MiB) or holding a key twice in one object (named
+        in the message), a wrong format, a missing key, a wrong type, a list of the
+        wrong length or a matrix of the wrong shape, leaders out of range or repeated,
+        an edge out of range, a self-loop or a repeated edge, a delay precision outside
+        53..1024 bits, or a number beyond the caps below.
 
     Notes
     -----

@@ -92,6 +92,18 @@ def read_text(path, what: str, *, missing: str = "", max_bytes: int = MAX_TEXT_B
         raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
 
 
+def unique_keys(pairs: list) -> dict:
+    """``json.loads``' ``object_pairs_hook``: an object whose keys all differ. A repeated
+    key is ambiguous (``json`` keeps the last value, other readers the first), so a value
+    appended to an edited file would pass unseen; InputError naming the key."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set = set()
+        key = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise InputError(f"the key {key!r} appears twice in one object")
+    return out
+
+
 def as_angles(values, n: int, name: str = "headings") -> np.ndarray:
     """``n`` finite real angles (rad), one per robot, as a float array.
 

@@ -587,13 +587,43 @@ def _cmd_certify(args) -> int:
 
 
 def _cmd_recheck(args) -> int:
-    path = Path(args.certificate)
+    import stat
+
+    path = _path_arg(args.certificate, "certificate")
+    cap = 64 * 2**20  # lapform._certify.MAX_CERTIFICATE_BYTES
+    hint = "give the JSON file 'lapform certify --exact -o FILE' writes"
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a certificate (not UTF-8 text)") from None
+        # without blocking: opening a FIFO must not wait for a writer (refused below)
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such certificate; {hint}") from None
     except OSError as err:
         raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
+    try:
+        info = os.fstat(fd)
+        size = info.st_size
+        if stat.S_ISDIR(info.st_mode):
+            raise InputError(f"{path}: is a folder, not a certificate; {hint}")
+        if not stat.S_ISREG(info.st_mode):  # a FIFO or a device such as /dev/zero
+            raise InputError(f"{path}: not a regular file; {hint}")
+        data = b""
+        if size <= cap:
+            with os.fdopen(fd, "rb", closefd=False) as fh:
+                data = fh.read(cap + 1)  # at most the cap and a byte, should it grow
+    except OSError as err:
+        raise InputError(f"{path}: cannot read it ({err.strerror or err})") from None
+    finally:
+        os.close(fd)
+    size = max(size, len(data))
+    if size > cap:
+        raise InputError(
+            f"{path}: {size} bytes, more than the {cap // 2**20} MiB a certificate may "
+            f"hold (lapform's own are far smaller); {hint}"
+        )
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a certificate (not UTF-8 text)") from None
     from ._certify import recheck
 
     try:
@@ -639,6 +669,13 @@ def _cmd_simulate(args) -> int:
 def _cmd_navigate(args) -> int:
     out = _check_output(args.output, folder=True)
     map_path = None if args.map is None else _check_readable(args.map, "map file")
+    if args.resolution is not None and map_path is None:
+        raise InputError(
+            "--resolution is the cell size of --map: give --map too, or leave --resolution "
+            "out (a scenario's own map has its [navigation] resolution)"
+        )
+    if args.resolution is None:
+        args.resolution = 1.0
     if not (math.isfinite(args.resolution) and args.resolution > 0):
         raise InputError(f"--resolution must be positive and finite, got {args.resolution}")
     scenario = _load(args, args.scenario)
@@ -967,8 +1004,17 @@ def _cmd_campaign(args) -> int:
             f"--scheduler {args.scheduler!r}: not a scheduler address; give one such as "
             f"tcp://127.0.0.1:8786 (what 'dask scheduler' prints)"
         )
-    if not (math.isfinite(args.timeout) and args.timeout > 0):
-        raise InputError(f"--timeout must be positive and finite, got {args.timeout}")
+    # lapform._campaign.CONNECT_TIMEOUT (the option's default) and MAX_CONNECT_TIMEOUT
+    default_timeout, max_timeout = 5.0, 86400.0
+    timeout = args.timeout  # None: not given
+    if args.timeout is None:
+        args.timeout = default_timeout
+    if not (math.isfinite(args.timeout) and 0 < args.timeout <= max_timeout):
+        raise InputError(
+            f"--timeout must be positive and at most {max_timeout:g} s (a day), got "
+            f"{args.timeout:g}; give the seconds to wait for --scheduler"
+        )
+    # --timeout is the wait for --scheduler alone: given without it, it would do nothing
     if args.case is not None:
         given = [
             flag
@@ -976,6 +1022,7 @@ def _cmd_campaign(args) -> int:
                 ("-o", args.output),
                 ("--workers", args.workers),
                 ("--scheduler", args.scheduler),
+                ("--timeout", timeout),
             )
             if value is not None
         ]
@@ -996,6 +1043,17 @@ def _cmd_campaign(args) -> int:
                 if key != "case" and value not in (None, ""):
                     print(f"  {key}: {value}")
         return EXIT_OK if row["ok"] else EXIT_FAILED
+    if timeout is not None and args.scheduler is None:
+        here = (
+            "--in-process runs the cases here"
+            if args.in_process
+            else "a local cluster starts its own workers"
+        )
+        raise InputError(
+            f"--timeout is the wait for --scheduler and its first worker, and there is no "
+            f"--scheduler ({here}), so it would do nothing; drop it, or cap each case's "
+            f"wall time with [gains] time_budget in the spec"
+        )
     if args.output is None:
         raise InputError("-o DIR is required: the folder for results.csv and the summary")
     out = _check_output(args.output, folder=True)
@@ -1141,7 +1199,7 @@ def _parser() -> argparse.ArgumentParser:
         "--map", help="an ASCII map ('#' obstacle, '.' free) replacing the scenario's own"
     )
     n.add_argument(
-        "--resolution", type=float, default=1.0, help="metres per cell of --map (default 1)"
+        "--resolution", type=float, default=None, help="metres per cell of --map (default 1)"
     )
     n.add_argument(
         "-o", "--output", help="folder for navigation.json and figures (created if missing)"
@@ -1235,8 +1293,8 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument(
         "--timeout",
         type=float,
-        default=5.0,
-        help="seconds to wait for --scheduler and its first worker (default 5)",
+        default=None,
+        help="seconds to wait for --scheduler and its first worker (default 5, at most a day)",
     )
     k.add_argument("--json", action="store_true", help="print the summary (or the row) as JSON")
 

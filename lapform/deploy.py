@@ -48,6 +48,7 @@ from ._validation import (
     as_int,
     as_leaders,
     read_text,
+    unique_keys,
 )
 from ._validation import down_text as _down
 from .exceptions import InfeasibleError, InputError
@@ -1717,24 +1718,13 @@ def _read_json(path: Path):
     """A JSON file's content; InputError naming the file when it cannot be read."""
     text = read_text(path, "controller file", missing="a folder from lapform deploy?")
     try:
-        return json.loads(text, object_pairs_hook=_unique_keys)
+        return json.loads(text, object_pairs_hook=unique_keys)
     except json.JSONDecodeError as err:
         raise InputError(f"{path}: not valid JSON ({err})") from None
     except RecursionError:
         raise InputError(f"{path}: nested too deeply for a controller file") from None
     except InputError as err:
         raise InputError(f"{path}: {err}") from None
-
-
-def _unique_keys(pairs: list) -> dict:
-    """A JSON object whose keys are all different (a repeated key is ambiguous: readers
-    disagree on which value counts)."""
-    out = dict(pairs)
-    if len(out) != len(pairs):
-        seen = set()
-        key = next(k for k, _ in pairs if k in seen or seen.add(k))
-        raise InputError(f"the key {key!r} appears twice in one object")
-    return out
 
 
 def _write_json(path: Path, data) -> Path:

@@ -353,7 +353,7 @@ def test_certify_exact_proves_the_sampled_and_delayed_loop(square, tmp_path):
         r = run("recheck", str(junk))
         assert r.returncode == 2 and name in r.stderr and "Traceback" not in r.stderr
     r = run("recheck", str(tmp_path / "missing.json"))
-    assert r.returncode == 2 and "cannot read it" in r.stderr
+    assert r.returncode == 2 and "no such certificate" in r.stderr
 
 
 def test_certify_exact_fails_beyond_the_sample_period(square):

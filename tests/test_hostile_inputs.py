@@ -218,3 +218,11 @@ def test_maps_arenas_and_tiny_values_are_refused_before_any_work(paper):
         lapform.certify(paper[1], relative_error=1e-320)
     with pytest.raises(InputError, match="lookahead must be >= 1e-06"):
         lapform.Unicycle(1e-320)
+
+
+def test_navigate_refuses_a_resolution_without_a_map(capsys):
+    from lapform.cli import main
+
+    assert main(["navigate", "paper-six", "--resolution", "0.5"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("lapform: error:") == 1 and "--resolution is the cell size of --map" in err
