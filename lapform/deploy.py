@@ -235,6 +235,8 @@ def _closest_pair(z: np.ndarray) -> tuple[float, int, int]:
 
 #: Largest look-ahead distance a unicycle may have (m).
 MAX_LOOKAHEAD = 1e3
+#: Smallest sample period (s) a controller runs at (as a Robot's).
+MIN_DT = 1e-6
 #: Smallest look-ahead l (m): ω = Im(·)/l overflows for a smaller one.
 MIN_LOOKAHEAD = 1e-6
 #: Largest run :meth:`Controller.run` records (bytes of its arrays).
@@ -586,6 +588,11 @@ class Controller:
         self.robot = None if robot is None else _as_robot(robot)
         dt, max_speed, unicycle = self._from_robot(dt, max_speed, unicycle)
         self.dt = as_float(dt, "dt", positive=True)
+        if self.dt < MIN_DT:
+            raise InputError(
+                f"dt = {self.dt:g} s is below {MIN_DT:g} s, faster than any robot's loop; "
+                "give the sample period in seconds"
+            )
         self.max_speed = (
             None
             if max_speed is None

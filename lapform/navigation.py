@@ -686,6 +686,13 @@ def navigate(
             digits = 10.0 ** np.floor(np.log10(half)) / 10  # two significant digits, down
             control_period = min(0.05, float(np.floor(half / digits) * digits))
         period = as_float(control_period, "control_period", positive=True)
+        top = sampled_limits(system)["max_dt"]
+        if period >= top:
+            raise InputError(
+                f"control_period = {period:g} s is at or above the largest stable sample "
+                f"period {top:.4g} s of this design; give a shorter control_period, or design "
+                "the gains for it ([gains] sample_period)"
+            )
         return _drive(
             **common,
             speed=speed,

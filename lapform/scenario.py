@@ -886,6 +886,20 @@ def _navigation(
             rects.append(
                 tuple(as_float(v, f"entry {k}: {c}") for v, c in zip(rect, _CORNERS, strict=True))
             )
+        x0, y0, x1, y1 = rects[-1]
+        if (
+            max(x0, x1) < 0
+            or max(y0, y1) < 0
+            or min(x0, x1) > nav["width"]
+            or (min(y0, y1) > nav["height"])
+        ):
+            raise ScenarioError(
+                f"entry {k} {list(rect)} lies wholly outside the {nav['width']:g} m x "
+                f"{nav['height']:g} m map (x from 0 to width, y from 0 to height); move it "
+                "inside or drop it",
+                source=source,
+                key="navigation.rectangles",
+            )
     if "rectangles" in nav:
         nav["rectangles"] = rects
     return nav

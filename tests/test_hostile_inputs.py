@@ -226,3 +226,18 @@ def test_navigate_refuses_a_resolution_without_a_map(capsys):
     assert main(["navigate", "paper-six", "--resolution", "0.5"]) == 2
     err = capsys.readouterr().err
     assert err.count("lapform: error:") == 1 and "--resolution is the cell size of --map" in err
+
+
+def test_a_rectangle_outside_the_map_and_a_controller_period_too_slow_or_too_fast(tmp_path, paper):
+    text = _paper_text().replace("rectangles = [", "rectangles = [\n  [1038, 0, 1042, 22],", 1)
+    (tmp_path / "r.toml").write_text(text, encoding="utf-8")
+    with pytest.raises(lapform.ScenarioError, match="lies wholly outside the 80 m x 50 m map"):
+        lapform.load_scenario(tmp_path / "r.toml")
+    with pytest.raises(InputError, match=r"dt = .* s is below 1e-06 s"):
+        Controller(paper[1], dt=1e-320)
+    from lapform.navigation import navigate_scenario
+
+    s = lapform.load_scenario("paper-six")
+    options = {**s.navigation, "control_period": 10.0}
+    with pytest.raises(InputError, match=r"^control_period = 10 s is at or above"):
+        navigate_scenario(paper[1], options)
