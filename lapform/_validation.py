@@ -254,6 +254,39 @@ def as_float(
     return out
 
 
+def as_within(
+    value, name: str, low: float, high: float, unit: str = "", *, zero: bool = False, hint: str = ""
+) -> float:
+    """A number in [low, high] (``zero``: or exactly 0), as a float; InputError naming the
+    range (in ``unit``), with ``hint`` appended, otherwise. Below a positive ``low`` the
+    number must first be positive (unless ``zero``), and never negative."""
+    positive = low > 0 and not zero
+    out = as_float(value, name, positive=positive, minimum=None if positive else 0.0)
+    if not (low <= out <= high or (zero and out == 0)):
+        u = f" {unit}" if unit else ""
+        raise InputError(f"{name} = {out:g}{u} is outside {low:g} to {high:g}{u}{hint}")
+    return out
+
+
+def as_box(value, name: str = "arena", *, reach: float = LARGEST_LENGTH) -> tuple:
+    """(x_min, y_min, x_max, y_max): four finite numbers within ±``reach``, the maxima
+    above the minima, as floats; InputError naming ``name`` otherwise (text and
+    mappings included: they are not four numbers)."""
+    form = f"{name} must be [x_min, y_min, x_max, y_max] in metres"
+    if isinstance(value, (str, bytes, dict)):
+        raise InputError(f"{form}, got {_given(value)}")
+    try:
+        items = list(value)
+    except TypeError:
+        raise InputError(f"{form}, got {_given(value)}") from None
+    if len(items) != 4:
+        raise InputError(f"{form}, got {len(items)} numbers")
+    box = tuple(as_float(v, name, minimum=-reach, maximum=reach) for v in items)
+    if box[2] <= box[0] or box[3] <= box[1]:
+        raise InputError(f"{form}, with x_max > x_min and y_max > y_min; got {list(box)}")
+    return box
+
+
 def as_choice(value, name: str, choices: Sequence[str]) -> str:
     """One of ``choices`` (strings).
 

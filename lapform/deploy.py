@@ -42,6 +42,7 @@ from ._validation import (
     _real,
     as_angles,
     as_bool,
+    as_box,
     as_choice,
     as_complex_vector,
     as_float,
@@ -52,6 +53,7 @@ from ._validation import (
 )
 from ._validation import down_text as _down
 from .exceptions import InfeasibleError, InputError
+from .robot import LIMITS as ROBOT_LIMITS
 from .safety import limit_speed
 
 __all__ = [
@@ -233,12 +235,11 @@ def _closest_pair(z: np.ndarray) -> tuple[float, int, int]:
     return float(d[i, 1]), i, int(idx[i, 1])
 
 
-#: Largest look-ahead distance a unicycle may have (m).
-MAX_LOOKAHEAD = 1e3
-#: Smallest sample period (s) a controller runs at (as a Robot's).
-MIN_DT = 1e-6
-#: Smallest look-ahead l (m): ω = Im(·)/l overflows for a smaller one.
-MIN_LOOKAHEAD = 1e-6
+#: Smallest and largest look-ahead distance a unicycle may have (m), as a Robot's:
+#: ω = Im(·)/l overflows for a smaller one.
+MIN_LOOKAHEAD, MAX_LOOKAHEAD = ROBOT_LIMITS["lookahead"][:2]
+#: Smallest sample period (s) a controller runs at, as a Robot's.
+MIN_DT = ROBOT_LIMITS["sample_period"][0]
 #: Largest run :meth:`Controller.run` records (bytes of its arrays).
 MAX_RUN_BYTES = 4 * 2**30
 
@@ -2035,16 +2036,7 @@ def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.
         hi = gm.origin + gm.resolution * (cols.max() + 1j * rows.max())
         box = (lo.real - half, lo.imag - half, hi.real + half, hi.imag + half)
     else:
-        try:
-            if isinstance(arena, (str, bytes, dict)):
-                raise TypeError
-            box = tuple(
-                as_float(v, "arena", minimum=-LARGEST_LENGTH, maximum=LARGEST_LENGTH) for v in arena
-            )
-        except TypeError:
-            raise InputError("arena must be (x_min, y_min, x_max, y_max) or a GridMap") from None
-        if len(box) != 4:
-            raise InputError("arena must be (x_min, y_min, x_max, y_max)")
+        box = as_box(arena, "arena")
     width, height = box[2] - box[0] - 2 * margin, box[3] - box[1] - 2 * margin
     if width <= 0 or height <= 0:
         raise InputError(f"the arena {box} has no room inside a margin of {margin:g} m")

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from ._validation import as_choice, as_float, down_text, read_text
+from ._validation import as_box, as_choice, as_within, down_text, read_text
 from .exceptions import InputError
 
 __all__ = ["Robot", "load_robot"]
@@ -81,13 +81,8 @@ ARENA_REACH = 1e9
 def _limit(value, name: str) -> float:
     """A robot field as a float within :data:`LIMITS`, else InputError naming the range."""
     low, high, unit = LIMITS[name]
-    out = as_float(value, name, positive=low > 0, minimum=None if low > 0 else 0.0)
-    if not low <= out <= high:
-        raise InputError(
-            f"{name} = {out:g} {unit} is outside what a robot description holds, "
-            f"{low:g} to {high:g} {unit}; give it in {unit}"
-        )
-    return out
+    hint = f", what a robot description holds; give it in {unit}"
+    return as_within(value, name, low, high, unit, hint=hint)
 
 
 def _point_speed_bounds(
@@ -247,18 +242,7 @@ class Robot:
     # ------------------------------------------------------------------ checks
 
     def _arena(self, arena) -> tuple[float, float, float, float]:
-        if isinstance(arena, (str, bytes, dict)):
-            raise InputError(f"arena must be [x_min, y_min, x_max, y_max] in metres, got {arena!r}")
-        try:
-            box = tuple(
-                as_float(v, "arena", minimum=-ARENA_REACH, maximum=ARENA_REACH) for v in arena
-            )
-        except TypeError:
-            raise InputError(
-                "arena must be [x_min, y_min, x_max, y_max] in metres, got " + repr(arena)
-            ) from None
-        if len(box) != 4:
-            raise InputError(f"arena must be [x_min, y_min, x_max, y_max], got {len(box)} numbers")
+        box = as_box(arena, "arena", reach=ARENA_REACH)
         room = 2 * self.wall_distance
         if box[2] - box[0] <= room or box[3] - box[1] <= room:
             raise InputError(

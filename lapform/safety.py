@@ -59,6 +59,7 @@ import scipy.sparse as sp
 from ._validation import (
     LARGEST_LENGTH,
     as_angles,
+    as_box,
     as_choice,
     as_complex_vector,
     as_float,
@@ -229,13 +230,7 @@ class SafetyFilter:
         if self.arena is not None:
             if self.grid_map is not None:
                 raise InputError("give the walls as grid_map or as arena, not both")
-            try:
-                box = tuple(as_float(v, "arena") for v in self.arena)
-            except TypeError:
-                raise InputError("arena must be (x_min, y_min, x_max, y_max)") from None
-            if len(box) != 4 or box[2] - box[0] <= 0 or box[3] - box[1] <= 0:
-                raise InputError(f"arena must be (x_min, y_min, x_max, y_max), got {self.arena!r}")
-            self.arena = box
+            box = self.arena = as_box(self.arena, "arena")
             lo, hi = complex(box[0], box[1]), complex(box[2], box[3])
             self._border = (np.array([1, -1, 1j, -1j]), np.array([lo, hi, lo, hi]))
 

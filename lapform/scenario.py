@@ -113,6 +113,7 @@ from ._validation import (
     as_int,
     as_leaders,
     as_point,
+    as_within,
     check_grid_size,
     check_row_sums,
     read_text,
@@ -124,6 +125,7 @@ from .gains._design import MAX_BOUND, MAX_STARTS, METHODS, MIN_BOUND
 from .gains._region import MAX_SLACK, VALUE_RANGE
 from .gains._robust import check_min_scaling, check_relative_error
 from .graph import EdgeList, as_edge_list
+from .robot import LIMITS as ROBOT_LIMITS
 from .robot import ROBOT_KEYS, Robot
 from .weights import laplacian_from_matrix
 
@@ -168,13 +170,7 @@ def _within(low: float, high: float, unit: str = "", *, zero: bool = False) -> _
     """A number in [low, high] (``zero``: or 0), what the stage that reads it accepts."""
 
     def check(value, name: str) -> float:
-        out = as_float(value, name, minimum=0.0 if zero else None, positive=not zero)
-        if not (low <= out <= high or (zero and out == 0)):
-            raise InputError(
-                f"{name} = {out:g}{' ' + unit if unit else ''} is outside {low:g} to {high:g}"
-                f"{' ' + unit if unit else ''}"
-            )
-        return out
+        return as_within(value, name, low, high, unit, zero=zero)
 
     return check
 
@@ -183,8 +179,8 @@ def _within(low: float, high: float, unit: str = "", *, zero: bool = False) -> _
 _LENGTH = (1e-9, 1e9)
 #: Speeds (m/s).
 _SPEED = (1e-9, 1e4)
-#: Sample and control periods (s).
-_PERIOD = (1e-6, 60.0)
+#: Sample and control periods (s): a robot's.
+_PERIOD = ROBOT_LIMITS["sample_period"][:2]
 
 
 def _velocity(value, name: str) -> complex:
