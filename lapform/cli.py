@@ -1004,8 +1004,9 @@ def _cmd_campaign(args) -> int:
             f"--scheduler {args.scheduler!r}: not a scheduler address; give one such as "
             f"tcp://127.0.0.1:8786 (what 'dask scheduler' prints)"
         )
-    # lapform._campaign.CONNECT_TIMEOUT (the option's default) and MAX_CONNECT_TIMEOUT
-    default_timeout, max_timeout = 5.0, 86400.0
+    from ._campaign import CONNECT_TIMEOUT as default_timeout
+    from ._campaign import MAX_CONNECT_TIMEOUT as max_timeout
+
     timeout = args.timeout  # None: not given
     if args.timeout is None:
         args.timeout = default_timeout
