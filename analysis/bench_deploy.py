@@ -679,13 +679,9 @@ def _harness_controller(name: str, mode: str):
             grid_map=_box_map(robot.arena),
             saturation="robot",
         )
-    margin = robot.filter_distances[1] + robot.lookahead + 0.01
-    fit = fit_to_arena(
-        s.formation,
-        robot.arena,
-        safety_distance=robot.safety_distance + 2 * robot.lookahead,
-        margin=margin,
-    )
+    import robot_sim
+
+    fit, margin = robot_sim.placement(robot, s.formation)
     _WORKER[key] = (robot, ctl, s.formation.points, s.leaders, fit, margin)
     return _WORKER[key]
 
@@ -705,16 +701,7 @@ def harness_start(job):
     name, mode, k, seed = job
     robot, ctl, xi, leaders, fit, margin = _harness_controller(name, mode)
     rng = np.random.default_rng([seed, k])
-    target = fit.positions if rng.random() < 0.5 else 2 * fit.centre - fit.positions
-    q, th = robot_sim.random_start(
-        robot,
-        target,
-        leaders,
-        rng,
-        gap=robot.safety_distance + 2 * robot.lookahead + 0.02,
-        margin=margin,
-    )
-    p0 = q - robot.lookahead * np.exp(1j * th)
+    p0, th = robot_sim.seeded_start(robot, fit, leaders, margin, rng)
     t0 = time.perf_counter()
     out = robot_sim.run_start(ctl, robot, xi, p0, th, duration=HARNESS_DURATION[name], rng=rng)
     return name, mode, k, out, time.perf_counter() - t0

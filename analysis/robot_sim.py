@@ -17,9 +17,10 @@ commands out, as a robot loop would:
   counted).
 
 Point robots (``kinematics="point"``) get the same treatment on their velocity vector.
-:func:`run_start` runs one seeded start and returns what was measured; it imports only
-``lapform.Controller`` and the formation-error helper, and uses the controller exactly
-as a simulator would (``Controller.step(poses)``).
+:func:`placement` and :func:`seeded_start` set a start up (the formation placed in the
+robot's box by ``lapform.fit_to_arena``, the leaders on it, the followers anywhere);
+:func:`run_start` runs it and returns what was measured, using the controller exactly
+as a simulator would (``Controller.step(poses)``) and nothing else of lapform.
 """
 
 from __future__ import annotations
@@ -55,6 +56,31 @@ def formation_error(points: np.ndarray, xi: np.ndarray) -> float:
     pc = points - points.mean()
     a = np.vdot(xc, pc) / np.vdot(xc, xc)
     return float(np.linalg.norm(pc - a * xc))
+
+
+def placement(robot, formation):
+    """(fit, margin): the formation placed in the robot's box by ``fit_to_arena``, its
+    closest pair the safety distance plus 2·look-ahead (any headings keep the centres
+    apart), its points the filter's wall distance plus the look-ahead plus 1 cm from the
+    walls; ``margin`` is that wall distance, also used for the followers' starts."""
+    from lapform import fit_to_arena
+
+    ahead = robot.lookahead if robot.kinematics == "unicycle" else 0.0
+    margin = robot.filter_distances[1] + ahead + 0.01
+    fit = fit_to_arena(
+        formation, robot.arena, safety_distance=robot.safety_distance + 2 * ahead, margin=margin
+    )
+    return fit, margin
+
+
+def seeded_start(robot, fit, leaders, margin, rng):
+    """(centres, headings) of one start: the placement or its half-turn about the arena's
+    centre (a coin toss), leaders on it, followers anywhere (:func:`random_start`)."""
+    target = fit.positions if rng.random() < 0.5 else 2 * fit.centre - fit.positions
+    ahead = robot.lookahead if robot.kinematics == "unicycle" else 0.0
+    gap = robot.safety_distance + 2 * ahead + 0.02
+    q, th = random_start(robot, target, leaders, rng, gap=gap, margin=margin)
+    return q - ahead * np.exp(1j * th), th
 
 
 def random_start(robot, targets, leaders, rng, *, gap: float, margin: float):

@@ -501,7 +501,14 @@ class Controller:
         ``min(5, 0.5 / dt)``: a leader pushed by a follower through the safety filter
         gives way by about v_max / k_l, and the formation it defines with it, so a stiff
         leader keeps the shape (at 1/s a follower pushing at 0.2 m/s moved its leader by
-        0.2 m and deadlocked 5 of 50 random arena starts; at 5/s none).
+        0.2 m and deadlocked 5 of 50 random arena starts; at 5/s none). With ``robot=``
+        it is also at most the stiffest follower's own gain max_i |d_i·ℓ_ii|: where the
+        formation's places come within the filter's distances (a small arena), a
+        follower pushing a leader stiffer than itself holds the shape distorted by
+        about (k_l / (d_i·ℓ_ii))·(the leader's offset), while a leader no stiffer gives
+        way and the formation moves as a whole (paper-six as the lab robot in a
+        3.2 m × 2 m box: 15 of 20 harness starts converged at 5/s, 39 of 40 at the
+        stiffest follower's 1.07/s).
     governor : bool
         Slow the leaders' reference while a follower is saturated or held back by the
         safety filter. With ``saturation="robot"`` the factor g is cut at once by the
@@ -601,6 +608,8 @@ class Controller:
         )
         if leader_gain is None:
             leader_gain = min(DEFAULT_LEADER_GAIN, 0.5 / self.dt)
+            if self.robot is not None:
+                leader_gain = min(leader_gain, _stiffest_follower(system))
         self.leader_gain = as_float(leader_gain, "leader_gain", positive=True)
         if self.leader_gain * self.dt >= 1:
             raise InputError(
@@ -1986,6 +1995,15 @@ class ArenaFit:
             f"scale {self.scale:.4g}, rotation {math.degrees(self.rotation):.1f} deg: closest "
             f"pair {self.closest_pair:.3f} m, extent {self.extent:.3f} m (ratio {self.ratio:.3g})"
         )
+
+
+def _stiffest_follower(system) -> float:
+    """max_i |d_i·ℓ_ii| over the followers (1/s): the fastest a follower returns to its
+    place on its own; :class:`Controller`'s leader gain with a robot is at most this."""
+    f = system.followers
+    if f.size == 0:
+        return math.inf
+    return float(np.max(np.abs(np.asarray(system.d)[f] * system.L.diagonal()[f])))
 
 
 def fit_to_arena(formation, arena, *, safety_distance: float, margin: float = 0.0) -> ArenaFit:
