@@ -579,12 +579,12 @@ def one_start(job):
         "points": points,
         "clearance": float(clearance),
         "active": float(run.filter_active.mean()),
-        "stops": len(run.events),
+        "stops": sum(msg.startswith("safety filter stop") for _, _, msg in run.events),
         "tail_speed": float(np.abs(run.commands[-tail:]).max()),
         "wall": wall,
         "steps": run.timepts.size - 1,
         "why": why,
-        "first_stop": run.events[0] if run.events else None,
+        "first_stop": next(((t, msg) for t, kind, msg in run.events if kind == "safety"), None),
     }
 
 

@@ -92,7 +92,7 @@ HELD_SHARE = 0.5
 #: A robot-built filter guards unicycles' points this share of the look-ahead ahead of
 #: the axles: a robot facing a wall or another robot can then turn away (at 0 the
 #: filter guards the centres, and a command along the heading into a wall is all it
-#: can refuse).
+#: can refuse). Without a robot the filter guards the look-ahead points (share 1).
 SIDEWAYS = 0.5
 #: Robots closer than this many filter distances and closing turn right
 #: (:meth:`Controller._roundabout`).
@@ -644,7 +644,10 @@ class Controller:
         count = math.ceil(self.delay / self.dt - 1e-9)
         self._pending_weights = np.clip(self.delay - self.dt * np.arange(count), 0.0, self.dt)
         self.roundabout = self.robot is not None
-        self.sideways = SIDEWAYS if self.robot is not None and unicycle is not None else 0.0
+        # with a robot the filter guards points SIDEWAYS·l ahead of the axles (the body
+        # and its noise are known); without one, the look-ahead points themselves, d_s +
+        # 2l apart, as a user who gives d_s between centres expects of a unicycle team
+        self.sideways = 0.0 if unicycle is None else (SIDEWAYS if self.robot is not None else 1.0)
         self.safety = self._safety(safety, grid_map)
         self._build()
         self.reset()
@@ -786,7 +789,8 @@ class Controller:
                         f"safety = {ds:g} m is below the robot's safety distance "
                         f"{robot.safety_distance:g} m (2·radius + clearance); give at least that"
                     )
-                ds += robot.filter_distances[0] - robot.safety_distance + 2 * ahead
+                ds += robot.filter_distances[0] - robot.safety_distance
+            ds += 2 * ahead
         self.safety_promise = promise
         kw = {}
         if robot is not None:
@@ -943,6 +947,7 @@ class Controller:
             # the filter guards the points l' = sideways·l ahead of the axles
             centres = centres + self.sideways * uni.lookahead * np.exp(1j * th_hat)
         if self.steps == 0 and self.safety is not None:
+            self._check_arena(z)
             self._check_spacing(q_hat if uni is None else centres)
         u = self._command(q_hat, leader_velocity, centres, th_hat)
         v = wr = None
@@ -965,14 +970,36 @@ class Controller:
             )
         return ref
 
+    def _check_arena(self, q: np.ndarray) -> None:
+        box = self.safety.arena
+        if box is not None:
+            # a robot outside the walls can never be brought back inside by the filter
+            out = np.flatnonzero(
+                (q.real < box[0]) | (q.real > box[2]) | (q.imag < box[1]) | (q.imag > box[3])
+            )
+            if out.size:
+                k = int(out[0])
+                raise InputError(
+                    f"robot {k} starts at ({q[k].real:.4g}, {q[k].imag:.4g}), outside the "
+                    f"arena {list(box)}"
+                    + (f" (and {out.size - 1} more)" if out.size > 1 else "")
+                    + ": start every robot inside the walls, or declare the arena the robots "
+                    "are in (a formation can be placed in an arena with fit_to_arena)"
+                )
+
     def _check_spacing(self, q: np.ndarray) -> None:
         ds = self.safety.safety_distance
         dist, i, j = _closest_pair(q)
         if dist < ds:
-            what = "centres" if self.unicycle is not None else "robots"
+            what, keeps = "robots", ""
+            if self.unicycle is not None:
+                ahead = self.sideways * self.unicycle.lookahead
+                what = "centres" if ahead == 0 else f"points {ahead:.3g} m ahead of the axles"
+                if ahead > 0:
+                    keeps = f" the filter keeps there (d_s + 2·{ahead:.3g} m)"
             raise InputError(
                 f"robots {min(i, j)} and {max(i, j)} start {dist:.3g} m apart ({what}), closer "
-                f"than the safety distance {ds:g} m; move them apart first"
+                f"than the safety distance {ds:g} m{keeps}; move them apart first"
             )
 
     def _command(self, q: np.ndarray, leader_velocity, centres=None, headings=None) -> np.ndarray:

@@ -731,9 +731,11 @@ def test_robots_starting_too_close_are_named(paper):
         ctl.step(p)
     with pytest.raises(InputError, match=message):
         ctl.run(p, duration=1.0)
-    # unicycles: the filter keeps their centres apart, whatever the look-ahead
+    # unicycles without a robot: the filter keeps their look-ahead points d_s + 2l apart
     uni = Controller(system, dt=0.01, max_speed=1.0, safety=0.5, unicycle=Unicycle(0.2))
-    with pytest.raises(InputError, match=r"robots 2 and 5 start 0.3 m apart \(centres\)"):
+    assert uni.safety.safety_distance == pytest.approx(0.5 + 2 * 0.2)
+    message = r"robots 2 and 5 start 0.3 m apart \(points 0.2 m ahead of the axles\), .* 0.9 m"
+    with pytest.raises(InputError, match=message):
         uni.step(np.vstack([p.real, p.imag, np.zeros(6)]))
 
 

@@ -80,3 +80,42 @@ def test_most_seeded_starts_converge_below_2_cm(declared):
     name, _, outcomes = declared
     converged = [out.converged for out in outcomes]
     assert sum(converged) >= STARTS - 1, (name, [round(o.error, 4) for o in outcomes])
+
+
+def test_unicycles_without_a_robot_pass_each_other_in_a_walled_arena():
+    # the controller a user builds from d_s alone (no Robot): the filter keeps the
+    # look-ahead points d_s + 2l apart, so robots that meet can turn away; filtering the
+    # centres along their headings at d_s instead deadlocked every one of these starts
+    s = lapform.load_scenario("paper-six")
+    lap = laplacian_from_matrix(s.position_laplacian, s.formation, leaders=s.leaders)
+    gains = lapform.design_gains(lap, bound=1.0, seed=0, sample_period=0.033)
+    system = lapform.FormationSystem(lap, gains, s.velocity_laplacian)
+    look, ds, wall = 0.05, 0.3, 0.1
+    walls = [[0, 0, 6, wall], [0, 4 - wall, 6, 4], [0, 0, wall, 4], [6 - wall, 0, 6, 4]]
+    gm = lapform.GridMap.from_shapes(6, 4, rectangles=walls, resolution=0.05, origin=0.025 + 0.025j)
+    box = (wall, wall, 6 - wall, 4 - wall)
+    ctl = Controller(
+        system,
+        dt=0.033,
+        max_speed=0.2,
+        unicycle=lapform.Unicycle(look, max_speed=0.2, max_turn_rate=4.0),
+        safety=ds,
+        grid_map=gm,
+    )
+    assert ctl.safety.safety_distance == pytest.approx(ds + 2 * look)
+    fit = lapform.fit_to_arena(s.formation, box, safety_distance=ds + 2 * look, margin=0.3)
+    converged = 0
+    for k in range(3):
+        rng = np.random.default_rng([0, k])
+        q, th = robot_sim.random_start(
+            Robot(sample_period=0.033, max_speed=0.2, lookahead=look, arena=box),
+            fit.positions,
+            s.leaders,
+            rng,
+            gap=ds + 2 * look + 0.05,
+            margin=0.3,
+        )
+        run = ctl.run(q - look * np.exp(1j * th), headings=th, duration=60.0)
+        assert run.min_distance.min() >= ds * (1 - 1e-9), k
+        converged += run.converged(0.02)
+    assert converged >= 2
