@@ -154,6 +154,17 @@ def test_controller_takes_the_robot_and_refuses_what_it_cannot_do(wheeled, wheel
         Controller(system, robot=wheeled, safety=0.3)
 
 
+def test_a_start_outside_the_robots_arena_is_refused_naming_the_robot(wheeled, wheeled_design):
+    _, system = wheeled_design
+    ctl = Controller(system, robot=wheeled)
+    poses = np.vstack([np.linspace(1, 9, 6), np.full(6, 5.0), np.zeros(6)])
+    poses[1, 3] = 10.5  # robot 3 beyond the top wall of the 10 m box
+    with pytest.raises(InputError, match=r"robot 3 starts at \(5\.8, 10\.5\), outside the arena"):
+        ctl.step(poses)
+    with pytest.raises(InputError, match=r"robot 3 .*outside the arena"):
+        ctl.run(poses[0] + 1j * poses[1], headings=poses[2], duration=1.0)
+
+
 def test_a_unicycle_point_faster_than_its_turn_rate_is_refused(wheeled_design):
     _, system = wheeled_design
     uni = lapform.Unicycle(0.15, max_speed=0.8, max_turn_rate=2.0)

@@ -200,3 +200,17 @@ def test_navigate_takes_what_it_is_not_given_from_the_robot():
     slow = lapform.Robot(0.01, 0.4, radius=0.1)
     with pytest.raises(lapform.InputError, match=r"max_speed \(0.4 m/s\) must exceed the cruise"):
         navigate(system, room, 10 + 10j, 12 + 10j, **common, safety=True, robot=slow)
+
+
+def test_deploy_into_an_arena_the_scenario_does_not_fit_exits_2(tmp_path):
+    # paper-six's [initial] positions span about 3 m x 6 m; the robot declares a
+    # 3.2 m x 2 m box: refused before any run, naming a robot outside it
+    robot = robot_file(
+        tmp_path,
+        "sample_period = 0.033\nmax_speed = 0.2\nlookahead = 0.05\narena = [0, 0, 3.2, 2.0]\n",
+    )
+    code, out, err = cli("deploy", "paper-six", "--robot", robot, "-o", tmp_path / "team")
+    assert code == 2, out + err
+    assert "starts at (1, 3.3), outside the arena [0.0, 0.0, 3.2, 2.0]" in err
+    assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["robot.toml"]
