@@ -74,6 +74,10 @@ def _min_real_eig(mat, dense_block: int = EIG_DENSE_BLOCK) -> float | None:
         block = m[idx][:, idx]
         if idx.size <= dense_block:
             low = float(np.linalg.eigvals(block.toarray()).real.min())
+        elif _z_matrix(block):
+            low = _z_matrix_low(block)
+            if low is None:
+                return None
         else:
             try:
                 low = float(
@@ -85,6 +89,45 @@ def _min_real_eig(mat, dense_block: int = EIG_DENSE_BLOCK) -> float | None:
                 return None
         best = min(best, low)
     return best
+
+
+def _z_matrix(block) -> bool:
+    """Real with no positive entry off the diagonal (a velocity Laplacian's block)."""
+    if np.iscomplexobj(block.data) and np.any(block.data.imag != 0):
+        return False
+    off = sp.triu(block, 1).data, sp.tril(block, -1).data
+    return not any(np.any(part.real > 0) for part in off)
+
+
+def _z_matrix_low(block) -> float | None:
+    """min Re λ of a large Z-matrix block by one shift-invert step of ARPACK.
+
+    A Z-matrix is s·I − B with B ≥ 0, so (Perron-Frobenius) its eigenvalue of least real
+    part is the real τ = s − ρ(B), and every eigenvalue lies within ρ(B) of s. Every
+    eigenvalue is then at least τ − σ from any σ ≤ τ, such as the Gershgorin bound
+    σ = min_i (a_ii − Σ_j |a_ij|): τ is the eigenvalue nearest σ, which shift-invert
+    finds first, from one sparse LU. ``None`` when ARPACK does not converge.
+    """
+    from scipy.sparse.linalg import ArpackNoConvergence, eigs
+
+    a = sp.csr_array(block.real)
+    diag = a.diagonal()
+    radius = np.asarray(abs(a).sum(axis=1)).ravel() - np.abs(diag)
+    scale = max(float(np.abs(diag).max()), 1.0)
+    sigma = float((diag - radius).min()) - 1e-6 * scale
+    try:
+        val = eigs(
+            sp.csc_array(a),
+            k=1,
+            sigma=sigma,
+            which="LM",
+            maxiter=300,
+            tol=1e-10,
+            return_eigenvectors=False,
+        )
+    except (ArpackNoConvergence, RuntimeError):
+        return None
+    return float(val[0].real)
 
 
 def _finite(mat) -> bool:

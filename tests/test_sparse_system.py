@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -169,3 +171,37 @@ def test_acyclic_lu_has_no_fill_and_the_same_answer():
     x = lu.solve(b)
     np.testing.assert_allclose(ff @ x, b, atol=1e-8 * np.abs(b).max())
     assert lap.verify().rank == n - 2
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_large_z_matrix_blocks_get_their_least_eigenvalue_by_shift_invert(seed):
+    # a grounded directed Laplacian (a velocity loop's block) above the dense block size
+    from lapform.system import _min_real_eig
+
+    rng = np.random.default_rng(seed)
+    n = 400
+    a = sp.random(n, n, density=0.01, random_state=seed, format="csr")
+    a.setdiag(0)
+    a.eliminate_zeros()
+    ground = np.where(np.arange(n) < 3, 0.5, 0.0) + rng.uniform(0, 0.01, n)
+    h = sp.diags(np.asarray(a.sum(axis=1)).ravel() + ground) - a
+    exact = np.linalg.eigvals(h.toarray()).real.min()
+    got = _min_real_eig(h, dense_block=10)
+    assert got is not None
+    assert abs(got - exact) <= 1e-8 * max(1.0, abs(h).max())
+
+
+def test_an_undirected_velocity_chain_is_checked_before_a_large_simulation():
+    # H_ff of an undirected chain is one strongly connected block of n − 2 followers
+    n = 6000
+    src = np.concatenate([np.arange(0, n - 2), np.arange(1, n - 1)])
+    dst = np.concatenate([np.arange(2, n), np.arange(2, n)])
+    edges = np.column_stack([src, dst])
+    back = edges[edges[:, 0] >= 2][:, ::-1]
+    xi = np.arange(n) + 0.3j * np.sin(np.arange(n))
+    lap = lapform.design_weights(edges, xi)
+    system = lapform.FormationSystem(lap, np.ones(n), np.vstack([edges, back]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", lapform.LapformWarning)
+        traj = lapform.simulate(system, xi + 0.1, timepts=np.linspace(0, 1, 11))
+    assert np.all(np.isfinite(traj.positions))
