@@ -59,6 +59,7 @@ _SOURCES = {
         "as_edge_list",
         "check_two_rooted",
         "find_roots",
+        "random_swarm",
         "random_two_rooted",
     ),
     "planning": (
@@ -158,6 +159,7 @@ __all__ = [
     "load_scenario",
     "node_velocities",
     "plan_path",
+    "random_swarm",
     "random_two_rooted",
     "realify",
     "recheck",

@@ -30,6 +30,7 @@ __all__ = [
     "as_edge_list",
     "check_two_rooted",
     "find_roots",
+    "random_swarm",
     "random_two_rooted",
 ]
 
@@ -684,15 +685,7 @@ def random_two_rooted(n: int, *, extra: int = 0, seed=None) -> np.ndarray:
     if n < 3:
         raise InvalidGraphError(f"a two-rooted graph with followers needs n >= 3, got {n}")
     extra = as_int(extra, "extra", minimum=0)
-    if not (seed is None or isinstance(seed, np.random.Generator)):
-        try:
-            seed = as_int(seed, "seed", minimum=0)
-        except InputError:
-            raise InputError(
-                f"seed must be a non-negative integer, a numpy.random.Generator or None, "
-                f"got {_given(seed)}"
-            ) from None
-    rng = np.random.default_rng(seed)
+    rng = _rng(seed)
     i = np.arange(2, n, dtype=np.int64)
     a = np.floor(rng.random(i.size) * i).astype(np.int64)
     b = np.floor(rng.random(i.size) * (i - 1)).astype(np.int64)
@@ -708,6 +701,99 @@ def random_two_rooted(n: int, *, extra: int = 0, seed=None) -> np.ndarray:
     src, dst = np.concatenate(src), np.concatenate(dst)
     key = np.unique(src * np.int64(n) + dst)
     return np.column_stack([key // n, key % n])
+
+
+def random_swarm(n: int, *, neighbours: int = 6, seed=None) -> tuple[np.ndarray, np.ndarray]:
+    """A swarm-like team: random positions, each robot hearing its nearest neighbours.
+
+    The n robots are uniform in a square of side √n (one per unit area); robots 0 and 1,
+    the leaders, are the ones nearest the middles of its left and right sides, and the
+    rest are numbered by their distance to the nearer leader. Every follower hears its
+    ``neighbours`` nearest robots, and also the two nearest robots with smaller numbers,
+    which makes the graph two-rooted by induction (each follower has two in-neighbours
+    closer to the leaders). Nearest-neighbour edges run both ways between most pairs,
+    so the followers form one strongly connected block of almost the whole team.
+
+    Parameters
+    ----------
+    n : int
+        Number of robots, at least 3.
+    neighbours : int
+        Nearest robots each follower hears (at least 1, less than n).
+    seed : int, numpy.random.Generator or None
+        As for :func:`random_two_rooted`.
+
+    Returns
+    -------
+    edges : (m, 2) ndarray of int
+        Unique, sorted (source, target) pairs; no edge into a leader.
+    positions : (n,) ndarray of complex
+        Where the robots are, to use as the formation ξ.
+
+    Examples
+    --------
+    >>> from lapform import check_two_rooted, random_swarm
+    >>> edges, xi = random_swarm(500, seed=1)
+    >>> bool(check_two_rooted(edges, (0, 1)))
+    True
+
+    Notes
+    -----
+    Vectorised over a k-d tree: O(n log n). The two nearer-numbered in-neighbours come
+    from each robot's 16 nearest; the few robots without two among them are asked again
+    with four times as many, together.
+    """
+    from scipy.spatial import cKDTree
+
+    n = as_int(n, "n")
+    if n < 3:
+        raise InvalidGraphError(f"a two-rooted team with followers needs n >= 3, got {n}")
+    neighbours = as_int(neighbours, "neighbours", minimum=1)
+    if neighbours >= n:
+        raise InputError(f"neighbours must be below n = {n}, got {neighbours}")
+    rng = _rng(seed)
+    side = float(np.sqrt(n))
+    z = rng.uniform(0, side, n) + 1j * rng.uniform(0, side, n)
+    a = int(np.argmin(np.abs(z - complex(0, side / 2))))
+    b = int(np.argmin(np.abs(z - complex(side, side / 2))))
+    if a == b:  # only possible for tiny n: the second nearest to the right side
+        b = int(np.argsort(np.abs(z - complex(side, side / 2)))[1])
+    dist = np.minimum(np.abs(z - z[a]), np.abs(z - z[b]))
+    dist[a], dist[b] = -2.0, -1.0
+    z = z[np.argsort(dist, kind="stable")]
+    pts = np.column_stack([z.real, z.imag])
+    tree = cKDTree(pts)
+    _, near = tree.query(pts[2:], neighbours + 1)
+    near = near[:, 1:]
+    follow = np.arange(2, n)
+    two = np.empty((n - 2, 2), dtype=np.int64)
+    todo = np.arange(n - 2)
+    k = min(16, n)
+    while todo.size:
+        _, cand = tree.query(pts[follow[todo]], k)
+        earlier = cand < follow[todo, None]
+        ok = earlier.sum(axis=1) >= 2
+        first = np.argsort(~earlier[ok], axis=1, kind="stable")[:, :2]
+        two[todo[ok]] = np.take_along_axis(cand[ok], first, axis=1)
+        todo = todo[~ok]
+        k = min(4 * k, n)
+    src = np.concatenate([near.ravel(), two.ravel()])
+    dst = np.concatenate([np.repeat(follow, neighbours), np.repeat(follow, 2)])
+    key = np.unique(src * np.int64(n) + dst)
+    return np.column_stack([key // n, key % n]), z
+
+
+def _rng(seed) -> np.random.Generator:
+    """A Generator from a non-negative integer, a Generator or None (checked)."""
+    if not (seed is None or isinstance(seed, np.random.Generator)):
+        try:
+            seed = as_int(seed, "seed", minimum=0)
+        except InputError:
+            raise InputError(
+                f"seed must be a non-negative integer, a numpy.random.Generator or None, "
+                f"got {_given(seed)}"
+            ) from None
+    return np.random.default_rng(seed)
 
 
 def strong_blocks(mat) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:

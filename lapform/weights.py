@@ -572,6 +572,20 @@ def _raise_if_degenerate(lap: ComplexLaplacian) -> None:
             where = f"; the null direction lives mostly on followers {sorted(agents.tolist())}"
         else:
             where = ""
+            ratio = chk.sigma_ratio
+            if ratio is not None and ratio > 0:
+                # numerically singular by its condition estimate, not by a zero pivot
+                xi = lap.formation.points
+                a, b = lap.leaders
+                extent = 2 * float(np.max(np.abs(xi - xi.mean())))
+                raise DegenerateDesignError(
+                    f"ill-conditioned shape/graph pair: L_ff's condition number is about "
+                    f"{1 / ratio:.2g} (above 1/rank_tol), so rank L is numerically below "
+                    f"n − 2 = {lap.n - 2} and the settled shape would follow the rounding of "
+                    f"the weights. Leaders close together for the shape's size do this "
+                    f"(here {abs(xi[b] - xi[a]):.3g} apart in a shape {extent:.3g} across): "
+                    f"choose two leaders farther apart"
+                )
         raise DegenerateDesignError(
             f"degenerate shape/graph pair: rank L = {chk.rank} < n − 2 = {lap.n - 2}, so the "
             f"team could settle in shapes other than ξ{where}. Add an in-edge to one of these "
@@ -669,6 +683,10 @@ def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
     )
 
 
+#: Largest strongly connected block of L_ff judged by its dense singular values; larger
+#: ones by a sparse LU's condition estimate.
+SVD_BLOCK_MAX = 2000
+
 #: Largest strongly connected block of L_ff whose determinant is proven nonzero exactly
 #: (rational arithmetic on the real embedding); larger blocks are judged by their
 #: singular values.
@@ -682,8 +700,10 @@ def _blockwise_nonsingular(ff: sp.csc_array, rank_tol: float) -> str | None:
     triangularly, so det L_ff is the product of the blocks' determinants. A 1 × 1 block
     is its diagonal entry (the sum of the follower's weights), exactly nonzero when the
     float is; blocks up to ``EXACT_BLOCK`` get an exact rational determinant; larger
-    ones must have σ_min/σ_max above ``rank_tol``. Cost: O(nnz) for the components plus
-    the blocks' own work, so a DAG of 10⁴ followers takes milliseconds.
+    ones must have σ_min/σ_max above ``rank_tol`` (dense singular values up to
+    ``SVD_BLOCK_MAX`` followers, a sparse LU's 1-norm condition estimate above). Cost:
+    O(nnz) for the components plus the blocks' own work, so a DAG of 10⁴ followers takes
+    milliseconds.
     """
     from .graph import strong_blocks
 
@@ -694,7 +714,7 @@ def _blockwise_nonsingular(ff: sp.csc_array, rank_tol: float) -> str | None:
         return None
     exact = numeric = 0
     for idx in blocks:
-        block = ff[np.ix_(idx, idx)].toarray()
+        block = None if idx.size > SVD_BLOCK_MAX else ff[np.ix_(idx, idx)].toarray()
         if idx.size <= EXACT_BLOCK:
             from . import _exact
 
@@ -708,9 +728,24 @@ def _blockwise_nonsingular(ff: sp.csc_array, rank_tol: float) -> str | None:
             if emb.det() == 0:
                 return None
             exact += 1
-        else:
+        elif idx.size <= SVD_BLOCK_MAX:
             sv = scipy.linalg.svdvals(block)
             if not (sv[-1] > rank_tol * sv[0]):
+                return None
+            numeric += 1
+        else:
+            # a dense SVD here would cost O(k³) (minutes at 10⁴): the block's own sparse
+            # LU and 1-norm condition estimate instead
+            sub = sp.csc_array(ff[idx][:, idx])
+            try:
+                lu = spla.splu(sub)
+            except RuntimeError:
+                return None
+            inv = spla.LinearOperator(
+                sub.shape, matvec=lu.solve, rmatvec=lambda x, lu=lu: lu.solve(x, "H"), dtype=complex
+            )
+            cond = float(spla.onenormest(sub) * spla.onenormest(inv))
+            if not (np.isfinite(cond) and cond > 0 and 1.0 / cond > rank_tol):
                 return None
             numeric += 1
     parts = [f"{singles.size} one-follower blocks with nonzero diagonals"]

@@ -288,3 +288,38 @@ def test_edge_list_helpers():
     assert e.duplicate_edge() is None
     assert EdgeList(3, np.array([0, 0]), np.array([2, 2])).duplicate_edge() == (0, 2)
     assert sorted(e.to_networkx().edges) == [(0, 2), (1, 2), (2, 3)]
+
+
+@given(n=st.integers(3, 400), neighbours=st.integers(1, 8), seed=st.integers(0, 2**32 - 1))
+def test_random_swarm_is_two_rooted_by_construction(n, neighbours, seed):
+    neighbours = min(neighbours, n - 1)
+    edges, xi = lapform.random_swarm(n, neighbours=neighbours, seed=seed)
+    assert xi.shape == (n,) and np.iscomplexobj(xi)
+    assert check_two_rooted(edges, (0, 1))
+    assert not np.isin(edges[:, 1], (0, 1)).any() and np.all(edges[:, 0] != edges[:, 1])
+    assert len(np.unique(edges, axis=0)) == len(edges)
+    # every follower hears at least its nearest robots (duplicates merged)
+    indegree = np.bincount(edges[:, 1], minlength=n)[2:]
+    assert indegree.min() >= max(2, neighbours)
+
+
+def test_random_swarm_followers_form_one_large_block_and_leaders_sit_apart():
+    edges, xi = lapform.random_swarm(3000, seed=0)
+    mat = sp.csr_array((np.ones(len(edges)), (edges[:, 1], edges[:, 0])), shape=(3000, 3000))
+    _, _, blocks = lapform.graph.strong_blocks(mat[2:][:, 2:])
+    assert max(b.size for b in blocks) >= 0.95 * 2998
+    side = np.sqrt(3000)
+    assert abs(xi[1] - xi[0]) >= 0.9 * side  # near opposite sides of the square
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n": 2}, "n >= 3"),
+        ({"n": 10, "neighbours": 10}, "neighbours must be below n = 10"),
+        ({"n": 10, "seed": -1}, "seed must be a non-negative integer"),
+    ],
+)
+def test_random_swarm_names_a_bad_argument(kwargs, message):
+    with pytest.raises(lapform.LapformError, match=message):
+        lapform.random_swarm(**kwargs)

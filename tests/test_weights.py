@@ -342,3 +342,32 @@ def test_blockwise_rank_proof_finds_real_singularity():
     )
     ring_singular = np.eye(k) - np.roll(np.eye(k), 1, axis=1)
     assert _blockwise_nonsingular(sp.csc_array(ring_singular + 0j), 1e-10) is None
+
+
+def test_an_ill_conditioned_large_team_is_refused_quickly_naming_the_cause():
+    # 10^4 robots, one strongly connected block, the two leaders side by side in the
+    # middle: L_ff is numerically singular (condition ~1e10) without a zero pivot; the
+    # block is judged by its sparse LU's condition estimate (a dense SVD took minutes)
+    from scipy.spatial import cKDTree
+
+    n, k = 10_000, 6
+    rng = np.random.default_rng([0, n])
+    side = np.sqrt(n)
+    z = rng.uniform(0, side, n) + 1j * rng.uniform(0, side, n)
+    z = z[np.argsort(np.abs(z - complex(side / 2, side / 2)))]
+    pts = np.column_stack([z.real, z.imag])
+    tree = cKDTree(pts)
+    _, near = tree.query(pts, k + 1)
+    _, cand = tree.query(pts, 64)
+    earlier = cand < np.arange(n)[:, None]
+    assert np.all(earlier[2:].sum(axis=1) >= 2)
+    two = np.take_along_axis(cand, np.argsort(~earlier, axis=1, kind="stable")[:, :2], 1)
+    src = np.concatenate([near[2:, 1:].ravel(), two[2:].ravel()])
+    dst = np.concatenate([np.repeat(np.arange(2, n), k), np.repeat(np.arange(2, n), 2)])
+    key = np.unique(src * n + dst)
+    edges = np.column_stack([key // n, key % n])
+    with pytest.raises(lapform.DegenerateDesignError, match=r"ill-conditioned .*farther apart"):
+        lapform.design_weights(edges, z)
+    # the same team with its leaders on opposite sides is fine
+    edges, xi = lapform.random_swarm(n, seed=0)
+    assert lapform.design_weights(edges, xi).verify().ok
