@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import resource
+import sys
 import time
 import warnings
 
@@ -102,6 +103,126 @@ def row(n: int, seed: int, cap: float, extra: int) -> dict:
     return out
 
 
+def swarm_row(n: int, seed: int, cap: float) -> dict:
+    """The swarm-like team of n robots (``lapform.random_swarm``): every stage timed, the
+    process's peak RSS after each, and the conjugate-phase gains beside the design."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import eigs
+
+    out = {"n": n, "seed": seed}
+
+    def timed(name, fn):
+        t0 = time.perf_counter()
+        try:
+            value = fn()
+        except lapform.LapformError as err:
+            value = None
+            out[name + "_error"] = f"{type(err).__name__}: {str(err)[:110]}"
+        out[name + "_s"] = time.perf_counter() - t0
+        out[name + "_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+        return value
+
+    edges, xi = timed("team", lambda: lapform.random_swarm(n, seed=seed))
+    out["check"] = bool(timed("check", lambda: lapform.check_two_rooted(edges, (0, 1))))
+    lap = timed("weights", lambda: lapform.design_weights(edges, xi))
+    ff = sp.csc_array(lap.blocks(sparse=True)[0])
+    _, _, blocks = strong_blocks(ff)
+    out["block"] = max((b.size for b in blocks), default=1)
+    # the conjugate-phase rule d_i = bound·conj(l_ii)/|l_ii|: its slowest modes by
+    # shift-invert at 0 (one sparse LU), and every eigenvalue densely where that runs
+    diag = ff.diagonal()
+    d_f = BOUND * np.conj(diag) / np.abs(diag)
+    mat = sp.csc_array(sp.diags(d_f) @ ff)
+    slow = timed(
+        "modes",
+        lambda: eigs(mat, k=6, sigma=0, which="LM", tol=1e-12, return_eigenvectors=False),
+    )
+    out["phase_margin"] = float(slow.real.min())
+    if n <= 3000:
+        t0 = time.perf_counter()
+        out["dense_margin"] = float(np.linalg.eigvals(mat.toarray()).real.min())
+        out["dense_s"] = time.perf_counter() - t0
+    # the design in a child process, stopped at twice its time_budget: it can overrun
+    t0 = time.perf_counter()
+    g, why = _design_in_child(lap, cap, hard=2 * cap + 10)
+    out["gains_s"] = time.perf_counter() - t0
+    if g is None:
+        out["gains_error"] = why
+    else:
+        out["margin"], out["method"] = g.margin, g.method
+        out["capped"] = bool(g.stats.time_capped)
+    d = np.ones(n, dtype=complex)
+    d[2:] = d_f
+    system = timed("system", lambda: lapform.FormationSystem(lap, d if g is None else g, edges))
+    p0 = xi + 0.5 * np.exp(2j * np.pi * np.random.default_rng([seed, n]).random(n))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", lapform.LapformWarning)
+        timed("simulate", lambda: lapform.simulate(system, p0, timepts=np.linspace(0, 20, 1001)))
+    out["simulate_checked"] = not any("not checked" in str(w.message) for w in caught)
+    if n <= 1000:
+        cert = timed("certify", lambda: lapform.certify(system))
+        out["certified"] = None if cert is None else bool(cert.stable)
+    return out
+
+
+def _design(lap, cap, queue):
+    warnings.simplefilter("ignore", lapform.LapformWarning)
+    try:
+        queue.put((lapform.design_gains(lap, bound=BOUND, seed=0, time_budget=cap), None))
+    except lapform.LapformError as err:
+        queue.put((None, f"{type(err).__name__}: {str(err)[:110]}"))
+
+
+def _design_in_child(lap, cap: float, hard: float):
+    """design_gains(lap, bound, seed=0, time_budget=cap) in a spawned process, killed
+    after ``hard`` seconds: (design or None, why not)."""
+    import multiprocessing as mp
+    import queue as queues
+
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    proc = ctx.Process(target=_design, args=(lap, cap, q))
+    proc.start()
+    try:
+        return q.get(timeout=hard)
+    except queues.Empty:
+        return None, f"still running after {hard:g} s (time_budget {cap:g} s): stopped"
+    finally:
+        proc.kill()
+        proc.join()
+
+
+def swarm_table(sizes, seed: int, cap: float) -> None:
+    head = (
+        f"{'n':>6} {'block':>6}  {'team s':>6} {'check s':>7} {'weights s':>9}  "
+        f"{'phase margin':>12} {'modes s':>7} {'dense':>10}  {'gains s':>9} {'margin':>9} "
+        f"{'method':<16} {'simulate s':>10} {'checked':>7}  {'certify s':>9}  {'peak GiB':>8}"
+    )
+    print(head)
+    print("-" * len(head), flush=True)
+    for n in sizes:
+        r = swarm_row(n, seed, cap)
+        gains = f"{r['gains_s']:.1f}" + ("*" if r.get("capped") or "gains_error" in r else "")
+        dense = f"{r['dense_margin']:.3g}" if "dense_margin" in r else "-"
+        peak = max(v for k, v in r.items() if k.endswith("_gib"))
+        print(
+            f"{r['n']:>6} {r['block']:>6}  {r['team_s']:6.2f} {r['check_s']:7.2f} "
+            f"{r['weights_s']:9.2f}  {r['phase_margin']:12.3g} {r['modes_s']:7.2f} {dense:>10}  "
+            f"{gains:>9} {fmt(r.get('margin'), '9.3g')} {r.get('method', 'FAILED'):<16} "
+            f"{r['simulate_s']:10.2f} {'yes' if r['simulate_checked'] else 'no':>7}  "
+            f"{fmt(r.get('certify_s'), '9.1f')}  {peak:8.2f}"
+        )
+        for key in ("weights_error", "gains_error", "certify_error"):
+            if key in r:
+                print(f"      {key[:-6]}: {r[key]}")
+        sys.stdout.flush()
+    print(
+        "  * the design hit its time_budget or failed. phase margin: min Re λ of the "
+        "conjugate-phase gains' six slowest modes (shift-invert at 0); dense: min Re of "
+        "every eigenvalue of the same gains (n <= 3000)"
+    )
+
+
 def fmt(v, spec):
     return "-" if v is None else format(v, spec)
 
@@ -114,7 +235,18 @@ def main(argv=None) -> int:
         "--sparse-seeds", type=int, nargs="*", default=[0, 1, 2], help="seeds of extra = n/10"
     )
     ap.add_argument("--cap", type=float, default=30.0, help="time_budget of the cap runs (s)")
+    ap.add_argument(
+        "--swarm",
+        type=int,
+        nargs="*",
+        default=None,
+        help="swarm-like teams (lapform.random_swarm) of these sizes instead "
+        "(default 1000 3000 10000): every stage timed",
+    )
     args = ap.parse_args(argv)
+    if args.swarm is not None:
+        swarm_table(args.swarm or [1000, 3000, 10000], 0, args.cap)
+        return 0
     cases = [(n, s, n) for n in args.sizes for s in args.seeds]
     cases += [(n, s, n // 10) for n in args.sizes for s in args.sparse_seeds]
     rows = [row(n, s, args.cap, extra) for n, s, extra in cases]

@@ -806,28 +806,33 @@ def _short_worst_scaling(m: np.ndarray, s_min: float, seed: int, known) -> np.nd
     return s
 
 
-def initial_scalings(a, points: dict, values: dict, s_min: float) -> list:
+def initial_scalings(
+    a, points: dict, values: dict, s_min: float, deadline: float = math.inf
+) -> tuple[list, bool]:
     """The worst saturation scalings of the stable constructive candidates, for every
     screening to start from (the newest MAX_SCALINGS distinct ones, in candidate order).
 
     Each screening then sees the saturation the starts are known to suffer from its first
     step, whatever thread it runs on and in whatever order: the same for any number of
     workers. One short worst-scaling search per stable candidate (REFRESH_COST
-    eigen-decompositions each), outside the search's count.
+    eigen-decompositions each), outside the search's count. Returns (scalings, capped):
+    past ``deadline`` (the design's time cap) no further candidate is searched.
     """
     if s_min >= 1:
-        return []
+        return [], False
     found: list = []
     for j, (name, d) in enumerate(points.items()):
         if not values.get(name, -math.inf) > 0:
             continue
+        if time.perf_counter() > deadline:
+            return found[-MAX_SCALINGS:], True
         try:
             s = _short_worst_scaling(d[:, None] * a, s_min, j, found)
         except np.linalg.LinAlgError:
             continue
         if s is not None:
             found.append(s)
-    return found[-MAX_SCALINGS:]
+    return found[-MAX_SCALINGS:], False
 
 
 class RobustObjective(Objective):

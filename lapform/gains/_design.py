@@ -897,15 +897,20 @@ def _choose(
     By the margin kept in the region; for a robust design, among the stable candidates
     by their robust score, which replaces their ``values`` (the best one even where every
     one is destabilised by some error: its robust check then names it fragile; an
-    unstable candidate keeps its margin).
+    unstable candidate keeps its margin). Candidates are scored in the order of their
+    margins; past the time cap no further one is (at least one always is).
     """
     pool = found.pool
     if options.robust:
         stable = [c for c in pool if values[c] > 0]
-        for c in stable:
+        scored = []
+        for c in sorted(stable, key=lambda c: -values[c]):
+            if scored and time.perf_counter() > problem.deadline:
+                break  # the time cap (the design says so): the best scored so far
             m = found.points[c][:, None] * problem.a
             values[c] = robust_score(m, options.relative_error, options.min_scaling)
-        return max(stable, key=lambda c: values[c], default=None)
+            scored.append(c)
+        return max(scored, key=lambda c: values[c], default=None)
     best = max(pool, key=lambda c: values[c], default=None)
     return best if best is not None and values[best] > 0 else None
 

@@ -233,14 +233,18 @@ def _search_bfgs(
     }
     # the LP polish raises the nominal margin only, which a robust design trades
     lp_steps = 0 if options.robust else polish_steps(budget, k)
+    scalings_capped = False
     if options.robust:
+        scalings, scalings_capped = _bfgs.initial_scalings(
+            a, found.points, found.values, options.min_scaling, deadline
+        )
         run["objective"] = partial(
             _bfgs.RobustObjective,
             relative_error=options.relative_error,
             min_scaling=options.min_scaling,
-            scalings=_bfgs.initial_scalings(a, found.points, found.values, options.min_scaling),
+            scalings=scalings,
         )
-    iterations, spent, timed_out = 0, 0, False
+    iterations, spent, timed_out = 0, 0, scalings_capped
     notes: list[str] = []
     near: dict[str, np.ndarray] = {}
     d_n = None
