@@ -22,6 +22,15 @@ certify n = 300 in <= 5 s and n = 1000 in <= 60 s; the time cap respected within
 
 Run ``python analysis/bench_scale.py`` (about 8 minutes on 2 cores); ``--sizes 300``
 for one size, ``--cap 0`` to skip the time-cap runs.
+
+``--swarm [N ...]`` (default 1000 3000 10000) runs swarm-like teams instead
+(``lapform.random_swarm``: nearest-neighbour graphs, two-rooted by construction, one
+strongly connected block of almost every follower) and times every stage with the
+process's peak RSS: the team, the two-rooted check, the weights, the conjugate-phase
+gains d_i = bound·conj(l_ii)/|l_ii| with their six slowest modes by shift-invert (and
+every eigenvalue densely up to 3000 robots, to confirm them), ``design_gains`` under
+``time_budget=--cap`` in a child process stopped at twice the cap, a 1000-sample
+simulation (and whether its stability check concluded), and ``certify`` up to 1000.
 """
 
 from __future__ import annotations
