@@ -139,6 +139,7 @@ from multiprocessing import get_context
 
 import _common
 import numpy as np
+import robot_sim
 from scipy.spatial.distance import pdist
 
 import lapform
@@ -638,18 +639,7 @@ def part_two(ks, seed: int, duration: float, jobs: int, solver="proxqp", leader_
 # ------------------------------------------------------------------------------ part 3
 
 #: The two declared robots of part 3 (the robot-in-the-loop harness, analysis/robot_sim.py).
-ROBOTS = {
-    "lab": dict(sample_period=0.033, max_speed=0.2, lookahead=0.05, arena=(0, 0, 3.2, 2.0)),
-    "wheeled": dict(
-        sample_period=0.1,
-        max_speed=1.0,
-        max_acceleration=1.0,
-        max_turn_rate=2.0,
-        radius=0.2,
-        arena=(0, 0, 10, 10),
-    ),
-}
-HARNESS_DURATION = {"lab": 120.0, "wheeled": 150.0}
+ROBOTS, HARNESS_DURATION = robot_sim.ROBOTS, robot_sim.DURATION
 
 
 def _harness_controller(name: str, mode: str):
@@ -679,8 +669,6 @@ def _harness_controller(name: str, mode: str):
             grid_map=_box_map(robot.arena),
             saturation="robot",
         )
-    import robot_sim
-
     fit, margin = robot_sim.placement(robot, s.formation)
     _WORKER[key] = (robot, ctl, s.formation.points, s.leaders, fit, margin)
     return _WORKER[key]
@@ -696,8 +684,6 @@ def _box_map(box, resolution: float = 0.05):
 
 
 def harness_start(job):
-    import robot_sim
-
     name, mode, k, seed = job
     robot, ctl, xi, leaders, fit, margin = _harness_controller(name, mode)
     rng = np.random.default_rng([seed, k])

@@ -34,6 +34,23 @@ from scipy.spatial.distance import pdist
 #: Standard deviation of the position noise (m).
 NOISE = 0.005
 
+#: The two declared robots the harness runs paper-six as (``lapform.Robot`` keywords):
+#: a laboratory unicycle in a 3.2 m x 2 m box, and a wheeled robot with acceleration
+#: and turn-rate limits in a 10 m box.
+ROBOTS = {
+    "lab": dict(sample_period=0.033, max_speed=0.2, lookahead=0.05, arena=(0, 0, 3.2, 2.0)),
+    "wheeled": dict(
+        sample_period=0.1,
+        max_speed=1.0,
+        max_acceleration=1.0,
+        max_turn_rate=2.0,
+        radius=0.2,
+        arena=(0, 0, 10, 10),
+    ),
+}
+#: Simulated seconds per start of each robot.
+DURATION = {"lab": 120.0, "wheeled": 150.0}
+
 
 @dataclass
 class Outcome:

@@ -24,18 +24,7 @@ from lapform.weights import laplacian_from_matrix
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "analysis"))
 import robot_sim
 
-ROBOTS = {
-    "lab": dict(sample_period=0.033, max_speed=0.2, lookahead=0.05, arena=(0, 0, 3.2, 2.0)),
-    "wheeled": dict(
-        sample_period=0.1,
-        max_speed=1.0,
-        max_acceleration=1.0,
-        max_turn_rate=2.0,
-        radius=0.2,
-        arena=(0, 0, 10, 10),
-    ),
-}
-DURATION = {"lab": 120.0, "wheeled": 150.0}
+ROBOTS, DURATION = robot_sim.ROBOTS, robot_sim.DURATION
 STARTS = 6
 
 
