@@ -530,9 +530,12 @@ class Controller:
         Drive unicycles through their look-ahead points.
     safety : SafetyFilter, float or False, optional
         An inter-robot safety filter, or its safety distance d_s (m) between robot
-        centres (needs ``max_speed``; unicycles' centres are constrained through their
-        headings). With ``robot`` the default is the robot's filter (its safety
-        distance, arena walls and acceleration); ``False`` switches it off.
+        centres (needs ``max_speed``). Without ``robot``, unicycles' look-ahead points
+        are kept d_s + 2l apart, which keeps the centres d_s apart whatever the
+        headings; with ``robot``, points half the look-ahead ahead of the axles, d_s +
+        l apart plus the noise allowance. With ``robot`` the default is the robot's
+        filter (its safety distance, arena walls and acceleration); ``False`` switches
+        it off.
     grid_map : GridMap, optional
         Walls for a filter built from a distance.
 
