@@ -16,7 +16,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .exceptions import DegenerateDesignError, GraphConditionError, InfeasibleError
+from .exceptions import (
+    DegenerateDesignError,
+    GraphConditionError,
+    InfeasibleError,
+    NumericalError,
+)
 
 __all__ = ["Analysis", "analyse"]
 
@@ -312,7 +317,23 @@ def analyse(
         return finish()
 
     gain_design = None
-    if _build._wants_gain_design(scenario, True if run_gain_design else None):
+    wants = _build._wants_gain_design(scenario, True if run_gain_design else None)
+    if wants and scenario.gains is not None:
+        # the design beside given gains is a comparison: skipped where the dense design
+        # is beyond reach (hours and gigabytes), and said so
+        from .graph import strong_blocks
+
+        _, _, blocks = strong_blocks(lap.blocks(sparse=True)[0])
+        largest = max((b.size for b in blocks), default=1)
+        if largest > gains_mod.DENSE_WARN_FOLLOWERS:
+            wants = False
+            notes.append(
+                f"gains: no design beside the scenario's gains: its largest strongly "
+                f"connected follower block has {largest} followers, beyond the dense "
+                f"design (above {gains_mod.DENSE_WARN_FOLLOWERS}); the scenario's gains "
+                f"are checked alone"
+            )
+    if wants:
         with step("gains"):
             try:
                 gain_design = gains_mod.design_gains(
@@ -324,7 +345,11 @@ def analyse(
                     return finish()
         res["gains"] = gain_design
     if scenario.gains is not None:
-        res["given_margin"] = gains_mod.formation_margin(lap, scenario.gains)
+        try:
+            res["given_margin"] = gains_mod.formation_margin(lap, scenario.gains)
+        except NumericalError as err:
+            failures.append(f"the scenario's gains: {err}")
+            return finish()
     d, res["system_gains"] = _build._deployed_gains(scenario, gain_design, use_designed_gains)
     region, stated = _deployment_regions(scenario)
     if region.active:

@@ -205,3 +205,33 @@ def test_an_undirected_velocity_chain_is_checked_before_a_large_simulation():
         warnings.simplefilter("error", lapform.LapformWarning)
         traj = lapform.simulate(system, xi + 0.1, timepts=np.linspace(0, 1, 11))
     assert np.all(np.isfinite(traj.positions))
+
+
+def test_formation_margin_above_the_dense_limit_stays_sparse(monkeypatch):
+    import lapform.gains._spectrum as spectrum
+
+    edges, xi = lapform.random_swarm(300, seed=0)
+    lap = lapform.design_weights(edges, xi)
+    d = np.full(300, 10.0 + 0j)
+    ff, _ = lap.blocks()
+    exact = np.linalg.eigvals(10.0 * ff).real.min()
+    monkeypatch.setattr(spectrum, "DENSE_SPECTRUM_MAX", 50)
+    got = lapform.formation_margin(lap, d)
+    assert got == pytest.approx(exact, rel=1e-9, abs=1e-12)
+    # a search that cannot conclude says so instead of densifying
+    monkeypatch.setattr(lapform.system, "_min_real_eig", lambda mat: None)
+    with pytest.raises(lapform.NumericalError, match=r"298 followers\) did not converge"):
+        lapform.formation_margin(lap, d)
+
+
+def test_check_beside_given_gains_skips_a_design_beyond_the_dense_reach(monkeypatch):
+    import lapform.gains as gains_mod
+
+    monkeypatch.setattr(gains_mod, "DENSE_WARN_FOLLOWERS", 2)
+    s = lapform.load_scenario("paper-six")
+    analysis = lapform.pipeline.analyse(s, run_simulation=False, exact=False)
+    assert analysis.gains is None
+    assert any("no design beside the scenario's gains" in note for note in analysis.notes)
+    assert analysis.given_margin == pytest.approx(
+        lapform.formation_margin(s.position_laplacian, s.gains)
+    )

@@ -17,12 +17,13 @@ polish), ``_region`` (deployment regions and limits), ``_robust`` (the margin th
 survives gain errors and saturation).
 """
 
-from ._design import METHODS, GainDesign, default_effort, design_gains
+from ._design import DENSE_WARN_FOLLOWERS, METHODS, GainDesign, default_effort, design_gains
 from ._region import DeploymentLimits, Region, deployment_limits
 from ._robust import RobustMargin, robust_margin
 from ._spectrum import follower_block, formation_margin, gain_spectrum
 
 __all__ = [
+    "DENSE_WARN_FOLLOWERS",
     "METHODS",
     "DeploymentLimits",
     "GainDesign",

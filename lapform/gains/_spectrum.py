@@ -209,8 +209,32 @@ def formation_margin(laplacian, gains, *, leaders=None) -> float:
     1.057
     >>> lapform.formation_margin(L2, [1] * 6) < 0
     True
+
+    Notes
+    -----
+    Up to ``DENSE_SPECTRUM_MAX`` followers, the least real part of every eigenvalue of
+    the dense loop. Above, the loop stays sparse and is taken block by block over its
+    strongly connected components (single followers give d_i·ℓ_ii, blocks up to 2000
+    followers dense eigenvalues, larger ones a bounded ARPACK search); where that search
+    does not converge a :class:`~lapform.exceptions.NumericalError` says so, at once,
+    instead of a dense eigen-decomposition of hours.
     """
-    return float(gain_spectrum(laplacian, gains, leaders=leaders)[0].real)
+    ff, f, _ = follower_block(laplacian, leaders, sparse=True)
+    if f.size <= DENSE_SPECTRUM_MAX:
+        return float(gain_spectrum(laplacian, gains, leaders=leaders)[0].real)
+    from ..exceptions import NumericalError
+    from ..system import _min_real_eig
+
+    d = follower_gains(gains, f.size + 2, f)
+    low = _min_real_eig(sp.csr_array(ff.multiply(d[:, None])))
+    if low is None:
+        raise NumericalError(
+            f"formation_margin: the sparse eigenvalue search on the largest strongly "
+            f"connected block of D_f L_ff ({f.size} followers) did not converge, so the "
+            f"margin is unknown; a dense eigen-decomposition of a block this size would "
+            f"take O(k³) time and gigabytes"
+        )
+    return float(low)
 
 
 def margin(a: np.ndarray, df: np.ndarray) -> float:
