@@ -47,89 +47,6 @@ def _dense(mat) -> np.ndarray:
     return mat.toarray() if sp.issparse(mat) else np.asarray(mat)
 
 
-#: Largest strongly connected block of a sparse loop whose eigenvalues are computed
-#: densely; larger blocks get a bounded ARPACK search.
-EIG_DENSE_BLOCK = 2000
-
-
-def _min_real_eig(mat, dense_block: int = EIG_DENSE_BLOCK) -> float | None:
-    """min Re λ of a square matrix, block by block over its strongly connected parts.
-
-    Permuted to block-triangular form by the strongly connected components of its
-    sparsity graph, a matrix has the union of its diagonal blocks' eigenvalues: single
-    vertices give their diagonal entry, blocks up to ``dense_block`` dense eigenvalues,
-    larger ones ARPACK (``None`` when it does not converge).
-    """
-    from scipy.sparse.linalg import ArpackNoConvergence, eigs
-
-    from .graph import strong_blocks
-
-    m = sp.csr_array(mat)
-    if m.shape[0] == 0:
-        return np.inf
-    singles, _, blocks = strong_blocks(m)
-    diag = m.diagonal()
-    best = float(diag[singles].real.min()) if singles.size else np.inf
-    for idx in blocks:
-        block = m[idx][:, idx]
-        if idx.size <= dense_block:
-            low = float(np.linalg.eigvals(block.toarray()).real.min())
-        elif _z_matrix(block):
-            low = _z_matrix_low(block)
-            if low is None:
-                return None
-        else:
-            try:
-                low = float(
-                    eigs(block, k=1, which="SR", maxiter=300, tol=1e-8, return_eigenvectors=False)[
-                        0
-                    ].real
-                )
-            except ArpackNoConvergence:
-                return None
-        best = min(best, low)
-    return best
-
-
-def _z_matrix(block) -> bool:
-    """Real with no positive entry off the diagonal (a velocity Laplacian's block)."""
-    if np.iscomplexobj(block.data) and np.any(block.data.imag != 0):
-        return False
-    off = sp.triu(block, 1).data, sp.tril(block, -1).data
-    return not any(np.any(part.real > 0) for part in off)
-
-
-def _z_matrix_low(block) -> float | None:
-    """min Re λ of a large Z-matrix block by one shift-invert step of ARPACK.
-
-    A Z-matrix is s·I − B with B ≥ 0, so (Perron-Frobenius) its eigenvalue of least real
-    part is the real τ = s − ρ(B), and every eigenvalue lies within ρ(B) of s. Every
-    eigenvalue is then at least τ − σ from any σ ≤ τ, such as the Gershgorin bound
-    σ = min_i (a_ii − Σ_j |a_ij|): τ is the eigenvalue nearest σ, which shift-invert
-    finds first, from one sparse LU. ``None`` when ARPACK does not converge.
-    """
-    from scipy.sparse.linalg import ArpackNoConvergence, eigs
-
-    a = sp.csr_array(block.real)
-    diag = a.diagonal()
-    radius = np.asarray(abs(a).sum(axis=1)).ravel() - np.abs(diag)
-    scale = max(float(np.abs(diag).max()), 1.0)
-    sigma = float((diag - radius).min()) - 1e-6 * scale
-    try:
-        val = eigs(
-            sp.csc_array(a),
-            k=1,
-            sigma=sigma,
-            which="LM",
-            maxiter=300,
-            tol=1e-10,
-            return_eigenvectors=False,
-        )
-    except (ArpackNoConvergence, RuntimeError):
-        return None
-    return float(val[0].real)
-
-
 def _finite(mat) -> bool:
     return bool(np.all(np.isfinite(mat.data if sp.issparse(mat) else mat)))
 
@@ -420,8 +337,8 @@ class FormationSystem:
         Dense eigenvalues for a dense system of up to ``max_dense`` followers. Otherwise
         block by block over the strongly connected components of the follower graph
         (the loop is block triangular in their order): dense eigenvalues per block up to
-        ``EIG_DENSE_BLOCK``, a bounded ARPACK search above, ``None`` when that does
-        not converge.
+        2000 followers, a bounded ARPACK search above (a velocity block's least
+        eigenvalue by one shift-invert step), ``None`` when that does not converge.
         """
         cache = self.__dict__.setdefault("_margins", {})
         if max_dense in cache:
@@ -433,7 +350,9 @@ class FormationSystem:
                 float(np.linalg.eigvals(hff).real.min()),
             )
         else:
-            found = [_min_real_eig(x) for x in (m, hff)]
+            from .gains._spectrum import min_real_eig
+
+            found = [min_real_eig(x) for x in (m, hff)]
             out = None if None in found else (float(found[0]), float(found[1]))
         cache[max_dense] = out
         return out

@@ -10,7 +10,8 @@ import scipy.sparse as sp
 
 import lapform
 from lapform import FormationSystem, InputError
-from lapform.system import DENSE_SYSTEM_MAX, _min_real_eig
+from lapform.gains._spectrum import min_real_eig
+from lapform.system import DENSE_SYSTEM_MAX
 from lapform.weights import DENSE_MAX, _sparse_lu
 
 
@@ -144,8 +145,8 @@ def test_block_spectrum_is_the_dense_spectrum():
     perm = rng.permutation(k)
     m = m[np.ix_(perm, perm)]
     want = np.linalg.eigvals(m).real.min()
-    assert _min_real_eig(m) == pytest.approx(want, abs=1e-10)
-    assert _min_real_eig(m, dense_block=4) == pytest.approx(want, abs=1e-6)
+    assert min_real_eig(m) == pytest.approx(want, abs=1e-10)
+    assert min_real_eig(m, dense_block=4) == pytest.approx(want, abs=1e-6)
 
 
 def test_velocity_laplacian_and_blocks_types():
@@ -176,8 +177,6 @@ def test_acyclic_lu_has_no_fill_and_the_same_answer():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_large_z_matrix_blocks_get_their_least_eigenvalue_by_shift_invert(seed):
     # a grounded directed Laplacian (a velocity loop's block) above the dense block size
-    from lapform.system import _min_real_eig
-
     rng = np.random.default_rng(seed)
     n = 400
     a = sp.random(n, n, density=0.01, random_state=seed, format="csr")
@@ -186,7 +185,7 @@ def test_large_z_matrix_blocks_get_their_least_eigenvalue_by_shift_invert(seed):
     ground = np.where(np.arange(n) < 3, 0.5, 0.0) + rng.uniform(0, 0.01, n)
     h = sp.diags(np.asarray(a.sum(axis=1)).ravel() + ground) - a
     exact = np.linalg.eigvals(h.toarray()).real.min()
-    got = _min_real_eig(h, dense_block=10)
+    got = min_real_eig(h, dense_block=10)
     assert got is not None
     assert abs(got - exact) <= 1e-8 * max(1.0, abs(h).max())
 
@@ -219,7 +218,7 @@ def test_formation_margin_above_the_dense_limit_stays_sparse(monkeypatch):
     got = lapform.formation_margin(lap, d)
     assert got == pytest.approx(exact, rel=1e-9, abs=1e-12)
     # a search that cannot conclude says so instead of densifying
-    monkeypatch.setattr(lapform.system, "_min_real_eig", lambda mat: None)
+    monkeypatch.setattr(spectrum, "min_real_eig", lambda mat: None)
     with pytest.raises(lapform.NumericalError, match=r"298 followers\) did not converge"):
         lapform.formation_margin(lap, d)
 

@@ -14,7 +14,7 @@ from .._validation import (
     followers_of,
     row_nonzero,
 )
-from ..exceptions import InputError
+from ..exceptions import InputError, NumericalError
 
 __all__ = ["follower_block", "formation_margin", "gain_spectrum"]
 
@@ -220,13 +220,10 @@ def formation_margin(laplacian, gains, *, leaders=None) -> float:
     instead of a dense eigen-decomposition of hours.
     """
     ff, f, _ = follower_block(laplacian, leaders, sparse=True)
-    if f.size <= DENSE_SPECTRUM_MAX:
-        return float(gain_spectrum(laplacian, gains, leaders=leaders)[0].real)
-    from ..exceptions import NumericalError
-    from ..system import _min_real_eig
-
     d = follower_gains(gains, f.size + 2, f)
-    low = _min_real_eig(sp.csr_array(ff.multiply(d[:, None])))
+    if f.size <= DENSE_SPECTRUM_MAX:
+        return float(loop_eigvals(ff, d).real.min())
+    low = min_real_eig(sp.csr_array(ff.multiply(d[:, None])))
     if low is None:
         raise NumericalError(
             f"formation_margin: the sparse eigenvalue search on the largest strongly "
@@ -235,6 +232,89 @@ def formation_margin(laplacian, gains, *, leaders=None) -> float:
             f"take O(k³) time and gigabytes"
         )
     return float(low)
+
+
+#: Largest strongly connected block of a sparse loop whose eigenvalues are computed
+#: densely; larger blocks get a bounded ARPACK search.
+EIG_DENSE_BLOCK = 2000
+
+
+def min_real_eig(mat, dense_block: int = EIG_DENSE_BLOCK) -> float | None:
+    """min Re λ of a square matrix, block by block over its strongly connected parts.
+
+    Permuted to block-triangular form by the strongly connected components of its
+    sparsity graph, a matrix has the union of its diagonal blocks' eigenvalues: single
+    vertices give their diagonal entry, blocks up to ``dense_block`` dense eigenvalues,
+    larger ones ARPACK (``None`` when it does not converge).
+    """
+    from scipy.sparse.linalg import ArpackNoConvergence, eigs
+
+    from ..graph import strong_blocks
+
+    m = sp.csr_array(mat)
+    if m.shape[0] == 0:
+        return np.inf
+    singles, _, blocks = strong_blocks(m)
+    diag = m.diagonal()
+    best = float(diag[singles].real.min()) if singles.size else np.inf
+    for idx in blocks:
+        block = m[idx][:, idx]
+        if idx.size <= dense_block:
+            low = float(np.linalg.eigvals(block.toarray()).real.min())
+        elif _z_matrix(block):
+            low = _z_matrix_low(block)
+            if low is None:
+                return None
+        else:
+            try:
+                low = float(
+                    eigs(block, k=1, which="SR", maxiter=300, tol=1e-8, return_eigenvectors=False)[
+                        0
+                    ].real
+                )
+            except ArpackNoConvergence:
+                return None
+        best = min(best, low)
+    return best
+
+
+def _z_matrix(block) -> bool:
+    """Real with no positive entry off the diagonal (a velocity Laplacian's block)."""
+    if np.iscomplexobj(block.data) and np.any(block.data.imag != 0):
+        return False
+    off = sp.triu(block, 1).data, sp.tril(block, -1).data
+    return not any(np.any(part.real > 0) for part in off)
+
+
+def _z_matrix_low(block) -> float | None:
+    """min Re λ of a large Z-matrix block by one shift-invert step of ARPACK.
+
+    A Z-matrix is s·I − B with B ≥ 0, so (Perron-Frobenius) its eigenvalue of least real
+    part is the real τ = s − ρ(B), and every eigenvalue lies within ρ(B) of s. Every
+    eigenvalue is then at least τ − σ from any σ ≤ τ, such as the Gershgorin bound
+    σ = min_i (a_ii − Σ_j |a_ij|): τ is the eigenvalue nearest σ, which shift-invert
+    finds first, from one sparse LU. ``None`` when ARPACK does not converge.
+    """
+    from scipy.sparse.linalg import ArpackNoConvergence, eigs
+
+    a = sp.csr_array(block.real)
+    diag = a.diagonal()
+    radius = np.asarray(abs(a).sum(axis=1)).ravel() - np.abs(diag)
+    scale = max(float(np.abs(diag).max()), 1.0)
+    sigma = float((diag - radius).min()) - 1e-6 * scale
+    try:
+        val = eigs(
+            sp.csc_array(a),
+            k=1,
+            sigma=sigma,
+            which="LM",
+            maxiter=300,
+            tol=1e-10,
+            return_eigenvectors=False,
+        )
+    except (ArpackNoConvergence, RuntimeError):
+        return None
+    return float(val[0].real)
 
 
 def margin(a: np.ndarray, df: np.ndarray) -> float:
