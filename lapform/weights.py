@@ -613,6 +613,15 @@ def _sparse_lu(ff) -> spla.SuperLU:
     return spla.splu(sp.csc_array(ff))
 
 
+def _condition_estimate(mat, lu: spla.SuperLU) -> float:
+    """cond₁(mat) ≈ ‖mat‖₁·‖mat⁻¹‖₁ by ``onenormest``, the inverse applied through
+    ``lu`` (an LU of mat, or of mat permuted alike)."""
+    inv = spla.LinearOperator(
+        mat.shape, matvec=lu.solve, rmatvec=lambda x: lu.solve(x, "H"), dtype=complex
+    )
+    return float(spla.onenormest(sp.csc_array(mat)) * spla.onenormest(inv))
+
+
 def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
     n = lap.n
     xi = lap.formation.points
@@ -639,11 +648,7 @@ def _verify_numeric(lap: ComplexLaplacian, rank_tol: float) -> LaplacianCheck:
         ff, _ = lap.blocks(sparse=True)
         method = "lu"
         try:
-            lu = _sparse_lu(ff)
-            inv = spla.LinearOperator(
-                ff.shape, matvec=lu.solve, rmatvec=lambda x: lu.solve(x, "H"), dtype=complex
-            )
-            cond = float(spla.onenormest(sp.csc_array(ff)) * spla.onenormest(inv))
+            cond = _condition_estimate(ff, _sparse_lu(ff))
             ratio = 1.0 / cond if np.isfinite(cond) and cond > 0 else 0.0
         except RuntimeError:
             ratio = 0.0
@@ -738,13 +743,9 @@ def _blockwise_nonsingular(ff: sp.csc_array, rank_tol: float) -> str | None:
             # LU and 1-norm condition estimate instead
             sub = sp.csc_array(ff[idx][:, idx])
             try:
-                lu = spla.splu(sub)
+                cond = _condition_estimate(sub, spla.splu(sub))
             except RuntimeError:
                 return None
-            inv = spla.LinearOperator(
-                sub.shape, matvec=lu.solve, rmatvec=lambda x, lu=lu: lu.solve(x, "H"), dtype=complex
-            )
-            cond = float(spla.onenormest(sub) * spla.onenormest(inv))
             if not (np.isfinite(cond) and cond > 0 and 1.0 / cond > rank_tol):
                 return None
             numeric += 1
