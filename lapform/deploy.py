@@ -946,7 +946,7 @@ class Controller:
                 th_hat = th + w @ self._pending_turn
         else:
             q_hat, centres, th_hat = q, (None if uni is None else z), th
-        if uni is not None and self.sideways > 0:
+        if uni is not None:
             # the filter guards the points l' = sideways·l ahead of the axles
             centres = centres + self.sideways * uni.lookahead * np.exp(1j * th_hat)
         if self.steps == 0 and self.safety is not None:
@@ -995,11 +995,10 @@ class Controller:
         dist, i, j = _closest_pair(q)
         if dist < ds:
             what, keeps = "robots", ""
-            if self.unicycle is not None:
+            if self.unicycle is not None:  # the filter guards points ahead of the axles
                 ahead = self.sideways * self.unicycle.lookahead
-                what = "centres" if ahead == 0 else f"points {ahead:.3g} m ahead of the axles"
-                if ahead > 0:
-                    keeps = f" the filter keeps there (d_s + 2·{ahead:.3g} m)"
+                what = f"points {ahead:.3g} m ahead of the axles"
+                keeps = f" the filter keeps there (d_s + 2·{ahead:.3g} m)"
             raise InputError(
                 f"robots {min(i, j)} and {max(i, j)} start {dist:.3g} m apart ({what}), closer "
                 f"than the safety distance {ds:g} m{keeps}; move them apart first"
