@@ -160,18 +160,23 @@ def test_a_spec_with_a_huge_delay_is_exit_2_for_its_case_too(tmp_path, capsys):
 # ----------------------------------------------------------------- 2. --timeout bounded
 
 
-def test_a_timeout_beyond_a_day_is_exit_2_at_once(ok_spec, tmp_path):
-    out = tmp_path / "out"
-    code, _, err = cli(
+def campaign_with_timeout(spec, out, timeout: str):
+    """``lapform campaign SPEC -o OUT`` at an unreachable scheduler with ``--timeout``."""
+    return cli(
         "campaign",
-        str(ok_spec),
+        str(spec),
         "-o",
         str(out),
         "--scheduler",
         "tcp://127.0.0.1:1",
         "--timeout",
-        "1e308",
+        timeout,
     )
+
+
+def test_a_timeout_beyond_a_day_is_exit_2_at_once(ok_spec, tmp_path):
+    out = tmp_path / "out"
+    code, _, err = campaign_with_timeout(ok_spec, out, "1e308")
     assert code == 2 and one_error_line(err), err
     assert "--timeout must be positive and at most 86400 s (a day), got 1e+308" in err
     assert not out.exists()
@@ -197,16 +202,7 @@ def test_the_api_refuses_a_connect_timeout_beyond_a_day(ok_spec, tmp_path):
 def test_an_unreachable_scheduler_fails_within_the_timeout(ok_spec, tmp_path):
     out = tmp_path / "out"
     t0 = time.monotonic()
-    code, _, err = cli(
-        "campaign",
-        str(ok_spec),
-        "-o",
-        str(out),
-        "--scheduler",
-        "tcp://127.0.0.1:1",
-        "--timeout",
-        "0.5",
-    )
+    code, _, err = campaign_with_timeout(ok_spec, out, "0.5")
     assert code == 2 and one_error_line(err), err
     assert "cannot reach a Dask scheduler there within 0.5 s" in err
     assert time.monotonic() - t0 < GUARD and not out.exists()
